@@ -1,0 +1,1 @@
+//! granflux-coordinator: see ARCHITECTURE.md (not yet implemented; issue 5).

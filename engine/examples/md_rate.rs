@@ -1,0 +1,46 @@
+//! Quick MD throughput probe: `cargo run --release -p granflux-engine --example md_rate -- N ALPHA OCCUPANCY TAU`.
+use granflux_engine::{
+    Engine,
+    md::{MdConfig, MdEngine},
+};
+use std::time::Instant;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = args.get(1).map_or(1000, |s| s.parse().unwrap());
+    let alpha: f64 = args.get(2).map_or(0.8, |s| s.parse().unwrap());
+    let occ: f64 = args.get(3).map_or(1.0, |s| s.parse().unwrap());
+    let tau: f64 = args.get(4).map_or(50.0, |s| s.parse().unwrap());
+    let omega0 = granflux_omega0(alpha);
+    let mut cfg = MdConfig::new(n, 0.01, alpha, omega0, 1).unwrap();
+    cfg.cell_occupancy = occ;
+    let mut e = MdEngine::new(&cfg).unwrap();
+    e.advance_to(5.0).unwrap();
+    let s0 = e.stats();
+    let t = Instant::now();
+    let mut k = 0;
+    while e.tau() < tau {
+        k += 1;
+        e.advance_to(5.0 + k as f64 * 0.1).unwrap();
+        let _ = e.sample();
+    }
+    let dt = t.elapsed().as_secs_f64();
+    let s = e.stats();
+    let c = (s.collisions - s0.collisions) as f64;
+    println!(
+        "n={n} alpha={alpha} occ={occ} cells={} coll/s={:.3e} cross/coll={:.2} stale/coll={:.2} pred/coll={:.1} T={:.4} overlaps={}",
+        e.cells_per_side(),
+        c / dt,
+        (s.crossings - s0.crossings) as f64 / c,
+        (s.stale_events - s0.stale_events) as f64 / c,
+        (s.predictions - s0.predictions) as f64 / c,
+        e.sample().temperature,
+        s.overlaps
+    );
+}
+
+fn granflux_omega0(alpha: f64) -> f64 {
+    let a2 = 16.0 * (1.0 - alpha) * (1.0 - 2.0 * alpha * alpha)
+        / (57.0 - 25.0 * alpha + 30.0 * alpha * alpha - 30.0 * alpha.powi(3));
+    0.5 * (1.0 - alpha * alpha) * (std::f64::consts::PI / 2.0).sqrt() * (1.0 + 3.0 * a2 / 16.0)
+}

@@ -1,0 +1,1 @@
+//! granflux-proto: see ARCHITECTURE.md (not yet implemented; issue 5).

@@ -1,0 +1,6 @@
+//! One module per subcommand.
+
+pub(crate) mod analyze;
+pub(crate) mod extrapolate;
+pub(crate) mod simulate;
+pub(crate) mod theory;

@@ -1,0 +1,45 @@
+//! `granflux`: the single user-facing binary. Parsing, wiring and printing
+//! only; the physics lives in `granflux-engine` and `granflux-analysis`.
+
+mod cmd;
+mod usage;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Distributed ensemble runner for granular fluctuating hydrodynamics.
+///
+/// All times are in units of the mean free time t* = lambda0 / v_th.
+#[derive(Debug, Parser)]
+#[command(name = "granflux", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Kinetic-theory numbers for one (alpha, N, density).
+    Theory(cmd::theory::TheoryArgs),
+    /// Run one simulation (MD or DSMC) and write its time series.
+    Simulate(cmd::simulate::SimulateArgs),
+    /// Correlation, fit, nu~ and c with error bars from runs of one point.
+    Analyze(cmd::analyze::AnalyzeArgs),
+    /// N -> infinity extrapolation of nu~ and nu~' and c_inf.
+    Extrapolate(cmd::extrapolate::ExtrapolateArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Theory(args) => cmd::theory::run(args),
+        Command::Simulate(args) => cmd::simulate::run(args),
+        Command::Analyze(args) => cmd::analyze::run(args),
+        Command::Extrapolate(args) => cmd::extrapolate::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => usage::report(&err),
+    }
+}

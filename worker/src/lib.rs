@@ -1,0 +1,1 @@
+//! granflux-worker: see ARCHITECTURE.md (not yet implemented; issue 5).
