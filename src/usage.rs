@@ -22,10 +22,7 @@ pub(crate) fn usage(msg: impl Into<String>) -> anyhow::Error {
 
 /// Prints the error and picks the exit code.
 pub(crate) fn report(err: &anyhow::Error) -> ExitCode {
-    if err
-        .chain()
-        .any(|e| e.downcast_ref::<UsageError>().is_some())
-    {
+    if err.chain().any(|e| e.downcast_ref::<UsageError>().is_some()) {
         eprintln!("error: {err}");
         ExitCode::from(2)
     } else {

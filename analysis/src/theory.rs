@@ -68,11 +68,7 @@ pub fn k_tilde(n_particles: f64, density: f64) -> f64 {
 /// N < N_c = 4 pi^2 nu~ / (n sigma^2 omega0). Infinite for elastic disks.
 pub fn n_critical(alpha: f64, density: f64, nu: f64) -> f64 {
     let w = omega0(alpha);
-    if w <= 0.0 {
-        f64::INFINITY
-    } else {
-        4.0 * PI * PI * nu / (density * w)
-    }
+    if w <= 0.0 { f64::INFINITY } else { 4.0 * PI * PI * nu / (density * w) }
 }
 
 /// Every theory number for one (alpha, N, density), as `granflux theory`
@@ -142,18 +138,8 @@ mod tests {
     /// omega0 check values of physics.md section 2 (given to 5 decimals).
     #[test]
     fn omega0_matches_reference_table() {
-        for (alpha, expected) in [
-            (0.8, 0.22467),
-            (0.85, 0.17300),
-            (0.9, 0.11847),
-            (0.95, 0.06089),
-            (1.0, 0.0),
-        ] {
-            assert!(
-                (omega0(alpha) - expected).abs() < 6e-6,
-                "alpha {alpha}: {} vs {expected}",
-                omega0(alpha)
-            );
+        for (alpha, expected) in [(0.8, 0.22467), (0.85, 0.17300), (0.9, 0.11847), (0.95, 0.06089), (1.0, 0.0)] {
+            assert!((omega0(alpha) - expected).abs() < 6e-6, "alpha {alpha}: {} vs {expected}", omega0(alpha));
         }
     }
 
@@ -170,10 +156,7 @@ mod tests {
         assert!((eta_star(0.8, Sonine::Standard) - eta_hand).abs() < 1e-14);
         assert!((eta_hand - 1.05699).abs() < 1e-4);
         let nu_mod_hand = 4.6 * 1.8 * (1.0 + 7.0 * a2_hand / 16.0) / 8.0;
-        assert!(
-            (eta_star(0.8, Sonine::Modified) - 1.0 / (nu_mod_hand - zeta_star_hand / 2.0)).abs()
-                < 1e-14
-        );
+        assert!((eta_star(0.8, Sonine::Modified) - 1.0 / (nu_mod_hand - zeta_star_hand / 2.0)).abs() < 1e-14);
     }
 
     /// Elastic disks: a2 = 0, eta* = 1 (nu_eta* = 4 * 2 / 8), nu~ = 1/(2 sqrt(2 pi)).

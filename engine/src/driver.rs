@@ -113,11 +113,7 @@ impl RunPlan {
     /// Checks that the plan is usable.
     pub fn validate(&self) -> Result<(), EngineError> {
         if !(self.duration.is_finite() && self.duration > 0.0) {
-            return Err(EngineError::invalid(
-                "tau",
-                self.duration,
-                "must be a finite number > 0 (units of t*)",
-            ));
+            return Err(EngineError::invalid("tau", self.duration, "must be a finite number > 0 (units of t*)"));
         }
         if !(self.sample_interval.is_finite() && self.sample_interval > 0.0) {
             return Err(EngineError::invalid(
@@ -133,9 +129,7 @@ impl RunPlan {
                 format!("must not exceed tau = {}", self.duration),
             ));
         }
-        if !(self.relax_collisions_per_particle.is_finite()
-            && self.relax_collisions_per_particle >= 0.0)
-        {
+        if !(self.relax_collisions_per_particle.is_finite() && self.relax_collisions_per_particle >= 0.0) {
             return Err(EngineError::invalid(
                 "relax",
                 self.relax_collisions_per_particle,
@@ -179,14 +173,8 @@ pub fn run<E: Engine + ?Sized, O: Observer + ?Sized>(
     let tau_relax = engine.tau();
     let relax_collisions = engine.collisions();
     let n_samples = plan.n_samples();
-    let mut summary = RunSummary {
-        samples: 0,
-        tau_relax,
-        relax_collisions,
-        collisions: 0,
-        momentum_max: 0.0,
-        stopped_early: false,
-    };
+    let mut summary =
+        RunSummary { samples: 0, tau_relax, relax_collisions, collisions: 0, momentum_max: 0.0, stopped_early: false };
     for k in 0..n_samples {
         // Sample times are computed from k, never accumulated, so they do
         // not drift over long runs.
@@ -203,20 +191,8 @@ pub fn run<E: Engine + ?Sized, O: Observer + ?Sized>(
             collisions: engine.collisions() - relax_collisions,
             momentum: state.momentum,
         };
-        if ![
-            sample.w_re,
-            sample.w_im,
-            sample.wy_re,
-            sample.wy_im,
-            sample.temperature,
-        ]
-        .iter()
-        .all(|x| x.is_finite())
-        {
-            return Err(EngineError::Numerical {
-                tau: engine.tau(),
-                what: "non-finite sample".into(),
-            });
+        if ![sample.w_re, sample.w_im, sample.wy_re, sample.wy_im, sample.temperature].iter().all(|x| x.is_finite()) {
+            return Err(EngineError::Numerical { tau: engine.tau(), what: "non-finite sample".into() });
         }
         summary.samples += 1;
         summary.collisions = sample.collisions;

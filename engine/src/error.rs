@@ -39,15 +39,7 @@ pub enum EngineError {
 }
 
 impl EngineError {
-    pub(crate) fn invalid(
-        name: &'static str,
-        value: impl ToString,
-        allowed: impl Into<String>,
-    ) -> Self {
-        EngineError::InvalidParameter {
-            name,
-            value: value.to_string(),
-            allowed: allowed.into(),
-        }
+    pub(crate) fn invalid(name: &'static str, value: impl ToString, allowed: impl Into<String>) -> Self {
+        EngineError::InvalidParameter { name, value: value.to_string(), allowed: allowed.into() }
     }
 }

@@ -82,13 +82,7 @@ pub struct MdConfig {
 
 impl MdConfig {
     /// Validated configuration with default cell occupancy and rebase interval.
-    pub fn new(
-        n_particles: usize,
-        density: f64,
-        alpha: f64,
-        omega0: f64,
-        seed: u64,
-    ) -> Result<Self, EngineError> {
+    pub fn new(n_particles: usize, density: f64, alpha: f64, omega0: f64, seed: u64) -> Result<Self, EngineError> {
         let cfg = MdConfig {
             n_particles,
             density: Density::new(density)?,
@@ -105,39 +99,19 @@ impl MdConfig {
     /// Checks the fields that the types do not.
     pub fn validate(&self) -> Result<(), EngineError> {
         if self.n_particles < 2 {
-            return Err(EngineError::invalid(
-                "n",
-                self.n_particles,
-                "must be at least 2",
-            ));
+            return Err(EngineError::invalid("n", self.n_particles, "must be at least 2"));
         }
         if self.n_particles > (u32::MAX / 2) as usize {
-            return Err(EngineError::invalid(
-                "n",
-                self.n_particles,
-                format!("must be at most {}", u32::MAX / 2),
-            ));
+            return Err(EngineError::invalid("n", self.n_particles, format!("must be at most {}", u32::MAX / 2)));
         }
         if !(self.omega0.is_finite() && self.omega0 >= 0.0) {
-            return Err(EngineError::invalid(
-                "omega0",
-                self.omega0,
-                "must be a finite number >= 0",
-            ));
+            return Err(EngineError::invalid("omega0", self.omega0, "must be a finite number >= 0"));
         }
         if !(self.cell_occupancy.is_finite() && self.cell_occupancy > 0.0) {
-            return Err(EngineError::invalid(
-                "cell-occupancy",
-                self.cell_occupancy,
-                "must be > 0",
-            ));
+            return Err(EngineError::invalid("cell-occupancy", self.cell_occupancy, "must be > 0"));
         }
         if !(self.rebase_interval.is_finite() && self.rebase_interval > 0.0) {
-            return Err(EngineError::invalid(
-                "rebase-interval",
-                self.rebase_interval,
-                "must be > 0",
-            ));
+            return Err(EngineError::invalid("rebase-interval", self.rebase_interval, "must be > 0"));
         }
         let side = Units::box_side(self.n_particles, self.density.get());
         if side < 3.0 {
@@ -339,11 +313,7 @@ impl MdEngine {
         while self.disks.len() < n {
             attempts += 1;
             if attempts > max_attempts {
-                return Err(EngineError::PlacementFailed {
-                    n_particles: n,
-                    density: self.cfg.density.get(),
-                    attempts,
-                });
+                return Err(EngineError::PlacementFailed { n_particles: n, density: self.cfg.density.get(), attempts });
             }
             let x = rng.random::<f64>() * self.side;
             let y = rng.random::<f64>() * self.side;
@@ -369,15 +339,7 @@ impl MdEngine {
             let i = self.disks.len();
             let ux: f64 = rng.sample(StandardNormal);
             let uy: f64 = rng.sample(StandardNormal);
-            self.disks.push(Disk {
-                x,
-                y,
-                ux,
-                uy,
-                t: 0.0,
-                count: 0,
-                cell: (cy * self.m + cx) as u32,
-            });
+            self.disks.push(Disk { x, y, ux, uy, t: 0.0, count: 0, cell: (cy * self.m + cx) as u32 });
             self.link(i);
         }
         Ok(())
@@ -386,11 +348,7 @@ impl MdEngine {
     /// The 3 x 3 block of cells around (cx, cy) with the periodic shift to
     /// add to a neighbour's coordinates.
     #[inline]
-    fn neighbour_cells(
-        &self,
-        cx: usize,
-        cy: usize,
-    ) -> impl Iterator<Item = (usize, f64, f64)> + use<> {
+    fn neighbour_cells(&self, cx: usize, cy: usize) -> impl Iterator<Item = (usize, f64, f64)> + use<> {
         let m = self.m as isize;
         let side = self.side;
         let (cx, cy) = (cx as isize, cy as isize);
@@ -429,10 +387,7 @@ impl MdEngine {
     /// Subtracts the mean of u from every disk (total momentum to rounding).
     fn remove_mean_velocity(&mut self) {
         let n = self.disks.len() as f64;
-        let (sx, sy) = self
-            .disks
-            .iter()
-            .fold((0.0, 0.0), |(a, b), d| (a + d.ux, b + d.uy));
+        let (sx, sy) = self.disks.iter().fold((0.0, 0.0), |(a, b), d| (a + d.ux, b + d.uy));
         let (mx, my) = (sx / n, sy / n);
         for d in &mut self.disks {
             d.ux -= mx;
@@ -731,21 +686,13 @@ impl MdEngine {
     /// Physical time elapsed (internal units) at internal clock s.
     #[inline]
     fn tau_of(&self, s: f64) -> f64 {
-        if self.omega == 0.0 {
-            s
-        } else {
-            (self.omega * s).ln_1p() / self.omega
-        }
+        if self.omega == 0.0 { s } else { (self.omega * s).ln_1p() / self.omega }
     }
 
     /// Internal clock reading after physical time dtau (internal units).
     #[inline]
     fn s_of(&self, dtau: f64) -> f64 {
-        if self.omega == 0.0 {
-            dtau
-        } else {
-            (self.omega * dtau).exp_m1() / self.omega
-        }
+        if self.omega == 0.0 { dtau } else { (self.omega * dtau).exp_m1() / self.omega }
     }
 
     /// Counters of the work done so far.
@@ -885,12 +832,7 @@ impl Engine for MdEngine {
         // T = m <|v - v_mean|^2> / 2 in 2D; v is in v_th = sqrt(2 T0), so
         // T / T0 = <|v - v_mean|^2>_{v_th units}.
         let temperature = v2 / n - (px * px + py * py) / (n * n);
-        StateSample {
-            w: (wr, wi),
-            wy: (wyr, wyi),
-            temperature,
-            momentum: (px * px + py * py).sqrt() / n,
-        }
+        StateSample { w: (wr, wi), wy: (wyr, wyi), temperature, momentum: (px * px + py * py).sqrt() / n }
     }
 
     fn collisions(&self) -> u64 {

@@ -36,11 +36,7 @@ impl Density {
         if density.is_finite() && density > 0.0 && density <= Self::MAX {
             Ok(Density(density))
         } else {
-            Err(EngineError::invalid(
-                "density",
-                density,
-                format!("must be in (0, {}]", Self::MAX),
-            ))
+            Err(EngineError::invalid("density", density, format!("must be in (0, {}]", Self::MAX)))
         }
     }
     /// The value n sigma^2.

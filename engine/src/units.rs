@@ -23,10 +23,7 @@ impl Units {
     /// Scales for area density `density` = n sigma^2.
     pub fn new(density: f64) -> Self {
         let lambda0 = 1.0 / density;
-        Units {
-            lambda0,
-            t_star: lambda0 / V_TH,
-        }
+        Units { lambda0, t_star: lambda0 / V_TH }
     }
     /// Box side L = sqrt(N / n), in sigma.
     pub fn box_side(n_particles: usize, density: f64) -> f64 {

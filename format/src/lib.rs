@@ -46,25 +46,13 @@ pub const META_PREFIX: &str = "granflux.";
 
 /// Columns of a time-series file, in order: name and meaning.
 pub const TIMESERIES_COLUMNS: [(&str, &str); 8] = [
-    (
-        "tau",
-        "time since the start of the measurement, units of t* = lambda0 / v_th",
-    ),
-    (
-        "w_re",
-        "Re W_perp = Re sum_j v_yj exp(i k_m x_j), units of v_th",
-    ),
+    ("tau", "time since the start of the measurement, units of t* = lambda0 / v_th"),
+    ("w_re", "Re W_perp = Re sum_j v_yj exp(i k_m x_j), units of v_th"),
     ("w_im", "Im W_perp"),
-    (
-        "wy_re",
-        "Re of the equivalent mode sum_j v_xj exp(i k_m y_j)",
-    ),
+    ("wy_re", "Re of the equivalent mode sum_j v_xj exp(i k_m y_j)"),
     ("wy_im", "Im of the equivalent mode"),
     ("temperature", "granular temperature T_g / T0"),
-    (
-        "collisions",
-        "collisions since the start of the measurement",
-    ),
+    ("collisions", "collisions since the start of the measurement"),
     ("momentum", "|total momentum| per particle, units of m v_th"),
 ];
 
@@ -104,11 +92,7 @@ fn schema() -> Arc<Schema> {
     let fields: Vec<Field> = TIMESERIES_COLUMNS
         .iter()
         .map(|(name, _)| {
-            let ty = if *name == "collisions" {
-                DataType::UInt64
-            } else {
-                DataType::Float64
-            };
+            let ty = if *name == "collisions" { DataType::UInt64 } else { DataType::Float64 };
             Field::new(*name, ty, false)
         })
         .collect();
@@ -127,10 +111,7 @@ pub struct TimeSeriesWriter {
 
 impl std::fmt::Debug for TimeSeriesWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TimeSeriesWriter")
-            .field("path", &self.path)
-            .field("rows", &self.rows)
-            .finish()
+        f.debug_struct("TimeSeriesWriter").field("path", &self.path).field("rows", &self.rows).finish()
     }
 }
 
@@ -142,45 +123,21 @@ impl TimeSeriesWriter {
             path: path.to_path_buf(),
             source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path"),
         })?;
-        let tmp = path.with_file_name(format!(
-            ".{}.partial-{}",
-            file_name.to_string_lossy(),
-            std::process::id()
-        ));
-        let file = File::create(&tmp).map_err(|source| FormatError::Io {
-            path: tmp.clone(),
-            source,
-        })?;
-        let mut kv: Vec<KeyValue> = meta
-            .iter()
-            .map(|(k, v)| KeyValue::new(format!("{META_PREFIX}{k}"), v.clone()))
-            .collect();
-        kv.push(KeyValue::new(
-            format!("{META_PREFIX}schema_version"),
-            SCHEMA_VERSION.to_string(),
-        ));
-        kv.push(KeyValue::new(
-            format!("{META_PREFIX}kind"),
-            "timeseries".to_string(),
-        ));
+        let tmp = path.with_file_name(format!(".{}.partial-{}", file_name.to_string_lossy(), std::process::id()));
+        let file = File::create(&tmp).map_err(|source| FormatError::Io { path: tmp.clone(), source })?;
+        let mut kv: Vec<KeyValue> =
+            meta.iter().map(|(k, v)| KeyValue::new(format!("{META_PREFIX}{k}"), v.clone())).collect();
+        kv.push(KeyValue::new(format!("{META_PREFIX}schema_version"), SCHEMA_VERSION.to_string()));
+        kv.push(KeyValue::new(format!("{META_PREFIX}kind"), "timeseries".to_string()));
         let props = WriterProperties::builder()
             .set_key_value_metadata(Some(kv))
             .set_compression(parquet::basic::Compression::SNAPPY)
             .build();
         let writer = ArrowWriter::try_new(file, schema(), Some(props)).map_err(|e| {
             let _ = std::fs::remove_file(&tmp);
-            FormatError::Parquet {
-                path: tmp.clone(),
-                message: e.to_string(),
-            }
+            FormatError::Parquet { path: tmp.clone(), message: e.to_string() }
         })?;
-        Ok(TimeSeriesWriter {
-            path: path.to_path_buf(),
-            tmp,
-            writer: Some(writer),
-            buf: Vec::new(),
-            rows: 0,
-        })
+        Ok(TimeSeriesWriter { path: path.to_path_buf(), tmp, writer: Some(writer), buf: Vec::new(), rows: 0 })
     }
 
     /// Appends one sample.
@@ -205,28 +162,17 @@ impl TimeSeriesWriter {
         let batch = samples_to_batch(&self.buf);
         self.buf.clear();
         let writer = self.writer.as_mut().expect("writer present until finish");
-        writer.write(&batch).map_err(|e| FormatError::Parquet {
-            path: self.tmp.clone(),
-            message: e.to_string(),
-        })
+        writer.write(&batch).map_err(|e| FormatError::Parquet { path: self.tmp.clone(), message: e.to_string() })
     }
 
     /// Writes the footer, syncs and renames the file into place.
     pub fn finish(mut self) -> Result<PathBuf, FormatError> {
         self.flush()?;
         let writer = self.writer.take().expect("writer present until finish");
-        let file = writer.into_inner().map_err(|e| FormatError::Parquet {
-            path: self.tmp.clone(),
-            message: e.to_string(),
-        })?;
-        file.sync_all().map_err(|source| FormatError::Io {
-            path: self.tmp.clone(),
-            source,
-        })?;
-        std::fs::rename(&self.tmp, &self.path).map_err(|source| FormatError::Io {
-            path: self.path.clone(),
-            source,
-        })?;
+        let file =
+            writer.into_inner().map_err(|e| FormatError::Parquet { path: self.tmp.clone(), message: e.to_string() })?;
+        file.sync_all().map_err(|source| FormatError::Io { path: self.tmp.clone(), source })?;
+        std::fs::rename(&self.tmp, &self.path).map_err(|source| FormatError::Io { path: self.path.clone(), source })?;
         Ok(self.path.clone())
     }
 }
@@ -240,9 +186,7 @@ impl Drop for TimeSeriesWriter {
 }
 
 fn samples_to_batch(samples: &[Sample]) -> RecordBatch {
-    let col = |f: fn(&Sample) -> f64| -> ArrayRef {
-        Arc::new(Float64Array::from_iter_values(samples.iter().map(f)))
-    };
+    let col = |f: fn(&Sample) -> f64| -> ArrayRef { Arc::new(Float64Array::from_iter_values(samples.iter().map(f))) };
     let columns: Vec<ArrayRef> = vec![
         col(|s| s.tau),
         col(|s| s.w_re),
@@ -250,9 +194,7 @@ fn samples_to_batch(samples: &[Sample]) -> RecordBatch {
         col(|s| s.wy_re),
         col(|s| s.wy_im),
         col(|s| s.temperature),
-        Arc::new(UInt64Array::from_iter_values(
-            samples.iter().map(|s| s.collisions),
-        )),
+        Arc::new(UInt64Array::from_iter_values(samples.iter().map(|s| s.collisions))),
         col(|s| s.momentum),
     ];
     RecordBatch::try_new(schema(), columns).expect("columns match the schema")
@@ -284,75 +226,49 @@ pub struct TimeSeries {
 
 /// Reads a time-series file written by [`TimeSeriesWriter`].
 pub fn read_timeseries(path: &Path) -> Result<TimeSeries, FormatError> {
-    let perr = |e: &dyn std::fmt::Display| FormatError::Parquet {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    let file = File::open(path).map_err(|source| FormatError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let perr = |e: &dyn std::fmt::Display| FormatError::Parquet { path: path.to_path_buf(), message: e.to_string() };
+    let file = File::open(path).map_err(|source| FormatError::Io { path: path.to_path_buf(), source })?;
     let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| perr(&e))?;
     let mut ts = TimeSeries::default();
     if let Some(kv) = builder.metadata().file_metadata().key_value_metadata() {
         for entry in kv {
-            if let (Some(k), Some(v)) = (entry.key.strip_prefix(META_PREFIX), entry.value.as_ref())
-            {
+            if let (Some(k), Some(v)) = (entry.key.strip_prefix(META_PREFIX), entry.value.as_ref()) {
                 ts.meta.insert(k.to_string(), v.clone());
             }
         }
     }
-    let schema_err = |message: String| FormatError::Schema {
-        path: path.to_path_buf(),
-        message,
-    };
+    let schema_err = |message: String| FormatError::Schema { path: path.to_path_buf(), message };
     match ts.meta.get("schema_version").map(String::as_str) {
         Some(SCHEMA_VERSION) => {}
         Some(v) => {
-            return Err(schema_err(format!(
-                "schema_version {v} is not supported (this build reads {SCHEMA_VERSION})"
-            )));
+            return Err(schema_err(format!("schema_version {v} is not supported (this build reads {SCHEMA_VERSION})")));
         }
         None => {
-            return Err(schema_err(
-                "not a granflux time series (no granflux.schema_version metadata)".into(),
-            ));
+            return Err(schema_err("not a granflux time series (no granflux.schema_version metadata)".into()));
         }
     }
     let reader = builder.build().map_err(|e| perr(&e))?;
     for batch in reader {
         let batch = batch.map_err(|e| perr(&e))?;
         let f64_col = |name: &str| -> Result<Float64Array, FormatError> {
-            let c = batch
-                .column_by_name(name)
-                .ok_or_else(|| schema_err(format!("missing column `{name}`")))?;
+            let c = batch.column_by_name(name).ok_or_else(|| schema_err(format!("missing column `{name}`")))?;
             c.as_any()
                 .downcast_ref::<Float64Array>()
                 .cloned()
-                .ok_or_else(|| {
-                    schema_err(format!(
-                        "column `{name}` is {} (expected Float64)",
-                        c.data_type()
-                    ))
-                })
+                .ok_or_else(|| schema_err(format!("column `{name}` is {} (expected Float64)", c.data_type())))
         };
         ts.tau.extend(f64_col("tau")?.values().iter());
         ts.w_re.extend(f64_col("w_re")?.values().iter());
         ts.w_im.extend(f64_col("w_im")?.values().iter());
         ts.wy_re.extend(f64_col("wy_re")?.values().iter());
         ts.wy_im.extend(f64_col("wy_im")?.values().iter());
-        ts.temperature
-            .extend(f64_col("temperature")?.values().iter());
+        ts.temperature.extend(f64_col("temperature")?.values().iter());
         ts.momentum.extend(f64_col("momentum")?.values().iter());
-        let c = batch
-            .column_by_name("collisions")
-            .ok_or_else(|| schema_err("missing column `collisions`".into()))?;
-        let c = c.as_any().downcast_ref::<UInt64Array>().ok_or_else(|| {
-            schema_err(format!(
-                "column `collisions` is {} (expected UInt64)",
-                c.data_type()
-            ))
-        })?;
+        let c = batch.column_by_name("collisions").ok_or_else(|| schema_err("missing column `collisions`".into()))?;
+        let c = c
+            .as_any()
+            .downcast_ref::<UInt64Array>()
+            .ok_or_else(|| schema_err(format!("column `collisions` is {} (expected UInt64)", c.data_type())))?;
         if c.null_count() > 0 {
             return Err(schema_err("column `collisions` has nulls".into()));
         }
@@ -398,11 +314,7 @@ mod tests {
             assert_eq!(ts.temperature[k].to_bits(), s.temperature.to_bits());
             assert_eq!(ts.collisions[k], s.collisions);
         }
-        assert_eq!(
-            std::fs::read_dir(dir.path()).unwrap().count(),
-            1,
-            "no temporary file left"
-        );
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file left");
     }
 
     #[test]
@@ -420,11 +332,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("other.parquet");
         let schema = Arc::new(Schema::new(vec![Field::new("a", DataType::Float64, false)]));
-        let batch = RecordBatch::try_new(
-            schema.clone(),
-            vec![Arc::new(Float64Array::from(vec![1.0]))],
-        )
-        .unwrap();
+        let batch = RecordBatch::try_new(schema.clone(), vec![Arc::new(Float64Array::from(vec![1.0]))]).unwrap();
         let mut w = ArrowWriter::try_new(File::create(&path).unwrap(), schema, None).unwrap();
         w.write(&batch).unwrap();
         w.close().unwrap();

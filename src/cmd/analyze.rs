@@ -8,7 +8,5 @@ pub(crate) struct AnalyzeArgs {
 }
 
 pub(crate) fn run(_args: AnalyzeArgs) -> anyhow::Result<()> {
-    Err(crate::usage::usage(
-        "granflux analyze is not implemented yet",
-    ))
+    Err(crate::usage::usage("granflux analyze is not implemented yet"))
 }

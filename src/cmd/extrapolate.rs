@@ -8,7 +8,5 @@ pub(crate) struct ExtrapolateArgs {
 }
 
 pub(crate) fn run(_args: ExtrapolateArgs) -> anyhow::Result<()> {
-    Err(crate::usage::usage(
-        "granflux extrapolate is not implemented yet",
-    ))
+    Err(crate::usage::usage("granflux extrapolate is not implemented yet"))
 }

@@ -50,20 +50,14 @@ pub(crate) fn run(args: TheoryArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{value}");
     } else {
-        println!(
-            "alpha {}  N {}  n sigma^2 {}",
-            t.alpha, t.n_particles, t.density
-        );
+        println!("alpha {}  N {}  n sigma^2 {}", t.alpha, t.n_particles, t.density);
         println!("  a2                       {:.6}", t.a2);
         println!("  zeta_H(0)                {:.6}  v_th/lambda0", t.zeta_h);
         println!("  omega0                   {:.6}  v_th/lambda0", t.omega0);
         println!("  eta* (standard Sonine)   {:.6}", t.eta_star);
         println!("  eta* (modified Sonine)   {:.6}", t.eta_star_modified);
         println!("  nu~ theory (standard)    {:.6}", t.nu_tilde_theory);
-        println!(
-            "  nu~ theory (modified)    {:.6}",
-            t.nu_tilde_theory_modified
-        );
+        println!("  nu~ theory (modified)    {:.6}", t.nu_tilde_theory_modified);
         println!("  k~ = k_m lambda0         {:.6}", t.k_tilde);
         if t.n_critical.is_finite() {
             println!(
@@ -74,14 +68,7 @@ pub(crate) fn run(args: TheoryArgs) -> anyhow::Result<()> {
         } else {
             println!("  N_c (shear stability)    none (elastic)");
         }
-        println!(
-            "  transverse mode          {}",
-            if t.stable {
-                "decays (stable)"
-            } else {
-                "grows (UNSTABLE)"
-            }
-        );
+        println!("  transverse mode          {}", if t.stable { "decays (stable)" } else { "grows (UNSTABLE)" });
     }
     Ok(())
 }
