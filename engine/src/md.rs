@@ -78,6 +78,9 @@ pub struct MdConfig {
     pub cell_occupancy: f64,
     /// Interval between clock rebases (and centre-of-mass removals), in t*.
     pub rebase_interval: f64,
+    /// Remove the centre-of-mass velocity at every rebase (physics.md 4b).
+    /// Only conservation tests turn this off.
+    pub remove_drift: bool,
 }
 
 impl MdConfig {
@@ -91,6 +94,7 @@ impl MdConfig {
             seed,
             cell_occupancy: DEFAULT_CELL_OCCUPANCY,
             rebase_interval: DEFAULT_REBASE_INTERVAL,
+            remove_drift: true,
         };
         cfg.validate()?;
         Ok(cfg)
@@ -678,7 +682,9 @@ impl MdEngine {
         }
         self.tau_base += self.tau_of(s);
         self.s_now = 0.0;
-        self.remove_mean_velocity();
+        if self.cfg.remove_drift {
+            self.remove_mean_velocity();
+        }
         self.predict_all();
         self.stats.rebases += 1;
     }
