@@ -21,8 +21,10 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Kinetic-theory numbers for one (alpha, N, density).
+    #[command(allow_negative_numbers = true)]
     Theory(cmd::theory::TheoryArgs),
     /// Run one simulation (MD or DSMC) and write its time series.
+    #[command(allow_negative_numbers = true)]
     Simulate(cmd::simulate::SimulateArgs),
     /// Correlation, fit, nu~ and c with error bars from runs of one point.
     Analyze(cmd::analyze::AnalyzeArgs),
