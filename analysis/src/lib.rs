@@ -1,8 +1,16 @@
 //! Analysis for granflux: kinetic theory of the homogeneous cooling state,
-//! and (issue 4) autocorrelations, fits, transport coefficients, error bars
-//! and N -> infinity extrapolations.
+//! the transverse-mode autocorrelation C_perp, its exponential fit, the
+//! transport numbers nu~, c, nu~' with jackknife errors, and the N -> infinity
+//! extrapolation (physics.md sections 5 and 6).
 //!
-//! Pure functions over slices and numbers: no I/O, no clock, no global state.
+//! Pure functions over slices and numbers: no I/O, no clock, no global state,
+//! no serialization (reading Parquet and printing JSON live in the binary).
+//! Units: times in t* = lambda0 / v_th, rates in 1 / t*, W in v_th(0).
+//!
+//! Modules, in pipeline order: [`correlation`] (lag sums by FFT), [`fit`]
+//! (ln C straight line), [`transport`] ((2.10), (2.11)), [`jackknife`],
+//! [`pipeline`] (all of it for the runs of one point), [`extrapolate`]
+//! (1/N fits and c_inf), and [`theory`].
 //!
 //! ```
 //! use granflux_analysis::theory::Theory;
@@ -10,5 +18,29 @@
 //! assert!((t.omega0 - 0.22467).abs() < 1e-5);
 //! assert!(t.stable);
 //! ```
+//!
+//! ```
+//! use granflux_analysis::correlation::autocorrelation;
+//! use granflux_analysis::fit::{FitWindow, fit_exponential};
+//! // W(t) = exp(-t / 4) e^{i t / 10}: C(l) = Re <W(t) W*(t + l)> decays, and a fit finds it.
+//! let (re, im): (Vec<f64>, Vec<f64>) =
+//!     (0..200).map(|t| { let t = t as f64; ((-t / 4.0).exp() * (t / 10.0).cos(), (-t / 4.0).exp() * (t / 10.0).sin()) }).unzip();
+//! let c = autocorrelation(&re, &im, 50).unwrap();
+//! assert!(c[0] > c[5] && c[5] > c[10]);
+//! let fit = fit_exponential(&c, 1.0, &FitWindow::default()).unwrap();
+//! assert!(fit.tau0 > 0.0);
+//! ```
 
+#![warn(missing_docs)]
+
+pub mod correlation;
+pub mod extrapolate;
+pub mod fit;
+pub mod jackknife;
+pub mod pipeline;
 pub mod theory;
+pub mod transport;
+
+mod error;
+
+pub use error::AnalysisError;

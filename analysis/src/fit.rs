@@ -1,0 +1,231 @@
+//! Exponential fit C(tau) = C0 exp(-tau / tau0) by least squares on ln C
+//! over a window of lags (physics.md section 5).
+//!
+//! At small lags C is not a pure exponential (the paper's Figs. 2, 3), so the
+//! fit uses a window: by default the lags where C has fallen to between 0.8
+//! and 0.2 of C(0) ([`FitWindow::Fractions`]), or an explicit lag range in
+//! t* ([`FitWindow::Lags`]). Every lag in the window counts equally (plain,
+//! unweighted least squares on ln C, as in the paper).
+
+use crate::AnalysisError;
+
+/// Fewest lags a window may hold: a line has two parameters, and a third
+/// point is the least that leaves a residual to look at.
+pub const MIN_WINDOW_LAGS: usize = 3;
+
+/// Which lags enter the fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FitWindow {
+    /// The first contiguous stretch of lags from the first lag where
+    /// C / C(0) <= `upper` up to (not including) the first later lag where
+    /// C / C(0) < `lower`.
+    Fractions {
+        /// Upper fraction of C(0), in (0, 1].
+        upper: f64,
+        /// Lower fraction of C(0), in (0, upper).
+        lower: f64,
+    },
+    /// Every lag in [start, end], both in t*.
+    Lags {
+        /// First lag, t* (>= 0).
+        start: f64,
+        /// Last lag, t* (> start).
+        end: f64,
+    },
+}
+
+impl Default for FitWindow {
+    /// The paper's choice: 0.8 to 0.2 of C(0).
+    fn default() -> Self {
+        FitWindow::Fractions { upper: 0.8, lower: 0.2 }
+    }
+}
+
+impl FitWindow {
+    /// A fraction window, checked: 0 < lower < upper <= 1.
+    pub fn fractions(upper: f64, lower: f64) -> Result<Self, AnalysisError> {
+        if !(upper.is_finite() && lower.is_finite() && 0.0 < lower && lower < upper && upper <= 1.0) {
+            return Err(AnalysisError::invalid(
+                "fit-window",
+                format!("{upper}:{lower}"),
+                "must be UPPER:LOWER fractions of C(0) with 0 < LOWER < UPPER <= 1 (e.g. 0.8:0.2)",
+            ));
+        }
+        Ok(FitWindow::Fractions { upper, lower })
+    }
+
+    /// A lag-range window in t*, checked: 0 <= start < end.
+    pub fn lags(start: f64, end: f64) -> Result<Self, AnalysisError> {
+        if !(start.is_finite() && end.is_finite() && 0.0 <= start && start < end) {
+            return Err(AnalysisError::invalid(
+                "fit-lags",
+                format!("{start}:{end}"),
+                "must be START:END lags in t* with 0 <= START < END (e.g. 1.0:5.0)",
+            ));
+        }
+        Ok(FitWindow::Lags { start, end })
+    }
+
+    /// The window as the user writes it: `0.8:0.2` or `lags 1:5`.
+    pub fn describe(&self) -> String {
+        match self {
+            FitWindow::Fractions { upper, lower } => format!("{upper}:{lower}"),
+            FitWindow::Lags { start, end } => format!("lags {start}:{end} t*"),
+        }
+    }
+
+    /// The largest lag (in samples) this window can need, when it is known
+    /// in advance (explicit lags); `None` for fractions.
+    pub fn last_lag_hint(&self, sample_interval: f64) -> Option<usize> {
+        match self {
+            FitWindow::Fractions { .. } => None,
+            FitWindow::Lags { end, .. } => Some((end / sample_interval).round() as usize),
+        }
+    }
+}
+
+/// Result of one exponential fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExpFit {
+    /// Decay time tau0 = -1 / slope, in t*.
+    pub tau0: f64,
+    /// Extrapolated amplitude C0 = exp(intercept).
+    pub c0_fit: f64,
+    /// The measured C(0) (lag 0, no fit).
+    pub c0_raw: f64,
+    /// First lag of the window, in samples.
+    pub first_lag: usize,
+    /// Last lag of the window (inclusive), in samples.
+    pub last_lag: usize,
+    /// Root-mean-square residual of ln C over the window (a shape
+    /// diagnostic: 0 for a pure exponential).
+    pub residual_rms: f64,
+}
+
+impl ExpFit {
+    /// Lags in the window.
+    pub fn n_points(&self) -> usize {
+        self.last_lag - self.first_lag + 1
+    }
+}
+
+/// Lag indices [first, last] of the window for correlation `c`.
+fn window_lags(c: &[f64], sample_interval: f64, window: &FitWindow) -> Result<(usize, usize), AnalysisError> {
+    let c0 = c[0];
+    match *window {
+        FitWindow::Fractions { upper, lower } => {
+            let hint = "sample more finely (smaller --sample-interval), widen the window, or use --fit-lags";
+            let Some(first) = c.iter().position(|&x| x <= upper * c0) else {
+                return Err(AnalysisError::WindowTooShort {
+                    window: window.describe(),
+                    found: 0,
+                    needed: MIN_WINDOW_LAGS,
+                    hint: format!("C never falls below {upper} C(0) within {} lags; raise --max-lag", c.len() - 1),
+                });
+            };
+            // The stretch ends just before the first lag (after `first`) where
+            // C drops below lower C(0); noise may lift a point inside it
+            // slightly above upper C(0) again, which does not end it.
+            let Some(end) = (first + 1..c.len()).find(|&k| c[k].is_nan() || c[k] < lower * c0) else {
+                return Err(AnalysisError::WindowTooShort {
+                    window: window.describe(),
+                    found: c.len() - first,
+                    needed: MIN_WINDOW_LAGS,
+                    hint: format!(
+                        "C does not fall below {lower} C(0) within {} lags; raise --max-lag or run longer",
+                        c.len() - 1
+                    ),
+                });
+            };
+            let last = end - 1;
+            let found = if c[first] >= lower * c0 { end - first } else { 0 };
+            if found < MIN_WINDOW_LAGS {
+                return Err(AnalysisError::WindowTooShort {
+                    window: window.describe(),
+                    found,
+                    needed: MIN_WINDOW_LAGS,
+                    hint: hint.into(),
+                });
+            }
+            Ok((first, last))
+        }
+        FitWindow::Lags { start, end } => {
+            let first = (start / sample_interval).round() as usize;
+            let last = (end / sample_interval).round() as usize;
+            if last >= c.len() {
+                return Err(AnalysisError::invalid(
+                    "fit-lags",
+                    format!("{start}:{end}"),
+                    format!(
+                        "the end lag must not exceed the largest lag computed, {} t*",
+                        (c.len() - 1) as f64 * sample_interval
+                    ),
+                ));
+            }
+            let found = last.saturating_sub(first) + 1;
+            if last < first || found < MIN_WINDOW_LAGS {
+                return Err(AnalysisError::WindowTooShort {
+                    window: window.describe(),
+                    found,
+                    needed: MIN_WINDOW_LAGS,
+                    hint: format!("the sample interval is {sample_interval} t*; widen the lag range"),
+                });
+            }
+            if let Some(k) = (first..=last).find(|&k| c[k].is_nan() || c[k] <= 0.0) {
+                return Err(AnalysisError::NonPositiveInWindow {
+                    window: window.describe(),
+                    lag_tau: k as f64 * sample_interval,
+                    value: c[k],
+                });
+            }
+            Ok((first, last))
+        }
+    }
+}
+
+/// Fits ln C(l dt) = ln C0 - l dt / tau0 over the window.
+///
+/// ```
+/// use granflux_analysis::fit::{FitWindow, fit_exponential};
+/// let c: Vec<f64> = (0..100).map(|l| 3.0 * (-(l as f64) * 0.1 / 2.0).exp()).collect();
+/// let fit = fit_exponential(&c, 0.1, &FitWindow::default()).unwrap();
+/// assert!((fit.tau0 - 2.0).abs() < 1e-9 && (fit.c0_fit - 3.0).abs() < 1e-9);
+/// ```
+pub fn fit_exponential(c: &[f64], sample_interval: f64, window: &FitWindow) -> Result<ExpFit, AnalysisError> {
+    if !(sample_interval.is_finite() && sample_interval > 0.0) {
+        return Err(AnalysisError::invalid("sample-interval", sample_interval, "must be a finite number > 0 (t*)"));
+    }
+    if c.len() < MIN_WINDOW_LAGS {
+        return Err(AnalysisError::TooShort { what: "correlation".into(), found: c.len(), needed: MIN_WINDOW_LAGS });
+    }
+    let c0 = c[0];
+    if !c0.is_finite() {
+        return Err(AnalysisError::NonFinite { what: "C(0)".into() });
+    }
+    if c0 <= 0.0 {
+        return Err(AnalysisError::NonPositiveC0 { c0 });
+    }
+    let (first, last) = window_lags(c, sample_interval, window)?;
+    // Centred least squares: slope = sum dx dy / sum dx^2.
+    let xs: Vec<f64> = (first..=last).map(|k| k as f64 * sample_interval).collect();
+    let ys: Vec<f64> = (first..=last).map(|k| c[k].ln()).collect();
+    let m = xs.len() as f64;
+    let x_mean = xs.iter().sum::<f64>() / m;
+    let y_mean = ys.iter().sum::<f64>() / m;
+    let sxx: f64 = xs.iter().map(|x| (x - x_mean).powi(2)).sum();
+    let sxy: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - x_mean) * (y - y_mean)).sum();
+    let slope = sxy / sxx;
+    let intercept = y_mean - slope * x_mean;
+    if slope.is_nan() || slope >= 0.0 {
+        return Err(AnalysisError::NotDecaying { slope });
+    }
+    let residual_rms = (xs.iter().zip(&ys).map(|(x, y)| (y - intercept - slope * x).powi(2)).sum::<f64>() / m).sqrt();
+    Ok(ExpFit {
+        tau0: -1.0 / slope,
+        c0_fit: intercept.exp(),
+        c0_raw: c0,
+        first_lag: first,
+        last_lag: last,
+        residual_rms,
+    })
+}

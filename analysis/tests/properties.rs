@@ -1,0 +1,92 @@
+//! Exact properties of the estimators (no statistics involved): the
+//! tolerances are rounding bounds, stated with each test.
+
+use granflux_analysis::correlation::{autocorrelation, lag_sums, lag_sums_direct};
+use granflux_analysis::extrapolate::weighted_line_fit;
+use granflux_analysis::fit::{FitWindow, fit_exponential};
+use proptest::prelude::*;
+
+fn series(max_len: usize) -> impl Strategy<Value = (Vec<f64>, Vec<f64>)> {
+    (1..max_len).prop_flat_map(|n| (prop::collection::vec(-10.0..10.0f64, n), prop::collection::vec(-10.0..10.0f64, n)))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// C(0) = mean |W|^2. Tolerance 1e-12 relative: the FFT's rounding error
+    /// is about eps log2(p) ~ 3e-15 relative to sum |W|^2 for p <= 2^14.
+    #[test]
+    fn lag0_is_mean_square((re, im) in series(9000)) {
+        let c = autocorrelation(&re, &im, 0).unwrap();
+        let n = re.len() as f64;
+        let ms = re.iter().zip(&im).map(|(a, b)| a * a + b * b).sum::<f64>() / n;
+        prop_assert!((c[0] - ms).abs() <= 1e-12 * ms, "C(0) {} vs mean square {}", c[0], ms);
+    }
+
+    /// FFT and direct O(n lags) sums agree for any series, sub-range of
+    /// origins and max lag (segments of the FFT included: n up to 12000 spans
+    /// several 4096-point transforms). Tolerance 1e-10 relative to S(0): the
+    /// FFT error of every lag is bounded by eps log2(p) ||a|| ||b|| <= ~1e-14
+    /// S(0) (Cauchy-Schwarz), so 1e-10 leaves four orders of margin.
+    #[test]
+    fn fft_matches_direct(
+        (re, im) in series(12000),
+        lag_frac in 0.0..1.0f64,
+        start_frac in 0.0..1.0f64,
+        len_frac in 0.0..1.0f64,
+    ) {
+        let n = re.len();
+        let max_lag = ((lag_frac * (n.min(3000)) as f64) as usize).min(n - 1);
+        let start = ((start_frac * n as f64) as usize).min(n - 1);
+        let end = start + 1 + ((len_frac * (n - start - 1) as f64) as usize);
+        let fft = lag_sums(&re, &im, start, end, max_lag).unwrap();
+        let direct = lag_sums_direct(&re, &im, start, end, max_lag).unwrap();
+        prop_assert_eq!(&fft.pairs, &direct.pairs);
+        let scale = direct.sums[0].abs().max(f64::MIN_POSITIVE);
+        for (l, (a, b)) in fft.sums.iter().zip(&direct.sums).enumerate() {
+            prop_assert!((a - b).abs() <= 1e-10 * scale, "lag {l}: fft {a} direct {b} (S(0) {scale})");
+        }
+    }
+
+    /// A noise-free exponential is recovered to rounding (1e-9 relative: ln
+    /// and the centred sums lose a few digits at most) for any tau0, C0 and
+    /// either window kind.
+    #[test]
+    fn fit_recovers_exact_exponential(tau0 in 0.3..30.0f64, c0 in 1e-3..1e6f64, dt in 0.01..0.2f64, explicit in any::<bool>()) {
+        let n = (5.0 * tau0 / dt) as usize + 10;
+        let c: Vec<f64> = (0..n).map(|l| c0 * (-(l as f64) * dt / tau0).exp()).collect();
+        let window = if explicit { FitWindow::lags(0.5 * tau0, 1.5 * tau0).unwrap() } else { FitWindow::default() };
+        let fit = fit_exponential(&c, dt, &window).unwrap();
+        prop_assert!((fit.tau0 / tau0 - 1.0).abs() < 1e-9);
+        prop_assert!((fit.c0_fit / c0 - 1.0).abs() < 1e-9);
+        prop_assert_eq!(fit.c0_raw, c0);
+        // The fraction window spans ln(0.8) .. ln(0.2) in units of tau0.
+        if !explicit {
+            prop_assert!(c[fit.first_lag] <= 0.8 * c0 && c[fit.last_lag] >= 0.2 * c0);
+            prop_assert!(c[fit.last_lag + 1] < 0.2 * c0 && (fit.first_lag == 0 || c[fit.first_lag - 1] > 0.8 * c0));
+        }
+    }
+
+    /// Weighted least squares reproduces an exact line, and the reported
+    /// intercept coefficients u_i satisfy intercept = sum u_i y_i (the basis of
+    /// the c_inf covariance). Tolerance 1e-9 relative: 1/N spans at most a
+    /// factor 10 here, so the normal equations lose at most ~4 digits.
+    #[test]
+    fn line_fit_is_exact_on_a_line(
+        a in -5.0..5.0f64,
+        b in -500.0..500.0f64,
+        ns in prop::collection::btree_set(100u32..10000, 2..6),
+        errs in prop::collection::vec(1e-4..1.0f64, 6),
+    ) {
+        let x: Vec<f64> = ns.iter().map(|&n| 1.0 / n as f64).collect();
+        let y: Vec<f64> = x.iter().map(|x| a + b * x).collect();
+        let fit = weighted_line_fit(&x, &y, &errs[..x.len()]).unwrap();
+        let scale = a.abs() + b.abs() * x.iter().cloned().fold(0.0, f64::max) + 1e-3;
+        prop_assert!((fit.intercept.value - a).abs() < 1e-9 * scale);
+        let via_u: f64 = fit.intercept_coefficients.iter().zip(&y).map(|(u, y)| u * y).sum();
+        prop_assert!((via_u - fit.intercept.value).abs() < 1e-9 * scale);
+        // Variance of the intercept equals sum u_i^2 err_i^2 (linear propagation).
+        let var_u: f64 = fit.intercept_coefficients.iter().zip(&errs).map(|(u, e)| (u * e).powi(2)).sum();
+        prop_assert!((var_u.sqrt() / fit.intercept.err - 1.0).abs() < 1e-9);
+    }
+}
