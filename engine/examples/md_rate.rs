@@ -11,6 +11,7 @@ fn main() {
     let alpha: f64 = args.get(2).map_or(0.8, |s| s.parse().unwrap());
     let occ: f64 = args.get(3).map_or(1.0, |s| s.parse().unwrap());
     let tau: f64 = args.get(4).map_or(50.0, |s| s.parse().unwrap());
+    let dts: f64 = args.get(5).map_or(0.1, |s| s.parse().unwrap());
     let omega0 = granflux_omega0(alpha);
     let mut cfg = MdConfig::new(n, 0.01, alpha, omega0, 1).unwrap();
     cfg.cell_occupancy = occ;
@@ -21,7 +22,7 @@ fn main() {
     let mut k = 0;
     while e.tau() < tau {
         k += 1;
-        e.advance_to(5.0 + k as f64 * 0.1).unwrap();
+        e.advance_to(5.0 + k as f64 * dts).unwrap();
         let _ = e.sample();
     }
     let dt = t.elapsed().as_secs_f64();

@@ -160,8 +160,17 @@ struct Disk {
     t: f64,
     /// Collisions this disk took part in (stale-event detection).
     count: u32,
-    /// Cell index cy * m + cx.
-    cell: u32,
+    /// Cell coordinates (kept apart: an integer division per event to
+    /// split a flat index showed up in profiles).
+    cx: u16,
+    cy: u16,
+}
+
+impl Disk {
+    #[inline]
+    fn cell(&self, m: usize) -> usize {
+        self.cy as usize * m + self.cx as usize
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -187,28 +196,44 @@ impl Prediction {
     }
 }
 
+#[derive(Debug, Clone, Copy)]
+struct Probe {
+    i: usize,
+    x: f64,
+    y: f64,
+    ux: f64,
+    uy: f64,
+    count: u32,
+    best_t: f64,
+    best_k: u32,
+    best_count: u32,
+}
+
 /// Complete binary tournament tree over per-disk keys: every node holds the
 /// earliest (key, disk) of its subtree, so the root is the next event.
-/// Keys live in the nodes to avoid an indirection per comparison.
+/// Siblings are stored together (`pairs[q]` holds the children of node q),
+/// so each level of an update reads one element and writes one.
 #[derive(Debug, Clone)]
 struct Tournament {
     leaves: usize,
-    tree: Vec<(f64, u32)>,
+    pairs: Vec<[(f64, u32); 2]>,
 }
 
 impl Tournament {
     fn new(n: usize) -> Self {
         let leaves = n.next_power_of_two().max(2);
-        let mut tree = vec![(f64::INFINITY, 0u32); 2 * leaves];
+        let mut t = Tournament { leaves, pairs: vec![[(f64::INFINITY, 0u32); 2]; leaves] };
         for i in 0..leaves {
-            tree[leaves + i] = (f64::INFINITY, i as u32);
+            let q = leaves + i;
+            t.pairs[q >> 1][q & 1] = (f64::INFINITY, i as u32);
         }
-        for node in (1..leaves).rev() {
-            tree[node] = Self::winner(tree[2 * node], tree[2 * node + 1]);
+        for q in (2..leaves).rev() {
+            let [a, b] = t.pairs[q];
+            t.pairs[q >> 1][q & 1] = Self::winner(a, b);
         }
-        Tournament { leaves, tree }
+        t
     }
-    #[inline]
+    #[inline(always)]
     fn winner(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
         if b.0 < a.0 { b } else { a }
     }
@@ -216,30 +241,33 @@ impl Tournament {
     /// replays the matches on the path to the root.
     #[inline]
     fn set(&mut self, i: usize, key: f64) {
-        let leaf = self.leaves + i;
-        let old = self.tree[leaf].0;
-        self.tree[leaf].0 = key;
-        let mut node = leaf >> 1;
+        let mut q = self.leaves + i;
+        let old = self.pairs[q >> 1][q & 1].0;
+        self.pairs[q >> 1][q & 1].0 = key;
         if key <= old {
-            while node >= 1 {
-                let cur = self.tree[node];
-                if cur.1 as usize == i || key < cur.0 {
-                    self.tree[node] = (key, i as u32);
-                    node >>= 1;
+            let me = (key, i as u32);
+            q >>= 1;
+            while q > 1 {
+                let slot = &mut self.pairs[q >> 1][q & 1];
+                if slot.1 as usize == i || key < slot.0 {
+                    *slot = me;
+                    q >>= 1;
                 } else {
                     break;
                 }
             }
         } else {
-            while node >= 1 {
-                self.tree[node] = Self::winner(self.tree[2 * node], self.tree[2 * node + 1]);
-                node >>= 1;
+            q >>= 1;
+            while q > 1 {
+                let [a, b] = self.pairs[q];
+                self.pairs[q >> 1][q & 1] = Self::winner(a, b);
+                q >>= 1;
             }
         }
     }
     #[inline]
     fn min(&self) -> (usize, f64) {
-        let (key, i) = self.tree[1];
+        let (key, i) = Self::winner(self.pairs[1][0], self.pairs[1][1]);
         (i as usize, key)
     }
 }
@@ -281,7 +309,7 @@ impl MdEngine {
         let units = Units::new(density);
         let side = Units::box_side(n, density);
         let target_side = (cfg.cell_occupancy / density).sqrt().max(1.0);
-        let m = ((side / target_side).floor() as usize).max(3);
+        let m = ((side / target_side).floor() as usize).clamp(3, u16::MAX as usize);
         let cell_side = side / m as f64;
         debug_assert!(cell_side >= 1.0);
         let mut engine = MdEngine {
@@ -343,7 +371,7 @@ impl MdEngine {
             let i = self.disks.len();
             let ux: f64 = rng.sample(StandardNormal);
             let uy: f64 = rng.sample(StandardNormal);
-            self.disks.push(Disk { x, y, ux, uy, t: 0.0, count: 0, cell: (cy * self.m + cx) as u32 });
+            self.disks.push(Disk { x, y, ux, uy, t: 0.0, count: 0, cx: cx as u16, cy: cy as u16 });
             self.link(i);
         }
         Ok(())
@@ -365,7 +393,7 @@ impl MdEngine {
     }
 
     fn link(&mut self, i: usize) {
-        let c = self.disks[i].cell as usize;
+        let c = self.disks[i].cell(self.m);
         let h = self.head[c];
         self.next[i] = h;
         self.prev[i] = NO_PARTNER;
@@ -376,7 +404,7 @@ impl MdEngine {
     }
 
     fn unlink(&mut self, i: usize) {
-        let c = self.disks[i].cell as usize;
+        let c = self.disks[i].cell(self.m);
         let (p, nx) = (self.prev[i], self.next[i]);
         if p != NO_PARTNER {
             self.next[p as usize] = nx;
@@ -414,8 +442,7 @@ impl MdEngine {
     #[inline]
     fn predict_crossing(&mut self, i: usize) {
         let d = self.disks[i];
-        let m = self.m as u32;
-        let (cx, cy) = ((d.cell % m) as f64, (d.cell / m) as f64);
+        let (cx, cy) = (d.cx as f64, d.cy as f64);
         let (tx, dir_x) = axis_exit(d.x, d.ux, cx * self.cell_side, (cx + 1.0) * self.cell_side);
         let (ty, dir_y) = axis_exit(d.y, d.uy, cy * self.cell_side, (cy + 1.0) * self.cell_side);
         let p = &mut self.pred[i];
@@ -428,89 +455,117 @@ impl MdEngine {
         }
     }
 
-    /// Predicted collision time of disks i (at s_now, at position (xi, yi))
-    /// and k, with k's coordinates shifted by (sx, sy); infinity if none.
-    #[inline]
-    fn pair_time(&mut self, xi: f64, yi: f64, i: usize, k: usize, sx: f64, sy: f64) -> f64 {
-        self.stats.predictions += 1;
-        let a = &self.disks[i];
-        let b = &self.disks[k];
-        let dtk = self.s_now - b.t;
-        let rx = xi - (b.x + b.ux * dtk + sx);
-        let ry = yi - (b.y + b.uy * dtk + sy);
-        let vx = a.ux - b.ux;
-        let vy = a.uy - b.uy;
-        let bb = rx * vx + ry * vy;
-        if bb >= 0.0 {
-            return f64::INFINITY;
-        }
-        let r2 = rx * rx + ry * ry;
-        let c = r2 - 1.0;
-        if c <= 0.0 {
-            if c < -OVERLAP_TOLERANCE {
-                self.stats.overlaps += 1;
-            }
-            return self.s_now;
-        }
-        let v2 = vx * vx + vy * vy;
-        let disc = bb * bb - v2 * c;
-        if disc <= 0.0 {
-            return f64::INFINITY;
-        }
-        self.s_now + c / (-bb + disc.sqrt())
-    }
-
-    /// Offers the pair (i, k) a collision at time t: each keeps it if it is
-    /// earlier than its own best collision.
-    #[inline]
-    fn offer(&mut self, i: usize, k: usize, t: f64) {
-        if t < self.pred[i].coll_t {
-            let pc = self.disks[k].count;
-            let p = &mut self.pred[i];
-            p.coll_t = t;
-            p.partner = k as u32;
-            p.partner_count = pc;
-        }
-        if t < self.pred[k].coll_t {
-            let pc = self.disks[i].count;
-            let p = &mut self.pred[k];
-            let old_key = p.key();
-            p.coll_t = t;
-            p.partner = i as u32;
-            p.partner_count = pc;
-            if t < old_key {
-                self.queue.set(k, t);
-            }
+    /// The moving side of a scan: disk `i` at s_now and its best collision
+    /// so far, kept in registers while cells are scanned.
+    #[inline(always)]
+    fn probe(&self, i: usize) -> Probe {
+        let d = &self.disks[i];
+        let p = &self.pred[i];
+        Probe {
+            i,
+            x: d.x,
+            y: d.y,
+            ux: d.ux,
+            uy: d.uy,
+            count: d.count,
+            best_t: p.coll_t,
+            best_k: p.partner,
+            best_count: p.partner_count,
         }
     }
 
-    /// Scans the cells listed for collisions of disk i (which is at s_now).
-    #[inline]
-    fn scan_cell(&mut self, i: usize, cell: usize, sx: f64, sy: f64) {
-        let (xi, yi) = (self.disks[i].x, self.disks[i].y);
+    /// Stores the probe's best collision back into disk i's prediction.
+    #[inline(always)]
+    fn store_probe(&mut self, p: &Probe) {
+        let pred = &mut self.pred[p.i];
+        pred.coll_t = p.best_t;
+        pred.partner = p.best_k;
+        pred.partner_count = p.best_count;
+    }
+
+    /// Predicts collisions of the probe with every disk of `cell` (whose
+    /// coordinates are shifted by (sx, sy)); each side keeps a prediction
+    /// that beats its own best.
+    #[inline(always)]
+    fn scan_cell(&mut self, p: &mut Probe, cell: usize, sx: f64, sy: f64) {
         let mut k = self.head[cell];
         while k != NO_PARTNER {
             let ku = k as usize;
-            if ku != i {
-                let t = self.pair_time(xi, yi, i, ku, sx, sy);
-                if t.is_finite() {
-                    self.offer(i, ku, t);
+            let b = self.disks[ku];
+            k = self.next[ku];
+            if ku == p.i {
+                continue;
+            }
+            self.stats.predictions += 1;
+            let dtk = self.s_now - b.t;
+            let rx = p.x - (b.x + b.ux * dtk + sx);
+            let ry = p.y - (b.y + b.uy * dtk + sy);
+            let vx = p.ux - b.ux;
+            let vy = p.uy - b.uy;
+            let bb = rx * vx + ry * vy;
+            if bb >= 0.0 {
+                continue;
+            }
+            let c = rx * rx + ry * ry - 1.0;
+            let t = if c <= 0.0 {
+                if c < -OVERLAP_TOLERANCE {
+                    self.stats.overlaps += 1;
+                }
+                self.s_now
+            } else {
+                let disc = bb * bb - (vx * vx + vy * vy) * c;
+                if disc <= 0.0 {
+                    continue;
+                }
+                self.s_now + c / (disc.sqrt() - bb)
+            };
+            if t < p.best_t {
+                p.best_t = t;
+                p.best_k = ku as u32;
+                p.best_count = b.count;
+            }
+            let pk = &mut self.pred[ku];
+            if t < pk.coll_t {
+                let old_key = pk.key();
+                pk.coll_t = t;
+                pk.partner = p.i as u32;
+                pk.partner_count = p.count;
+                if t < old_key {
+                    self.queue.set(ku, t);
                 }
             }
-            k = self.next[ku];
         }
+    }
+
+    /// The 3 column and 3 row neighbours of (cx, cy) with periodic shifts:
+    /// ((column index, x shift) x 3, (row offset cy * m, y shift) x 3).
+    #[inline(always)]
+    fn neighbour_lines(&self, cx: usize, cy: usize) -> ([(usize, f64); 3], [(usize, f64); 3]) {
+        let m = self.m as isize;
+        let side = self.side;
+        let col = |d: isize| {
+            let (c, s) = wrap(cx as isize + d, m, side);
+            (c as usize, s)
+        };
+        let row = |d: isize| {
+            let (c, s) = wrap(cy as isize + d, m, side);
+            (c as usize * self.m, s)
+        };
+        ([col(-1), col(0), col(1)], [row(-1), row(0), row(1)])
     }
 
     /// Forgets disk i's collision prediction and rescans its 3 x 3 cells.
     fn rescan(&mut self, i: usize) {
-        self.pred[i].coll_t = f64::INFINITY;
-        self.pred[i].partner = NO_PARTNER;
-        let m = self.m as u32;
-        let cell = self.disks[i].cell;
-        let (cx, cy) = ((cell % m) as usize, (cell / m) as usize);
-        for (c, sx, sy) in self.neighbour_cells(cx, cy) {
-            self.scan_cell(i, c, sx, sy);
+        let mut p = self.probe(i);
+        p.best_t = f64::INFINITY;
+        p.best_k = NO_PARTNER;
+        let (cols, rows) = self.neighbour_lines(self.disks[i].cx as usize, self.disks[i].cy as usize);
+        for (row, sy) in rows {
+            for (col, sx) in cols {
+                self.scan_cell(&mut p, row + col, sx, sy);
+            }
         }
+        self.store_probe(&p);
         let key = self.pred[i].key();
         self.queue.set(i, key);
     }
@@ -522,29 +577,20 @@ impl MdEngine {
         }
         for i in 0..self.disks.len() {
             self.predict_crossing(i);
+            let key = self.pred[i].key();
+            self.queue.set(i, key);
         }
-        // Each disk scans only the disks after it in its cells, so each pair
-        // is predicted once; `offer` gives the result to both.
-        let m = self.m as u32;
+        // Each pair is predicted from both sides; a rebase happens every few
+        // t*, so the doubled work is a small share (see BENCHMARKS.md).
         for i in 0..self.disks.len() {
-            let (xi, yi) = (self.disks[i].x, self.disks[i].y);
-            let cell = self.disks[i].cell;
-            let (cx, cy) = ((cell % m) as usize, (cell / m) as usize);
-            for (c, sx, sy) in self.neighbour_cells(cx, cy) {
-                let mut k = self.head[c];
-                while k != NO_PARTNER {
-                    let ku = k as usize;
-                    if ku > i {
-                        let t = self.pair_time(xi, yi, i, ku, sx, sy);
-                        if t.is_finite() {
-                            self.offer(i, ku, t);
-                        }
-                    }
-                    k = self.next[ku];
+            let mut p = self.probe(i);
+            let (cols, rows) = self.neighbour_lines(self.disks[i].cx as usize, self.disks[i].cy as usize);
+            for (row, sy) in rows {
+                for (col, sx) in cols {
+                    self.scan_cell(&mut p, row + col, sx, sy);
                 }
             }
-        }
-        for i in 0..self.disks.len() {
+            self.store_probe(&p);
             let key = self.pred[i].key();
             self.queue.set(i, key);
         }
@@ -611,8 +657,7 @@ impl MdEngine {
         self.bring_to_now(i);
         self.unlink(i);
         let m = self.m;
-        let cell = self.disks[i].cell as usize;
-        let (mut cx, mut cy) = (cell % m, cell / m);
+        let (mut cx, mut cy) = (self.disks[i].cx as usize, self.disks[i].cy as usize);
         let d = &mut self.disks[i];
         match dir {
             0 => {
@@ -646,23 +691,28 @@ impl MdEngine {
                 }
             }
         }
-        d.cell = (cy * m + cx) as u32;
+        d.cx = cx as u16;
+        d.cy = cy as u16;
         self.link(i);
         // Only the row or column of cells that just became adjacent can hold
         // partners not yet predicted.
-        let (mi, side) = (m as isize, self.side);
-        let (cxi, cyi) = (cx as isize, cy as isize);
-        for k in -1..=1isize {
-            let (nx, ny) = match dir {
-                0 => (cxi + 1, cyi + k),
-                1 => (cxi - 1, cyi + k),
-                2 => (cxi + k, cyi + 1),
-                _ => (cxi + k, cyi - 1),
-            };
-            let (wx, sx) = wrap(nx, mi, side);
-            let (wy, sy) = wrap(ny, mi, side);
-            self.scan_cell(i, (wy * mi + wx) as usize, sx, sy);
+        let mut p = self.probe(i);
+        let (cols, rows) = self.neighbour_lines(cx, cy);
+        match dir {
+            0 | 1 => {
+                let (col, sx) = cols[if dir == 0 { 2 } else { 0 }];
+                for (row, sy) in rows {
+                    self.scan_cell(&mut p, row + col, sx, sy);
+                }
+            }
+            _ => {
+                let (row, sy) = rows[if dir == 2 { 2 } else { 0 }];
+                for (col, sx) in cols {
+                    self.scan_cell(&mut p, row + col, sx, sy);
+                }
+            }
         }
+        self.store_probe(&p);
         self.predict_crossing(i);
         let key = self.pred[i].key();
         self.queue.set(i, key);
