@@ -104,6 +104,12 @@ pub enum AnalysisError {
     },
 }
 
+/// A lag in t* for messages, without the binary noise of `k * dt`.
+pub(crate) fn lag_text(samples: usize, sample_interval: f64) -> String {
+    let t = samples as f64 * sample_interval;
+    format!("{}", (t * 1e9).round() / 1e9)
+}
+
 impl AnalysisError {
     pub(crate) fn invalid(name: &'static str, value: impl std::fmt::Display, allowed: impl Into<String>) -> Self {
         AnalysisError::InvalidParameter { name, value: value.to_string(), allowed: allowed.into() }

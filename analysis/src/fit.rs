@@ -8,6 +8,7 @@
 //! unweighted least squares on ln C, as in the paper).
 
 use crate::AnalysisError;
+use crate::error::lag_text;
 
 /// Fewest lags a window may hold: a line has two parameters, and a third
 /// point is the least that leaves a residual to look at.
@@ -158,7 +159,7 @@ fn window_lags(c: &[f64], sample_interval: f64, window: &FitWindow) -> Result<(u
                     format!("{start}:{end}"),
                     format!(
                         "the end lag must not exceed the largest lag computed, {} t*",
-                        (c.len() - 1) as f64 * sample_interval
+                        lag_text(c.len() - 1, sample_interval)
                     ),
                 ));
             }

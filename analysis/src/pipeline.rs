@@ -12,6 +12,7 @@
 
 use crate::AnalysisError;
 use crate::correlation::{LagSums, lag_sums};
+use crate::error::lag_text;
 use crate::fit::{ExpFit, FitWindow, MIN_WINDOW_LAGS, fit_exponential};
 use crate::jackknife::{Estimate, jackknife_covariance, jackknife_error};
 use crate::transport::{PointParams, transport};
@@ -356,12 +357,17 @@ fn check_config(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<usize, A
         run.check(k)?;
     }
     let n_min = runs.iter().map(RunSeries::len).min().unwrap_or(0);
-    let needed = if runs.len() == 1 { 2 * MIN_WINDOW_LAGS * cfg.n_blocks.max(1) } else { 2 * MIN_WINDOW_LAGS };
-    if n_min < needed {
-        return Err(AnalysisError::TooShort { what: "the shortest run".into(), found: n_min, needed });
+    // Each block (or run) must hold a fit window twice over.
+    let min_len = 2 * MIN_WINDOW_LAGS;
+    if n_min < min_len {
+        return Err(AnalysisError::TooShort { what: "the shortest run".into(), found: n_min, needed: min_len });
     }
-    if runs.len() == 1 && !(2..=n_min / MIN_WINDOW_LAGS).contains(&cfg.n_blocks) {
-        return Err(AnalysisError::invalid("blocks", cfg.n_blocks, "must be at least 2 (and blocks not tiny)"));
+    if runs.len() == 1 && !(2..=n_min / min_len).contains(&cfg.n_blocks) {
+        return Err(AnalysisError::invalid(
+            "blocks",
+            cfg.n_blocks,
+            format!("must be between 2 and {} for a run of {n_min} samples", n_min / min_len),
+        ));
     }
     Ok(n_min)
 }
@@ -391,11 +397,11 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
             if m < MIN_WINDOW_LAGS || m >= n_min {
                 return Err(AnalysisError::invalid(
                     "max-lag",
-                    m as f64 * cfg.sample_interval,
+                    lag_text(m, cfg.sample_interval),
                     format!(
                         "must be between {} and {} t* (the shortest run)",
-                        MIN_WINDOW_LAGS as f64 * cfg.sample_interval,
-                        (n_min - 1) as f64 * cfg.sample_interval
+                        lag_text(MIN_WINDOW_LAGS, cfg.sample_interval),
+                        lag_text(n_min - 1, cfg.sample_interval)
                     ),
                 ));
             }
