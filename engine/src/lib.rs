@@ -22,6 +22,7 @@
 //! assert!(samples.samples.iter().all(|s: &Sample| s.temperature > 0.0));
 //! ```
 
+pub mod dsmc;
 pub mod md;
 pub mod units;
 

@@ -1,0 +1,432 @@
+//! The DSMC engine: particle storage, the step, observables.
+
+use rand::{RngExt, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use super::collide::{Cell, CellTally};
+use super::phase::Phase;
+use super::{CollisionScheme, DsmcConfig, DsmcStats, G_MAX_INITIAL, STEP_TOLERANCE};
+use crate::EngineError;
+use crate::driver::{Engine, StateSample};
+use crate::units::{Units, V_TH};
+
+/// Independent counters per cell in the sort (see `DsmcEngine::sort`).
+const SORT_LANES: usize = 4;
+
+/// Exact streaming over one interval h (internal units):
+/// r += v (e^{omega h} - 1) / omega, v *= e^{omega h}.
+#[derive(Debug, Clone, Copy)]
+struct Flight {
+    displacement: f64,
+    growth: f64,
+}
+
+impl Flight {
+    fn new(omega: f64, h: f64) -> Self {
+        if omega == 0.0 {
+            Flight { displacement: h, growth: 1.0 }
+        } else {
+            Flight { displacement: (omega * h).exp_m1() / omega, growth: (omega * h).exp() }
+        }
+    }
+}
+
+/// One fictive particle: position (sigma) and velocity (internal units).
+/// Array of structures on purpose: the per-step sort moves whole particles,
+/// and one 32-byte record per move is about 1.5 times faster than four
+/// scattered arrays (measured; BENCHMARKS-dsmc.md).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C, align(32))]
+pub(crate) struct Particle {
+    pub(crate) x: f64,
+    pub(crate) y: f64,
+    pub(crate) vx: f64,
+    pub(crate) vy: f64,
+}
+
+/// The DSMC engine (see the [module docs](crate::dsmc) for the model and
+/// every choice made).
+#[derive(Debug, Clone)]
+pub struct DsmcEngine {
+    cfg: DsmcConfig,
+    n_fictive: usize,
+    f_eff: f64,
+    side: f64,
+    /// Cells per side M.
+    m: usize,
+    inv_cell_side: f64,
+    /// (1 + alpha) / 2.
+    restitution_factor: f64,
+    /// sigma sqrt(4 pi) dt / (2 f l_c^2): `paper` target = this N~_k^2 sqrt(T_k).
+    paper_rate_factor: f64,
+    /// sigma dt / (f l_c^2): `ntc` candidates = this N~_k (N~_k - 1) g_max.
+    ntc_pair_factor: f64,
+    full_step: Flight,
+    half_step: Flight,
+    /// Current particles, sorted by cell; `spare` is the sort's target.
+    p: Vec<Particle>,
+    spare: Vec<Particle>,
+    /// Cell of each particle of `p` after streaming (before the sort).
+    cell_of: Vec<u32>,
+    /// Particles of cell k are p[cell_start[k]..cell_start[k + 1]].
+    cell_start: Vec<u32>,
+    /// Scratch for the sort: [`SORT_LANES`] counters per cell.
+    cursor: Vec<u32>,
+    g_max: Vec<f64>,
+    remainder: Vec<f64>,
+    /// Mean velocity measured in the last streaming pass (internal units).
+    drift: (f64, f64),
+    rng: Xoshiro256PlusPlus,
+    phase: Phase,
+    stats: DsmcStats,
+}
+
+impl DsmcEngine {
+    /// Builds the initial state: uniform random positions, Gaussian
+    /// velocities at T0 with the total momentum removed, sorted into cells.
+    pub fn new(cfg: &DsmcConfig) -> Result<Self, EngineError> {
+        cfg.validate()?;
+        let n_fictive = cfg.n_fictive();
+        let f_eff = cfg.effective_f();
+        let density = cfg.density.get();
+        let units = Units::new(density);
+        let side = cfg.box_side();
+        let m = cfg.cells_per_side;
+        let cell_side = side / m as f64;
+        let cell_area = cell_side * cell_side;
+        let dt = cfg.dt * units.t_star;
+        let omega = cfg.omega0 / units.t_star;
+        let n_cells = m * m;
+        let mut engine = DsmcEngine {
+            cfg: cfg.clone(),
+            n_fictive,
+            f_eff,
+            side,
+            m,
+            inv_cell_side: 1.0 / cell_side,
+            restitution_factor: 0.5 * (1.0 + cfg.alpha.get()),
+            paper_rate_factor: (4.0 * std::f64::consts::PI).sqrt() * dt / (2.0 * f_eff * cell_area),
+            ntc_pair_factor: dt / (f_eff * cell_area),
+            full_step: Flight::new(omega, dt),
+            half_step: Flight::new(omega, 0.5 * dt),
+            p: vec![Particle::default(); n_fictive],
+            spare: vec![Particle::default(); n_fictive],
+            cell_of: vec![0; n_fictive],
+            cell_start: vec![0; n_cells + 1],
+            cursor: vec![0; n_cells * SORT_LANES],
+            g_max: vec![G_MAX_INITIAL; n_cells],
+            remainder: vec![0.0; n_cells],
+            drift: (0.0, 0.0),
+            rng: Xoshiro256PlusPlus::seed_from_u64(cfg.seed),
+            phase: Phase::new(side),
+            stats: DsmcStats { n_fictive: n_fictive as u64, ..DsmcStats::default() },
+        };
+        let rng = &mut engine.rng;
+        for p in &mut engine.p {
+            p.x = rng.random::<f64>() * side;
+            p.y = rng.random::<f64>() * side;
+            p.vx = rng.sample(StandardNormal);
+            p.vy = rng.sample(StandardNormal);
+        }
+        let nf = n_fictive as f64;
+        let mx = engine.p.iter().map(|p| p.vx).sum::<f64>() / nf;
+        let my = engine.p.iter().map(|p| p.vy).sum::<f64>() / nf;
+        for p in &mut engine.p {
+            p.vx -= mx;
+            p.vy -= my;
+        }
+        for i in 0..n_fictive {
+            engine.cell_of[i] = engine.cell_index(engine.p[i].x, engine.p[i].y);
+        }
+        engine.sort();
+        Ok(engine)
+    }
+
+    #[inline(always)]
+    fn cell_index(&self, x: f64, y: f64) -> u32 {
+        let last = self.m - 1;
+        let cx = floor_index(x * self.inv_cell_side).min(last);
+        let cy = floor_index(y * self.inv_cell_side).min(last);
+        (cy * self.m + cx) as u32
+    }
+
+    /// Streams every particle over `flight`: removes the drift measured in
+    /// the previous pass, moves, wraps, scales the velocity, records the
+    /// new cell. Returns the global T_g / T0 after streaming.
+    fn stream(&mut self, flight: Flight) -> f64 {
+        let (mx, my) = if self.cfg.remove_drift { self.drift } else { (0.0, 0.0) };
+        let (d, g, side) = (flight.displacement, flight.growth, self.side);
+        let (mut sx, mut sy, mut s2) = (0.0, 0.0, 0.0);
+        let (inv_cell, last, m) = (self.inv_cell_side, self.m - 1, self.m);
+        for (p, cell) in self.p.iter_mut().zip(self.cell_of.iter_mut()) {
+            let vx = p.vx - mx;
+            let vy = p.vy - my;
+            let x = wrap(p.x + vx * d, side);
+            let y = wrap(p.y + vy * d, side);
+            let (vx, vy) = (vx * g, vy * g);
+            *p = Particle { x, y, vx, vy };
+            sx += vx;
+            sy += vy;
+            s2 += vx * vx + vy * vy;
+            let cx = floor_index(x * inv_cell).min(last);
+            let cy = floor_index(y * inv_cell).min(last);
+            *cell = (cy * m + cx) as u32;
+        }
+        let nf = self.n_fictive as f64;
+        let (mean_x, mean_y) = (sx / nf, sy / nf);
+        self.drift = (mean_x, mean_y);
+        // Internal units: T / T0 = <|v - v_mean|^2> / 2.
+        0.5 * (s2 / nf - mean_x * mean_x - mean_y * mean_y)
+    }
+
+    /// Counting sort of `p` by `cell_of` into `spare`, then swap.
+    ///
+    /// The particles arrive nearly sorted (most stay in their cell), so a
+    /// plain counting sort increments the same counter for long runs of
+    /// particles, and each increment waits for the previous one to reach
+    /// memory. Particle i therefore uses one of [`SORT_LANES`] counters per
+    /// cell (lane i mod SORT_LANES), which breaks the chain; within a cell
+    /// the particles end up grouped by lane, a deterministic permutation
+    /// that the uniform pair draws do not care about.
+    fn sort(&mut self) {
+        self.cursor.fill(0);
+        for (i, &c) in self.cell_of.iter().enumerate() {
+            self.cursor[c as usize * SORT_LANES + i % SORT_LANES] += 1;
+        }
+        let mut start = 0u32;
+        for (k, lanes) in self.cursor.chunks_exact_mut(SORT_LANES).enumerate() {
+            self.cell_start[k] = start;
+            for count in lanes {
+                let n = *count;
+                *count = start;
+                start += n;
+            }
+        }
+        *self.cell_start.last_mut().expect("m_c + 1 entries") = start;
+        let (src, dst) = (&self.p, &mut self.spare);
+        for (i, (&c, particle)) in self.cell_of.iter().zip(src).enumerate() {
+            let slot = &mut self.cursor[c as usize * SORT_LANES + i % SORT_LANES];
+            dst[*slot as usize] = *particle;
+            *slot += 1;
+        }
+        std::mem::swap(&mut self.p, &mut self.spare);
+    }
+
+    /// Collision phase in every cell; returns the energy dissipated per
+    /// fictive particle (T0).
+    fn collide(&mut self) -> f64 {
+        let mut tally = CellTally::default();
+        let rng = &mut self.rng;
+        let mut rest = &mut self.p[..];
+        for k in 0..self.g_max.len() {
+            let len = (self.cell_start[k + 1] - self.cell_start[k]) as usize;
+            let (particles, tail) = rest.split_at_mut(len);
+            rest = tail;
+            let mut cell = Cell { particles, g_max: &mut self.g_max[k], remainder: &mut self.remainder[k] };
+            match self.cfg.scheme {
+                CollisionScheme::Paper => {
+                    cell.collide_paper(rng, self.paper_rate_factor, self.restitution_factor, &mut tally)
+                }
+                CollisionScheme::Ntc => {
+                    cell.collide_ntc(rng, self.ntc_pair_factor, self.restitution_factor, &mut tally)
+                }
+            }
+        }
+        self.stats.collisions += tally.collisions;
+        self.stats.candidates += tally.candidates;
+        self.stats.acceptance_bound_raises += tally.bound_raises;
+        self.stats.candidate_cap_hits += tally.cap_hits;
+        let alpha = self.cfg.alpha.get();
+        0.25 * (1.0 - alpha * alpha) * tally.normal_speed2 / self.n_fictive as f64
+    }
+
+    /// One step: stream (dt/2 the first time, so that collisions sit at
+    /// half-integer times), sort, collide.
+    fn step(&mut self) {
+        let flight = if self.stats.steps == 0 { self.half_step } else { self.full_step };
+        let before = self.stream(flight);
+        self.sort();
+        let dissipated = self.collide();
+        self.stats.steps += 1;
+        self.stats.particle_steps += self.n_fictive as u64;
+        self.stats.elapsed = self.stats.steps as f64 * self.cfg.dt;
+        // The temperature a sample now reports: collisions change the
+        // energy by `dissipated` and not the momentum; then the half-step
+        // of flight to the reported time.
+        let growth = self.half_step.growth;
+        let reported = (before - dissipated) * growth * growth;
+        self.stats.sqrt_temperature_time += reported.max(0.0).sqrt() * self.cfg.dt;
+    }
+
+    /// Streaming still owed to the stored particles to reach the reported
+    /// time (half a step after the last collision phase).
+    #[inline]
+    fn pending(&self) -> Flight {
+        if self.stats.steps == 0 { Flight { displacement: 0.0, growth: 1.0 } } else { self.half_step }
+    }
+
+    /// Counters of the work done so far.
+    pub fn stats(&self) -> DsmcStats {
+        self.stats
+    }
+
+    /// The configuration the engine was built from.
+    pub fn config(&self) -> &DsmcConfig {
+        &self.cfg
+    }
+
+    /// Number of fictive particles N~ = round(f N).
+    pub fn n_fictive(&self) -> usize {
+        self.n_fictive
+    }
+
+    /// f_eff = N~ / N.
+    pub fn effective_f(&self) -> f64 {
+        self.f_eff
+    }
+
+    /// Box side L in sigma.
+    pub fn box_side(&self) -> f64 {
+        self.side
+    }
+
+    /// Cells per side M.
+    pub fn cells_per_side(&self) -> usize {
+        self.m
+    }
+
+    /// Time steps done.
+    pub fn steps(&self) -> u64 {
+        self.stats.steps
+    }
+
+    /// Current per-cell acceptance bounds on |v_ij|, in sqrt(T0 / m)
+    /// (row-major, cell cy * M + cx).
+    pub fn acceptance_bounds(&self) -> &[f64] {
+        &self.g_max
+    }
+
+    /// Fictive particle positions (sigma) at the reported time, in the
+    /// engine's storage order (by cell). They may lie up to one half-step
+    /// flight outside [0, L): the stored positions are wrapped, the
+    /// half-step is added on the fly.
+    pub fn positions_now(&self) -> Vec<(f64, f64)> {
+        let d = self.pending().displacement;
+        self.p.iter().map(|p| (p.x + p.vx * d, p.y + p.vy * d)).collect()
+    }
+
+    /// Fictive particle velocities (v_th) at the reported time, same order
+    /// as [`DsmcEngine::positions_now`].
+    pub fn velocities_now(&self) -> Vec<(f64, f64)> {
+        let g = self.pending().growth / V_TH;
+        self.p.iter().map(|p| (p.vx * g, p.vy * g)).collect()
+    }
+
+    /// Kinetic energy per fictive particle, in T0 (sum m v^2 / 2 over N~).
+    pub fn kinetic_energy_per_particle(&self) -> f64 {
+        let g = self.pending().growth;
+        let sum: f64 = self.p.iter().map(|p| p.vx * p.vx + p.vy * p.vy).sum();
+        0.5 * sum * g * g / self.n_fictive as f64
+    }
+}
+
+/// floor(t) for 0 <= t < 2^51 without a float-to-int conversion (Rust's
+/// saturating `as usize` costs about ten instructions on x86-64): adding
+/// 1.5 * 2^52 rounds t to the nearest integer, which sits in the low
+/// mantissa bits, and one comparison turns rounding into floor.
+#[inline(always)]
+fn floor_index(t: f64) -> usize {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    let shifted = t + MAGIC;
+    let rounded = shifted - MAGIC;
+    let index = (shifted.to_bits() & ((1u64 << 51) - 1)) as usize;
+    index - usize::from(rounded > t)
+}
+
+/// Periodic wrap into [0, side) for a coordinate at most a few boxes out.
+#[inline(always)]
+fn wrap(x: f64, side: f64) -> f64 {
+    if x >= side {
+        let w = x - side;
+        if w < side { w } else { wrap_far(x, side) }
+    } else if x < 0.0 {
+        let w = x + side;
+        // x + side can round to side for x = -tiny.
+        if (0.0..side).contains(&w) { w } else { wrap_far(x, side) }
+    } else {
+        x
+    }
+}
+
+#[cold]
+fn wrap_far(x: f64, side: f64) -> f64 {
+    let w = x.rem_euclid(side);
+    if w < side { w } else { 0.0 }
+}
+
+impl Engine for DsmcEngine {
+    fn n_particles(&self) -> usize {
+        self.cfg.n_particles
+    }
+
+    fn tau(&self) -> f64 {
+        self.stats.steps as f64 * self.cfg.dt
+    }
+
+    /// Runs whole steps up to the last one not after `tau` (within
+    /// [`STEP_TOLERANCE`] of a step, so rounding in tau / dt does not lose
+    /// a step).
+    fn advance_to(&mut self, tau: f64) -> Result<(), EngineError> {
+        let target = (tau / self.cfg.dt + STEP_TOLERANCE).floor();
+        if !(target.is_finite() && target >= self.stats.steps as f64) {
+            return Err(EngineError::Numerical {
+                tau: self.tau(),
+                what: format!("advance_to({tau}) goes back in time"),
+            });
+        }
+        let target = target as u64;
+        while self.stats.steps < target {
+            self.step();
+        }
+        Ok(())
+    }
+
+    fn sample(&self) -> StateSample {
+        let Flight { displacement: d, growth } = self.pending();
+        let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
+        let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
+        for p in &self.p {
+            let (vx, vy) = (p.vx, p.vy);
+            let (cx, sx) = self.phase.cis(p.x + vx * d);
+            let (cy, sy) = self.phase.cis(p.y + vy * d);
+            wr += vy * cx;
+            wi += vy * sx;
+            wyr += vx * cy;
+            wyi += vx * sy;
+            px += vx;
+            py += vy;
+            v2 += vx * vx + vy * vy;
+        }
+        let nf = self.n_fictive as f64;
+        // Velocities to v_th, and the f^{-1/2} weight of physics.md 4.
+        let g = growth / V_TH;
+        let w_scale = g / self.f_eff.sqrt();
+        let (px, py) = (px * g / nf, py * g / nf);
+        let temperature = v2 * g * g / nf - (px * px + py * py);
+        StateSample {
+            w: (wr * w_scale, wi * w_scale),
+            wy: (wyr * w_scale, wyi * w_scale),
+            temperature,
+            momentum: (px * px + py * py).sqrt(),
+        }
+    }
+
+    fn collisions(&self) -> u64 {
+        self.stats.collisions
+    }
+
+    fn collisions_per_particle(&self) -> f64 {
+        2.0 * self.stats.collisions as f64 / self.n_fictive as f64
+    }
+}
