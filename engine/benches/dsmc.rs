@@ -5,7 +5,9 @@
 //! dt = 0.02 t*, f = 10 (f N = 1e4) and f = 100 (f N = 1e5). One iteration
 //! advances 0.1 t* (5 steps) and, in `with_sampling`, takes the W_perp
 //! sample the run driver takes every 0.1 t*. `sample_only` isolates the
-//! cost of a sample. The engines are relaxed for 20 t* first.
+//! cost of a sample and `sample_std_sin_cos` the same sums with
+//! `f64::sin_cos` (both per fictive particle). The engines are relaxed for
+//! 20 t* first.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use granflux_engine::Engine;
@@ -24,6 +26,25 @@ fn engine(f: f64, scheme: CollisionScheme) -> DsmcEngine {
     let mut e = DsmcEngine::new(&cfg).unwrap();
     e.advance_to(20.0).unwrap();
     e
+}
+
+/// W_perp, its y twin, momentum and v^2 as `DsmcEngine::sample` computes
+/// them, with `f64::sin_cos`.
+fn w_with_std_sin_cos(pos: &[(f64, f64)], vel: &[(f64, f64)], side: f64) -> [f64; 7] {
+    let k = std::f64::consts::TAU / side;
+    let mut acc = [0.0; 7];
+    for (&(x, y), &(vx, vy)) in pos.iter().zip(vel) {
+        let (sx, cx) = (k * x).sin_cos();
+        let (sy, cy) = (k * y).sin_cos();
+        acc[0] += vy * cx;
+        acc[1] += vy * sx;
+        acc[2] += vx * cy;
+        acc[3] += vx * sy;
+        acc[4] += vx;
+        acc[5] += vy;
+        acc[6] += vx * vx + vy * vy;
+    }
+    acc
 }
 
 fn bench(c: &mut Criterion) {
@@ -55,6 +76,12 @@ fn bench(c: &mut Criterion) {
                 let e = engine(f, scheme);
                 group.throughput(Throughput::Elements(n_fictive));
                 group.bench_function(BenchmarkId::new("sample_only", &label), |b| b.iter(|| black_box(e.sample())));
+                // The same sums with `f64::sin_cos`, for the cost comparison
+                // (state copied out once, outside the timing).
+                let (pos, vel, side) = (e.positions_now(), e.velocities_now(), e.box_side());
+                group.bench_function(BenchmarkId::new("sample_std_sin_cos", &label), |b| {
+                    b.iter(|| black_box(w_with_std_sin_cos(&pos, &vel, side)))
+                });
             }
         }
     }

@@ -151,12 +151,20 @@ impl Cell<'_> {
             return;
         }
         let nf = n as f64;
-        *self.remainder += pair_factor * nf * (nf - 1.0) * *self.g_max;
-        let candidates = *self.remainder as u64;
-        *self.remainder -= candidates as f64;
-        for _ in 0..candidates {
+        // Candidates owed, in units of the current bound. A raise mid-step
+        // rescales what is still owed by g_new / g_old, so the expected
+        // number of collisions of the step does not drop with the
+        // acceptance probability.
+        let mut owed = *self.remainder + pair_factor * nf * (nf - 1.0) * *self.g_max;
+        while owed >= 1.0 {
+            owed -= 1.0;
+            let before = *self.g_max;
             self.try_pair(rng, restitution_factor, tally);
+            if *self.g_max > before {
+                owed *= *self.g_max / before;
+            }
         }
+        *self.remainder = owed;
     }
 }
 

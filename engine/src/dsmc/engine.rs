@@ -34,8 +34,9 @@ impl Flight {
 
 /// One fictive particle: position (sigma) and velocity (internal units).
 /// Array of structures on purpose: the per-step sort moves whole particles,
-/// and one 32-byte record per move is about 1.5 times faster than four
-/// scattered arrays (measured; BENCHMARKS-dsmc.md).
+/// one 32-byte record per move instead of four scattered array writes
+/// (about 10 % faster per step than four arrays, measured with the
+/// criterion bench), and a collision touches one record per partner.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[repr(C, align(32))]
 pub(crate) struct Particle {

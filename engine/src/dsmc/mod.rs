@@ -93,7 +93,11 @@
 //! the paper's "clearly wrong T_g" at f = 1, largely restored at f = 10.
 //! (With the N~_k - 1 variance R would be worse: 1.30 at N~_c = 2.5.)
 //! Velocity correlations between recent collision partners ("fake
-//! recollisions") come on top; `tests/dsmc.rs` measures the total.
+//! recollisions") come on top; `tests/dsmc.rs` measures the total. Measured
+//! at N = 1000, alpha = 0.8, 20 x 20 cells, dt = 0.02 (200 t*): T_g / T0 =
+//! 0.790 +- 0.003 at f = 1 and 0.964 +- 0.001 at f = 10, collision
+//! frequency ratio 1.1155 and 1.0173 (predicted R e^{omega0 dt / 2}:
+//! 1.1149 and 1.0170).
 //!
 //! **`ntc`.** Bird's no-time-counter scheme with the 2D cross-section
 //! 2 sigma and 1/f real particles per fictive one:
@@ -102,7 +106,11 @@
 //! |v_ij| / g_max. Its mean number of collisions is the Boltzmann one
 //! given the cell's actual velocities, so it fluctuates with them and has
 //! no N~_k^2 bias; what it cannot remove is the correlation of recent
-//! partners.
+//! partners. Measured (same runs as above): T_g / T0 = 0.994 +- 0.004 at
+//! f = 1 and 1.001 +- 0.001 at f = 10, collision frequency ratio 1.008 and
+//! 1.002. So with `ntc` the fake recollisions at N~_c = 2.5 raise the
+//! collision rate by under 1 % and leave T_g within 1 % of T0: the large
+//! Fig. 1 effect of the paper is, in this reading, mostly the count rule.
 //!
 //! **The acceptance bound.** One g_max per cell, starting at
 //! [`G_MAX_INITIAL`] (6 sqrt(T0 / m): a Maxwellian pair exceeds it with
@@ -110,7 +118,11 @@
 //! candidate exceeds it; that candidate is then accepted with probability 1
 //! instead of |v_ij| / g_max > 1, a bias confined to the (counted,
 //! [`DsmcStats::acceptance_bound_raises`]) raising events, which become
-//! rare once g_max has met the tail of the distribution.
+//! rare once g_max has met the tail of the distribution (a few hundred
+//! raises in 200 t* over 400 cells, against ~10^7 candidates). In `ntc`
+//! the candidates still owed in that step are scaled by g_new / g_old so
+//! that the raise does not lower the step's expected collision count; in
+//! `paper` the count is fixed anyway.
 //!
 //! **Non-integer f N.** The engine simulates N~ = round(f N) fictive
 //! particles and uses f_eff = N~ / N everywhere (densities, W_perp), so the
@@ -124,7 +136,8 @@
 //! 10). T_g / T0 is the velocity variance of all fictive particles about
 //! their mean (as in MD); momentum is |sum v| / N~ in m v_th. The phases
 //! come from a table plus a short polynomial, accurate to ~5e-16 per term
-//! (see `phase.rs`), about five times cheaper than `f64::sin_cos`.
+//! (see `phase.rs`; relative error of a whole W below 1e-12 is tested,
+//! observed ~1e-15), and cheaper than `f64::sin_cos` (BENCHMARKS-dsmc.md).
 //!
 //! **Centre-of-mass drift (4b).** Collisions conserve momentum to rounding
 //! and the anti-drag amplifies the rounding as e^{omega0 tau}. Every
