@@ -1,1 +1,26 @@
-//! granflux-coordinator: see ARCHITECTURE.md (not yet implemented; issue 5).
+//! The granflux coordinator: splits sweeps into independent-seed jobs,
+//! leases them to workers, stores the chunks they stream in Parquet, keeps
+//! sweeps, points, jobs, attempts, fits and extrapolations in SQLite, and
+//! aggregates finished points (correlation, fit, nu~, c) and groups
+//! (N -> infinity).
+//!
+//! - [`sweep`]: the TOML sweep format, validation, seeds.
+//! - [`sched`]: the lease/expire/retry state machine (pure, no I/O).
+//! - [`store`]: SQLite (sqlx), migrations in `migrations/`.
+//! - [`data`]: Parquet chunks and run files, aggregation.
+//! - [`tables`]: the tables users pull.
+//! - [`service`], [`server`]: the gRPC edge.
+
+pub mod data;
+mod error;
+pub mod ids;
+pub mod sched;
+pub mod server;
+pub mod service;
+pub mod store;
+pub mod sweep;
+pub mod tables;
+
+pub use error::CoordinatorError;
+pub use server::serve;
+pub use service::{Coordinator, CoordinatorConfig, spec_from_pb};

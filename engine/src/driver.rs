@@ -157,6 +157,18 @@ pub struct RunSummary {
     pub stopped_early: bool,
 }
 
+/// Advances `engine` in steps of one sampling interval until it has done
+/// `plan.relax_collisions_per_particle` collisions per particle since its
+/// creation. [`run`] starts with this; calling it first (to look at the
+/// engine after relaxation) and then `run` changes nothing.
+pub fn relax<E: Engine + ?Sized>(engine: &mut E, plan: &RunPlan) -> Result<(), EngineError> {
+    while engine.collisions_per_particle() < plan.relax_collisions_per_particle {
+        let next = engine.tau() + plan.sample_interval;
+        engine.advance_to(next)?;
+    }
+    Ok(())
+}
+
 /// Relaxes `engine`, then samples it every `plan.sample_interval` for
 /// `plan.duration`, reporting each sample to `observer`.
 pub fn run<E: Engine + ?Sized, O: Observer + ?Sized>(
@@ -165,11 +177,7 @@ pub fn run<E: Engine + ?Sized, O: Observer + ?Sized>(
     observer: &mut O,
 ) -> Result<RunSummary, EngineError> {
     plan.validate()?;
-    // Relax in steps of one sampling interval until enough collisions.
-    while engine.collisions_per_particle() < plan.relax_collisions_per_particle {
-        let next = engine.tau() + plan.sample_interval;
-        engine.advance_to(next)?;
-    }
+    relax(engine, plan)?;
     let tau_relax = engine.tau();
     let relax_collisions = engine.collisions();
     let n_samples = plan.n_samples();

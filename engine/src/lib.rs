@@ -30,7 +30,7 @@ mod driver;
 mod error;
 mod params;
 
-pub use driver::{Engine, Observer, RunPlan, RunSummary, Sample, SampleBuffer, StateSample, run};
+pub use driver::{Engine, Observer, RunPlan, RunSummary, Sample, SampleBuffer, StateSample, relax, run};
 pub use error::EngineError;
 pub use params::{Density, Restitution};
 

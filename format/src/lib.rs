@@ -1,4 +1,7 @@
-//! On-disk formats of granflux.
+//! Run specifications and on-disk formats of granflux.
+//!
+//! [`RunSpec`] is one run fully specified (what `granflux simulate` takes and
+//! a coordinator job carries); it builds the engine and the file metadata.
 //!
 //! A run's time series is one Parquet file with the columns of
 //! [`TIMESERIES_COLUMNS`] and file key-value metadata holding every parameter,
@@ -23,6 +26,10 @@
 //! assert_eq!(ts.tau.len(), 1);
 //! assert_eq!(ts.meta["engine"], "md");
 //! ```
+
+mod spec;
+
+pub use spec::{AnyEngine, AnyStats, DsmcParams, EngineKind, RunSpec};
 
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -1,7 +1,6 @@
 //! `granflux simulate`: one run of one engine, written as a Parquet time
 //! series (see `granflux-format`) and summarised on stdout.
 
-use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -9,9 +8,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use granflux_analysis::theory::Theory;
+use granflux_engine::dsmc::CollisionScheme;
 use granflux_engine::md::{MdConfig, MdEngine};
-use granflux_engine::{Engine, EngineError, RunPlan, Sample};
-use granflux_format::TimeSeriesWriter;
+use granflux_engine::{Engine, EngineError, Sample};
+use granflux_format::{AnyEngine, AnyStats, DsmcParams, RunSpec, TimeSeriesWriter};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
 
@@ -25,15 +25,6 @@ pub(crate) enum EngineKind {
     Md,
     /// Direct simulation Monte Carlo with f fictive copies and M x M cells.
     Dsmc,
-}
-
-impl EngineKind {
-    fn name(self) -> &'static str {
-        match self {
-            EngineKind::Md => "md",
-            EngineKind::Dsmc => "dsmc",
-        }
-    }
 }
 
 /// Arguments of `granflux simulate`. Times are in units of t* = lambda0 / v_th.
@@ -104,64 +95,79 @@ fn engine_usage(err: EngineError) -> anyhow::Error {
     }
 }
 
+/// The run specification the flags describe (validated by the caller).
+pub(crate) fn spec_of(args: &SimulateArgs) -> anyhow::Result<RunSpec> {
+    let dsmc = match args.engine {
+        EngineKind::Md => {
+            for (flag, given) in
+                [("--f", args.f.is_some()), ("--cells", args.cells.is_some()), ("--dt", args.dt.is_some())]
+            {
+                if given {
+                    return Err(usage(format!("{flag}: only applies to --engine dsmc")));
+                }
+            }
+            None
+        }
+        EngineKind::Dsmc => {
+            let need = |flag: &str| usage(format!("{flag}: required with --engine dsmc"));
+            let scheme: CollisionScheme = args
+                .collisions
+                .parse()
+                .map_err(|_| usage(format!("--collisions {}: must be paper or ntc", args.collisions)))?;
+            Some(DsmcParams {
+                f: args.f.ok_or_else(|| need("--f"))?,
+                cells: args.cells.ok_or_else(|| need("--cells"))?,
+                dt: args.dt.ok_or_else(|| need("--dt"))?,
+                scheme,
+                force: args.force,
+            })
+        }
+    };
+    Ok(RunSpec {
+        engine: match args.engine {
+            EngineKind::Md => granflux_format::EngineKind::Md,
+            EngineKind::Dsmc => granflux_format::EngineKind::Dsmc,
+        },
+        alpha: args.alpha,
+        n: args.n,
+        density: args.density,
+        tau: args.tau,
+        sample_interval: args.sample_interval,
+        relax: args.relax,
+        seed: args.seed,
+        dsmc,
+    })
+}
+
 pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     check_alpha(args.alpha)?;
     check_density(args.density)?;
     if args.n < 2 {
         return Err(usage(format!("--n {}: must be at least 2", args.n)));
     }
-    let plan = RunPlan {
-        relax_collisions_per_particle: args.relax,
-        duration: args.tau,
-        sample_interval: args.sample_interval,
-    };
-    plan.validate().map_err(engine_usage)?;
-    let theory = Theory::new(args.alpha, args.n, args.density);
-    if !theory.stable && !args.allow_unstable {
-        return Err(usage(format!(
-            "--n {}: the box is larger than the critical size for shear stability at alpha = {} and density = {} \
-             (N_c = {:.0}); the transverse mode would grow. Use N < N_c or pass --allow-unstable",
-            args.n, args.alpha, args.density, theory.n_critical
-        )));
-    }
-    if args.engine == EngineKind::Md {
-        for (flag, given) in [("--f", args.f.is_some()), ("--cells", args.cells.is_some()), ("--dt", args.dt.is_some())]
-        {
-            if given {
-                return Err(usage(format!("{flag}: only applies to --engine dsmc")));
-            }
+    let spec = spec_of(&args)?;
+    spec.validate(args.allow_unstable).map_err(|e| match &e {
+        EngineError::InvalidParameter { name: "n", value, allowed } if allowed.contains("shear stability") => {
+            usage(format!("--n {value}: {allowed} (--allow-unstable)"))
         }
-    }
-
-    let mut meta = BTreeMap::new();
-    let mut put = |k: &str, v: String| {
-        meta.insert(k.to_string(), v);
-    };
-    put("engine", args.engine.name().into());
-    put("alpha", args.alpha.to_string());
-    put("n", args.n.to_string());
-    put("density", args.density.to_string());
-    put("tau", args.tau.to_string());
-    put("seed", args.seed.to_string());
-    put("sample_interval", args.sample_interval.to_string());
-    put("relax", args.relax.to_string());
-    put("omega0", theory.omega0.to_string());
-    put("granflux_version", env!("CARGO_PKG_VERSION").into());
-    put("engine_version", granflux_engine::ENGINE_VERSION.into());
-    put("git_revision", GIT_REVISION.into());
-    put("time_unit", "t* = lambda0 / v_th".into());
-    put("velocity_unit", "v_th(0) = sqrt(2 T0 / m)".into());
-
-    let (mut engine, extra): (Box<dyn Engine>, Value) = match args.engine {
-        EngineKind::Md => {
+        _ => engine_usage(e),
+    })?;
+    let theory = Theory::new(args.alpha, args.n, args.density);
+    let plan = spec.plan();
+    let meta = spec.metadata(GIT_REVISION);
+    let mut engine = match spec.engine {
+        granflux_format::EngineKind::Md => {
             let mut cfg =
                 MdConfig::new(args.n, args.density, args.alpha, theory.omega0, args.seed).map_err(engine_usage)?;
             cfg.cell_occupancy = args.cell_occupancy;
             cfg.validate().map_err(engine_usage)?;
-            (Box::new(MdEngine::new(&cfg).map_err(engine_usage)?), json!({}))
+            AnyEngine::Md(Box::new(MdEngine::new(&cfg).map_err(engine_usage)?))
         }
-        EngineKind::Dsmc => return Err(usage("--engine dsmc: not available in this build yet (issue 3)")),
+        granflux_format::EngineKind::Dsmc => spec.build_engine().map_err(engine_usage)?,
     };
+    for w in spec.warnings() {
+        eprintln!("warning: {w}");
+    }
 
     // Open the output first: an unwritable path fails before any work.
     let mut writer = match &args.out {
@@ -198,7 +204,11 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
         }
         ControlFlow::Continue(())
     };
-    let summary = granflux_engine::run(engine.as_mut(), &plan, &mut observer).context("simulation failed")?;
+    // Relax first, so the engine's counters over the measurement alone can
+    // be taken (`run` would relax the same way).
+    granflux_engine::relax(&mut engine, &plan).context("simulation failed")?;
+    let at_measurement = engine.stats();
+    let summary = granflux_engine::run(&mut engine, &plan, &mut observer).context("simulation failed")?;
     progress.finish_and_clear();
     if let Some(e) = write_error {
         return Err(anyhow::Error::new(e).context("writing the time series failed"));
@@ -210,10 +220,14 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let wall = started.elapsed().as_secs_f64();
 
     let (t_mean, t_err) = mean_and_batch_error(&temperatures, 20);
-    let collisions_pp = 2.0 * summary.collisions as f64 / args.n as f64;
+    let n_simulated = match &engine {
+        AnyEngine::Md(e) => e.n_particles(),
+        AnyEngine::Dsmc(e) => e.n_fictive(),
+    } as f64;
+    let collisions_pp = 2.0 * summary.collisions as f64 / n_simulated;
     let measured_tau = summary.samples.saturating_sub(1) as f64 * args.sample_interval;
     let mut out = json!({
-        "engine": args.engine.name(),
+        "engine": spec.engine.as_str(),
         "alpha": args.alpha,
         "n": args.n,
         "density": args.density,
@@ -238,6 +252,37 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
         "git_revision": GIT_REVISION,
         "engine_version": granflux_engine::ENGINE_VERSION,
     });
+    let extra = match (&engine, &spec.dsmc) {
+        (AnyEngine::Dsmc(e), Some(d)) => {
+            let st = match at_measurement {
+                AnyStats::Dsmc(start) => e.stats().since(&start),
+                AnyStats::Md(_) => e.stats(),
+            };
+            json!({
+                "f": d.f,
+                "f_effective": e.effective_f(),
+                "cells": d.cells,
+                "dt": d.dt,
+                "collisions_scheme": d.scheme.as_str(),
+                "fictive_per_cell": e.config().fictive_per_cell(),
+                "particle_steps_per_second": st.particle_steps as f64 / wall,
+                "collision_frequency": st.collision_frequency(),
+                "collision_frequency_kinetic": st.kinetic_collision_frequency(),
+                "collision_frequency_ratio": st.collision_frequency_ratio(),
+                "acceptance_bound_raises": st.acceptance_bound_raises,
+                "candidate_cap_hits": st.candidate_cap_hits,
+            })
+        }
+        (AnyEngine::Md(e), _) => {
+            let st = e.stats();
+            json!({
+                "cells_per_side": e.cells_per_side(),
+                "crossings": st.crossings,
+                "stale_events": st.stale_events,
+            })
+        }
+        _ => json!({}),
+    };
     if let (Value::Object(o), Value::Object(e)) = (&mut out, extra) {
         o.extend(e);
     }

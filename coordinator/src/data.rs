@@ -1,0 +1,189 @@
+//! The Parquet side of the data directory, and the aggregation over it.
+//! Blocking functions: the service calls them on blocking threads.
+//!
+//! - `chunks/a{attempt}/{seq:08}.parquet`: one file per accepted chunk,
+//!   written under a temporary name and renamed, recorded in SQLite after.
+//! - `runs/sweep-{sweep}/job-{job}.parquet`: a finished job's whole time
+//!   series with the run's full metadata, assembled from its chunks in
+//!   sequence order; the same layout and values `granflux simulate --out`
+//!   writes.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use granflux_analysis::extrapolate::{SizePoint, extrapolate};
+use granflux_analysis::jackknife::Estimate;
+use granflux_analysis::pipeline::{AnalysisConfig, PointAnalysis, RunSeries, analyze_point};
+use granflux_analysis::theory::Theory;
+use granflux_analysis::transport::PointParams;
+use granflux_engine::Sample;
+use granflux_format::{RunSpec, TimeSeries, TimeSeriesWriter, read_timeseries};
+use serde_json::{Value, json};
+
+use crate::CoordinatorError;
+use crate::ids::{AttemptId, JobId, SweepId};
+use crate::store::ChunkRow;
+
+/// Writes one chunk file; returns its path relative to `dir`.
+pub fn write_chunk(dir: &Path, attempt: AttemptId, seq: u64, samples: &[Sample]) -> Result<String, CoordinatorError> {
+    let rel = format!("chunks/a{attempt}/{seq:08}.parquet");
+    let path = dir.join(&rel);
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| CoordinatorError::Storage(format!("{}: {e}", parent.display())))?;
+    }
+    let mut meta = BTreeMap::new();
+    meta.insert("attempt".to_string(), attempt.to_string());
+    meta.insert("seq".to_string(), seq.to_string());
+    let mut w = TimeSeriesWriter::create(&path, &meta)?;
+    for s in samples {
+        w.push(s)?;
+    }
+    w.finish()?;
+    Ok(rel)
+}
+
+fn push_all(w: &mut TimeSeriesWriter, ts: &TimeSeries) -> Result<(), CoordinatorError> {
+    for k in 0..ts.tau.len() {
+        w.push(&Sample {
+            tau: ts.tau[k],
+            w_re: ts.w_re[k],
+            w_im: ts.w_im[k],
+            wy_re: ts.wy_re[k],
+            wy_im: ts.wy_im[k],
+            temperature: ts.temperature[k],
+            collisions: ts.collisions[k],
+            momentum: ts.momentum[k],
+        })?;
+    }
+    Ok(())
+}
+
+/// Assembles a finished attempt's chunks into the job's run file; returns
+/// its relative path and the mean temperature and sample count.
+pub fn assemble_run(
+    dir: &Path,
+    sweep: SweepId,
+    job: JobId,
+    chunks: &[ChunkRow],
+    meta: &BTreeMap<String, String>,
+) -> Result<(String, f64, u64), CoordinatorError> {
+    let rel = format!("runs/sweep-{sweep}/job-{job}.parquet");
+    let path = dir.join(&rel);
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| CoordinatorError::Storage(format!("{}: {e}", parent.display())))?;
+    }
+    let mut w = TimeSeriesWriter::create(&path, meta)?;
+    let (mut t_sum, mut rows) = (0.0, 0u64);
+    for (k, c) in chunks.iter().enumerate() {
+        if c.seq != k as u64 || c.first_sample != rows {
+            return Err(CoordinatorError::Storage(format!(
+                "job {job}: chunk {} (first sample {}) does not continue {rows} stored samples",
+                c.seq, c.first_sample
+            )));
+        }
+        let ts = read_timeseries(&dir.join(&c.path))?;
+        t_sum += ts.temperature.iter().sum::<f64>();
+        rows += ts.tau.len() as u64;
+        push_all(&mut w, &ts)?;
+    }
+    w.finish()?;
+    Ok((rel, if rows > 0 { t_sum / rows as f64 } else { f64::NAN }, rows))
+}
+
+/// Removes an attempt's chunk directory (after its run file is recorded).
+pub fn remove_chunks(dir: &Path, attempt: AttemptId) {
+    let _ = std::fs::remove_dir_all(dir.join(format!("chunks/a{attempt}")));
+}
+
+fn est(e: &Estimate) -> (Value, Value) {
+    (json!(e.value), json!(e.err))
+}
+
+/// Analyses one point from its run files; the JSON has the fields of
+/// `granflux analyze --json` plus the correlation (`lag_tau`, `c_lag`,
+/// `c_lag_err`, `n_pairs`).
+pub fn analyze_runs(dir: &Path, spec: &RunSpec, run_paths: &[String]) -> Result<Value, CoordinatorError> {
+    let series: Vec<TimeSeries> = run_paths.iter().map(|p| read_timeseries(&dir.join(p))).collect::<Result<_, _>>()?;
+    let runs: Vec<RunSeries<'_>> = series
+        .iter()
+        .map(|t| RunSeries {
+            w_re: &t.w_re,
+            w_im: &t.w_im,
+            wy_re: &t.wy_re,
+            wy_im: &t.wy_im,
+            temperature: &t.temperature,
+        })
+        .collect();
+    let params = PointParams::new(spec.n, spec.density, spec.omega0())
+        .map_err(|e| CoordinatorError::InvalidData(e.to_string()))?;
+    let cfg = AnalysisConfig::new(spec.sample_interval, params);
+    let a = analyze_point(&runs, &cfg).map_err(|e| CoordinatorError::InvalidData(format!("analysis: {e}")))?;
+    Ok(point_json(&a, &cfg, spec))
+}
+
+fn point_json(a: &PointAnalysis, cfg: &AnalysisConfig, spec: &RunSpec) -> Value {
+    let mut v = json!({
+        "n_runs": a.n_runs,
+        "error_method": a.error_method.name(),
+        "fit_window": cfg.window.describe(),
+        "normalization": cfg.normalization.name(),
+        "modes": cfg.modes.name(),
+        "fit_first_lag_tau": a.fit.first_lag as f64 * cfg.sample_interval,
+        "fit_last_lag_tau": a.fit.last_lag as f64 * cfg.sample_interval,
+        "cov_nu_tilde_nu_tilde_prime": a.cov_nu_tilde_nu_tilde_prime,
+        "n_over_n_critical": spec.n as f64 / Theory::new(spec.alpha, spec.n, spec.density).n_critical,
+        "warnings": a.warnings,
+        "lag_tau": (0..a.correlation.len()).map(|l| l as f64 * cfg.sample_interval).collect::<Vec<_>>(),
+        "c_lag": a.correlation,
+        "c_lag_err": a.correlation_err,
+        "n_pairs": a.n_pairs,
+    });
+    for (name, e) in [
+        ("tau0", &a.tau0),
+        ("c0_fit", &a.c0_fit),
+        ("c0_raw", &a.c0_raw),
+        ("nu_tilde", &a.nu_tilde),
+        ("c", &a.c),
+        ("c_raw", &a.c_raw),
+        ("nu_tilde_prime", &a.nu_tilde_prime),
+        ("nu_tilde_prime_raw", &a.nu_tilde_prime_raw),
+        ("temperature_mean", &a.temperature_mean),
+    ] {
+        let (val, err) = est(e);
+        v[name] = val;
+        v[format!("{name}_err")] = err;
+    }
+    v
+}
+
+/// The N -> infinity fit of one group from its points' (N, analysis).
+pub fn extrapolate_group(points: &[(usize, &Value)]) -> Result<Value, CoordinatorError> {
+    let get = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
+    let sizes: Vec<SizePoint> = points
+        .iter()
+        .map(|(n, a)| SizePoint {
+            n_particles: *n as f64,
+            nu_tilde: Estimate { value: get(a, "nu_tilde"), err: get(a, "nu_tilde_err") },
+            nu_tilde_prime: Estimate { value: get(a, "nu_tilde_prime"), err: get(a, "nu_tilde_prime_err") },
+            cov: a.get("cov_nu_tilde_nu_tilde_prime").and_then(Value::as_f64),
+        })
+        .collect();
+    let x = extrapolate(&sizes).map_err(|e| CoordinatorError::InvalidData(format!("extrapolation: {e}")))?;
+    Ok(json!({
+        "n_points": sizes.len(),
+        "n_values": sizes.iter().map(|s| s.n_particles).collect::<Vec<_>>(),
+        "nu_tilde_inf": x.nu_tilde.intercept.value,
+        "nu_tilde_inf_err": x.nu_tilde.intercept.err,
+        "nu_tilde_slope": x.nu_tilde.slope.value,
+        "nu_tilde_slope_err": x.nu_tilde.slope.err,
+        "nu_tilde_chi2_per_dof": x.nu_tilde.chi2_per_dof(),
+        "nu_tilde_prime_inf": x.nu_tilde_prime.intercept.value,
+        "nu_tilde_prime_inf_err": x.nu_tilde_prime.intercept.err,
+        "nu_tilde_prime_slope": x.nu_tilde_prime.slope.value,
+        "nu_tilde_prime_slope_err": x.nu_tilde_prime.slope.err,
+        "nu_tilde_prime_chi2_per_dof": x.nu_tilde_prime.chi2_per_dof(),
+        "c_inf": x.c_inf.value,
+        "c_inf_err": x.c_inf.err,
+        "cov_intercepts": x.cov_intercepts,
+    }))
+}

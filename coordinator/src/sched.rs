@@ -1,0 +1,438 @@
+//! The job state machine: lease, heartbeat, expire, retry, complete, fail,
+//! cancel. Plain functions over in-memory state with the clock passed in
+//! (milliseconds), so every decision is testable without a network, a
+//! database or a real clock. The service persists each transition.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
+
+/// Scheduler limits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SchedConfig {
+    /// A lease without heartbeat or chunk for this long expires.
+    pub lease_timeout_ms: u64,
+    /// Attempts before a job is failed for good.
+    pub max_attempts: u32,
+}
+
+impl Default for SchedConfig {
+    fn default() -> Self {
+        SchedConfig { lease_timeout_ms: 15_000, max_attempts: 5 }
+    }
+}
+
+/// Where a job is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JobState {
+    /// Waiting for a worker.
+    Queued,
+    /// Leased as this attempt.
+    Running(AttemptId),
+    /// Finished; its data is stored.
+    Done,
+    /// Failed for good.
+    Failed,
+    /// Cancelled with its sweep.
+    Cancelled,
+}
+
+impl JobState {
+    /// Name stored in SQLite and shown to users.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            JobState::Queued => "queued",
+            JobState::Running(_) => "running",
+            JobState::Done => "done",
+            JobState::Failed => "failed",
+            JobState::Cancelled => "cancelled",
+        }
+    }
+}
+
+/// One job as the scheduler sees it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JobEntry {
+    /// Its sweep.
+    pub sweep: SweepId,
+    /// Its point.
+    pub point: PointId,
+    /// State.
+    pub state: JobState,
+    /// Attempts started so far.
+    pub attempts: u32,
+}
+
+/// A live lease.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Lease {
+    /// The job.
+    pub job: JobId,
+    /// The worker holding it.
+    pub worker: WorkerId,
+    /// Expiry time (ms).
+    pub deadline_ms: u64,
+    /// Next chunk sequence number expected.
+    pub next_seq: u64,
+    /// Samples accepted so far.
+    pub samples: u64,
+}
+
+/// What to do with an incoming chunk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChunkVerdict {
+    /// The next chunk: store it.
+    Accept,
+    /// Already stored (a replay): acknowledge, store nothing.
+    Duplicate,
+}
+
+/// Why a request was refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Refusal {
+    /// The attempt is not (or no longer) leased.
+    NoLease(AttemptId),
+    /// The chunk skips ahead of the expected sequence number.
+    OutOfOrder {
+        /// The attempt.
+        attempt: AttemptId,
+        /// Expected sequence number.
+        expected: u64,
+        /// Received sequence number.
+        got: u64,
+    },
+    /// The chunk's first sample does not continue the stored ones.
+    Gap {
+        /// The attempt.
+        attempt: AttemptId,
+        /// Samples stored so far.
+        stored: u64,
+        /// The chunk's first sample index.
+        first: u64,
+    },
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Refusal::NoLease(a) => write!(f, "attempt {a} holds no lease (expired, cancelled or finished)"),
+            Refusal::OutOfOrder { attempt, expected, got } => {
+                write!(f, "attempt {attempt}: chunk seq {got} out of order (expected {expected})")
+            }
+            Refusal::Gap { attempt, stored, first } => {
+                write!(f, "attempt {attempt}: chunk starts at sample {first} but {stored} are stored")
+            }
+        }
+    }
+}
+
+/// The outcome of a failure report or an expiry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Retry {
+    /// Back in the queue.
+    Requeued,
+    /// Failed for good (not retryable, or too many attempts).
+    GaveUp,
+}
+
+/// Counters of one sweep's jobs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counts {
+    /// All jobs.
+    pub total: u64,
+    /// Queued.
+    pub queued: u64,
+    /// Running.
+    pub running: u64,
+    /// Done.
+    pub done: u64,
+    /// Failed.
+    pub failed: u64,
+    /// Cancelled.
+    pub cancelled: u64,
+}
+
+impl Counts {
+    /// No job is queued or running.
+    pub fn finished(&self) -> bool {
+        self.queued == 0 && self.running == 0
+    }
+}
+
+/// The scheduler state.
+#[derive(Debug, Clone, Default)]
+pub struct Scheduler {
+    cfg: SchedConfig,
+    jobs: BTreeMap<JobId, JobEntry>,
+    queue: VecDeque<JobId>,
+    leases: BTreeMap<AttemptId, Lease>,
+    next_attempt: u64,
+}
+
+impl Scheduler {
+    /// An empty scheduler; attempt ids start after `last_attempt`.
+    pub fn new(cfg: SchedConfig, last_attempt: u64) -> Self {
+        Scheduler { cfg, next_attempt: last_attempt + 1, ..Default::default() }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> SchedConfig {
+        self.cfg
+    }
+
+    /// Adds a job in `state` (queued jobs join the back of the queue;
+    /// running is not allowed here: a restarted coordinator requeues them).
+    pub fn add_job(&mut self, id: JobId, sweep: SweepId, point: PointId, state: JobState, attempts: u32) {
+        let state = if matches!(state, JobState::Running(_)) { JobState::Queued } else { state };
+        if state == JobState::Queued {
+            self.queue.push_back(id);
+        }
+        self.jobs.insert(id, JobEntry { sweep, point, state, attempts });
+    }
+
+    /// A job's entry.
+    pub fn job(&self, id: JobId) -> Option<&JobEntry> {
+        self.jobs.get(&id)
+    }
+
+    /// A live lease.
+    pub fn lease_of(&self, attempt: AttemptId) -> Option<&Lease> {
+        self.leases.get(&attempt)
+    }
+
+    /// Gives the next queued job to `worker`.
+    pub fn lease(&mut self, worker: WorkerId, now_ms: u64) -> Option<(JobId, AttemptId)> {
+        while let Some(job) = self.queue.pop_front() {
+            let Some(entry) = self.jobs.get_mut(&job) else { continue };
+            if entry.state != JobState::Queued {
+                continue;
+            }
+            let attempt = AttemptId(self.next_attempt);
+            self.next_attempt += 1;
+            entry.state = JobState::Running(attempt);
+            entry.attempts += 1;
+            self.leases.insert(
+                attempt,
+                Lease { job, worker, deadline_ms: now_ms + self.cfg.lease_timeout_ms, next_seq: 0, samples: 0 },
+            );
+            return Some((job, attempt));
+        }
+        None
+    }
+
+    /// True when nothing is queued.
+    pub fn queue_empty(&self) -> bool {
+        self.queue.is_empty()
+    }
+
+    /// Renews the leases `worker` reports; returns those it must abandon
+    /// (unknown, expired, cancelled or held by another worker).
+    pub fn heartbeat(&mut self, worker: WorkerId, attempts: &[AttemptId], now_ms: u64) -> Vec<AttemptId> {
+        let mut abandon = Vec::new();
+        for a in attempts {
+            match self.leases.get_mut(a) {
+                Some(l) if l.worker == worker => l.deadline_ms = now_ms + self.cfg.lease_timeout_ms,
+                _ => abandon.push(*a),
+            }
+        }
+        abandon
+    }
+
+    /// Expires overdue leases; their jobs are requeued (at the front) or
+    /// failed after too many attempts.
+    pub fn expire(&mut self, now_ms: u64) -> Vec<(AttemptId, JobId, Retry)> {
+        let overdue: Vec<AttemptId> =
+            self.leases.iter().filter(|(_, l)| l.deadline_ms <= now_ms).map(|(a, _)| *a).collect();
+        overdue
+            .into_iter()
+            .map(|a| {
+                let lease = self.leases.remove(&a).expect("listed above");
+                let retry = self.retry(lease.job, true);
+                (a, lease.job, retry)
+            })
+            .collect()
+    }
+
+    fn retry(&mut self, job: JobId, retryable: bool) -> Retry {
+        let entry = self.jobs.get_mut(&job).expect("leased jobs exist");
+        if retryable && entry.attempts < self.cfg.max_attempts {
+            entry.state = JobState::Queued;
+            self.queue.push_front(job);
+            Retry::Requeued
+        } else {
+            entry.state = JobState::Failed;
+            Retry::GaveUp
+        }
+    }
+
+    /// Checks a chunk against the attempt's lease.
+    pub fn check_chunk(&self, attempt: AttemptId, seq: u64, first_sample: u64) -> Result<ChunkVerdict, Refusal> {
+        let lease = self.leases.get(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        if seq < lease.next_seq {
+            return Ok(ChunkVerdict::Duplicate);
+        }
+        if seq > lease.next_seq {
+            return Err(Refusal::OutOfOrder { attempt, expected: lease.next_seq, got: seq });
+        }
+        if first_sample != lease.samples {
+            return Err(Refusal::Gap { attempt, stored: lease.samples, first: first_sample });
+        }
+        Ok(ChunkVerdict::Accept)
+    }
+
+    /// Records a stored chunk (and renews the lease: data is liveness).
+    pub fn chunk_stored(&mut self, attempt: AttemptId, rows: u64, now_ms: u64) {
+        if let Some(l) = self.leases.get_mut(&attempt) {
+            l.next_seq += 1;
+            l.samples += rows;
+            l.deadline_ms = now_ms + self.cfg.lease_timeout_ms;
+        }
+    }
+
+    /// Finishes an attempt successfully.
+    pub fn complete(&mut self, attempt: AttemptId) -> Result<(JobId, Lease), Refusal> {
+        let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        if let Some(e) = self.jobs.get_mut(&lease.job) {
+            e.state = JobState::Done;
+        }
+        Ok((lease.job, lease))
+    }
+
+    /// An attempt failed; retryable failures go back to the queue.
+    pub fn fail(&mut self, attempt: AttemptId, retryable: bool) -> Result<(JobId, Retry), Refusal> {
+        let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        Ok((lease.job, self.retry(lease.job, retryable)))
+    }
+
+    /// Cancels every unfinished job of `sweep`; running attempts lose their
+    /// leases (their workers learn it at the next heartbeat). Returns the
+    /// cancelled jobs.
+    pub fn cancel_sweep(&mut self, sweep: SweepId) -> Vec<JobId> {
+        let mut cancelled = Vec::new();
+        for (id, e) in self.jobs.iter_mut() {
+            if e.sweep != sweep {
+                continue;
+            }
+            match e.state {
+                JobState::Queued => {}
+                JobState::Running(a) => {
+                    self.leases.remove(&a);
+                }
+                _ => continue,
+            }
+            e.state = JobState::Cancelled;
+            cancelled.push(*id);
+        }
+        cancelled
+    }
+
+    /// Counters of one sweep.
+    pub fn counts(&self, sweep: SweepId) -> Counts {
+        let mut c = Counts::default();
+        for e in self.jobs.values().filter(|e| e.sweep == sweep) {
+            c.total += 1;
+            match e.state {
+                JobState::Queued => c.queued += 1,
+                JobState::Running(_) => c.running += 1,
+                JobState::Done => c.done += 1,
+                JobState::Failed => c.failed += 1,
+                JobState::Cancelled => c.cancelled += 1,
+            }
+        }
+        c
+    }
+
+    /// Jobs of a point and whether all are done.
+    pub fn point_done(&self, point: PointId) -> bool {
+        self.jobs.values().filter(|e| e.point == point).all(|e| e.state == JobState::Done)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sched() -> Scheduler {
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 2 }, 0);
+        for j in 1..=3 {
+            s.add_job(JobId(j), SweepId(1), PointId(1), JobState::Queued, 0);
+        }
+        s
+    }
+
+    #[test]
+    fn lease_complete_in_order() {
+        let mut s = sched();
+        let (j, a) = s.lease(WorkerId(7), 0).unwrap();
+        assert_eq!((j, a), (JobId(1), AttemptId(1)));
+        assert_eq!(s.counts(SweepId(1)).running, 1);
+        assert_eq!(s.check_chunk(a, 0, 0), Ok(ChunkVerdict::Accept));
+        s.chunk_stored(a, 10, 10);
+        assert_eq!(s.check_chunk(a, 0, 0), Ok(ChunkVerdict::Duplicate));
+        assert!(matches!(s.check_chunk(a, 2, 10), Err(Refusal::OutOfOrder { expected: 1, got: 2, .. })));
+        assert!(matches!(s.check_chunk(a, 1, 11), Err(Refusal::Gap { stored: 10, first: 11, .. })));
+        s.complete(a).unwrap();
+        assert_eq!(s.job(JobId(1)).unwrap().state, JobState::Done);
+        assert!(matches!(s.complete(a), Err(Refusal::NoLease(_))));
+        assert!(matches!(s.check_chunk(a, 1, 10), Err(Refusal::NoLease(_))));
+    }
+
+    #[test]
+    fn expired_lease_requeues_at_front_then_gives_up() {
+        let mut s = sched();
+        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        assert!(s.heartbeat(WorkerId(1), &[a], 900).is_empty());
+        assert!(s.expire(1500).is_empty(), "heartbeat at 900 extends to 1900");
+        assert_eq!(s.expire(1900), vec![(a, j, Retry::Requeued)]);
+        // The dead attempt is gone: its chunks and heartbeats are refused.
+        assert_eq!(s.heartbeat(WorkerId(1), &[a], 2000), vec![a]);
+        assert!(s.check_chunk(a, 0, 0).is_err());
+        let (j2, a2) = s.lease(WorkerId(2), 2000).unwrap();
+        assert_eq!(j2, j, "requeued job goes first");
+        assert_ne!(a2, a);
+        assert_eq!(s.expire(3000), vec![(a2, j, Retry::GaveUp)], "max_attempts = 2");
+        assert_eq!(s.job(j).unwrap().state, JobState::Failed);
+    }
+
+    #[test]
+    fn heartbeat_from_wrong_worker_is_refused() {
+        let mut s = sched();
+        let (_, a) = s.lease(WorkerId(1), 0).unwrap();
+        assert_eq!(s.heartbeat(WorkerId(2), &[a], 10), vec![a]);
+    }
+
+    #[test]
+    fn fail_retryable_or_not() {
+        let mut s = sched();
+        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        assert_eq!(s.fail(a, true).unwrap(), (j, Retry::Requeued));
+        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        assert_eq!(s.fail(a, false).unwrap(), (j, Retry::GaveUp));
+    }
+
+    #[test]
+    fn cancel_stops_queued_and_running() {
+        let mut s = sched();
+        s.add_job(JobId(9), SweepId(2), PointId(2), JobState::Queued, 0);
+        let (_, a) = s.lease(WorkerId(1), 0).unwrap();
+        let cancelled = s.cancel_sweep(SweepId(1));
+        assert_eq!(cancelled.len(), 3);
+        assert_eq!(s.heartbeat(WorkerId(1), &[a], 1), vec![a]);
+        let (j, _) = s.lease(WorkerId(1), 0).unwrap();
+        assert_eq!(j, JobId(9), "other sweeps continue");
+        assert!(s.lease(WorkerId(1), 0).is_none());
+        let c = s.counts(SweepId(1));
+        assert_eq!((c.cancelled, c.running, c.queued), (3, 0, 0));
+        assert!(c.finished());
+    }
+
+    #[test]
+    fn restart_requeues_running_jobs() {
+        let mut s = Scheduler::new(SchedConfig::default(), 41);
+        s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Running(AttemptId(40)), 1);
+        s.add_job(JobId(2), SweepId(1), PointId(1), JobState::Done, 1);
+        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        assert_eq!((j, a), (JobId(1), AttemptId(42)));
+        assert_eq!(s.job(j).unwrap().attempts, 2);
+    }
+}

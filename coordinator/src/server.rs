@@ -1,0 +1,57 @@
+//! Serving both services with gRPC health and server reflection on a
+//! listener the caller binds (tests and `granflux run` bind 127.0.0.1:0).
+
+use std::future::Future;
+use std::time::Duration;
+
+use granflux_proto::v1 as pb;
+use tokio::net::TcpListener;
+use tokio_stream::wrappers::TcpListenerStream;
+
+use crate::CoordinatorError;
+use crate::service::{Coordinator, CoordinatorConfig};
+use crate::store::Store;
+
+/// Largest gRPC message accepted (a chunk of [`crate::service::MAX_CHUNK_SAMPLES`]
+/// samples is about 4.2 MB).
+pub const MAX_MESSAGE_BYTES: usize = 8 << 20;
+
+/// Opens the data directory and serves until `shutdown` resolves.
+pub async fn serve(
+    data_dir: &std::path::Path,
+    cfg: CoordinatorConfig,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), CoordinatorError> {
+    let store = Store::open(data_dir).await?;
+    let coordinator = Coordinator::open(store, cfg).await?;
+    let ticker = coordinator.clone();
+    let tick = tokio::spawn(async move {
+        let mut interval = tokio::time::interval(Duration::from_millis(500));
+        loop {
+            interval.tick().await;
+            if let Err(e) = ticker.tick().await {
+                tracing::warn!("lease expiry failed: {e}");
+            }
+        }
+    });
+    let (health_reporter, health_service) = tonic_health::server::health_reporter();
+    health_reporter.set_serving::<pb::sweeps_server::SweepsServer<Coordinator>>().await;
+    health_reporter.set_serving::<pb::workers_server::WorkersServer<Coordinator>>().await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(granflux_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .map_err(|e| CoordinatorError::Storage(format!("reflection: {e}")))?;
+    let result = tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(
+            pb::sweeps_server::SweepsServer::new(coordinator.clone()).max_decoding_message_size(MAX_MESSAGE_BYTES),
+        )
+        .add_service(pb::workers_server::WorkersServer::new(coordinator).max_decoding_message_size(MAX_MESSAGE_BYTES))
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        .await;
+    tick.abort();
+    result.map_err(|e| CoordinatorError::Storage(format!("server: {e}")))
+}

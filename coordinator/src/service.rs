@@ -1,0 +1,816 @@
+//! The gRPC services (`Sweeps`, `Workers`) around the scheduler and the
+//! store. Protobuf types are converted here and only here; errors become
+//! `tonic::Status` here and only here.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use granflux_engine::Sample;
+use granflux_engine::dsmc::CollisionScheme;
+use granflux_format::{DsmcParams, EngineKind, RunSpec};
+use granflux_proto::v1 as pb;
+use serde_json::{Value, json};
+use tokio::sync::{Mutex, Notify};
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::CoordinatorError;
+use crate::data;
+use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
+use crate::sched::{ChunkVerdict, JobState, Retry, SchedConfig, Scheduler};
+use crate::store::Store;
+use crate::sweep::{job_seed, parse_sweep};
+
+/// Largest number of samples one chunk may carry.
+pub const MAX_CHUNK_SAMPLES: usize = 65_536;
+
+/// Coordinator settings.
+#[derive(Debug, Clone)]
+pub struct CoordinatorConfig {
+    /// Lease timeout and retries.
+    pub sched: SchedConfig,
+    /// Interval workers are asked to heartbeat at.
+    pub heartbeat_interval: Duration,
+    /// Git revision recorded in the run files.
+    pub git_revision: String,
+}
+
+impl Default for CoordinatorConfig {
+    fn default() -> Self {
+        CoordinatorConfig {
+            sched: SchedConfig::default(),
+            heartbeat_interval: Duration::from_secs(3),
+            git_revision: "unknown".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+struct JobInfo {
+    sweep: SweepId,
+    point: PointId,
+    replica: u32,
+    spec: RunSpec,
+}
+
+#[derive(Debug, Clone)]
+struct PointInfo {
+    sweep: SweepId,
+    spec: RunSpec,
+    group_key: String,
+    jobs: Vec<JobId>,
+    analyzed: bool,
+}
+
+#[derive(Debug, Clone)]
+struct SweepInfo {
+    name: String,
+    created_at: i64,
+    cancelled: bool,
+    expected_samples: u64,
+    samples_received: u64,
+    pending_analyses: u64,
+    /// (ms, cumulative collisions, cumulative samples) for rates.
+    history: VecDeque<(u64, u64, u64)>,
+    collisions_received: u64,
+    recent_errors: VecDeque<String>,
+}
+
+#[derive(Debug, Default)]
+struct State {
+    sched: Scheduler,
+    jobs: HashMap<JobId, JobInfo>,
+    points: BTreeMap<PointId, PointInfo>,
+    sweeps: BTreeMap<SweepId, SweepInfo>,
+    /// Last cumulative collision count seen per attempt.
+    attempt_collisions: HashMap<AttemptId, u64>,
+}
+
+struct Inner {
+    store: Store,
+    state: Mutex<State>,
+    cfg: CoordinatorConfig,
+    started: Instant,
+    changed: Notify,
+}
+
+/// The coordinator: cheap to clone, shared by both services.
+#[derive(Clone)]
+pub struct Coordinator {
+    inner: Arc<Inner>,
+}
+
+fn unix_now() -> i64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs() as i64).unwrap_or(0)
+}
+
+impl Coordinator {
+    /// Opens the store and rebuilds the in-memory state from it: unfinished
+    /// jobs are queued again, finished points not yet analysed are analysed.
+    pub async fn open(store: Store, cfg: CoordinatorConfig) -> Result<Self, CoordinatorError> {
+        store.abandon_running_attempts(unix_now()).await?;
+        let mut state = State { sched: Scheduler::new(cfg.sched, store.max_attempt_id().await?), ..Default::default() };
+        for s in store.sweeps().await? {
+            state.sweeps.insert(
+                s.id,
+                SweepInfo {
+                    name: s.name,
+                    created_at: s.created_at,
+                    cancelled: s.state == "cancelled",
+                    expected_samples: 0,
+                    samples_received: 0,
+                    pending_analyses: 0,
+                    history: VecDeque::new(),
+                    collisions_received: 0,
+                    recent_errors: VecDeque::new(),
+                },
+            );
+        }
+        for p in store.points(None).await? {
+            state.points.insert(
+                p.id,
+                PointInfo {
+                    sweep: p.sweep,
+                    spec: p.spec,
+                    group_key: p.group_key,
+                    jobs: Vec::new(),
+                    analyzed: p.analysis.is_some() || p.analysis_error.is_some(),
+                },
+            );
+        }
+        for j in store.jobs(None).await? {
+            let Some(point) = state.points.get_mut(&j.point) else { continue };
+            point.jobs.push(j.id);
+            let mut spec = point.spec.clone();
+            spec.seed = j.seed;
+            let n_samples = spec.plan().n_samples();
+            let js = match j.state.as_str() {
+                "done" => JobState::Done,
+                "failed" => JobState::Failed,
+                "cancelled" => JobState::Cancelled,
+                _ => JobState::Queued,
+            };
+            if let Some(s) = state.sweeps.get_mut(&j.sweep) {
+                s.expected_samples += n_samples;
+                if js == JobState::Done {
+                    s.samples_received += n_samples;
+                }
+            }
+            state.sched.add_job(j.id, j.sweep, j.point, js, j.attempts);
+            state.jobs.insert(j.id, JobInfo { sweep: j.sweep, point: j.point, replica: j.replica, spec });
+        }
+        let coordinator = Coordinator {
+            inner: Arc::new(Inner {
+                store,
+                state: Mutex::new(state),
+                cfg,
+                started: Instant::now(),
+                changed: Notify::new(),
+            }),
+        };
+        let to_analyze: Vec<PointId> = {
+            let st = coordinator.inner.state.lock().await;
+            st.points
+                .iter()
+                .filter(|(id, p)| !p.analyzed && st.sched.point_done(**id) && !p.jobs.is_empty())
+                .map(|(id, _)| *id)
+                .collect()
+        };
+        for p in to_analyze {
+            coordinator.schedule_analysis(p).await;
+        }
+        Ok(coordinator)
+    }
+
+    fn now_ms(&self) -> u64 {
+        self.inner.started.elapsed().as_millis() as u64
+    }
+
+    /// Expires overdue leases (called periodically).
+    pub async fn tick(&self) -> Result<(), CoordinatorError> {
+        let now = self.now_ms();
+        let expired = {
+            let mut st = self.inner.state.lock().await;
+            let expired = st.sched.expire(now);
+            for (a, j, _) in &expired {
+                st.attempt_collisions.remove(a);
+                let sweep = st.jobs[j].sweep;
+                if let Some(s) = st.sweeps.get_mut(&sweep) {
+                    push_error(s, format!("job {j}: lease of attempt {a} expired (no heartbeat)"));
+                }
+            }
+            expired
+        };
+        for (a, j, retry) in expired {
+            let job_state = if retry == Retry::Requeued { "queued" } else { "failed" };
+            self.inner.store.end_attempt(a, "expired", j, job_state, Some("lease expired"), unix_now()).await?;
+        }
+        self.inner.changed.notify_waiters();
+        Ok(())
+    }
+
+    /// Submits a sweep; returns (id, jobs, points, name).
+    pub async fn submit(&self, toml: &str, source: &str) -> Result<(SweepId, u64, u64, String), CoordinatorError> {
+        let sweep = parse_sweep(toml, source)?;
+        let seeds: Vec<Vec<u64>> =
+            sweep.points.iter().map(|p| (0..p.runs).map(|r| job_seed(sweep.seed, &p.spec, r)).collect()).collect();
+        let (sweep_id, ids) = self.inner.store.insert_sweep(&sweep, toml, &seeds, unix_now()).await?;
+        let mut st = self.inner.state.lock().await;
+        let mut expected = 0;
+        for (point, (point_id, jobs)) in sweep.points.iter().zip(&ids) {
+            let mut info = PointInfo {
+                sweep: sweep_id,
+                spec: point.spec.clone(),
+                group_key: point.group.text(),
+                jobs: Vec::new(),
+                analyzed: false,
+            };
+            for &(job, replica, seed) in jobs {
+                let mut spec = point.spec.clone();
+                spec.seed = seed;
+                expected += spec.plan().n_samples();
+                st.sched.add_job(job, sweep_id, *point_id, JobState::Queued, 0);
+                st.jobs.insert(job, JobInfo { sweep: sweep_id, point: *point_id, replica, spec });
+                info.jobs.push(job);
+            }
+            st.points.insert(*point_id, info);
+        }
+        st.sweeps.insert(
+            sweep_id,
+            SweepInfo {
+                name: sweep.name.clone(),
+                created_at: unix_now(),
+                cancelled: false,
+                expected_samples: expected,
+                samples_received: 0,
+                pending_analyses: 0,
+                history: VecDeque::new(),
+                collisions_received: 0,
+                recent_errors: VecDeque::new(),
+            },
+        );
+        drop(st);
+        self.inner.changed.notify_waiters();
+        Ok((sweep_id, sweep.n_jobs(), sweep.points.len() as u64, sweep.name))
+    }
+
+    /// A sweep's status.
+    pub async fn status(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
+        let st = self.inner.state.lock().await;
+        let now = self.now_ms();
+        status_of(&st, sweep, now).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })
+    }
+
+    async fn list(&self) -> Vec<pb::SweepStatus> {
+        let st = self.inner.state.lock().await;
+        let now = self.now_ms();
+        st.sweeps.keys().rev().filter_map(|id| status_of(&st, *id, now)).collect()
+    }
+
+    /// Cancels a sweep's unfinished jobs.
+    pub async fn cancel(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
+        let cancelled = {
+            let mut st = self.inner.state.lock().await;
+            let info = st.sweeps.get_mut(&sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })?;
+            info.cancelled = true;
+            st.sched.cancel_sweep(sweep)
+        };
+        self.inner.store.set_jobs_state(&cancelled, "cancelled").await?;
+        self.inner.store.set_sweep_state(sweep, "cancelled").await?;
+        self.inner.changed.notify_waiters();
+        self.status(sweep).await
+    }
+
+    async fn schedule_analysis(&self, point: PointId) {
+        {
+            let mut st = self.inner.state.lock().await;
+            let Some(p) = st.points.get(&point) else { return };
+            let sweep = p.sweep;
+            if let Some(s) = st.sweeps.get_mut(&sweep) {
+                s.pending_analyses += 1;
+            }
+        }
+        let this = self.clone();
+        tokio::spawn(async move {
+            if let Err(e) = this.analyze(point).await {
+                tracing::warn!("analysis of point {point} failed: {e}");
+            }
+            let mut st = this.inner.state.lock().await;
+            if let Some(p) = st.points.get_mut(&point) {
+                p.analyzed = true;
+                let sweep = p.sweep;
+                if let Some(s) = st.sweeps.get_mut(&sweep) {
+                    s.pending_analyses = s.pending_analyses.saturating_sub(1);
+                }
+            }
+            drop(st);
+            this.finish_sweep_if_done(point).await;
+            this.inner.changed.notify_waiters();
+        });
+    }
+
+    async fn analyze(&self, point: PointId) -> Result<(), CoordinatorError> {
+        let store = &self.inner.store;
+        let (sweep, spec, group_key) = {
+            let st = self.inner.state.lock().await;
+            let p = &st.points[&point];
+            (p.sweep, p.spec.clone(), p.group_key.clone())
+        };
+        let paths: Vec<String> = store
+            .jobs(Some(sweep))
+            .await?
+            .into_iter()
+            .filter(|j| j.point == point)
+            .filter_map(|j| j.run_path)
+            .collect();
+        let dir = store.dir().to_path_buf();
+        let spec2 = spec.clone();
+        let result = tokio::task::spawn_blocking(move || data::analyze_runs(&dir, &spec2, &paths))
+            .await
+            .map_err(|e| CoordinatorError::Storage(format!("analysis task: {e}")))?;
+        match &result {
+            Ok(v) => store.set_point_analysis(point, Ok(v)).await?,
+            Err(e) => {
+                store.set_point_analysis(point, Err(&e.to_string())).await?;
+                let mut st = self.inner.state.lock().await;
+                if let Some(s) = st.sweeps.get_mut(&sweep) {
+                    push_error(s, format!("point {point}: {e}"));
+                }
+            }
+        }
+        // The group's extrapolation, once every point of it is analysed.
+        let group: Vec<_> = store.points(Some(sweep)).await?.into_iter().filter(|p| p.group_key == group_key).collect();
+        let analysed: Vec<(usize, &Value)> =
+            group.iter().filter_map(|p| p.analysis.as_ref().map(|a| (p.spec.n, a))).collect();
+        let mut distinct: Vec<usize> = analysed.iter().map(|(n, _)| *n).collect();
+        distinct.dedup();
+        if analysed.len() == group.len() && distinct.len() >= 2 {
+            match data::extrapolate_group(&analysed) {
+                Ok(mut v) => {
+                    v["engine"] = json!(spec.engine.as_str());
+                    v["alpha"] = json!(spec.alpha);
+                    if let Some(d) = &spec.dsmc {
+                        v["f"] = json!(d.f);
+                        v["dt"] = json!(d.dt);
+                        v["collisions_scheme"] = json!(d.scheme.as_str());
+                        if group_key.contains(" cells=") {
+                            v["cells"] = json!(d.cells);
+                        }
+                        if let Some(t) = group_key.split(" fictive_per_cell=").nth(1) {
+                            v["fictive_per_cell"] = json!(t.split(' ').next().and_then(|x| x.parse::<f64>().ok()));
+                        }
+                    }
+                    let max_ratio = analysed
+                        .iter()
+                        .filter_map(|(_, a)| a.get("n_over_n_critical").and_then(Value::as_f64))
+                        .fold(0.0f64, f64::max);
+                    v["max_n_over_n_critical"] = json!(max_ratio);
+                    store.set_extrapolation(sweep, &group_key, &v).await?;
+                }
+                Err(e) => {
+                    let mut st = self.inner.state.lock().await;
+                    if let Some(s) = st.sweeps.get_mut(&sweep) {
+                        push_error(s, format!("extrapolation of {group_key}: {e}"));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    async fn finish_sweep_if_done(&self, point: PointId) {
+        let done = {
+            let st = self.inner.state.lock().await;
+            let Some(sweep) = st.points.get(&point).map(|p| p.sweep) else { return };
+            let c = st.sched.counts(sweep);
+            let s = &st.sweeps[&sweep];
+            (c.finished() && s.pending_analyses == 0 && !s.cancelled).then_some((sweep, c.failed > 0))
+        };
+        if let Some((sweep, failed)) = done {
+            let _ = self.inner.store.set_sweep_state(sweep, if failed { "failed" } else { "done" }).await;
+        }
+    }
+
+    /// The data directory's store.
+    pub fn store(&self) -> &Store {
+        &self.inner.store
+    }
+}
+
+fn push_error(s: &mut SweepInfo, msg: String) {
+    s.recent_errors.push_front(msg);
+    s.recent_errors.truncate(5);
+}
+
+fn status_of(st: &State, sweep: SweepId, now_ms: u64) -> Option<pb::SweepStatus> {
+    let s = st.sweeps.get(&sweep)?;
+    let c = st.sched.counts(sweep);
+    let points: Vec<&PointInfo> = st.points.values().filter(|p| p.sweep == sweep).collect();
+    let analyzed = points.iter().filter(|p| p.analyzed).count() as u64;
+    let state = if s.cancelled {
+        "cancelled"
+    } else if c.finished()
+        && s.pending_analyses == 0
+        && analyzed == points.iter().filter(|p| st.sched.point_done_all(p)).count() as u64
+    {
+        if c.failed > 0 { "failed" } else { "done" }
+    } else {
+        "running"
+    };
+    // Rates over the last 10 s of history.
+    let (mut rate_c, mut rate_s) = (0.0, 0.0);
+    if let (Some(first), Some(last)) = (s.history.front(), s.history.back())
+        && last.0 > first.0
+    {
+        let dt = (last.0 - first.0) as f64 / 1000.0;
+        rate_c = (last.1 - first.1) as f64 / dt;
+        rate_s = (last.2 - first.2) as f64 / dt;
+    }
+    let _ = now_ms;
+    let remaining = s.expected_samples.saturating_sub(s.samples_received) as f64;
+    let eta = if remaining == 0.0 {
+        0.0
+    } else if rate_s > 0.0 {
+        remaining / rate_s
+    } else {
+        -1.0
+    };
+    Some(pb::SweepStatus {
+        sweep_id: sweep.0,
+        name: s.name.clone(),
+        state: state.into(),
+        jobs_total: c.total,
+        jobs_queued: c.queued,
+        jobs_running: c.running,
+        jobs_done: c.done,
+        jobs_failed: c.failed,
+        jobs_cancelled: c.cancelled,
+        samples_received: s.samples_received,
+        collisions_per_second: rate_c,
+        eta_seconds: eta,
+        points_total: points.len() as u64,
+        points_analyzed: analyzed,
+        extrapolations: 0,
+        created_at: s.created_at,
+        recent_errors: s.recent_errors.iter().cloned().collect(),
+    })
+}
+
+impl Scheduler {
+    fn point_done_all(&self, p: &PointInfo) -> bool {
+        p.jobs.iter().all(|j| self.job(*j).map(|e| e.state == JobState::Done).unwrap_or(false))
+    }
+}
+
+fn spec_to_pb(job: JobId, info: &JobInfo) -> pb::JobSpec {
+    let s = &info.spec;
+    let d = s.dsmc.as_ref();
+    pb::JobSpec {
+        job_id: job.0,
+        engine: s.engine.as_str().into(),
+        alpha: s.alpha,
+        n: s.n as u64,
+        density: s.density,
+        tau: s.tau,
+        sample_interval: s.sample_interval,
+        relax: s.relax,
+        seed: s.seed,
+        f: d.map_or(0.0, |d| d.f),
+        cells: d.map_or(0, |d| d.cells as u64),
+        dt: d.map_or(0.0, |d| d.dt),
+        collisions_scheme: d.map_or(String::new(), |d| d.scheme.as_str().into()),
+        sweep_id: info.sweep.0,
+        point_id: info.point.0,
+        replica: info.replica,
+    }
+}
+
+/// A job specification from its protobuf form (the worker's side).
+pub fn spec_from_pb(j: &pb::JobSpec) -> Result<RunSpec, String> {
+    let engine: EngineKind = j.engine.parse().map_err(|e: granflux_engine::EngineError| e.to_string())?;
+    let dsmc = match engine {
+        EngineKind::Md => None,
+        EngineKind::Dsmc => {
+            let scheme: CollisionScheme =
+                j.collisions_scheme.parse().map_err(|_| format!("collisions_scheme {:?}", j.collisions_scheme))?;
+            Some(DsmcParams { f: j.f, cells: j.cells as usize, dt: j.dt, scheme, force: false })
+        }
+    };
+    Ok(RunSpec {
+        engine,
+        alpha: j.alpha,
+        n: j.n as usize,
+        density: j.density,
+        tau: j.tau,
+        sample_interval: j.sample_interval,
+        relax: j.relax,
+        seed: j.seed,
+        dsmc,
+    })
+}
+
+fn chunk_samples(c: &pb::Chunk) -> Result<Vec<Sample>, CoordinatorError> {
+    let n = c.tau.len();
+    if n == 0 {
+        return Err(CoordinatorError::InvalidData(format!("chunk {} of attempt {}: no samples", c.seq, c.attempt_id)));
+    }
+    if n > MAX_CHUNK_SAMPLES {
+        return Err(CoordinatorError::InvalidData(format!(
+            "chunk {} of attempt {}: {n} samples (at most {MAX_CHUNK_SAMPLES})",
+            c.seq, c.attempt_id
+        )));
+    }
+    for (name, len) in [
+        ("w_re", c.w_re.len()),
+        ("w_im", c.w_im.len()),
+        ("wy_re", c.wy_re.len()),
+        ("wy_im", c.wy_im.len()),
+        ("temperature", c.temperature.len()),
+        ("collisions", c.collisions.len()),
+        ("momentum", c.momentum.len()),
+    ] {
+        if len != n {
+            return Err(CoordinatorError::InvalidData(format!(
+                "chunk {} of attempt {}: column {name} has {len} values, tau has {n}",
+                c.seq, c.attempt_id
+            )));
+        }
+    }
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        let s = Sample {
+            tau: c.tau[k],
+            w_re: c.w_re[k],
+            w_im: c.w_im[k],
+            wy_re: c.wy_re[k],
+            wy_im: c.wy_im[k],
+            temperature: c.temperature[k],
+            collisions: c.collisions[k],
+            momentum: c.momentum[k],
+        };
+        if ![s.tau, s.w_re, s.w_im, s.wy_re, s.wy_im, s.temperature, s.momentum].iter().all(|x| x.is_finite()) {
+            return Err(CoordinatorError::InvalidData(format!(
+                "chunk {} of attempt {}: sample {k} is not finite",
+                c.seq, c.attempt_id
+            )));
+        }
+        out.push(s);
+    }
+    Ok(out)
+}
+
+type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send + 'static>>;
+
+#[tonic::async_trait]
+impl pb::sweeps_server::Sweeps for Coordinator {
+    async fn submit_sweep(
+        &self,
+        req: Request<pb::SubmitSweepRequest>,
+    ) -> Result<Response<pb::SubmitSweepReply>, Status> {
+        let r = req.into_inner();
+        let source = if r.source_name.is_empty() { "sweep" } else { r.source_name.as_str() };
+        let (id, jobs, points, name) = self.submit(&r.toml, source).await?;
+        Ok(Response::new(pb::SubmitSweepReply { sweep_id: id.0, jobs, points, name }))
+    }
+
+    async fn get_sweep(&self, req: Request<pb::GetSweepRequest>) -> Result<Response<pb::SweepStatus>, Status> {
+        Ok(Response::new(self.status(SweepId(req.into_inner().sweep_id)).await?))
+    }
+
+    async fn list_sweeps(&self, _req: Request<pb::ListSweepsRequest>) -> Result<Response<pb::ListSweepsReply>, Status> {
+        Ok(Response::new(pb::ListSweepsReply { sweeps: self.list().await }))
+    }
+
+    type WatchSweepStream = BoxStream<pb::SweepStatus>;
+
+    async fn watch_sweep(
+        &self,
+        req: Request<pb::WatchSweepRequest>,
+    ) -> Result<Response<Self::WatchSweepStream>, Status> {
+        let sweep = SweepId(req.into_inner().sweep_id);
+        self.status(sweep).await?;
+        let this = self.clone();
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        tokio::spawn(async move {
+            loop {
+                let notified = this.inner.changed.notified();
+                let status = match this.status(sweep).await {
+                    Ok(s) => s,
+                    Err(e) => {
+                        let _ = tx.send(Err(Status::from(e))).await;
+                        return;
+                    }
+                };
+                let terminal = status.state != "running";
+                if tx.send(Ok(status)).await.is_err() || terminal {
+                    return;
+                }
+                let _ = tokio::time::timeout(Duration::from_millis(500), notified).await;
+            }
+        });
+        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+    }
+
+    async fn cancel_sweep(&self, req: Request<pb::CancelSweepRequest>) -> Result<Response<pb::SweepStatus>, Status> {
+        Ok(Response::new(self.cancel(SweepId(req.into_inner().sweep_id)).await?))
+    }
+
+    type PullTableStream = BoxStream<pb::TablePiece>;
+
+    async fn pull_table(&self, req: Request<pb::PullTableRequest>) -> Result<Response<Self::PullTableStream>, Status> {
+        let r = req.into_inner();
+        let sweep = SweepId(r.sweep_id);
+        self.status(sweep).await?;
+        let bytes = crate::tables::build_table(&self.inner.store, sweep, &r.table).await?;
+        let pieces: Vec<Result<pb::TablePiece, Status>> =
+            bytes.chunks(1 << 20).map(|c| Ok(pb::TablePiece { data: c.to_vec() })).collect();
+        Ok(Response::new(Box::pin(tokio_stream::iter(pieces))))
+    }
+}
+
+#[tonic::async_trait]
+impl pb::workers_server::Workers for Coordinator {
+    async fn register_worker(
+        &self,
+        req: Request<pb::RegisterWorkerRequest>,
+    ) -> Result<Response<pb::RegisterWorkerReply>, Status> {
+        let r = req.into_inner();
+        let id = self.inner.store.insert_worker(&r.hostname, r.slots, &r.version, unix_now()).await?;
+        Ok(Response::new(pb::RegisterWorkerReply {
+            worker_id: id.0,
+            heartbeat_interval_ms: self.inner.cfg.heartbeat_interval.as_millis() as u64,
+            lease_timeout_ms: self.inner.cfg.sched.lease_timeout_ms,
+        }))
+    }
+
+    async fn lease_job(&self, req: Request<pb::LeaseJobRequest>) -> Result<Response<pb::LeaseJobReply>, Status> {
+        let worker = WorkerId(req.into_inner().worker_id);
+        let now = self.now_ms();
+        let leased = {
+            let mut st = self.inner.state.lock().await;
+            match st.sched.lease(worker, now) {
+                Some((job, attempt)) => {
+                    let attempts = st.sched.job(job).map(|e| e.attempts).unwrap_or(1);
+                    Some((job, attempt, attempts, spec_to_pb(job, &st.jobs[&job])))
+                }
+                None => None,
+            }
+        };
+        match leased {
+            Some((job, attempt, attempts, spec)) => {
+                self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
+                self.inner.changed.notify_waiters();
+                Ok(Response::new(pb::LeaseJobReply { job: Some(spec), attempt_id: attempt.0, drained: false }))
+            }
+            None => {
+                let drained = self.inner.state.lock().await.sched.queue_empty();
+                Ok(Response::new(pb::LeaseJobReply { job: None, attempt_id: 0, drained }))
+            }
+        }
+    }
+
+    async fn heartbeat(&self, req: Request<pb::HeartbeatRequest>) -> Result<Response<pb::HeartbeatReply>, Status> {
+        let r = req.into_inner();
+        let attempts: Vec<AttemptId> = r.attempt_ids.iter().map(|a| AttemptId(*a)).collect();
+        let abandon = self.inner.state.lock().await.sched.heartbeat(WorkerId(r.worker_id), &attempts, self.now_ms());
+        Ok(Response::new(pb::HeartbeatReply { abandon_attempt_ids: abandon.iter().map(|a| a.0).collect() }))
+    }
+
+    async fn upload_chunks(&self, req: Request<Streaming<pb::Chunk>>) -> Result<Response<pb::UploadReply>, Status> {
+        let mut stream = req.into_inner();
+        let (mut chunks, mut samples) = (0u64, 0u64);
+        let dir = self.inner.store.dir().to_path_buf();
+        while let Some(chunk) = stream.next().await {
+            let chunk = chunk?;
+            let attempt = AttemptId(chunk.attempt_id);
+            let rows = chunk_samples(&chunk)?;
+            let verdict = {
+                let st = self.inner.state.lock().await;
+                st.sched.check_chunk(attempt, chunk.seq, chunk.first_sample)
+            };
+            match verdict {
+                Err(refusal) => return Err(Status::failed_precondition(refusal.to_string())),
+                Ok(ChunkVerdict::Duplicate) => continue,
+                Ok(ChunkVerdict::Accept) => {}
+            }
+            let seq = chunk.seq;
+            let dir2 = dir.clone();
+            let rows_for_file = rows.clone();
+            let rel = tokio::task::spawn_blocking(move || data::write_chunk(&dir2, attempt, seq, &rows_for_file))
+                .await
+                .map_err(|e| Status::internal(format!("chunk writer: {e}")))??;
+            self.inner.store.insert_chunk(attempt, seq, chunk.first_sample, rows.len() as u64, &rel).await?;
+            let now = self.now_ms();
+            let mut st = self.inner.state.lock().await;
+            st.sched.chunk_stored(attempt, rows.len() as u64, now);
+            let last_collisions = rows.last().map(|s| s.collisions).unwrap_or(0);
+            let prev = st.attempt_collisions.insert(attempt, last_collisions).unwrap_or(0);
+            let job = st.sched.lease_of(attempt).map(|l| l.job);
+            if let Some(sweep) = job.and_then(|j| st.jobs.get(&j)).map(|i| i.sweep)
+                && let Some(s) = st.sweeps.get_mut(&sweep)
+            {
+                s.samples_received += rows.len() as u64;
+                s.collisions_received += last_collisions.saturating_sub(prev);
+                s.history.push_back((now, s.collisions_received, s.samples_received));
+                while s.history.front().is_some_and(|h| now.saturating_sub(h.0) > 10_000) && s.history.len() > 2 {
+                    s.history.pop_front();
+                }
+            }
+            drop(st);
+            chunks += 1;
+            samples += rows.len() as u64;
+            self.inner.changed.notify_waiters();
+        }
+        Ok(Response::new(pb::UploadReply { chunks_accepted: chunks, samples_accepted: samples }))
+    }
+
+    async fn complete_job(
+        &self,
+        req: Request<pb::CompleteJobRequest>,
+    ) -> Result<Response<pb::CompleteJobReply>, Status> {
+        let r = req.into_inner();
+        let attempt = AttemptId(r.attempt_id);
+        let (job, info, stored) = {
+            let st = self.inner.state.lock().await;
+            let lease = st.sched.lease_of(attempt).ok_or_else(|| {
+                Status::failed_precondition(format!(
+                    "attempt {attempt} holds no lease (expired, cancelled or finished)"
+                ))
+            })?;
+            (lease.job, st.jobs[&lease.job].clone(), lease.samples)
+        };
+        let expected = info.spec.plan().n_samples();
+        if stored != expected || r.samples != expected {
+            return Err(Status::failed_precondition(format!(
+                "attempt {attempt}: {stored} samples stored, worker reports {}, the job needs {expected}",
+                r.samples
+            )));
+        }
+        let chunks = self.inner.store.chunks_of(attempt).await?;
+        let meta = {
+            let mut m = info.spec.metadata(&self.inner.cfg.git_revision);
+            m.insert("job_id".into(), job.to_string());
+            m.insert("sweep_id".into(), info.sweep.to_string());
+            m.insert("point_id".into(), info.point.to_string());
+            m.insert("replica".into(), info.replica.to_string());
+            m
+        };
+        let dir = self.inner.store.dir().to_path_buf();
+        let sweep = info.sweep;
+        let (rel, t_mean, rows) =
+            tokio::task::spawn_blocking(move || data::assemble_run(&dir, sweep, job, &chunks, &meta))
+                .await
+                .map_err(|e| Status::internal(format!("run assembler: {e}")))??;
+        let summary = json!({
+            "samples": rows,
+            "temperature_mean": t_mean,
+            "collisions": r.collisions,
+            "wall_seconds": r.wall_seconds,
+            "tau_relax": r.tau_relax,
+            "relax_collisions": r.relax_collisions,
+            "momentum_max": r.momentum_max,
+            "overlaps": r.overlaps,
+            "overhead_seconds": r.overhead_seconds,
+        });
+        let point = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.complete(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            st.attempt_collisions.remove(&attempt);
+            info.point
+        };
+        self.inner.store.finish_job(attempt, job, &summary, &rel, unix_now()).await?;
+        data::remove_chunks(self.inner.store.dir(), attempt);
+        let point_done = self.inner.state.lock().await.sched.point_done(point);
+        if point_done {
+            self.schedule_analysis(point).await;
+        }
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(pb::CompleteJobReply {}))
+    }
+
+    async fn fail_job(&self, req: Request<pb::FailJobRequest>) -> Result<Response<pb::FailJobReply>, Status> {
+        let r = req.into_inner();
+        let attempt = AttemptId(r.attempt_id);
+        let (job, retry) = {
+            let mut st = self.inner.state.lock().await;
+            let (job, retry) =
+                st.sched.fail(attempt, r.retryable).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            st.attempt_collisions.remove(&attempt);
+            let sweep = st.jobs[&job].sweep;
+            if let Some(s) = st.sweeps.get_mut(&sweep) {
+                push_error(s, format!("job {job}: {}", r.message));
+            }
+            (job, retry)
+        };
+        let job_state = if retry == Retry::Requeued { "queued" } else { "failed" };
+        self.inner.store.end_attempt(attempt, "failed", job, job_state, Some(&r.message), unix_now()).await?;
+        if retry == Retry::GaveUp {
+            let point = self.inner.state.lock().await.jobs[&job].point;
+            self.finish_sweep_if_done(point).await;
+        }
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(pb::FailJobReply {}))
+    }
+}

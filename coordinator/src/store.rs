@@ -1,0 +1,521 @@
+//! Durable state in SQLite (sqlx): sweeps, points, jobs, attempts, workers,
+//! stored chunks, point analyses and extrapolations. WAL mode; versioned
+//! migrations in `coordinator/migrations/`. One data directory holds the
+//! database and the Parquet files (`chunks/`, `runs/`).
+
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use granflux_engine::dsmc::CollisionScheme;
+use granflux_format::{DsmcParams, EngineKind, RunSpec};
+use serde_json::{Value, json};
+use sqlx::Row;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+
+use crate::CoordinatorError;
+use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
+use crate::sweep::Sweep;
+
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
+
+/// The database and the data directory.
+#[derive(Debug, Clone)]
+pub struct Store {
+    pool: SqlitePool,
+    dir: PathBuf,
+}
+
+/// A job row as loaded at start-up or for tables.
+#[derive(Debug, Clone)]
+pub struct JobRow {
+    /// Id.
+    pub id: JobId,
+    /// Sweep.
+    pub sweep: SweepId,
+    /// Point.
+    pub point: PointId,
+    /// Replica index within the point.
+    pub replica: u32,
+    /// Seed.
+    pub seed: u64,
+    /// State name.
+    pub state: String,
+    /// Attempts so far.
+    pub attempts: u32,
+    /// Completion summary (JSON) when done.
+    pub summary: Option<Value>,
+    /// Last error.
+    pub error: Option<String>,
+    /// Stored time series, relative to the data directory.
+    pub run_path: Option<String>,
+}
+
+/// A point row.
+#[derive(Debug, Clone)]
+pub struct PointRow {
+    /// Id.
+    pub id: PointId,
+    /// Sweep.
+    pub sweep: SweepId,
+    /// The run specification (seed 0).
+    pub spec: RunSpec,
+    /// Extrapolation group text.
+    pub group_key: String,
+    /// Analysis result (JSON), when computed.
+    pub analysis: Option<Value>,
+    /// Why the analysis failed, when it did.
+    pub analysis_error: Option<String>,
+}
+
+/// A sweep row.
+#[derive(Debug, Clone)]
+pub struct SweepRow {
+    /// Id.
+    pub id: SweepId,
+    /// Name.
+    pub name: String,
+    /// State name.
+    pub state: String,
+    /// Unix seconds.
+    pub created_at: i64,
+}
+
+/// A stored chunk.
+#[derive(Debug, Clone)]
+pub struct ChunkRow {
+    /// Sequence number.
+    pub seq: u64,
+    /// First sample index.
+    pub first_sample: u64,
+    /// Samples.
+    pub rows: u64,
+    /// File, relative to the data directory.
+    pub path: String,
+}
+
+/// JSON form of a run specification (the seed is stored per job).
+pub fn spec_to_json(spec: &RunSpec) -> Value {
+    let mut v = json!({
+        "engine": spec.engine.as_str(),
+        "alpha": spec.alpha,
+        "n": spec.n,
+        "density": spec.density,
+        "tau": spec.tau,
+        "sample_interval": spec.sample_interval,
+        "relax": spec.relax,
+    });
+    if let Some(d) = &spec.dsmc {
+        v["f"] = json!(d.f);
+        v["cells"] = json!(d.cells);
+        v["dt"] = json!(d.dt);
+        v["collisions_scheme"] = json!(d.scheme.as_str());
+    }
+    v
+}
+
+/// Inverse of [`spec_to_json`].
+pub fn spec_from_json(v: &Value) -> Result<RunSpec, CoordinatorError> {
+    let bad = |k: &str| CoordinatorError::Storage(format!("stored point lacks a valid `{k}`: {v}"));
+    let f = |k: &str| v.get(k).and_then(Value::as_f64).ok_or_else(|| bad(k));
+    let u = |k: &str| v.get(k).and_then(Value::as_u64).ok_or_else(|| bad(k));
+    let engine =
+        EngineKind::from_str(v.get("engine").and_then(Value::as_str).unwrap_or("")).map_err(|_| bad("engine"))?;
+    let dsmc = if engine == EngineKind::Dsmc {
+        let scheme = CollisionScheme::from_str(v.get("collisions_scheme").and_then(Value::as_str).unwrap_or(""))
+            .map_err(|_| bad("collisions_scheme"))?;
+        Some(DsmcParams { f: f("f")?, cells: u("cells")? as usize, dt: f("dt")?, scheme, force: false })
+    } else {
+        None
+    };
+    Ok(RunSpec {
+        engine,
+        alpha: f("alpha")?,
+        n: u("n")? as usize,
+        density: f("density")?,
+        tau: f("tau")?,
+        sample_interval: f("sample_interval")?,
+        relax: f("relax")?,
+        seed: 0,
+        dsmc,
+    })
+}
+
+/// Ids created for a new sweep: per point, its jobs as (id, replica, seed).
+pub type SweepIds = (SweepId, Vec<(PointId, Vec<(JobId, u32, u64)>)>);
+
+impl Store {
+    /// Opens (creating if needed) the data directory and its database, and
+    /// applies the migrations.
+    pub async fn open(dir: &Path) -> Result<Self, CoordinatorError> {
+        std::fs::create_dir_all(dir.join("chunks"))
+            .and_then(|_| std::fs::create_dir_all(dir.join("runs")))
+            .map_err(|e| CoordinatorError::Storage(format!("{}: {e}", dir.display())))?;
+        let opts = SqliteConnectOptions::new()
+            .filename(dir.join("granflux.sqlite"))
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .foreign_keys(true)
+            .busy_timeout(std::time::Duration::from_secs(10));
+        let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
+        MIGRATOR.run(&pool).await?;
+        Ok(Store { pool, dir: dir.to_path_buf() })
+    }
+
+    /// The data directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Stores a sweep with its points and jobs in one transaction.
+    pub async fn insert_sweep(
+        &self,
+        sweep: &Sweep,
+        toml: &str,
+        seeds: &[Vec<u64>],
+        now: i64,
+    ) -> Result<SweepIds, CoordinatorError> {
+        let mut tx = self.pool.begin().await?;
+        let sweep_id: i64 = sqlx::query(
+            "INSERT INTO sweeps (name, toml, state, seed, created_at) VALUES (?, ?, 'running', ?, ?) RETURNING id",
+        )
+        .bind(&sweep.name)
+        .bind(toml)
+        .bind(sweep.seed as i64)
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await?
+        .get(0);
+        let mut out = Vec::with_capacity(sweep.points.len());
+        for (idx, (point, point_seeds)) in sweep.points.iter().zip(seeds).enumerate() {
+            let point_id: i64 = sqlx::query(
+                "INSERT INTO points (sweep_id, idx, spec, group_key, n) VALUES (?, ?, ?, ?, ?) RETURNING id",
+            )
+            .bind(sweep_id)
+            .bind(idx as i64)
+            .bind(spec_to_json(&point.spec).to_string())
+            .bind(point.group.text())
+            .bind(point.spec.n as i64)
+            .fetch_one(&mut *tx)
+            .await?
+            .get(0);
+            let mut jobs = Vec::with_capacity(point_seeds.len());
+            for (replica, &seed) in point_seeds.iter().enumerate() {
+                let job_id: i64 = sqlx::query("INSERT INTO jobs (sweep_id, point_id, replica, seed, state) VALUES (?, ?, ?, ?, 'queued') RETURNING id")
+                    .bind(sweep_id)
+                    .bind(point_id)
+                    .bind(replica as i64)
+                    .bind(seed as i64)
+                    .fetch_one(&mut *tx)
+                    .await?
+                    .get(0);
+                jobs.push((JobId(job_id as u64), replica as u32, seed));
+            }
+            out.push((PointId(point_id as u64), jobs));
+        }
+        tx.commit().await?;
+        Ok((SweepId(sweep_id as u64), out))
+    }
+
+    /// Registers a worker.
+    pub async fn insert_worker(
+        &self,
+        hostname: &str,
+        slots: u32,
+        version: &str,
+        now: i64,
+    ) -> Result<WorkerId, CoordinatorError> {
+        let id: i64 = sqlx::query(
+            "INSERT INTO workers (hostname, slots, version, registered_at) VALUES (?, ?, ?, ?) RETURNING id",
+        )
+        .bind(hostname)
+        .bind(slots as i64)
+        .bind(version)
+        .bind(now)
+        .fetch_one(&self.pool)
+        .await?
+        .get(0);
+        Ok(WorkerId(id as u64))
+    }
+
+    /// Records a new attempt and the job's state.
+    pub async fn start_attempt(
+        &self,
+        attempt: AttemptId,
+        job: JobId,
+        worker: WorkerId,
+        attempts: u32,
+        now: i64,
+    ) -> Result<(), CoordinatorError> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("INSERT INTO attempts (id, job_id, worker_id, state, started_at) VALUES (?, ?, ?, 'running', ?)")
+            .bind(attempt.0 as i64)
+            .bind(job.0 as i64)
+            .bind(worker.0 as i64)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("UPDATE jobs SET state = 'running', attempts = ? WHERE id = ?")
+            .bind(attempts as i64)
+            .bind(job.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Ends an attempt and sets its job's state (and error, if any).
+    pub async fn end_attempt(
+        &self,
+        attempt: AttemptId,
+        attempt_state: &str,
+        job: JobId,
+        job_state: &str,
+        error: Option<&str>,
+        now: i64,
+    ) -> Result<(), CoordinatorError> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("UPDATE attempts SET state = ?, ended_at = ? WHERE id = ?")
+            .bind(attempt_state)
+            .bind(now)
+            .bind(attempt.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("UPDATE jobs SET state = ?, error = COALESCE(?, error) WHERE id = ?")
+            .bind(job_state)
+            .bind(error)
+            .bind(job.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Marks a job done with its summary and stored file.
+    pub async fn finish_job(
+        &self,
+        attempt: AttemptId,
+        job: JobId,
+        summary: &Value,
+        run_path: &str,
+        now: i64,
+    ) -> Result<(), CoordinatorError> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("UPDATE attempts SET state = 'done', ended_at = ? WHERE id = ?")
+            .bind(now)
+            .bind(attempt.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("UPDATE jobs SET state = 'done', summary = ?, run_path = ?, error = NULL WHERE id = ?")
+            .bind(summary.to_string())
+            .bind(run_path)
+            .bind(job.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM chunks WHERE attempt_id = ?").bind(attempt.0 as i64).execute(&mut *tx).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Sets the state of jobs (e.g. cancelled).
+    pub async fn set_jobs_state(&self, jobs: &[JobId], state: &str) -> Result<(), CoordinatorError> {
+        let mut tx = self.pool.begin().await?;
+        for j in jobs {
+            sqlx::query("UPDATE jobs SET state = ? WHERE id = ?")
+                .bind(state)
+                .bind(j.0 as i64)
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Sets a sweep's state.
+    pub async fn set_sweep_state(&self, sweep: SweepId, state: &str) -> Result<(), CoordinatorError> {
+        sqlx::query("UPDATE sweeps SET state = ? WHERE id = ?")
+            .bind(state)
+            .bind(sweep.0 as i64)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Records a stored chunk file (idempotent on (attempt, seq)).
+    pub async fn insert_chunk(
+        &self,
+        attempt: AttemptId,
+        seq: u64,
+        first: u64,
+        rows: u64,
+        path: &str,
+    ) -> Result<(), CoordinatorError> {
+        sqlx::query("INSERT OR IGNORE INTO chunks (attempt_id, seq, first_sample, rows, path) VALUES (?, ?, ?, ?, ?)")
+            .bind(attempt.0 as i64)
+            .bind(seq as i64)
+            .bind(first as i64)
+            .bind(rows as i64)
+            .bind(path)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// An attempt's chunks in sequence order.
+    pub async fn chunks_of(&self, attempt: AttemptId) -> Result<Vec<ChunkRow>, CoordinatorError> {
+        let rows = sqlx::query("SELECT seq, first_sample, rows, path FROM chunks WHERE attempt_id = ? ORDER BY seq")
+            .bind(attempt.0 as i64)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows
+            .iter()
+            .map(|r| ChunkRow {
+                seq: r.get::<i64, _>(0) as u64,
+                first_sample: r.get::<i64, _>(1) as u64,
+                rows: r.get::<i64, _>(2) as u64,
+                path: r.get(3),
+            })
+            .collect())
+    }
+
+    /// Largest attempt id used so far.
+    pub async fn max_attempt_id(&self) -> Result<u64, CoordinatorError> {
+        let v: Option<i64> = sqlx::query("SELECT MAX(id) FROM attempts").fetch_one(&self.pool).await?.get(0);
+        Ok(v.unwrap_or(0) as u64)
+    }
+
+    /// Every sweep, newest first.
+    pub async fn sweeps(&self) -> Result<Vec<SweepRow>, CoordinatorError> {
+        let rows = sqlx::query("SELECT id, name, state, created_at FROM sweeps ORDER BY id DESC")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows
+            .iter()
+            .map(|r| SweepRow {
+                id: SweepId(r.get::<i64, _>(0) as u64),
+                name: r.get(1),
+                state: r.get(2),
+                created_at: r.get(3),
+            })
+            .collect())
+    }
+
+    /// Points of a sweep (all sweeps with `None`), in order.
+    pub async fn points(&self, sweep: Option<SweepId>) -> Result<Vec<PointRow>, CoordinatorError> {
+        let rows = match sweep {
+            Some(s) => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error FROM points WHERE sweep_id = ? ORDER BY idx")
+                .bind(s.0 as i64)
+                .fetch_all(&self.pool)
+                .await?,
+            None => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error FROM points ORDER BY id").fetch_all(&self.pool).await?,
+        };
+        rows.iter()
+            .map(|r| {
+                let spec: String = r.get(2);
+                let spec: Value = serde_json::from_str(&spec).map_err(|e| CoordinatorError::Storage(e.to_string()))?;
+                let analysis: Option<String> = r.get(4);
+                Ok(PointRow {
+                    id: PointId(r.get::<i64, _>(0) as u64),
+                    sweep: SweepId(r.get::<i64, _>(1) as u64),
+                    spec: spec_from_json(&spec)?,
+                    group_key: r.get(3),
+                    analysis: analysis.and_then(|a| serde_json::from_str(&a).ok()),
+                    analysis_error: r.get(5),
+                })
+            })
+            .collect()
+    }
+
+    /// Jobs of a sweep (all with `None`), in id order.
+    pub async fn jobs(&self, sweep: Option<SweepId>) -> Result<Vec<JobRow>, CoordinatorError> {
+        let rows = match sweep {
+            Some(s) => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path FROM jobs WHERE sweep_id = ? ORDER BY id")
+                .bind(s.0 as i64)
+                .fetch_all(&self.pool)
+                .await?,
+            None => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path FROM jobs ORDER BY id")
+                .fetch_all(&self.pool)
+                .await?,
+        };
+        Ok(rows
+            .iter()
+            .map(|r| {
+                let summary: Option<String> = r.get(7);
+                JobRow {
+                    id: JobId(r.get::<i64, _>(0) as u64),
+                    sweep: SweepId(r.get::<i64, _>(1) as u64),
+                    point: PointId(r.get::<i64, _>(2) as u64),
+                    replica: r.get::<i64, _>(3) as u32,
+                    seed: r.get::<i64, _>(4) as u64,
+                    state: r.get(5),
+                    attempts: r.get::<i64, _>(6) as u32,
+                    summary: summary.and_then(|s| serde_json::from_str(&s).ok()),
+                    error: r.get(8),
+                    run_path: r.get(9),
+                }
+            })
+            .collect())
+    }
+
+    /// Stores a point's analysis (or why it failed).
+    pub async fn set_point_analysis(
+        &self,
+        point: PointId,
+        result: Result<&Value, &str>,
+    ) -> Result<(), CoordinatorError> {
+        let (a, e) = match result {
+            Ok(v) => (Some(v.to_string()), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        sqlx::query("UPDATE points SET analysis = ?, analysis_error = ? WHERE id = ?")
+            .bind(a)
+            .bind(e)
+            .bind(point.0 as i64)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Stores (replacing) a group's extrapolation.
+    pub async fn set_extrapolation(
+        &self,
+        sweep: SweepId,
+        group_key: &str,
+        result: &Value,
+    ) -> Result<(), CoordinatorError> {
+        sqlx::query("INSERT INTO extrapolations (sweep_id, group_key, result) VALUES (?, ?, ?) ON CONFLICT (sweep_id, group_key) DO UPDATE SET result = excluded.result")
+            .bind(sweep.0 as i64)
+            .bind(group_key)
+            .bind(result.to_string())
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Extrapolations of a sweep: (group key, result).
+    pub async fn extrapolations(&self, sweep: SweepId) -> Result<Vec<(String, Value)>, CoordinatorError> {
+        let rows = sqlx::query("SELECT group_key, result FROM extrapolations WHERE sweep_id = ? ORDER BY id")
+            .bind(sweep.0 as i64)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows
+            .iter()
+            .filter_map(|r| {
+                let k: String = r.get(0);
+                let v: String = r.get(1);
+                serde_json::from_str(&v).ok().map(|v| (k, v))
+            })
+            .collect())
+    }
+
+    /// Attempts left running by a previous coordinator process (their
+    /// workers will find their leases gone).
+    pub async fn abandon_running_attempts(&self, now: i64) -> Result<u64, CoordinatorError> {
+        let r = sqlx::query("UPDATE attempts SET state = 'lost', ended_at = ? WHERE state = 'running'")
+            .bind(now)
+            .execute(&self.pool)
+            .await?;
+        sqlx::query("UPDATE jobs SET state = 'queued' WHERE state = 'running'").execute(&self.pool).await?;
+        Ok(r.rows_affected())
+    }
+}

@@ -1,0 +1,565 @@
+//! Sweep files: parsing, validation and expansion into points and jobs.
+//!
+//! A sweep is TOML:
+//!
+//! ```toml
+//! name = "quick"
+//! density = 0.01          # n sigma^2 (default 0.01)
+//! tau = 100.0             # measurement per run, t*
+//! sample_interval = 0.1   # t* (default 0.1)
+//! relax = 50.0            # collisions per particle before measuring (default 50)
+//! seeds = 4               # independent runs per point
+//! seed = 1                # sweep seed: job seeds derive from it (default 0)
+//!
+//! [[scan]]
+//! engine = "md"
+//! alpha = [0.8, 0.9]
+//! n = [500, 1000]
+//!
+//! [[scan]]
+//! engine = "dsmc"
+//! alpha = [0.8]
+//! n = [500, 1000]
+//! f = [10.0]
+//! fictive_per_cell = [25.0]   # N~_c; M = round(sqrt(f N / N~_c)). Or: cells = [20]
+//! dt = [0.02]
+//! collisions = ["paper"]      # or "ntc" (default ["paper"])
+//! ```
+//!
+//! A scan may override `seeds` and `tau`. Every scan is a Cartesian product
+//! of its lists; every (point, replica) is a job. Unknown keys, wrong types,
+//! empty lists, out-of-range values, unstable sizes (unless
+//! `allow_unstable = true`), duplicate points and sweeps of more than
+//! [`MAX_JOBS`] jobs are refused with a message naming the key and the value.
+//!
+//! Seeds: job seed = splitmix64(sweep seed XOR fnv1a64(canonical text of the
+//! point and the replica index)); the canonical text lists every parameter
+//! with Rust's shortest round-trip float formatting, so a job's seed (and
+//! with it its output) can be reproduced with `granflux simulate`.
+
+use std::collections::BTreeSet;
+
+use granflux_engine::dsmc::CollisionScheme;
+use granflux_format::{DsmcParams, EngineKind, RunSpec};
+use serde::Deserialize;
+
+use crate::CoordinatorError;
+
+/// Largest number of jobs one sweep may expand to.
+pub const MAX_JOBS: u64 = 100_000;
+
+/// Largest number of runs per point.
+pub const MAX_SEEDS: u32 = 10_000;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepFile {
+    name: String,
+    #[serde(default = "default_density")]
+    density: f64,
+    tau: f64,
+    #[serde(default = "default_sample_interval")]
+    sample_interval: f64,
+    #[serde(default = "default_relax")]
+    relax: f64,
+    seeds: u32,
+    #[serde(default)]
+    seed: u64,
+    #[serde(default)]
+    allow_unstable: bool,
+    scan: Vec<ScanFile>,
+}
+
+fn default_density() -> f64 {
+    0.01
+}
+fn default_sample_interval() -> f64 {
+    0.1
+}
+fn default_relax() -> f64 {
+    50.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScanFile {
+    engine: String,
+    alpha: Vec<f64>,
+    n: Vec<u64>,
+    f: Option<Vec<f64>>,
+    cells: Option<Vec<u64>>,
+    fictive_per_cell: Option<Vec<f64>>,
+    dt: Option<Vec<f64>>,
+    collisions: Option<Vec<String>>,
+    seeds: Option<u32>,
+    tau: Option<f64>,
+}
+
+/// What N -> infinity extrapolations group by: everything but N.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupKey {
+    /// Method.
+    pub engine: EngineKind,
+    /// Restitution coefficient.
+    pub alpha: f64,
+    /// DSMC f.
+    pub f: Option<f64>,
+    /// DSMC cells per side, when given directly.
+    pub cells: Option<usize>,
+    /// DSMC target N~_c, when M is derived from it.
+    pub fictive_per_cell: Option<f64>,
+    /// DSMC time step.
+    pub dt: Option<f64>,
+    /// DSMC scheme.
+    pub scheme: Option<CollisionScheme>,
+}
+
+impl GroupKey {
+    /// Stable text form (stored in SQLite, shown to users).
+    pub fn text(&self) -> String {
+        let mut s = format!("engine={} alpha={}", self.engine, self.alpha);
+        if let Some(f) = self.f {
+            s.push_str(&format!(" f={f}"));
+        }
+        if let Some(c) = self.cells {
+            s.push_str(&format!(" cells={c}"));
+        }
+        if let Some(c) = self.fictive_per_cell {
+            s.push_str(&format!(" fictive_per_cell={c}"));
+        }
+        if let Some(dt) = self.dt {
+            s.push_str(&format!(" dt={dt}"));
+        }
+        if let Some(sc) = self.scheme {
+            s.push_str(&format!(" collisions={}", sc.as_str()));
+        }
+        s
+    }
+}
+
+/// One parameter point of a sweep: the run specification (its `seed` is
+/// set per job) and how many runs it gets.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point {
+    /// The run, seed aside.
+    pub spec: RunSpec,
+    /// Independent runs.
+    pub runs: u32,
+    /// Extrapolation group.
+    pub group: GroupKey,
+}
+
+/// A parsed, validated sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sweep {
+    /// Name.
+    pub name: String,
+    /// Sweep seed.
+    pub seed: u64,
+    /// Points, in file order.
+    pub points: Vec<Point>,
+}
+
+impl Sweep {
+    /// Total jobs.
+    pub fn n_jobs(&self) -> u64 {
+        self.points.iter().map(|p| p.runs as u64).sum()
+    }
+}
+
+fn bad(source: &str, key: &str, value: impl std::fmt::Display, allowed: &str) -> CoordinatorError {
+    CoordinatorError::InvalidSweep(format!("{source}: {key} = {value}: {allowed}"))
+}
+
+/// Parses and validates a sweep file's text; `source` names it in errors.
+pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> {
+    let file: SweepFile = toml::from_str(text)
+        .map_err(|e| CoordinatorError::InvalidSweep(format!("{source}: {}", e.to_string().trim())))?;
+    if file.name.trim().is_empty() || file.name.len() > 200 {
+        return Err(bad(source, "name", format!("{:?}", file.name), "must be 1 to 200 characters"));
+    }
+    if !(file.density.is_finite() && file.density > 0.0 && file.density <= granflux_engine::Density::MAX) {
+        return Err(bad(source, "density", file.density, "must be in (0, 0.5]"));
+    }
+    check_seeds(source, "seeds", file.seeds)?;
+    if file.scan.is_empty() {
+        return Err(bad(source, "scan", "[]", "needs at least one [[scan]] table"));
+    }
+    let mut points = Vec::new();
+    let mut seen = BTreeSet::new();
+    let mut n_jobs: u64 = 0;
+    for (si, scan) in file.scan.iter().enumerate() {
+        let at = |key: &str| format!("scan[{si}].{key}");
+        let engine: EngineKind = scan
+            .engine
+            .parse()
+            .map_err(|_| bad(source, &at("engine"), format!("{:?}", scan.engine), "must be \"md\" or \"dsmc\""))?;
+        let runs = scan.seeds.unwrap_or(file.seeds);
+        check_seeds(source, &at("seeds"), runs)?;
+        let tau = scan.tau.unwrap_or(file.tau);
+        nonempty(source, &at("alpha"), scan.alpha.len())?;
+        nonempty(source, &at("n"), scan.n.len())?;
+        for &a in &scan.alpha {
+            if !(a.is_finite() && a > 0.0 && a <= 1.0) {
+                return Err(bad(source, &at("alpha"), a, "must be in (0, 1]"));
+            }
+        }
+        for &n in &scan.n {
+            if n < 2 || n > 10_000_000 {
+                return Err(bad(source, &at("n"), n, "must be in [2, 10000000]"));
+            }
+        }
+        // Size of the product before building it.
+        let mut count = (scan.alpha.len() as u64).saturating_mul(scan.n.len() as u64);
+        let dsmc_lists;
+        match engine {
+            EngineKind::Md => {
+                for (key, given) in [
+                    ("f", scan.f.is_some()),
+                    ("cells", scan.cells.is_some()),
+                    ("fictive_per_cell", scan.fictive_per_cell.is_some()),
+                    ("dt", scan.dt.is_some()),
+                    ("collisions", scan.collisions.is_some()),
+                ] {
+                    if given {
+                        return Err(bad(source, &at(key), "(given)", "only applies to engine = \"dsmc\""));
+                    }
+                }
+                dsmc_lists = None;
+            }
+            EngineKind::Dsmc => {
+                let f = scan.f.clone().ok_or_else(|| bad(source, &at("f"), "(missing)", "required for dsmc"))?;
+                let dt = scan.dt.clone().ok_or_else(|| bad(source, &at("dt"), "(missing)", "required for dsmc"))?;
+                nonempty(source, &at("f"), f.len())?;
+                nonempty(source, &at("dt"), dt.len())?;
+                let cells = match (&scan.cells, &scan.fictive_per_cell) {
+                    (Some(c), None) => {
+                        nonempty(source, &at("cells"), c.len())?;
+                        CellsChoice::Given(c.clone())
+                    }
+                    (None, Some(t)) => {
+                        nonempty(source, &at("fictive_per_cell"), t.len())?;
+                        for &x in t {
+                            if !(x.is_finite() && x > 0.0) {
+                                return Err(bad(source, &at("fictive_per_cell"), x, "must be > 0"));
+                            }
+                        }
+                        CellsChoice::Target(t.clone())
+                    }
+                    (Some(_), Some(_)) => {
+                        return Err(bad(
+                            source,
+                            &at("cells"),
+                            "(given)",
+                            "give either cells or fictive_per_cell, not both",
+                        ));
+                    }
+                    (None, None) => {
+                        return Err(bad(source, &at("cells"), "(missing)", "dsmc needs cells or fictive_per_cell"));
+                    }
+                };
+                let schemes: Vec<CollisionScheme> = match &scan.collisions {
+                    None => vec![CollisionScheme::Paper],
+                    Some(list) => {
+                        nonempty(source, &at("collisions"), list.len())?;
+                        list.iter()
+                            .map(|s| {
+                                s.parse().map_err(|_| {
+                                    bad(source, &at("collisions"), format!("{s:?}"), "must be \"paper\" or \"ntc\"")
+                                })
+                            })
+                            .collect::<Result<_, _>>()?
+                    }
+                };
+                count = count
+                    .saturating_mul(f.len() as u64)
+                    .saturating_mul(dt.len() as u64)
+                    .saturating_mul(cells.len() as u64)
+                    .saturating_mul(schemes.len() as u64);
+                dsmc_lists = Some((f, dt, cells, schemes));
+            }
+        }
+        n_jobs = n_jobs.saturating_add(count.saturating_mul(runs as u64));
+        if n_jobs > MAX_JOBS {
+            return Err(bad(
+                source,
+                &format!("scan[{si}]"),
+                format!("{n_jobs} jobs so far"),
+                &format!("a sweep may have at most {MAX_JOBS} jobs (points x seeds); split it or use fewer seeds"),
+            ));
+        }
+        for &alpha in &scan.alpha {
+            for &n in &scan.n {
+                let base = RunSpec {
+                    engine,
+                    alpha,
+                    n: n as usize,
+                    density: file.density,
+                    tau,
+                    sample_interval: file.sample_interval,
+                    relax: file.relax,
+                    seed: 0,
+                    dsmc: None,
+                };
+                let mut variants = Vec::new();
+                match &dsmc_lists {
+                    None => variants.push((
+                        base.clone(),
+                        GroupKey {
+                            engine,
+                            alpha,
+                            f: None,
+                            cells: None,
+                            fictive_per_cell: None,
+                            dt: None,
+                            scheme: None,
+                        },
+                    )),
+                    Some((fs, dts, cells, schemes)) => {
+                        for &f in fs {
+                            for &dt in dts {
+                                for (m, target) in cells.resolve(f, n as f64) {
+                                    if m == 0 {
+                                        return Err(bad(source, &at("cells"), m, "must be at least 1"));
+                                    }
+                                    for &scheme in schemes {
+                                        let mut spec = base.clone();
+                                        spec.dsmc = Some(DsmcParams { f, cells: m, dt, scheme, force: false });
+                                        let group = GroupKey {
+                                            engine,
+                                            alpha,
+                                            f: Some(f),
+                                            cells: if target.is_none() { Some(m) } else { None },
+                                            fictive_per_cell: target,
+                                            dt: Some(dt),
+                                            scheme: Some(scheme),
+                                        };
+                                        variants.push((spec, group));
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                for (spec, group) in variants {
+                    validate_point(source, si, &spec, file.allow_unstable)?;
+                    let key = canonical(&spec);
+                    if !seen.insert(key.clone()) {
+                        return Err(bad(source, &format!("scan[{si}]"), key, "this point appears twice in the sweep"));
+                    }
+                    points.push(Point { spec, runs, group });
+                }
+            }
+        }
+    }
+    Ok(Sweep { name: file.name, seed: file.seed, points })
+}
+
+enum CellsChoice {
+    Given(Vec<u64>),
+    Target(Vec<f64>),
+}
+
+impl CellsChoice {
+    fn len(&self) -> usize {
+        match self {
+            CellsChoice::Given(v) => v.len(),
+            CellsChoice::Target(v) => v.len(),
+        }
+    }
+    /// (M, the target N~_c it came from) for one (f, N).
+    fn resolve(&self, f: f64, n: f64) -> Vec<(usize, Option<f64>)> {
+        match self {
+            CellsChoice::Given(v) => v.iter().map(|&m| (m as usize, None)).collect(),
+            CellsChoice::Target(v) => {
+                v.iter().map(|&t| (((f * n / t).sqrt().round() as usize).max(1), Some(t))).collect()
+            }
+        }
+    }
+}
+
+fn check_seeds(source: &str, key: &str, seeds: u32) -> Result<(), CoordinatorError> {
+    if seeds == 0 || seeds > MAX_SEEDS {
+        return Err(bad(source, key, seeds, &format!("must be in [1, {MAX_SEEDS}]")));
+    }
+    Ok(())
+}
+
+fn nonempty(source: &str, key: &str, len: usize) -> Result<(), CoordinatorError> {
+    if len == 0 {
+        return Err(bad(source, key, "[]", "must list at least one value"));
+    }
+    Ok(())
+}
+
+fn validate_point(source: &str, scan: usize, spec: &RunSpec, allow_unstable: bool) -> Result<(), CoordinatorError> {
+    let name_key = |name: &str| match name {
+        "tau" | "sample-interval" | "relax" | "density" => name.replace('-', "_"),
+        other => format!("scan[{scan}].{}", other.replace('-', "_")),
+    };
+    let map = |e: granflux_engine::EngineError| match e {
+        granflux_engine::EngineError::InvalidParameter { name, value, allowed } => {
+            let allowed = allowed.replace("allow unstable sizes explicitly", "set allow_unstable = true");
+            bad(source, &name_key(name), value, &format!("{allowed} (at {})", canonical(spec)))
+        }
+        other => CoordinatorError::InvalidSweep(format!("{source}: {other}")),
+    };
+    spec.validate(allow_unstable).map_err(map)?;
+    // DSMC limits (f, cells, dt) live in the engine's configuration check.
+    if let Some(d) = &spec.dsmc {
+        let cfg = granflux_engine::dsmc::DsmcConfig::new(
+            spec.n,
+            spec.density,
+            spec.alpha,
+            spec.omega0(),
+            0,
+            d.f,
+            d.cells,
+            d.dt,
+            d.scheme,
+        );
+        cfg.map_err(map)?;
+    }
+    Ok(())
+}
+
+/// Canonical text of a point (seed excluded): every parameter, shortest
+/// round-trip float formatting.
+pub fn canonical(spec: &RunSpec) -> String {
+    let mut s = format!(
+        "engine={} alpha={} n={} density={} tau={} sample_interval={} relax={}",
+        spec.engine, spec.alpha, spec.n, spec.density, spec.tau, spec.sample_interval, spec.relax
+    );
+    if let Some(d) = &spec.dsmc {
+        s.push_str(&format!(" f={} cells={} dt={} collisions={}", d.f, d.cells, d.dt, d.scheme.as_str()));
+    }
+    s
+}
+
+/// FNV-1a, 64 bit.
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// SplitMix64 finaliser.
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The seed of replica `replica` of a point (see the module docs).
+pub fn job_seed(sweep_seed: u64, spec: &RunSpec, replica: u32) -> u64 {
+    let text = format!("{} replica={replica}", canonical(spec));
+    splitmix64(sweep_seed ^ fnv1a64(text.as_bytes()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = r#"
+name = "t"
+tau = 10.0
+seeds = 2
+seed = 5
+"#;
+
+    fn parse(extra: &str) -> Result<Sweep, CoordinatorError> {
+        parse_sweep(&format!("{BASE}{extra}"), "t.toml")
+    }
+
+    fn err(extra: &str) -> String {
+        parse(extra).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn expands_products_and_derives_cells() {
+        let s = parse(
+            r#"
+[[scan]]
+engine = "md"
+alpha = [0.8, 0.9]
+n = [100, 200]
+
+[[scan]]
+engine = "dsmc"
+alpha = [0.8]
+n = [1000, 2000]
+f = [10.0]
+fictive_per_cell = [25.0]
+dt = [0.02]
+collisions = ["paper", "ntc"]
+"#,
+        )
+        .unwrap();
+        assert_eq!(s.points.len(), 4 + 4);
+        assert_eq!(s.n_jobs(), 16);
+        let d: Vec<_> = s.points.iter().filter_map(|p| p.spec.dsmc).collect();
+        // M = round(sqrt(10 * 1000 / 25)) = 20; sqrt(20000 / 25) = 28.28 -> 28.
+        assert_eq!(d[0].cells, 20);
+        assert_eq!(d[2].cells, 28);
+        // Same group for both N.
+        assert_eq!(s.points[4].group, s.points[6].group);
+        assert_ne!(s.points[4].group, s.points[5].group);
+    }
+
+    #[test]
+    fn seeds_are_deterministic_and_distinct() {
+        let s = parse("[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [100, 200]\n").unwrap();
+        let a = job_seed(5, &s.points[0].spec, 0);
+        assert_eq!(a, job_seed(5, &s.points[0].spec, 0));
+        assert_ne!(a, job_seed(5, &s.points[0].spec, 1));
+        assert_ne!(a, job_seed(6, &s.points[0].spec, 0));
+        assert_ne!(a, job_seed(5, &s.points[1].spec, 0));
+    }
+
+    #[test]
+    fn bad_sweeps_name_the_key_and_value() {
+        let md = |body: &str| format!("[[scan]]\nengine = \"md\"\n{body}");
+        let cases: Vec<(String, &str)> = vec![
+            (md("alpha = [0.8]\nn = [100]\nbogus = 1\n"), "bogus"),
+            (md("alpha = \"x\"\nn = [100]\n"), "alpha"),
+            (md("alpha = []\nn = [100]\n"), "scan[0].alpha = []"),
+            (md("alpha = [1.5]\nn = [100]\n"), "scan[0].alpha = 1.5"),
+            (md("alpha = [0.8]\nn = [1]\n"), "scan[0].n = 1"),
+            (md("alpha = [0.8]\nn = [5000]\n"), "shear stability"),
+            (md("alpha = [0.8, 0.8]\nn = [100]\n"), "appears twice"),
+            (md("alpha = [0.8]\nn = [100]\nf = [10.0]\n"), "scan[0].f"),
+            (md("alpha = [0.8]\nn = [100]\nseeds = 0\n"), "scan[0].seeds = 0"),
+            ("[[scan]]\nengine = \"lattice\"\nalpha = [0.8]\nn = [100]\n".into(), "\"lattice\""),
+            ("[[scan]]\nengine = \"dsmc\"\nalpha = [0.8]\nn = [100]\nf = [10.0]\ndt = [0.02]\n".into(), "cells"),
+            ("[[scan]]\nengine = \"dsmc\"\nalpha = [0.8]\nn = [1000]\nf = [0.5]\ncells = [20]\ndt = [0.02]\n".into(), "f = 0.5"),
+            ("[[scan]]\nengine = \"dsmc\"\nalpha = [0.8]\nn = [1000]\nf = [10.0]\ncells = [20]\ndt = [0.5]\n".into(), "dt = 0.5"),
+            (
+                "[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [100]\nseeds = 10000\n[[scan]]\nengine = \"md\"\nalpha = [0.81,0.82,0.83,0.84,0.85,0.86,0.87,0.88,0.89,0.9,0.91]\nn = [100]\nseeds = 10000\n".into(),
+                "at most 100000 jobs",
+            ),
+        ];
+        for (body, needle) in cases {
+            let e = err(&body);
+            assert!(e.contains(needle), "expected `{needle}` in: {e}\n--- for:\n{body}");
+        }
+        assert!(
+            parse_sweep("name = \"x\"\ntau = 1.0\nseeds = 1\nscan = []\n", "e.toml")
+                .unwrap_err()
+                .to_string()
+                .contains("scan")
+        );
+        assert!(parse_sweep("tau = 1.0\nseeds = 1\n", "e.toml").unwrap_err().to_string().contains("name"));
+    }
+
+    #[test]
+    fn allow_unstable_is_explicit() {
+        let scan = "[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [5000]\n";
+        assert!(err(scan).contains("set allow_unstable = true"));
+        let s = parse(&format!("allow_unstable = true\n{scan}")).unwrap();
+        assert_eq!(s.points.len(), 1);
+    }
+}
