@@ -342,7 +342,9 @@ pub(crate) fn run(args: ExtrapolateArgs) -> anyhow::Result<()> {
     let values: Vec<Value> = series
         .iter()
         .map(|s| {
-            let control = series.iter().find(|c| c.points[0].alpha == 1.0 && control_key(c) == control_key(s));
+            let control = series
+                .iter()
+                .find(|c| !std::ptr::eq(*c, s) && c.points[0].alpha == 1.0 && control_key(c) == control_key(s));
             series_json(s, control)
         })
         .collect();
