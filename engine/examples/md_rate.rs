@@ -29,14 +29,15 @@ fn main() {
     let s = e.stats();
     let c = (s.collisions - s0.collisions) as f64;
     println!(
-        "n={n} alpha={alpha} occ={occ} cells={} coll/s={:.3e} cross/coll={:.2} stale/coll={:.2} pred/coll={:.1} T={:.4} overlaps={}",
+        "n={n} alpha={alpha} occ={occ} cells={} coll/s={:.3e} cross/coll={:.2} stale/coll={:.2} pred/coll={:.1} T={:.4} overlaps={} total_collisions={}",
         e.cells_per_side(),
         c / dt,
         (s.crossings - s0.crossings) as f64 / c,
         (s.stale_events - s0.stale_events) as f64 / c,
         (s.predictions - s0.predictions) as f64 / c,
         e.sample().temperature,
-        s.overlaps
+        s.overlaps,
+        s.collisions
     );
 }
 

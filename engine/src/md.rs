@@ -45,6 +45,10 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
+mod queue;
+
+use queue::CalendarQueue;
+
 use crate::driver::{Engine, StateSample};
 use crate::units::{Units, V_TH};
 use crate::{Density, EngineError, Restitution};
@@ -148,16 +152,24 @@ pub struct MdStats {
     pub overlaps: u64,
 }
 
+/// One disk: its free flight and its best known collision, in one cache line
+/// (a pair prediction reads the partner's flight and offers it a collision).
 #[derive(Debug, Clone, Copy)]
+#[repr(align(64))]
 struct Disk {
-    /// Position at the disk's local time `t`.
+    /// Position at the disk's reference time `t` (the last collision or
+    /// rebase; crossings do not move the reference, they only wrap it).
     x: f64,
     y: f64,
     /// Velocity in the internal clock (constant between collisions).
     ux: f64,
     uy: f64,
-    /// Local time (internal clock s) at which x, y are valid.
+    /// Reference time (internal clock s) at which x, y are valid.
     t: f64,
+    /// Best known collision: time, partner, partner's count at prediction.
+    coll_t: f64,
+    partner: u32,
+    partner_count: u32,
     /// Collisions this disk took part in (stale-event detection).
     count: u32,
     /// Cell coordinates (kept apart: an integer division per event to
@@ -166,36 +178,27 @@ struct Disk {
     cy: u16,
 }
 
-impl Disk {
-    #[inline]
-    fn cell(&self, m: usize) -> usize {
-        self.cy as usize * m + self.cx as usize
-    }
-}
-
+/// Next cell crossings of a disk, stepped without division: after a
+/// crossing along x the next one along x is one cell time `dtx` later and
+/// the one along y is unchanged.
 #[derive(Debug, Clone, Copy)]
-struct Prediction {
-    coll_t: f64,
-    partner: u32,
-    partner_count: u32,
-    cross_t: f64,
-    /// 0: +x, 1: -x, 2: +y, 3: -y.
-    cross_dir: u8,
+struct Crossings {
+    tx: f64,
+    ty: f64,
+    /// cell side / |u_x|, cell side / |u_y| (+inf for a zero component).
+    dtx: f64,
+    dty: f64,
 }
 
-impl Prediction {
-    const NONE: Prediction = Prediction {
-        coll_t: f64::INFINITY,
-        partner: NO_PARTNER,
-        partner_count: 0,
-        cross_t: f64::INFINITY,
-        cross_dir: 0,
-    };
-    fn key(&self) -> f64 {
-        self.coll_t.min(self.cross_t)
+impl Crossings {
+    #[inline(always)]
+    fn next(&self) -> f64 {
+        self.tx.min(self.ty)
     }
 }
 
+/// The moving side of a scan: disk `i` at s_now and its best collision so
+/// far, kept in registers while cells are scanned.
 #[derive(Debug, Clone, Copy)]
 struct Probe {
     i: usize,
@@ -209,68 +212,90 @@ struct Probe {
     best_count: u32,
 }
 
-/// Complete binary tournament tree over per-disk keys: every node holds the
-/// earliest (key, disk) of its subtree, so the root is the next event.
-/// Siblings are stored together (`pairs[q]` holds the children of node q),
-/// so each level of an update reads one element and writes one.
+/// A neighbour column or row: its index (rows premultiplied by the number of
+/// cells per side) and the periodic shift to add to coordinates in it.
+type Line = (u32, f64);
+
+/// Cell lists as fixed-stride arrays: cell c owns `slots[c * stride ..
+/// (c + 1) * stride]`, whose first entry is the number of disks and the rest
+/// their indices. A scan reads one contiguous run (no pointer chase); the
+/// stride doubles when a cell fills up, so any clustering is handled.
 #[derive(Debug, Clone)]
-struct Tournament {
-    leaves: usize,
-    pairs: Vec<[(f64, u32); 2]>,
+struct CellLists {
+    stride: usize,
+    slots: Vec<u32>,
+    /// Position of each disk within its cell's run.
+    pos: Vec<u32>,
 }
 
-impl Tournament {
-    fn new(n: usize) -> Self {
-        let leaves = n.next_power_of_two().max(2);
-        let mut t = Tournament { leaves, pairs: vec![[(f64::INFINITY, 0u32); 2]; leaves] };
-        for i in 0..leaves {
-            let q = leaves + i;
-            t.pairs[q >> 1][q & 1] = (f64::INFINITY, i as u32);
-        }
-        for q in (2..leaves).rev() {
-            let [a, b] = t.pairs[q];
-            t.pairs[q >> 1][q & 1] = Self::winner(a, b);
-        }
-        t
+impl CellLists {
+    fn new(n_cells: usize, n_disks: usize) -> Self {
+        let stride = 8;
+        CellLists { stride, slots: vec![0; n_cells * stride], pos: vec![0; n_disks] }
     }
+
     #[inline(always)]
-    fn winner(a: (f64, u32), b: (f64, u32)) -> (f64, u32) {
-        if b.0 < a.0 { b } else { a }
+    fn members(&self, cell: usize) -> &[u32] {
+        let base = cell * self.stride;
+        let len = self.slots[base] as usize;
+        &self.slots[base + 1..base + 1 + len]
     }
-    /// Sets disk i's key. A decrease climbs only while it wins; an increase
-    /// replays the matches on the path to the root.
+
     #[inline]
-    fn set(&mut self, i: usize, key: f64) {
-        let mut q = self.leaves + i;
-        let old = self.pairs[q >> 1][q & 1].0;
-        self.pairs[q >> 1][q & 1].0 = key;
-        if key <= old {
-            let me = (key, i as u32);
-            q >>= 1;
-            while q > 1 {
-                let slot = &mut self.pairs[q >> 1][q & 1];
-                if slot.1 as usize == i || key < slot.0 {
-                    *slot = me;
-                    q >>= 1;
-                } else {
-                    break;
-                }
-            }
-        } else {
-            q >>= 1;
-            while q > 1 {
-                let [a, b] = self.pairs[q];
-                self.pairs[q >> 1][q & 1] = Self::winner(a, b);
-                q >>= 1;
-            }
+    fn insert(&mut self, cell: usize, i: usize) {
+        let mut base = cell * self.stride;
+        let mut len = self.slots[base] as usize;
+        if len + 1 == self.stride {
+            self.grow();
+            base = cell * self.stride;
+            len = self.slots[base] as usize;
         }
+        self.slots[base + 1 + len] = i as u32;
+        self.slots[base] = len as u32 + 1;
+        self.pos[i] = len as u32;
     }
-    #[inline]
-    fn min(&self) -> (usize, f64) {
-        let (key, i) = Self::winner(self.pairs[1][0], self.pairs[1][1]);
-        (i as usize, key)
+
+    /// Moves disk i from cell `from` to cell `to`.
+    #[inline(always)]
+    fn relink(&mut self, from: usize, to: usize, i: usize) {
+        let base = from * self.stride;
+        let last = self.slots[base] as usize;
+        let at = self.pos[i] as usize;
+        let moved = self.slots[base + last];
+        self.slots[base + 1 + at] = moved;
+        self.pos[moved as usize] = at as u32;
+        self.slots[base] = last as u32 - 1;
+        let base = to * self.stride;
+        let len = self.slots[base] as usize;
+        if len + 1 == self.stride {
+            self.insert(to, i);
+            return;
+        }
+        self.slots[base + 1 + len] = i as u32;
+        self.slots[base] = len as u32 + 1;
+        self.pos[i] = len as u32;
+    }
+
+    #[cold]
+    fn grow(&mut self) {
+        let (old, stride) = (self.stride, 2 * self.stride);
+        let n_cells = self.slots.len() / old;
+        let mut slots = vec![0; n_cells * stride];
+        for c in 0..n_cells {
+            slots[c * stride..c * stride + old].copy_from_slice(&self.slots[c * old..(c + 1) * old]);
+        }
+        self.slots = slots;
+        self.stride = stride;
     }
 }
+
+/// Bucket width of the calendar queue in units of the mean time between
+/// events (measured: see BENCHMARKS.md).
+const QUEUE_BUCKET_EVENTS: f64 = 2.0;
+
+/// Calendar buckets per disk (the ring then spans about this many times the
+/// mean time between two events of one disk).
+const QUEUE_BUCKETS_PER_DISK: usize = 2;
 
 /// The event-driven MD engine.
 #[derive(Debug, Clone)]
@@ -278,6 +303,7 @@ pub struct MdEngine {
     cfg: MdConfig,
     units: Units,
     side: f64,
+    inv_side: f64,
     /// Cells per side.
     m: usize,
     cell_side: f64,
@@ -286,12 +312,12 @@ pub struct MdEngine {
     /// omega0 in internal time units.
     omega: f64,
     disks: Vec<Disk>,
-    pred: Vec<Prediction>,
-    /// Doubly linked cell lists.
-    head: Vec<u32>,
-    next: Vec<u32>,
-    prev: Vec<u32>,
-    queue: Tournament,
+    crossings: Vec<Crossings>,
+    cells: CellLists,
+    /// Neighbour columns of each column and neighbour rows of each row.
+    cols: Vec<[Line; 3]>,
+    rows: Vec<[Line; 3]>,
+    queue: CalendarQueue,
     /// Internal clock now, since the last rebase.
     s_now: f64,
     /// Physical time (internal units) at the last rebase.
@@ -312,20 +338,27 @@ impl MdEngine {
         let m = ((side / target_side).floor() as usize).clamp(3, u16::MAX as usize);
         let cell_side = side / m as f64;
         debug_assert!(cell_side >= 1.0);
+        let line = |c: usize, scale: usize| -> [Line; 3] {
+            [-1isize, 0, 1].map(|d| {
+                let (w, shift) = wrap(c as isize + d, m as isize, side);
+                ((w as usize * scale) as u32, shift)
+            })
+        };
         let mut engine = MdEngine {
             cfg: cfg.clone(),
             units,
             side,
+            inv_side: 1.0 / side,
             m,
             cell_side,
             restitution_factor: 0.5 * (1.0 + cfg.alpha.get()),
             omega: cfg.omega0 / units.t_star,
             disks: Vec::with_capacity(n),
-            pred: vec![Prediction::NONE; n],
-            head: vec![NO_PARTNER; m * m],
-            next: vec![NO_PARTNER; n],
-            prev: vec![NO_PARTNER; n],
-            queue: Tournament::new(n),
+            crossings: vec![Crossings { tx: f64::INFINITY, ty: f64::INFINITY, dtx: 0.0, dty: 0.0 }; n],
+            cells: CellLists::new(m * m, n),
+            cols: (0..m).map(|c| line(c, 1)).collect(),
+            rows: (0..m).map(|c| line(c, m)).collect(),
+            queue: CalendarQueue::new(n, QUEUE_BUCKETS_PER_DISK * n),
             s_now: 0.0,
             tau_base: 0.0,
             stats: MdStats::default(),
@@ -351,69 +384,37 @@ impl MdEngine {
             let y = rng.random::<f64>() * self.side;
             let cx = ((x / self.cell_side) as usize).min(self.m - 1);
             let cy = ((y / self.cell_side) as usize).min(self.m - 1);
-            let mut free = true;
-            'scan: for (ncell, sx, sy) in self.neighbour_cells(cx, cy) {
-                let mut k = self.head[ncell];
-                while k != NO_PARTNER {
-                    let d = &self.disks[k as usize];
-                    let dx = d.x + sx - x;
-                    let dy = d.y + sy - y;
-                    if dx * dx + dy * dy < 1.0 {
-                        free = false;
-                        break 'scan;
-                    }
-                    k = self.next[k as usize];
-                }
-            }
+            let free = self.rows[cy].iter().all(|&(row, sy)| {
+                self.cols[cx].iter().all(|&(col, sx)| {
+                    self.cells.members((row + col) as usize).iter().all(|&k| {
+                        let d = &self.disks[k as usize];
+                        let (dx, dy) = (d.x + sx - x, d.y + sy - y);
+                        dx * dx + dy * dy >= 1.0
+                    })
+                })
+            });
             if !free {
                 continue;
             }
             let i = self.disks.len();
             let ux: f64 = rng.sample(StandardNormal);
             let uy: f64 = rng.sample(StandardNormal);
-            self.disks.push(Disk { x, y, ux, uy, t: 0.0, count: 0, cx: cx as u16, cy: cy as u16 });
-            self.link(i);
+            self.disks.push(Disk {
+                x,
+                y,
+                ux,
+                uy,
+                t: 0.0,
+                coll_t: f64::INFINITY,
+                partner: NO_PARTNER,
+                partner_count: 0,
+                count: 0,
+                cx: cx as u16,
+                cy: cy as u16,
+            });
+            self.cells.insert(cy * self.m + cx, i);
         }
         Ok(())
-    }
-
-    /// The 3 x 3 block of cells around (cx, cy) with the periodic shift to
-    /// add to a neighbour's coordinates.
-    #[inline]
-    fn neighbour_cells(&self, cx: usize, cy: usize) -> impl Iterator<Item = (usize, f64, f64)> + use<> {
-        let m = self.m as isize;
-        let side = self.side;
-        let (cx, cy) = (cx as isize, cy as isize);
-        (0..9).map(move |k| {
-            let (dx, dy) = (k % 3 - 1, k / 3 - 1);
-            let (nx, sx) = wrap(cx + dx, m, side);
-            let (ny, sy) = wrap(cy + dy, m, side);
-            ((ny * m + nx) as usize, sx, sy)
-        })
-    }
-
-    fn link(&mut self, i: usize) {
-        let c = self.disks[i].cell(self.m);
-        let h = self.head[c];
-        self.next[i] = h;
-        self.prev[i] = NO_PARTNER;
-        if h != NO_PARTNER {
-            self.prev[h as usize] = i as u32;
-        }
-        self.head[c] = i as u32;
-    }
-
-    fn unlink(&mut self, i: usize) {
-        let c = self.disks[i].cell(self.m);
-        let (p, nx) = (self.prev[i], self.next[i]);
-        if p != NO_PARTNER {
-            self.next[p as usize] = nx;
-        } else {
-            self.head[c] = nx;
-        }
-        if nx != NO_PARTNER {
-            self.prev[nx as usize] = p;
-        }
     }
 
     /// Subtracts the mean of u from every disk (total momentum to rounding).
@@ -427,7 +428,7 @@ impl MdEngine {
         }
     }
 
-    /// Moves disk i to the current clock.
+    /// Moves disk i's reference point to the current clock.
     #[inline]
     fn bring_to_now(&mut self, i: usize) {
         let s = self.s_now;
@@ -438,70 +439,68 @@ impl MdEngine {
         d.t = s;
     }
 
-    /// Time of the next cell crossing of disk i (which must be at s_now).
+    /// Next cell crossings of disk i from scratch (its reference point must
+    /// be at s_now): after a collision or a rebase, when u changed.
     #[inline]
-    fn predict_crossing(&mut self, i: usize) {
-        let d = self.disks[i];
+    fn predict_crossings(&mut self, i: usize) {
+        let d = &self.disks[i];
         let (cx, cy) = (d.cx as f64, d.cy as f64);
-        let (tx, dir_x) = axis_exit(d.x, d.ux, cx * self.cell_side, (cx + 1.0) * self.cell_side);
-        let (ty, dir_y) = axis_exit(d.y, d.uy, cy * self.cell_side, (cy + 1.0) * self.cell_side);
-        let p = &mut self.pred[i];
-        if tx <= ty {
-            p.cross_t = self.s_now + tx;
-            p.cross_dir = dir_x;
-        } else {
-            p.cross_t = self.s_now + ty;
-            p.cross_dir = 2 + dir_y;
-        }
+        let l = self.cell_side;
+        let (tx, dtx) = axis_exit(d.x, d.ux, cx * l, (cx + 1.0) * l, l);
+        let (ty, dty) = axis_exit(d.y, d.uy, cy * l, (cy + 1.0) * l, l);
+        self.crossings[i] = Crossings { tx: self.s_now + tx, ty: self.s_now + ty, dtx, dty };
     }
 
-    /// The moving side of a scan: disk `i` at s_now and its best collision
-    /// so far, kept in registers while cells are scanned.
     #[inline(always)]
     fn probe(&self, i: usize) -> Probe {
         let d = &self.disks[i];
-        let p = &self.pred[i];
+        let dt = self.s_now - d.t;
         Probe {
             i,
-            x: d.x,
-            y: d.y,
+            x: d.x + d.ux * dt,
+            y: d.y + d.uy * dt,
             ux: d.ux,
             uy: d.uy,
             count: d.count,
-            best_t: p.coll_t,
-            best_k: p.partner,
-            best_count: p.partner_count,
+            best_t: d.coll_t,
+            best_k: d.partner,
+            best_count: d.partner_count,
         }
     }
 
-    /// Stores the probe's best collision back into disk i's prediction.
+    /// Stores the probe's best collision into disk i and rekeys it.
     #[inline(always)]
     fn store_probe(&mut self, p: &Probe) {
-        let pred = &mut self.pred[p.i];
-        pred.coll_t = p.best_t;
-        pred.partner = p.best_k;
-        pred.partner_count = p.best_count;
+        let d = &mut self.disks[p.i];
+        d.coll_t = p.best_t;
+        d.partner = p.best_k;
+        d.partner_count = p.best_count;
+        let key = p.best_t.min(self.crossings[p.i].next());
+        self.queue.set(p.i, key);
     }
 
     /// Predicts collisions of the probe with every disk of `cell` (whose
     /// coordinates are shifted by (sx, sy)); each side keeps a prediction
-    /// that beats its own best.
+    /// that beats its own best. `SELF` says whether the probe's own disk
+    /// may be in the cell.
     #[inline(always)]
-    fn scan_cell(&mut self, p: &mut Probe, cell: usize, sx: f64, sy: f64) {
-        let mut k = self.head[cell];
-        while k != NO_PARTNER {
+    fn scan_cell<const SELF: bool>(&mut self, p: &mut Probe, cell: u32, sx: f64, sy: f64) {
+        let members = self.cells.members(cell as usize);
+        let disks = &mut self.disks;
+        let queue = &mut self.queue;
+        let s_now = self.s_now;
+        self.stats.predictions += members.len() as u64;
+        for &k in members {
             let ku = k as usize;
-            let b = self.disks[ku];
-            k = self.next[ku];
-            if ku == p.i {
+            if SELF && ku == p.i {
                 continue;
             }
-            self.stats.predictions += 1;
-            let dtk = self.s_now - b.t;
-            let rx = p.x - (b.x + b.ux * dtk + sx);
-            let ry = p.y - (b.y + b.uy * dtk + sy);
+            let b = &mut disks[ku];
+            let dtk = s_now - b.t;
             let vx = p.ux - b.ux;
             let vy = p.uy - b.uy;
+            let rx = p.x - (b.x + b.ux * dtk + sx);
+            let ry = p.y - (b.y + b.uy * dtk + sy);
             let bb = rx * vx + ry * vy;
             if bb >= 0.0 {
                 continue;
@@ -511,47 +510,28 @@ impl MdEngine {
                 if c < -OVERLAP_TOLERANCE {
                     self.stats.overlaps += 1;
                 }
-                self.s_now
+                s_now
             } else {
                 let disc = bb * bb - (vx * vx + vy * vy) * c;
                 if disc <= 0.0 {
                     continue;
                 }
-                self.s_now + c / (disc.sqrt() - bb)
+                s_now + c / (disc.sqrt() - bb)
             };
             if t < p.best_t {
                 p.best_t = t;
-                p.best_k = ku as u32;
+                p.best_k = k;
                 p.best_count = b.count;
             }
-            let pk = &mut self.pred[ku];
-            if t < pk.coll_t {
-                let old_key = pk.key();
-                pk.coll_t = t;
-                pk.partner = p.i as u32;
-                pk.partner_count = p.count;
-                if t < old_key {
-                    self.queue.set(ku, t);
+            if t < b.coll_t {
+                b.coll_t = t;
+                b.partner = p.i as u32;
+                b.partner_count = p.count;
+                if t < queue.key(ku) {
+                    queue.set(ku, t);
                 }
             }
         }
-    }
-
-    /// The 3 column and 3 row neighbours of (cx, cy) with periodic shifts:
-    /// ((column index, x shift) x 3, (row offset cy * m, y shift) x 3).
-    #[inline(always)]
-    fn neighbour_lines(&self, cx: usize, cy: usize) -> ([(usize, f64); 3], [(usize, f64); 3]) {
-        let m = self.m as isize;
-        let side = self.side;
-        let col = |d: isize| {
-            let (c, s) = wrap(cx as isize + d, m, side);
-            (c as usize, s)
-        };
-        let row = |d: isize| {
-            let (c, s) = wrap(cy as isize + d, m, side);
-            (c as usize * self.m, s)
-        };
-        ([col(-1), col(0), col(1)], [row(-1), row(0), row(1)])
     }
 
     /// Forgets disk i's collision prediction and rescans its 3 x 3 cells.
@@ -559,40 +539,45 @@ impl MdEngine {
         let mut p = self.probe(i);
         p.best_t = f64::INFINITY;
         p.best_k = NO_PARTNER;
-        let (cols, rows) = self.neighbour_lines(self.disks[i].cx as usize, self.disks[i].cy as usize);
+        let d = &self.disks[i];
+        let (cols, rows) = (self.cols[d.cx as usize], self.rows[d.cy as usize]);
         for (row, sy) in rows {
             for (col, sx) in cols {
-                self.scan_cell(&mut p, row + col, sx, sy);
+                self.scan_cell::<true>(&mut p, row + col, sx, sy);
             }
         }
+        // The disk's own cell counted it once.
+        self.stats.predictions -= 1;
         self.store_probe(&p);
-        let key = self.pred[i].key();
-        self.queue.set(i, key);
     }
 
     /// Re-predicts every event from scratch (after a rebase).
     fn predict_all(&mut self) {
-        for p in &mut self.pred {
-            *p = Prediction::NONE;
-        }
+        // Bucket width: the mean time between events, estimated from the
+        // crossing rate sum (|u_x| + |u_y|) / l (crossings are most events).
+        let rate: f64 = self.disks.iter().map(|d| d.ux.abs() + d.uy.abs()).sum::<f64>() / self.cell_side;
+        let width = if rate > 0.0 { QUEUE_BUCKET_EVENTS / rate } else { 1.0 };
+        self.queue.reset(self.s_now, width);
         for i in 0..self.disks.len() {
-            self.predict_crossing(i);
-            let key = self.pred[i].key();
-            self.queue.set(i, key);
+            let d = &mut self.disks[i];
+            d.coll_t = f64::INFINITY;
+            d.partner = NO_PARTNER;
+            self.predict_crossings(i);
+            self.queue.set(i, self.crossings[i].next());
         }
         // Each pair is predicted from both sides; a rebase happens every few
         // t*, so the doubled work is a small share (see BENCHMARKS.md).
         for i in 0..self.disks.len() {
             let mut p = self.probe(i);
-            let (cols, rows) = self.neighbour_lines(self.disks[i].cx as usize, self.disks[i].cy as usize);
+            let d = &self.disks[i];
+            let (cols, rows) = (self.cols[d.cx as usize], self.rows[d.cy as usize]);
             for (row, sy) in rows {
                 for (col, sx) in cols {
-                    self.scan_cell(&mut p, row + col, sx, sy);
+                    self.scan_cell::<true>(&mut p, row + col, sx, sy);
                 }
             }
+            self.stats.predictions -= 1;
             self.store_probe(&p);
-            let key = self.pred[i].key();
-            self.queue.set(i, key);
         }
     }
 
@@ -605,18 +590,20 @@ impl MdEngine {
             return false;
         }
         self.s_now = t;
-        let p = self.pred[i];
-        if p.coll_t <= p.cross_t {
-            let j = p.partner as usize;
-            if self.disks[j].count != p.partner_count {
+        let d = &self.disks[i];
+        let c = &self.crossings[i];
+        if d.coll_t <= c.next() {
+            let j = d.partner as usize;
+            if self.disks[j].count != d.partner_count {
                 self.stats.stale_events += 1;
-                self.bring_to_now(i);
                 self.rescan(i);
             } else {
                 self.collide(i, j);
             }
+        } else if c.tx <= c.ty {
+            self.cross::<true>(i);
         } else {
-            self.cross(i, p.cross_dir);
+            self.cross::<false>(i);
         }
         true
     }
@@ -624,13 +611,13 @@ impl MdEngine {
     fn collide(&mut self, i: usize, j: usize) {
         self.bring_to_now(i);
         self.bring_to_now(j);
-        let (a, b) = (self.disks[i], self.disks[j]);
+        let (a, b) = (&self.disks[i], &self.disks[j]);
         // Image of j nearest to i (they are in adjacent cells, so within
         // half a box of each other whenever the box has >= 3 cells of >= 1).
         let mut rx = a.x - b.x;
         let mut ry = a.y - b.y;
-        rx -= self.side * (rx / self.side).round();
-        ry -= self.side * (ry / self.side).round();
+        rx -= self.side * (rx * self.inv_side).round();
+        ry -= self.side * (ry * self.inv_side).round();
         let r = (rx * rx + ry * ry).sqrt();
         let (nx, ny) = (rx / r, ry / r);
         let vn = (a.ux - b.ux) * nx + (a.uy - b.uy) * ny;
@@ -646,76 +633,58 @@ impl MdEngine {
             dj.count = dj.count.wrapping_add(1);
             self.stats.collisions += 1;
         }
-        self.predict_crossing(i);
-        self.predict_crossing(j);
+        self.predict_crossings(i);
+        self.predict_crossings(j);
         self.rescan(i);
         self.rescan(j);
     }
 
-    fn cross(&mut self, i: usize, dir: u8) {
+    /// Disk i crosses into the next cell along x (`X`) or y; its flight is
+    /// unchanged, so only the wrap of its reference point, its cell and the
+    /// next crossing along that axis change.
+    fn cross<const X: bool>(&mut self, i: usize) {
         self.stats.crossings += 1;
-        self.bring_to_now(i);
-        self.unlink(i);
-        let m = self.m;
-        let (mut cx, mut cy) = (self.disks[i].cx as usize, self.disks[i].cy as usize);
+        let m = self.m as u16;
         let d = &mut self.disks[i];
-        match dir {
-            0 => {
-                cx += 1;
-                if cx == m {
-                    cx = 0;
-                    d.x -= self.side;
-                }
+        let old_cell = d.cy as usize * self.m + d.cx as usize;
+        let (coord, u, cell) = if X { (&mut d.x, d.ux, &mut d.cx) } else { (&mut d.y, d.uy, &mut d.cy) };
+        let up = u > 0.0;
+        if up {
+            *cell += 1;
+            if *cell == m {
+                *cell = 0;
+                *coord -= self.side;
             }
-            1 => {
-                if cx == 0 {
-                    cx = m - 1;
-                    d.x += self.side;
-                } else {
-                    cx -= 1;
-                }
-            }
-            2 => {
-                cy += 1;
-                if cy == m {
-                    cy = 0;
-                    d.y -= self.side;
-                }
-            }
-            _ => {
-                if cy == 0 {
-                    cy = m - 1;
-                    d.y += self.side;
-                } else {
-                    cy -= 1;
-                }
-            }
+        } else if *cell == 0 {
+            *cell = m - 1;
+            *coord += self.side;
+        } else {
+            *cell -= 1;
         }
-        d.cx = cx as u16;
-        d.cy = cy as u16;
-        self.link(i);
+        let (cx, cy) = (d.cx as usize, d.cy as usize);
+        let c = &mut self.crossings[i];
+        if X {
+            c.tx += c.dtx;
+        } else {
+            c.ty += c.dty;
+        }
+        self.cells.relink(old_cell, cy * self.m + cx, i);
         // Only the row or column of cells that just became adjacent can hold
-        // partners not yet predicted.
+        // partners not yet predicted; the disk itself is never in it.
         let mut p = self.probe(i);
-        let (cols, rows) = self.neighbour_lines(cx, cy);
-        match dir {
-            0 | 1 => {
-                let (col, sx) = cols[if dir == 0 { 2 } else { 0 }];
-                for (row, sy) in rows {
-                    self.scan_cell(&mut p, row + col, sx, sy);
-                }
+        let lead = if up { 2 } else { 0 };
+        if X {
+            let (col, sx) = self.cols[cx][lead];
+            for (row, sy) in self.rows[cy] {
+                self.scan_cell::<false>(&mut p, row + col, sx, sy);
             }
-            _ => {
-                let (row, sy) = rows[if dir == 2 { 2 } else { 0 }];
-                for (col, sx) in cols {
-                    self.scan_cell(&mut p, row + col, sx, sy);
-                }
+        } else {
+            let (row, sy) = self.rows[cy][lead];
+            for (col, sx) in self.cols[cx] {
+                self.scan_cell::<false>(&mut p, row + col, sx, sy);
             }
         }
         self.store_probe(&p);
-        self.predict_crossing(i);
-        let key = self.pred[i].key();
-        self.queue.set(i, key);
     }
 
     /// Brings every disk to s_now, folds (1 + omega s) into u, resets the
@@ -823,15 +792,16 @@ fn wrap(c: isize, m: isize, side: f64) -> (isize, f64) {
     }
 }
 
-/// Time to leave [lo, hi) along one axis and the direction (0: up, 1: down).
+/// Time to leave [lo, hi) along one axis from x at speed u, and the time to
+/// cross a whole cell of side l along that axis (+inf when u = 0).
 #[inline]
-fn axis_exit(x: f64, u: f64, lo: f64, hi: f64) -> (f64, u8) {
+fn axis_exit(x: f64, u: f64, lo: f64, hi: f64, l: f64) -> (f64, f64) {
     if u > 0.0 {
-        (((hi - x) / u).max(0.0), 0)
+        (((hi - x) / u).max(0.0), l / u)
     } else if u < 0.0 {
-        (((lo - x) / u).max(0.0), 1)
+        (((lo - x) / u).max(0.0), -l / u)
     } else {
-        (f64::INFINITY, 0)
+        (f64::INFINITY, f64::INFINITY)
     }
 }
 
@@ -847,7 +817,7 @@ impl Engine for MdEngine {
     fn advance_to(&mut self, tau: f64) -> Result<(), EngineError> {
         let dtau = tau * self.units.t_star - self.tau_base;
         let s_target = self.s_of(dtau);
-        if !(s_target >= self.s_now) {
+        if s_target.is_nan() || s_target < self.s_now {
             if (s_target - self.s_now).abs() <= 1e-12 * self.s_now.abs().max(1.0) {
                 return Ok(());
             }
