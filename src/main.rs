@@ -30,6 +30,22 @@ enum Command {
     Analyze(cmd::analyze::AnalyzeArgs),
     /// N -> infinity extrapolation of nu~ and nu~' and c_inf.
     Extrapolate(cmd::extrapolate::ExtrapolateArgs),
+    /// Run a whole sweep on this machine: embedded coordinator plus local workers.
+    Run(cmd::runner::RunArgs),
+    /// Serve sweeps to workers and clients over gRPC.
+    Coordinator(cmd::runner::CoordinatorArgs),
+    /// Lease jobs from a coordinator and run them.
+    Worker(cmd::runner::WorkerArgs),
+    /// Submit a sweep file to a coordinator.
+    Submit(cmd::runner::SubmitArgs),
+    /// Follow a sweep's progress until it ends.
+    Watch(cmd::runner::WatchArgs),
+    /// Show one sweep or all.
+    Status(cmd::runner::StatusArgs),
+    /// Cancel a sweep's unfinished jobs.
+    Cancel(cmd::runner::CancelArgs),
+    /// Download an aggregated table of a sweep as Parquet.
+    Pull(cmd::runner::PullArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +55,14 @@ fn main() -> ExitCode {
         Command::Simulate(args) => cmd::simulate::run(args),
         Command::Analyze(args) => cmd::analyze::run(args),
         Command::Extrapolate(args) => cmd::extrapolate::run(args),
+        Command::Run(args) => cmd::runner::run(args),
+        Command::Coordinator(args) => cmd::runner::coordinator(args),
+        Command::Worker(args) => cmd::runner::worker(args),
+        Command::Submit(args) => cmd::runner::submit(args),
+        Command::Watch(args) => cmd::runner::watch(args),
+        Command::Status(args) => cmd::runner::status(args),
+        Command::Cancel(args) => cmd::runner::cancel(args),
+        Command::Pull(args) => cmd::runner::pull(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -198,6 +198,11 @@ impl RunSpec {
             (EngineKind::Dsmc, None) => return Err(invalid("engine", "dsmc", "needs f, cells and dt")),
             _ => {}
         }
+        if let Some(d) = &self.dsmc {
+            let cfg = self.dsmc_config(d)?;
+            cfg.validate()?;
+            cfg.steps_per_interval(self.sample_interval)?;
+        }
         let t = theory::Theory::new(self.alpha, self.n, self.density);
         if !t.stable && !allow_unstable {
             return Err(invalid(
@@ -223,6 +228,8 @@ impl RunSpec {
             (EngineKind::Dsmc, Some(d)) => {
                 let cfg = self.dsmc_config(d)?;
                 cfg.validate()?;
+                // Samples fall on whole steps only.
+                cfg.steps_per_interval(self.sample_interval)?;
                 Ok(AnyEngine::Dsmc(Box::new(DsmcEngine::new(&cfg)?)))
             }
             (EngineKind::Md, Some(_)) => Err(invalid("engine", "md", "takes no DSMC parameters (f, cells, dt)")),

@@ -2,5 +2,6 @@
 
 pub(crate) mod analyze;
 pub(crate) mod extrapolate;
+pub(crate) mod runner;
 pub(crate) mod simulate;
 pub(crate) mod theory;

@@ -1,1 +1,395 @@
-//! granflux-worker: see ARCHITECTURE.md (not yet implemented; issue 5).
+//! The granflux worker: registers with a coordinator, leases jobs, runs
+//! each on a blocking thread (one per slot), streams its samples back in
+//! numbered chunks through a bounded channel (so a slow network slows the
+//! engine instead of filling memory), heartbeats, and completes or fails
+//! the job. It reconnects with exponential backoff when the coordinator is
+//! unreachable.
+
+use std::collections::HashMap;
+use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use granflux_engine::{Engine, EngineError, Sample};
+use granflux_proto::v1 as pb;
+use granflux_proto::v1::workers_client::WorkersClient;
+use thiserror::Error;
+use tokio::sync::{Mutex, watch};
+use tonic::transport::{Channel, Endpoint};
+
+/// Errors that stop a worker.
+#[derive(Debug, Error)]
+pub enum WorkerError {
+    /// The coordinator URL is malformed.
+    #[error("coordinator URL {url:?}: {message}")]
+    BadUrl {
+        /// The URL given.
+        url: String,
+        /// Why it is unusable.
+        message: String,
+    },
+}
+
+/// Worker settings.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    /// Coordinator URL, e.g. `http://127.0.0.1:7070`.
+    pub coordinator: String,
+    /// Jobs run at once.
+    pub slots: usize,
+    /// Samples per chunk.
+    pub chunk_samples: usize,
+    /// Exit after this long without work (None: never).
+    pub idle_timeout: Option<Duration>,
+    /// Reported host name.
+    pub hostname: String,
+}
+
+/// What a worker did before it stopped.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WorkerReport {
+    /// Jobs completed.
+    pub jobs_done: u64,
+    /// Jobs reported failed.
+    pub jobs_failed: u64,
+    /// Seconds the engine threads spent outside the engine (chunking, waiting
+    /// on the channel).
+    pub overhead_seconds: f64,
+    /// Seconds of engine thread time in total.
+    pub busy_seconds: f64,
+}
+
+type Active = Arc<Mutex<HashMap<u64, Arc<AtomicBool>>>>;
+
+/// Runs until `shutdown` turns true (or the idle timeout passes).
+pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) -> Result<WorkerReport, WorkerError> {
+    let endpoint = Endpoint::from_shared(cfg.coordinator.clone())
+        .map_err(|e| WorkerError::BadUrl { url: cfg.coordinator.clone(), message: e.to_string() })?
+        .connect_timeout(Duration::from_secs(5))
+        .tcp_nodelay(true);
+    let report = Arc::new(Mutex::new(WorkerReport::default()));
+    let mut backoff = Duration::from_millis(100);
+    let last_work = Arc::new(Mutex::new(Instant::now()));
+    loop {
+        if *shutdown.borrow() {
+            break;
+        }
+        let channel = match endpoint.connect().await {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!("coordinator {} unreachable ({e}); retrying in {backoff:?}", cfg.coordinator);
+                if wait_or_shutdown(&mut shutdown, backoff).await {
+                    break;
+                }
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+                if idle_expired(&cfg, &last_work).await {
+                    break;
+                }
+                continue;
+            }
+        };
+        let mut client = client_of(channel);
+        let reg = match client
+            .register_worker(pb::RegisterWorkerRequest {
+                hostname: cfg.hostname.clone(),
+                slots: cfg.slots as u32,
+                version: env!("CARGO_PKG_VERSION").into(),
+            })
+            .await
+        {
+            Ok(r) => r.into_inner(),
+            Err(e) => {
+                tracing::warn!("registration failed ({e}); retrying in {backoff:?}");
+                if wait_or_shutdown(&mut shutdown, backoff).await {
+                    break;
+                }
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+                continue;
+            }
+        };
+        backoff = Duration::from_millis(100);
+        let worker_id = reg.worker_id;
+        let active: Active = Arc::new(Mutex::new(HashMap::new()));
+        let hb = tokio::spawn(heartbeat_loop(
+            client.clone(),
+            worker_id,
+            Duration::from_millis(reg.heartbeat_interval_ms.max(100)),
+            active.clone(),
+        ));
+        let mut slots = Vec::new();
+        for _ in 0..cfg.slots.max(1) {
+            slots.push(tokio::spawn(slot_loop(
+                client.clone(),
+                worker_id,
+                cfg.clone(),
+                active.clone(),
+                report.clone(),
+                last_work.clone(),
+                shutdown.clone(),
+            )));
+        }
+        let mut lost = false;
+        for s in slots {
+            if let Ok(SlotEnd::Disconnected) = s.await {
+                lost = true;
+            }
+        }
+        hb.abort();
+        if !lost {
+            break;
+        }
+        tracing::warn!("lost the coordinator; reconnecting");
+    }
+    let r = *report.lock().await;
+    Ok(r)
+}
+
+fn client_of(channel: Channel) -> WorkersClient<Channel> {
+    WorkersClient::new(channel).max_decoding_message_size(8 << 20).max_encoding_message_size(8 << 20)
+}
+
+async fn wait_or_shutdown(shutdown: &mut watch::Receiver<bool>, d: Duration) -> bool {
+    tokio::select! {
+        _ = tokio::time::sleep(d) => *shutdown.borrow(),
+        _ = shutdown.changed() => true,
+    }
+}
+
+async fn idle_expired(cfg: &WorkerConfig, last_work: &Mutex<Instant>) -> bool {
+    match cfg.idle_timeout {
+        Some(t) => last_work.lock().await.elapsed() > t,
+        None => false,
+    }
+}
+
+async fn heartbeat_loop(mut client: WorkersClient<Channel>, worker_id: u64, every: Duration, active: Active) {
+    let mut interval = tokio::time::interval(every);
+    loop {
+        interval.tick().await;
+        let ids: Vec<u64> = active.lock().await.keys().copied().collect();
+        if ids.is_empty() {
+            continue;
+        }
+        match client.heartbeat(pb::HeartbeatRequest { worker_id, attempt_ids: ids }).await {
+            Ok(r) => {
+                let map = active.lock().await;
+                for a in r.into_inner().abandon_attempt_ids {
+                    if let Some(flag) = map.get(&a) {
+                        tracing::info!("abandoning attempt {a} (lease lost or sweep cancelled)");
+                        flag.store(true, Ordering::Relaxed);
+                    }
+                }
+            }
+            Err(e) => tracing::debug!("heartbeat failed: {e}"),
+        }
+    }
+}
+
+enum SlotEnd {
+    Shutdown,
+    Idle,
+    Disconnected,
+}
+
+async fn slot_loop(
+    mut client: WorkersClient<Channel>,
+    worker_id: u64,
+    cfg: WorkerConfig,
+    active: Active,
+    report: Arc<Mutex<WorkerReport>>,
+    last_work: Arc<Mutex<Instant>>,
+    mut shutdown: watch::Receiver<bool>,
+) -> SlotEnd {
+    let mut idle_wait = Duration::from_millis(50);
+    loop {
+        if *shutdown.borrow() {
+            return SlotEnd::Shutdown;
+        }
+        let reply = match client.lease_job(pb::LeaseJobRequest { worker_id }).await {
+            Ok(r) => r.into_inner(),
+            Err(e) => {
+                tracing::warn!("lease failed: {e}");
+                return SlotEnd::Disconnected;
+            }
+        };
+        let Some(job) = reply.job else {
+            if let Some(t) = cfg.idle_timeout
+                && last_work.lock().await.elapsed() > t
+            {
+                return SlotEnd::Idle;
+            }
+            if wait_or_shutdown(&mut shutdown, idle_wait).await {
+                return SlotEnd::Shutdown;
+            }
+            idle_wait = (idle_wait * 2).min(Duration::from_secs(1));
+            continue;
+        };
+        idle_wait = Duration::from_millis(50);
+        let attempt = reply.attempt_id;
+        let abandon = Arc::new(AtomicBool::new(false));
+        active.lock().await.insert(attempt, abandon.clone());
+        let outcome = run_job(&mut client, attempt, &job, abandon, cfg.chunk_samples).await;
+        active.lock().await.remove(&attempt);
+        *last_work.lock().await = Instant::now();
+        let mut r = report.lock().await;
+        match outcome {
+            JobOutcome::Done { overhead, busy } => {
+                r.jobs_done += 1;
+                r.overhead_seconds += overhead;
+                r.busy_seconds += busy;
+            }
+            JobOutcome::Failed => r.jobs_failed += 1,
+            JobOutcome::Abandoned => {}
+            JobOutcome::Disconnected => return SlotEnd::Disconnected,
+        }
+    }
+}
+
+enum JobOutcome {
+    Done { overhead: f64, busy: f64 },
+    Failed,
+    Abandoned,
+    Disconnected,
+}
+
+struct EngineResult {
+    summary: granflux_engine::RunSummary,
+    overlaps: u64,
+    wall: f64,
+    overhead: f64,
+}
+
+fn to_chunk(attempt: u64, seq: u64, first: u64, s: &[Sample]) -> pb::Chunk {
+    pb::Chunk {
+        attempt_id: attempt,
+        seq,
+        first_sample: first,
+        tau: s.iter().map(|x| x.tau).collect(),
+        w_re: s.iter().map(|x| x.w_re).collect(),
+        w_im: s.iter().map(|x| x.w_im).collect(),
+        wy_re: s.iter().map(|x| x.wy_re).collect(),
+        wy_im: s.iter().map(|x| x.wy_im).collect(),
+        temperature: s.iter().map(|x| x.temperature).collect(),
+        collisions: s.iter().map(|x| x.collisions).collect(),
+        momentum: s.iter().map(|x| x.momentum).collect(),
+    }
+}
+
+async fn run_job(
+    client: &mut WorkersClient<Channel>,
+    attempt: u64,
+    job: &pb::JobSpec,
+    abandon: Arc<AtomicBool>,
+    chunk_samples: usize,
+) -> JobOutcome {
+    let spec = match granflux_coordinator::spec_from_pb(job) {
+        Ok(s) => s,
+        Err(e) => return fail(client, attempt, format!("bad job specification: {e}"), false).await,
+    };
+    let chunk_samples = chunk_samples.clamp(1, granflux_coordinator::service::MAX_CHUNK_SAMPLES);
+    let (tx, rx) = tokio::sync::mpsc::channel::<Vec<Sample>>(4);
+    let abandon2 = abandon.clone();
+    let engine_task = tokio::task::spawn_blocking(move || -> Result<EngineResult, EngineError> {
+        let started = Instant::now();
+        let mut engine = spec.build_engine()?;
+        let plan = spec.plan();
+        let mut buf = Vec::with_capacity(chunk_samples);
+        let mut overhead = Duration::ZERO;
+        let mut observer = |s: &Sample| {
+            if abandon2.load(Ordering::Relaxed) {
+                return ControlFlow::Break(());
+            }
+            buf.push(*s);
+            if buf.len() >= chunk_samples {
+                let t = Instant::now();
+                let full = std::mem::replace(&mut buf, Vec::with_capacity(chunk_samples));
+                let sent = tx.blocking_send(full);
+                overhead += t.elapsed();
+                if sent.is_err() {
+                    return ControlFlow::Break(());
+                }
+            }
+            ControlFlow::Continue(())
+        };
+        let summary = granflux_engine::run(&mut engine, &plan, &mut observer)?;
+        if !buf.is_empty() && !summary.stopped_early {
+            let t = Instant::now();
+            let _ = tx.blocking_send(std::mem::take(&mut buf));
+            overhead += t.elapsed();
+        }
+        Ok(EngineResult {
+            summary,
+            overlaps: engine.overlaps(),
+            wall: started.elapsed().as_secs_f64(),
+            overhead: overhead.as_secs_f64(),
+        })
+    });
+    let mut upload_client = client.clone();
+    let upload = upload_client.upload_chunks(chunk_stream(attempt, rx));
+    let (upload, engine) = tokio::join!(upload, engine_task);
+    if abandon.load(Ordering::Relaxed) {
+        return JobOutcome::Abandoned;
+    }
+    let result = match engine {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            let retryable = !matches!(e, EngineError::InvalidParameter { .. } | EngineError::PlacementFailed { .. });
+            return fail(client, attempt, e.to_string(), retryable).await;
+        }
+        Err(e) => return fail(client, attempt, format!("engine thread panicked: {e}"), true).await,
+    };
+    let upload = match upload {
+        Ok(u) => u.into_inner(),
+        Err(status) if is_transport(&status) => return JobOutcome::Disconnected,
+        Err(status) => return fail(client, attempt, format!("upload refused: {}", status.message()), true).await,
+    };
+    let req = pb::CompleteJobRequest {
+        attempt_id: attempt,
+        samples: result.summary.samples,
+        chunks: upload.chunks_accepted,
+        wall_seconds: result.wall,
+        collisions: result.summary.collisions,
+        tau_relax: result.summary.tau_relax,
+        relax_collisions: result.summary.relax_collisions,
+        momentum_max: result.summary.momentum_max,
+        overlaps: result.overlaps,
+        overhead_seconds: result.overhead,
+    };
+    match client.complete_job(req).await {
+        Ok(_) => JobOutcome::Done { overhead: result.overhead, busy: result.wall },
+        Err(status) if is_transport(&status) => JobOutcome::Disconnected,
+        Err(status) => {
+            tracing::warn!("completion of attempt {attempt} refused: {}", status.message());
+            JobOutcome::Failed
+        }
+    }
+}
+
+/// The chunks of one attempt as a request stream, numbered from 0.
+fn chunk_stream(
+    attempt: u64,
+    rx: tokio::sync::mpsc::Receiver<Vec<Sample>>,
+) -> impl tokio_stream::Stream<Item = pb::Chunk> + Send + 'static {
+    use tokio_stream::StreamExt;
+    let (mut seq, mut first) = (0u64, 0u64);
+    tokio_stream::wrappers::ReceiverStream::new(rx).map(move |batch| {
+        let c = to_chunk(attempt, seq, first, &batch);
+        seq += 1;
+        first += batch.len() as u64;
+        c
+    })
+}
+
+fn is_transport(status: &tonic::Status) -> bool {
+    matches!(status.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled)
+}
+
+async fn fail(client: &mut WorkersClient<Channel>, attempt: u64, message: String, retryable: bool) -> JobOutcome {
+    tracing::warn!("attempt {attempt} failed: {message}");
+    match client.fail_job(pb::FailJobRequest { attempt_id: attempt, message, retryable }).await {
+        Ok(_) => JobOutcome::Failed,
+        Err(status) if is_transport(&status) => JobOutcome::Disconnected,
+        Err(_) => JobOutcome::Failed,
+    }
+}

@@ -1,0 +1,595 @@
+//! The distributed runner's commands: `coordinator`, `worker`, `submit`,
+//! `watch`, `status`, `cancel`, `pull`, and `run` (an embedded coordinator
+//! on 127.0.0.1:0 plus local workers, through the same gRPC code paths).
+
+use std::io::IsTerminal;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::Context;
+use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
+use granflux_coordinator::CoordinatorConfig;
+use granflux_proto::v1 as pb;
+use granflux_proto::v1::sweeps_client::SweepsClient;
+use indicatif::{ProgressBar, ProgressStyle};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use serde_json::{Value, json};
+use tokio::net::TcpListener;
+use tokio_stream::StreamExt;
+use tonic::transport::Channel;
+
+use crate::cmd::simulate::GIT_REVISION;
+use crate::usage::usage;
+
+/// Default coordinator URL.
+const DEFAULT_URL: &str = "http://127.0.0.1:7070";
+
+/// Arguments of `granflux coordinator`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct CoordinatorArgs {
+    /// Address to listen on (port 0 picks a free one; the address is printed).
+    #[arg(long, default_value = "127.0.0.1:7070")]
+    listen: String,
+    /// Data directory (SQLite database and Parquet files).
+    #[arg(long, default_value = "granflux-data")]
+    data: PathBuf,
+    /// Seconds without heartbeat before a lease expires.
+    #[arg(long, default_value_t = 15.0)]
+    lease_timeout: f64,
+    /// Write the listening address to this file once bound (for scripts).
+    #[arg(long)]
+    address_file: Option<PathBuf>,
+}
+
+/// Arguments of `granflux worker`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct WorkerArgs {
+    /// Coordinator URL.
+    #[arg(long, default_value = DEFAULT_URL)]
+    coordinator: String,
+    /// Jobs run at once (default: the number of cores).
+    #[arg(long)]
+    slots: Option<usize>,
+    /// Exit after this many seconds without work (default: never).
+    #[arg(long)]
+    idle_timeout: Option<f64>,
+    /// Samples per streamed chunk.
+    #[arg(long, default_value_t = 4096)]
+    chunk_samples: usize,
+}
+
+/// Arguments of `granflux submit`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct SubmitArgs {
+    /// The sweep file (TOML).
+    sweep: PathBuf,
+    /// Coordinator URL.
+    #[arg(long, default_value = DEFAULT_URL)]
+    coordinator: String,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Arguments of `granflux watch`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct WatchArgs {
+    /// Sweep id.
+    id: u64,
+    /// Coordinator URL.
+    #[arg(long, default_value = DEFAULT_URL)]
+    coordinator: String,
+    /// One JSON object per progress event.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Arguments of `granflux status`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct StatusArgs {
+    /// Sweep id (all sweeps if omitted).
+    id: Option<u64>,
+    /// Coordinator URL.
+    #[arg(long, default_value = DEFAULT_URL)]
+    coordinator: String,
+    /// JSON output.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Arguments of `granflux cancel`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct CancelArgs {
+    /// Sweep id.
+    id: u64,
+    /// Coordinator URL.
+    #[arg(long, default_value = DEFAULT_URL)]
+    coordinator: String,
+}
+
+/// Arguments of `granflux pull`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct PullArgs {
+    /// Sweep id.
+    id: u64,
+    /// Coordinator URL.
+    #[arg(long, default_value = DEFAULT_URL)]
+    coordinator: String,
+    /// Which table.
+    #[arg(long, value_parser = ["runs", "points", "correlations", "extrapolations", "timeseries"])]
+    table: String,
+    /// Output Parquet file (written atomically).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Arguments of `granflux run`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct RunArgs {
+    /// The sweep file (TOML).
+    sweep: PathBuf,
+    /// Local workers (one job each at a time; default: the number of cores).
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Data directory; results stay there and can be served later with
+    /// `granflux coordinator --data DIR`.
+    #[arg(long, default_value = "granflux-data")]
+    data: PathBuf,
+    /// Progress and results as JSON lines.
+    #[arg(long)]
+    json: bool,
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")
+}
+
+fn init_logging() {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("GRANFLUX_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+async fn connect(url: &str) -> anyhow::Result<SweepsClient<Channel>> {
+    let endpoint = tonic::transport::Endpoint::from_shared(url.to_string())
+        .map_err(|e| usage(format!("--coordinator {url}: not a URL ({e})")))?
+        .connect_timeout(Duration::from_secs(5));
+    let channel = endpoint.connect().await.with_context(|| format!("cannot reach the coordinator at {url}"))?;
+    Ok(SweepsClient::new(channel).max_decoding_message_size(64 << 20))
+}
+
+/// gRPC errors: a refused request (bad sweep, unknown id) is a usage error.
+fn status_err(s: tonic::Status) -> anyhow::Error {
+    match s.code() {
+        tonic::Code::InvalidArgument | tonic::Code::NotFound => usage(s.message().to_string()),
+        _ => anyhow::anyhow!("coordinator: {} ({:?})", s.message(), s.code()),
+    }
+}
+
+async fn serve_on(
+    listener: TcpListener,
+    data: &Path,
+    lease_timeout_ms: u64,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let cfg = CoordinatorConfig {
+        sched: granflux_coordinator::sched::SchedConfig { lease_timeout_ms, ..Default::default() },
+        git_revision: GIT_REVISION.to_string(),
+        ..Default::default()
+    };
+    granflux_coordinator::serve(data, cfg, listener, shutdown)
+        .await
+        .with_context(|| format!("coordinator on data directory {}", data.display()))
+}
+
+pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
+    init_logging();
+    let addr: SocketAddr = args
+        .listen
+        .parse()
+        .map_err(|_| usage(format!("--listen {}: expected HOST:PORT, e.g. 127.0.0.1:7070", args.listen)))?;
+    if !(args.lease_timeout.is_finite() && args.lease_timeout > 0.0) {
+        return Err(usage(format!("--lease-timeout {}: must be > 0 seconds", args.lease_timeout)));
+    }
+    runtime()?.block_on(async move {
+        let listener = TcpListener::bind(addr).await.map_err(|e| usage(format!("--listen {addr}: {e}")))?;
+        let local = listener.local_addr()?;
+        println!("granflux coordinator listening on http://{local} (data: {})", args.data.display());
+        if let Some(f) = &args.address_file {
+            std::fs::write(f, format!("http://{local}\n"))
+                .with_context(|| format!("--address-file {}", f.display()))?;
+        }
+        let shutdown = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        serve_on(listener, &args.data, (args.lease_timeout * 1000.0) as u64, shutdown).await
+    })
+}
+
+pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
+    init_logging();
+    let slots = args.slots.unwrap_or_else(cores);
+    if slots == 0 {
+        return Err(usage("--slots 0: must be at least 1"));
+    }
+    if args.chunk_samples == 0 || args.chunk_samples > granflux_coordinator::service::MAX_CHUNK_SAMPLES {
+        return Err(usage(format!(
+            "--chunk-samples {}: must be in [1, {}]",
+            args.chunk_samples,
+            granflux_coordinator::service::MAX_CHUNK_SAMPLES
+        )));
+    }
+    let cfg = granflux_worker::WorkerConfig {
+        coordinator: args.coordinator.clone(),
+        slots,
+        chunk_samples: args.chunk_samples,
+        idle_timeout: args.idle_timeout.map(Duration::from_secs_f64),
+        hostname: hostname(),
+    };
+    runtime()?.block_on(async move {
+        let (tx, rx) = tokio::sync::watch::channel(false);
+        tokio::spawn(async move {
+            let _ = tokio::signal::ctrl_c().await;
+            let _ = tx.send(true);
+        });
+        let report = granflux_worker::run_worker(cfg, rx)
+            .await
+            .map_err(|e| usage(format!("--coordinator {}: {e}", args.coordinator)))?;
+        eprintln!("worker done: {} jobs completed, {} failed", report.jobs_done, report.jobs_failed);
+        Ok(())
+    })
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/etc/hostname").map(|s| s.trim().to_string()).unwrap_or_else(|_| "unknown".into())
+}
+
+fn read_sweep(path: &Path) -> anyhow::Result<String> {
+    std::fs::read_to_string(path).map_err(|e| usage(format!("{}: cannot read the sweep file ({e})", path.display())))
+}
+
+pub(crate) fn submit(args: SubmitArgs) -> anyhow::Result<()> {
+    let text = read_sweep(&args.sweep)?;
+    runtime()?.block_on(async move {
+        let mut client = connect(&args.coordinator).await?;
+        let reply = client
+            .submit_sweep(pb::SubmitSweepRequest { toml: text, source_name: args.sweep.display().to_string() })
+            .await
+            .map_err(status_err)?
+            .into_inner();
+        if args.json {
+            println!(
+                "{}",
+                json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name})
+            );
+        } else {
+            println!("{}", reply.sweep_id);
+            eprintln!("sweep {} ({}): {} points, {} jobs", reply.sweep_id, reply.name, reply.points, reply.jobs);
+        }
+        Ok(())
+    })
+}
+
+fn status_json(s: &pb::SweepStatus) -> Value {
+    json!({
+        "sweep_id": s.sweep_id,
+        "name": s.name,
+        "state": s.state,
+        "jobs_total": s.jobs_total,
+        "jobs_queued": s.jobs_queued,
+        "jobs_running": s.jobs_running,
+        "jobs_done": s.jobs_done,
+        "jobs_failed": s.jobs_failed,
+        "jobs_cancelled": s.jobs_cancelled,
+        "samples_received": s.samples_received,
+        "collisions_per_second": s.collisions_per_second,
+        "eta_seconds": if s.eta_seconds >= 0.0 { json!(s.eta_seconds) } else { Value::Null },
+        "points_total": s.points_total,
+        "points_analyzed": s.points_analyzed,
+        "recent_errors": s.recent_errors,
+    })
+}
+
+/// Follows a sweep to its end, printing progress; returns the last status.
+async fn follow(client: &mut SweepsClient<Channel>, id: u64, json_lines: bool) -> anyhow::Result<pb::SweepStatus> {
+    let mut stream = client.watch_sweep(pb::WatchSweepRequest { sweep_id: id }).await.map_err(status_err)?.into_inner();
+    let bar = if !json_lines && std::io::stderr().is_terminal() {
+        let b = ProgressBar::new(0);
+        b.set_style(
+            ProgressStyle::with_template("{spinner} {elapsed_precise} [{bar:30}] {pos}/{len} jobs {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let mut last = None;
+    let mut last_line = std::time::Instant::now() - Duration::from_secs(60);
+    while let Some(s) = stream.next().await {
+        let s = s.map_err(status_err)?;
+        if json_lines {
+            println!("{}", status_json(&s));
+        } else {
+            bar.set_length(s.jobs_total);
+            bar.set_position(s.jobs_done + s.jobs_failed + s.jobs_cancelled);
+            let eta = if s.eta_seconds >= 0.0 { format!("{:.0}s", s.eta_seconds) } else { "?".into() };
+            bar.set_message(format!(
+                "{} running, {} failed, {:.2e} coll/s, ETA {eta}, points {}/{}",
+                s.jobs_running, s.jobs_failed, s.collisions_per_second, s.points_analyzed, s.points_total
+            ));
+            if bar.is_hidden() && (last_line.elapsed() > Duration::from_secs(5) || s.state != "running") {
+                eprintln!(
+                    "sweep {} {}: {}/{} jobs done, {} running, {} failed, points analysed {}/{}",
+                    s.sweep_id,
+                    s.state,
+                    s.jobs_done,
+                    s.jobs_total,
+                    s.jobs_running,
+                    s.jobs_failed,
+                    s.points_analyzed,
+                    s.points_total
+                );
+                last_line = std::time::Instant::now();
+            }
+        }
+        last = Some(s);
+    }
+    bar.finish_and_clear();
+    last.ok_or_else(|| anyhow::anyhow!("the coordinator closed the watch without a status"))
+}
+
+fn finished_ok(s: &pb::SweepStatus) -> anyhow::Result<()> {
+    match s.state.as_str() {
+        "done" => Ok(()),
+        other => {
+            let errors = s.recent_errors.join("; ");
+            Err(anyhow::anyhow!(
+                "sweep {} ended {other} ({} jobs failed){}",
+                s.sweep_id,
+                s.jobs_failed,
+                if errors.is_empty() { String::new() } else { format!(": {errors}") }
+            ))
+        }
+    }
+}
+
+pub(crate) fn watch(args: WatchArgs) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let mut client = connect(&args.coordinator).await?;
+        let last = follow(&mut client, args.id, args.json).await?;
+        finished_ok(&last)
+    })
+}
+
+pub(crate) fn status(args: StatusArgs) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let mut client = connect(&args.coordinator).await?;
+        let list = match args.id {
+            Some(id) => {
+                vec![client.get_sweep(pb::GetSweepRequest { sweep_id: id }).await.map_err(status_err)?.into_inner()]
+            }
+            None => client.list_sweeps(pb::ListSweepsRequest {}).await.map_err(status_err)?.into_inner().sweeps,
+        };
+        for s in &list {
+            if args.json {
+                println!("{}", status_json(s));
+            } else {
+                println!(
+                    "{:>4} {:<24} {:<9} jobs {}/{} done, {} running, {} queued, {} failed; points analysed {}/{}",
+                    s.sweep_id,
+                    s.name,
+                    s.state,
+                    s.jobs_done,
+                    s.jobs_total,
+                    s.jobs_running,
+                    s.jobs_queued,
+                    s.jobs_failed,
+                    s.points_analyzed,
+                    s.points_total
+                );
+            }
+        }
+        Ok(())
+    })
+}
+
+pub(crate) fn cancel(args: CancelArgs) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let mut client = connect(&args.coordinator).await?;
+        let s =
+            client.cancel_sweep(pb::CancelSweepRequest { sweep_id: args.id }).await.map_err(status_err)?.into_inner();
+        println!("sweep {} {}: {} jobs cancelled, {} done", s.sweep_id, s.state, s.jobs_cancelled, s.jobs_done);
+        Ok(())
+    })
+}
+
+async fn pull_bytes(client: &mut SweepsClient<Channel>, id: u64, table: &str) -> anyhow::Result<Vec<u8>> {
+    let mut stream = client
+        .pull_table(pb::PullTableRequest { sweep_id: id, table: table.into() })
+        .await
+        .map_err(status_err)?
+        .into_inner();
+    let mut bytes = Vec::new();
+    while let Some(piece) = stream.next().await {
+        bytes.extend_from_slice(&piece.map_err(status_err)?.data);
+    }
+    Ok(bytes)
+}
+
+fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let name = path.file_name().ok_or_else(|| usage(format!("--out {}: not a file path", path.display())))?;
+    let tmp = path.with_file_name(format!(".{}.partial-{}", name.to_string_lossy(), std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(|e| usage(format!("--out {}: cannot write there ({e})", path.display())))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        usage(format!("--out {}: cannot write there ({e})", path.display()))
+    })
+}
+
+pub(crate) fn pull(args: PullArgs) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let mut client = connect(&args.coordinator).await?;
+        let bytes = pull_bytes(&mut client, args.id, &args.table).await?;
+        write_atomically(&args.out, &bytes)?;
+        eprintln!("{} of sweep {}: {} bytes -> {}", args.table, args.id, bytes.len(), args.out.display());
+        Ok(())
+    })
+}
+
+/// Rows of a pulled table as JSON objects (for printing).
+fn table_rows(bytes: Vec<u8>) -> anyhow::Result<Vec<serde_json::Map<String, Value>>> {
+    let reader = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(bytes))?.build()?;
+    let mut rows = Vec::new();
+    for batch in reader {
+        let batch = batch?;
+        for r in 0..batch.num_rows() {
+            let mut row = serde_json::Map::new();
+            for (f, col) in batch.schema().fields().iter().zip(batch.columns()) {
+                let v = if col.is_null(r) {
+                    Value::Null
+                } else if let Some(a) = col.as_any().downcast_ref::<Float64Array>() {
+                    json!(a.value(r))
+                } else if let Some(a) = col.as_any().downcast_ref::<UInt64Array>() {
+                    json!(a.value(r))
+                } else if let Some(a) = col.as_any().downcast_ref::<StringArray>() {
+                    json!(a.value(r))
+                } else {
+                    Value::Null
+                };
+                row.insert(f.name().clone(), v);
+            }
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
+fn pm(row: &serde_json::Map<String, Value>, k: &str) -> String {
+    match (row.get(k).and_then(Value::as_f64), row.get(&format!("{k}_err")).and_then(Value::as_f64)) {
+        (Some(v), Some(e)) => format!("{v:.4}+-{e:.4}"),
+        (Some(v), None) => format!("{v:.4}"),
+        _ => "-".into(),
+    }
+}
+
+fn print_results(points: &[serde_json::Map<String, Value>], extrapolations: &[serde_json::Map<String, Value>]) {
+    println!("points:");
+    println!(
+        "  {:<5} {:>5} {:>6} {:>6} {:>5} {:>4} {:>16} {:>16} {:>16} {:>16}",
+        "eng", "alpha", "N", "f", "cells", "runs", "nu~", "c", "c_raw", "T_g/T0"
+    );
+    let s = |r: &serde_json::Map<String, Value>, k: &str| match r.get(k) {
+        Some(Value::Null) | None => "-".to_string(),
+        Some(Value::String(x)) => x.clone(),
+        Some(v) => v.to_string(),
+    };
+    for r in points {
+        println!(
+            "  {:<5} {:>5} {:>6} {:>6} {:>5} {:>4} {:>16} {:>16} {:>16} {:>16}",
+            s(r, "engine"),
+            s(r, "alpha"),
+            s(r, "n"),
+            s(r, "f"),
+            s(r, "cells"),
+            s(r, "n_runs"),
+            pm(r, "nu_tilde"),
+            pm(r, "c"),
+            pm(r, "c_raw"),
+            pm(r, "temperature_mean")
+        );
+    }
+    println!("extrapolations (N -> infinity):");
+    if extrapolations.is_empty() {
+        println!("  none (a group needs at least two N values with analysed points)");
+    }
+    for r in extrapolations {
+        println!(
+            "  {:<60} nu~_inf {:>16}  nu~'_inf {:>16}  c_inf {:>16}",
+            s(r, "group_key"),
+            pm(r, "nu_tilde_inf"),
+            pm(r, "nu_tilde_prime_inf"),
+            pm(r, "c_inf")
+        );
+    }
+}
+
+pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
+    init_logging();
+    let text = read_sweep(&args.sweep)?;
+    // Validate before starting anything, so a bad file fails fast with exit 2.
+    granflux_coordinator::sweep::parse_sweep(&text, &args.sweep.display().to_string())
+        .map_err(|e| usage(e.to_string()))?;
+    let n_workers = args.workers.unwrap_or_else(cores);
+    if n_workers == 0 {
+        return Err(usage("--workers 0: must be at least 1"));
+    }
+    std::fs::create_dir_all(&args.data).map_err(|e| usage(format!("--data {}: {e}", args.data.display())))?;
+    runtime()?.block_on(async move {
+        let listener = TcpListener::bind("127.0.0.1:0").await?;
+        let url = format!("http://{}", listener.local_addr()?);
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let mut server_stop = stop_rx.clone();
+        let data = args.data.clone();
+        let server = tokio::spawn(async move {
+            serve_on(listener, &data, 15_000, async move {
+                let _ = server_stop.changed().await;
+            })
+            .await
+        });
+        let mut workers = Vec::new();
+        for _ in 0..n_workers {
+            let cfg = granflux_worker::WorkerConfig {
+                coordinator: url.clone(),
+                slots: 1,
+                chunk_samples: 4096,
+                idle_timeout: None,
+                hostname: hostname(),
+            };
+            workers.push(tokio::spawn(granflux_worker::run_worker(cfg, stop_rx.clone())));
+        }
+        let mut client = connect(&url).await?;
+        let reply = client
+            .submit_sweep(pb::SubmitSweepRequest { toml: text, source_name: args.sweep.display().to_string() })
+            .await
+            .map_err(status_err)?
+            .into_inner();
+        if args.json {
+            println!("{}", json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name, "data": args.data}));
+        } else {
+            eprintln!(
+                "sweep {} ({}): {} points, {} jobs on {n_workers} local workers; data in {}",
+                reply.sweep_id, reply.name, reply.points, reply.jobs, args.data.display()
+            );
+        }
+        let last = follow(&mut client, reply.sweep_id, args.json).await?;
+        let points = table_rows(pull_bytes(&mut client, reply.sweep_id, "points").await?)?;
+        let extrapolations = table_rows(pull_bytes(&mut client, reply.sweep_id, "extrapolations").await?)?;
+        let _ = stop_tx.send(true);
+        for w in workers {
+            let _ = w.await;
+        }
+        let _ = server.await;
+        if args.json {
+            println!("{}", json!({"sweep_id": reply.sweep_id, "state": last.state, "points": points, "extrapolations": extrapolations}));
+        } else {
+            print_results(&points, &extrapolations);
+            eprintln!(
+                "results stay in {}; pull tables with `granflux coordinator --data {}` and `granflux pull {} --table points --out points.parquet`",
+                args.data.display(),
+                args.data.display(),
+                reply.sweep_id
+            );
+        }
+        finished_ok(&last)
+    })
+}
