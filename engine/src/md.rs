@@ -230,7 +230,7 @@ struct CellLists {
 
 impl CellLists {
     fn new(n_cells: usize, n_disks: usize) -> Self {
-        let stride = 8;
+        let stride = GATHER_STRIDE;
         CellLists { stride, slots: vec![0; n_cells * stride], pos: vec![0; n_disks] }
     }
 
@@ -289,6 +289,15 @@ impl CellLists {
     }
 }
 
+/// Cell stride (count + 7 disks) for which scans gather members with
+/// fixed-size copies; a cell holding more makes every stride grow and scans
+/// fall back to a per-cell loop.
+const GATHER_STRIDE: usize = 8;
+
+/// Capacity of the gather lists: 9 cells of up to 7 disks, plus one block of
+/// slack because every copy moves a whole block.
+const GATHER_CAPACITY: usize = 9 * (GATHER_STRIDE - 1) + GATHER_STRIDE;
+
 /// Bucket width of the calendar queue in units of the mean time between
 /// events (measured: see BENCHMARKS.md).
 const QUEUE_BUCKET_EVENTS: f64 = 2.0;
@@ -318,6 +327,9 @@ pub struct MdEngine {
     cols: Vec<[Line; 3]>,
     rows: Vec<[Line; 3]>,
     queue: CalendarQueue,
+    /// Scratch lists of a scan: candidate disks and the index of their cell.
+    gather_disk: Box<[u32; GATHER_CAPACITY]>,
+    gather_cell: Box<[u8; GATHER_CAPACITY]>,
     /// Internal clock now, since the last rebase.
     s_now: f64,
     /// Physical time (internal units) at the last rebase.
@@ -359,6 +371,8 @@ impl MdEngine {
             cols: (0..m).map(|c| line(c, 1)).collect(),
             rows: (0..m).map(|c| line(c, m)).collect(),
             queue: CalendarQueue::new(n, QUEUE_BUCKETS_PER_DISK * n),
+            gather_disk: Box::new([0; GATHER_CAPACITY]),
+            gather_cell: Box::new([0; GATHER_CAPACITY]),
             s_now: 0.0,
             tau_base: 0.0,
             stats: MdStats::default(),
@@ -479,59 +493,45 @@ impl MdEngine {
         self.queue.set(p.i, key);
     }
 
-    /// Predicts collisions of the probe with every disk of `cell` (whose
-    /// coordinates are shifted by (sx, sy)); each side keeps a prediction
-    /// that beats its own best. `SELF` says whether the probe's own disk
-    /// may be in the cell.
+    /// Predicts collisions of the probe with every disk of `cells` (each with
+    /// the periodic shift to add to its disks' coordinates); each side keeps
+    /// a prediction that beats its own best. The probe's own disk may be
+    /// among them: it is rejected like any receding pair (r = v = 0).
+    ///
+    /// With the usual cell stride the members of all cells are first copied
+    /// into one list (fixed-size block copies), so the pair loop has one
+    /// exit instead of one per cell: cell occupancies are random, and each
+    /// loop exit was a mispredicted branch.
     #[inline(always)]
-    fn scan_cell<const SELF: bool>(&mut self, p: &mut Probe, cell: u32, sx: f64, sy: f64) {
-        let members = self.cells.members(cell as usize);
-        let disks = &mut self.disks;
-        let queue = &mut self.queue;
+    fn scan(&mut self, p: &mut Probe, cells: &[(u32, f64, f64)]) {
         let s_now = self.s_now;
-        self.stats.predictions += members.len() as u64;
-        for &k in members {
-            let ku = k as usize;
-            if SELF && ku == p.i {
-                continue;
+        let mut overlaps = 0;
+        if self.cells.stride == GATHER_STRIDE {
+            let mut n = 0;
+            for (c, &(cell, _, _)) in cells.iter().enumerate() {
+                let base = cell as usize * GATHER_STRIDE;
+                let block: &[u32; GATHER_STRIDE] =
+                    self.cells.slots[base..base + GATHER_STRIDE].try_into().expect("fixed stride");
+                self.gather_disk[n..n + GATHER_STRIDE - 1].copy_from_slice(&block[1..]);
+                self.gather_cell[n..n + GATHER_STRIDE - 1].fill(c as u8);
+                n += block[0] as usize;
             }
-            let b = &mut disks[ku];
-            let dtk = s_now - b.t;
-            let vx = p.ux - b.ux;
-            let vy = p.uy - b.uy;
-            let rx = p.x - (b.x + b.ux * dtk + sx);
-            let ry = p.y - (b.y + b.uy * dtk + sy);
-            let bb = rx * vx + ry * vy;
-            if bb >= 0.0 {
-                continue;
+            self.stats.predictions += n as u64;
+            for e in 0..n {
+                let k = self.gather_disk[e];
+                let (_, sx, sy) = cells[self.gather_cell[e] as usize];
+                overlaps += offer(p, k, &mut self.disks, &mut self.queue, sx, sy, s_now);
             }
-            let c = rx * rx + ry * ry - 1.0;
-            let t = if c <= 0.0 {
-                if c < -OVERLAP_TOLERANCE {
-                    self.stats.overlaps += 1;
-                }
-                s_now
-            } else {
-                let disc = bb * bb - (vx * vx + vy * vy) * c;
-                if disc <= 0.0 {
-                    continue;
-                }
-                s_now + c / (disc.sqrt() - bb)
-            };
-            if t < p.best_t {
-                p.best_t = t;
-                p.best_k = k;
-                p.best_count = b.count;
-            }
-            if t < b.coll_t {
-                b.coll_t = t;
-                b.partner = p.i as u32;
-                b.partner_count = p.count;
-                if t < queue.key(ku) {
-                    queue.set(ku, t);
+        } else {
+            for &(cell, sx, sy) in cells {
+                let members = self.cells.members(cell as usize);
+                self.stats.predictions += members.len() as u64;
+                for &k in members {
+                    overlaps += offer(p, k, &mut self.disks, &mut self.queue, sx, sy, s_now);
                 }
             }
         }
+        self.stats.overlaps += overlaps;
     }
 
     /// Forgets disk i's collision prediction and rescans its 3 x 3 cells.
@@ -539,16 +539,22 @@ impl MdEngine {
         let mut p = self.probe(i);
         p.best_t = f64::INFINITY;
         p.best_k = NO_PARTNER;
-        let d = &self.disks[i];
-        let (cols, rows) = (self.cols[d.cx as usize], self.rows[d.cy as usize]);
-        for (row, sy) in rows {
-            for (col, sx) in cols {
-                self.scan_cell::<true>(&mut p, row + col, sx, sy);
-            }
-        }
+        let cells = self.block(i);
+        self.scan(&mut p, &cells);
         // The disk's own cell counted it once.
         self.stats.predictions -= 1;
         self.store_probe(&p);
+    }
+
+    /// The 3 x 3 cells around disk i with their periodic shifts.
+    #[inline(always)]
+    fn block(&self, i: usize) -> [(u32, f64, f64); 9] {
+        let d = &self.disks[i];
+        let (cols, rows) = (&self.cols[d.cx as usize], &self.rows[d.cy as usize]);
+        std::array::from_fn(|k| {
+            let ((col, sx), (row, sy)) = (cols[k % 3], rows[k / 3]);
+            (row + col, sx, sy)
+        })
     }
 
     /// Re-predicts every event from scratch (after a rebase).
@@ -569,13 +575,8 @@ impl MdEngine {
         // t*, so the doubled work is a small share (see BENCHMARKS.md).
         for i in 0..self.disks.len() {
             let mut p = self.probe(i);
-            let d = &self.disks[i];
-            let (cols, rows) = (self.cols[d.cx as usize], self.rows[d.cy as usize]);
-            for (row, sy) in rows {
-                for (col, sx) in cols {
-                    self.scan_cell::<true>(&mut p, row + col, sx, sy);
-                }
-            }
+            let cells = self.block(i);
+            self.scan(&mut p, &cells);
             self.stats.predictions -= 1;
             self.store_probe(&p);
         }
@@ -673,17 +674,14 @@ impl MdEngine {
         // partners not yet predicted; the disk itself is never in it.
         let mut p = self.probe(i);
         let lead = if up { 2 } else { 0 };
-        if X {
+        let cells: [(u32, f64, f64); 3] = if X {
             let (col, sx) = self.cols[cx][lead];
-            for (row, sy) in self.rows[cy] {
-                self.scan_cell::<false>(&mut p, row + col, sx, sy);
-            }
+            self.rows[cy].map(|(row, sy)| (row + col, sx, sy))
         } else {
             let (row, sy) = self.rows[cy][lead];
-            for (col, sx) in self.cols[cx] {
-                self.scan_cell::<false>(&mut p, row + col, sx, sy);
-            }
-        }
+            self.cols[cx].map(|(col, sx)| (row + col, sx, sy))
+        };
+        self.scan(&mut p, &cells);
         self.store_probe(&p);
     }
 
@@ -777,6 +775,57 @@ impl MdEngine {
         let sum: f64 = self.disks.iter().map(|d| d.ux * d.ux + d.uy * d.uy).sum();
         0.5 * sum * g * g / self.disks.len() as f64
     }
+}
+
+/// Predicts the probe against disk k (coordinates shifted by (sx, sy)): an
+/// overlapping, approaching pair collides now; a receding pair (bb >= 0) or
+/// one that misses (disc <= 0) never. Each side keeps the prediction if it
+/// beats its own best (k's event key is lowered when it does). Returns 1 if
+/// the pair overlaps beyond rounding. The probe's own disk is rejected as
+/// receding (r = v = 0).
+///
+/// Branches, not selects: computing the square root and division for every
+/// pair (to make the receding test a select) cost more than the mispredicted
+/// branches it saves (measured, BENCHMARKS.md).
+#[inline(always)]
+fn offer(p: &mut Probe, k: u32, disks: &mut [Disk], queue: &mut CalendarQueue, sx: f64, sy: f64, s_now: f64) -> u64 {
+    let ku = k as usize;
+    let b = &mut disks[ku];
+    let dtk = s_now - b.t;
+    let vx = p.ux - b.ux;
+    let vy = p.uy - b.uy;
+    let rx = p.x - (b.x + b.ux * dtk + sx);
+    let ry = p.y - (b.y + b.uy * dtk + sy);
+    let bb = rx * vx + ry * vy;
+    if bb >= 0.0 {
+        return 0;
+    }
+    let c = rx * rx + ry * ry - 1.0;
+    let mut overlap = 0;
+    let t = if c <= 0.0 {
+        overlap = (c < -OVERLAP_TOLERANCE) as u64;
+        s_now
+    } else {
+        let disc = bb * bb - (vx * vx + vy * vy) * c;
+        if disc <= 0.0 {
+            return 0;
+        }
+        s_now + c / (disc.sqrt() - bb)
+    };
+    if t < p.best_t {
+        p.best_t = t;
+        p.best_k = k;
+        p.best_count = b.count;
+    }
+    if t < b.coll_t {
+        b.coll_t = t;
+        b.partner = p.i as u32;
+        b.partner_count = p.count;
+        if t < queue.key(ku) {
+            queue.set(ku, t);
+        }
+    }
+    overlap
 }
 
 /// Wraps a cell coordinate and returns the shift to add to a coordinate of a
