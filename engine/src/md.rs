@@ -649,19 +649,13 @@ impl MdEngine {
         let d = &mut self.disks[i];
         let old_cell = d.cy as usize * self.m + d.cx as usize;
         let (coord, u, cell) = if X { (&mut d.x, d.ux, &mut d.cx) } else { (&mut d.y, d.uy, &mut d.cy) };
-        let up = u > 0.0;
-        if up {
-            *cell += 1;
-            if *cell == m {
-                *cell = 0;
-                *coord -= self.side;
-            }
-        } else if *cell == 0 {
-            *cell = m - 1;
-            *coord += self.side;
-        } else {
-            *cell -= 1;
-        }
+        // Arithmetic, not branches: the direction is a coin toss per crossing.
+        let up = (u > 0.0) as i32;
+        let mut next = *cell as i32 + 2 * up - 1;
+        let wrap = (next < 0) as i32 - (next == m as i32) as i32;
+        next += wrap * m as i32;
+        *coord += wrap as f64 * self.side;
+        *cell = next as u16;
         let (cx, cy) = (d.cx as usize, d.cy as usize);
         let c = &mut self.crossings[i];
         if X {
@@ -673,7 +667,7 @@ impl MdEngine {
         // Only the row or column of cells that just became adjacent can hold
         // partners not yet predicted; the disk itself is never in it.
         let mut p = self.probe(i);
-        let lead = if up { 2 } else { 0 };
+        let lead = 2 * up as usize;
         let cells: [(u32, f64, f64); 3] = if X {
             let (col, sx) = self.cols[cx][lead];
             self.rows[cy].map(|(row, sy)| (row + col, sx, sy))
