@@ -916,3 +916,47 @@ impl Engine for MdEngine {
         self.stats.overlaps
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{CellLists, GATHER_STRIDE};
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    /// The cell arrays hold the same sets as a reference `Vec<Vec<_>>` under
+    /// random moves, including moves that overfill a cell and grow the stride.
+    #[test]
+    fn cell_lists_match_reference_under_random_moves() {
+        let (n_cells, n_disks) = (6, 40);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
+        let mut cells = CellLists::new(n_cells, n_disks);
+        let mut reference = vec![Vec::new(); n_cells];
+        let mut cell_of = vec![0; n_disks];
+        for i in 0..n_disks {
+            // Cell 0 gets 10 disks: more than a stride of 8 holds.
+            let c = if i < 10 { 0 } else { rng.random_range(0..n_cells) };
+            cells.insert(c, i);
+            reference[c].push(i as u32);
+            cell_of[i] = c;
+        }
+        assert!(cells.stride > GATHER_STRIDE, "stride {} did not grow", cells.stride);
+        for step in 0..20_000 {
+            let i = rng.random_range(0..n_disks);
+            let to = rng.random_range(0..n_cells);
+            let from = cell_of[i];
+            cells.relink(from, to, i);
+            reference[from].retain(|&k| k != i as u32);
+            reference[to].push(i as u32);
+            cell_of[i] = to;
+            if step % 97 == 0 {
+                for (c, expected) in reference.iter().enumerate() {
+                    let mut got = cells.members(c).to_vec();
+                    let mut want = expected.clone();
+                    got.sort_unstable();
+                    want.sort_unstable();
+                    assert_eq!(got, want, "cell {c} at step {step}");
+                }
+            }
+        }
+    }
+}

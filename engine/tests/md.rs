@@ -247,3 +247,24 @@ fn bad_parameters_are_named() {
     assert!(err(MdConfig::new(100, DENSITY, 0.8, f64::NAN, 1)).starts_with("omega0 = NaN"));
     assert!(err(MdConfig::new(2, 0.5, 0.8, 0.2, 1)).contains("at least 3 sigma"));
 }
+
+/// Very large cells (about 30 disks each) overfill the 8-slot cell arrays:
+/// the stride grows and scans take the per-cell path. The trajectory must
+/// be the one of the default grid over a short, non-chaotic time (as in
+/// `cell_size_does_not_change_the_physics`), with no overlaps.
+#[test]
+fn crowded_cells_grow_and_keep_the_physics() {
+    let mut results = Vec::new();
+    for occ in [1.0, 30.0] {
+        let mut cfg = MdConfig::new(400, DENSITY, 0.9, omega0(0.9), 13).unwrap();
+        cfg.cell_occupancy = occ;
+        let mut e = MdEngine::new(&cfg).unwrap();
+        e.advance_to(0.5).unwrap();
+        assert_eq!(e.count_overlaps_brute_force(), 0, "occupancy {occ}");
+        assert_eq!(e.overlaps(), 0, "occupancy {occ}");
+        results.push((e.collisions(), e.sample().temperature, e.cells_per_side()));
+    }
+    assert!(results[1].2 <= 4, "cells per side {results:?}");
+    assert_eq!(results[0].0, results[1].0, "collision count {results:?}");
+    assert!((results[0].1 - results[1].1).abs() < 1e-9, "temperature {results:?}");
+}
