@@ -931,13 +931,12 @@ mod tests {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
         let mut cells = CellLists::new(n_cells, n_disks);
         let mut reference = vec![Vec::new(); n_cells];
-        let mut cell_of = vec![0; n_disks];
-        for i in 0..n_disks {
-            // Cell 0 gets 10 disks: more than a stride of 8 holds.
-            let c = if i < 10 { 0 } else { rng.random_range(0..n_cells) };
+        // Cell 0 gets 10 disks: more than a stride of 8 holds.
+        let mut cell_of: Vec<usize> =
+            (0..n_disks).map(|i| if i < 10 { 0 } else { rng.random_range(0..n_cells) }).collect();
+        for (i, &c) in cell_of.iter().enumerate() {
             cells.insert(c, i);
             reference[c].push(i as u32);
-            cell_of[i] = c;
         }
         assert!(cells.stride > GATHER_STRIDE, "stride {} did not grow", cells.stride);
         for step in 0..20_000 {
