@@ -249,6 +249,7 @@ fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec) {
     t.f("temperature_mean", g("temperature_mean"));
     t.u("collisions", s.and_then(|s| s.get("collisions").and_then(Value::as_u64)));
     t.f("wall_seconds", g("wall_seconds"));
+    t.f("overhead_seconds", g("overhead_seconds"));
     t.f("tau_relax", g("tau_relax"));
     t.f("momentum_max", g("momentum_max"));
     t.u("overlaps", s.and_then(|s| s.get("overlaps").and_then(Value::as_u64)));
