@@ -178,16 +178,14 @@ struct Disk {
     cy: u16,
 }
 
-/// Next cell crossings of a disk, stepped without division: after a
-/// crossing along x the next one along x is one cell time `dtx` later and
-/// the one along y is unchanged.
+/// Next cell crossings of a disk, stepped incrementally: after a crossing
+/// along x the next one along x is one cell time (cell side / |u_x|) later
+/// and the one along y is unchanged. (Storing the cell times as well saved
+/// the division but not time, and made the array twice as large.)
 #[derive(Debug, Clone, Copy)]
 struct Crossings {
     tx: f64,
     ty: f64,
-    /// cell side / |u_x|, cell side / |u_y| (+inf for a zero component).
-    dtx: f64,
-    dty: f64,
 }
 
 impl Crossings {
@@ -366,7 +364,7 @@ impl MdEngine {
             restitution_factor: 0.5 * (1.0 + cfg.alpha.get()),
             omega: cfg.omega0 / units.t_star,
             disks: Vec::with_capacity(n),
-            crossings: vec![Crossings { tx: f64::INFINITY, ty: f64::INFINITY, dtx: 0.0, dty: 0.0 }; n],
+            crossings: vec![Crossings { tx: f64::INFINITY, ty: f64::INFINITY }; n],
             cells: CellLists::new(m * m, n),
             cols: (0..m).map(|c| line(c, 1)).collect(),
             rows: (0..m).map(|c| line(c, m)).collect(),
@@ -460,9 +458,9 @@ impl MdEngine {
         let d = &self.disks[i];
         let (cx, cy) = (d.cx as f64, d.cy as f64);
         let l = self.cell_side;
-        let (tx, dtx) = axis_exit(d.x, d.ux, cx * l, (cx + 1.0) * l, l);
-        let (ty, dty) = axis_exit(d.y, d.uy, cy * l, (cy + 1.0) * l, l);
-        self.crossings[i] = Crossings { tx: self.s_now + tx, ty: self.s_now + ty, dtx, dty };
+        let tx = axis_exit(d.x, d.ux, cx * l, (cx + 1.0) * l);
+        let ty = axis_exit(d.y, d.uy, cy * l, (cy + 1.0) * l);
+        self.crossings[i] = Crossings { tx: self.s_now + tx, ty: self.s_now + ty };
     }
 
     #[inline(always)]
@@ -659,9 +657,9 @@ impl MdEngine {
         let (cx, cy) = (d.cx as usize, d.cy as usize);
         let c = &mut self.crossings[i];
         if X {
-            c.tx += c.dtx;
+            c.tx += self.cell_side / u.abs();
         } else {
-            c.ty += c.dty;
+            c.ty += self.cell_side / u.abs();
         }
         self.cells.relink(old_cell, cy * self.m + cx, i);
         // Only the row or column of cells that just became adjacent can hold
@@ -835,16 +833,15 @@ fn wrap(c: isize, m: isize, side: f64) -> (isize, f64) {
     }
 }
 
-/// Time to leave [lo, hi) along one axis from x at speed u, and the time to
-/// cross a whole cell of side l along that axis (+inf when u = 0).
+/// Time to leave [lo, hi) along one axis from x at speed u (+inf when u = 0).
 #[inline]
-fn axis_exit(x: f64, u: f64, lo: f64, hi: f64, l: f64) -> (f64, f64) {
+fn axis_exit(x: f64, u: f64, lo: f64, hi: f64) -> f64 {
     if u > 0.0 {
-        (((hi - x) / u).max(0.0), l / u)
+        ((hi - x) / u).max(0.0)
     } else if u < 0.0 {
-        (((lo - x) / u).max(0.0), -l / u)
+        ((lo - x) / u).max(0.0)
     } else {
-        (f64::INFINITY, f64::INFINITY)
+        f64::INFINITY
     }
 }
 
