@@ -205,7 +205,7 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
             }
         }
         for &n in &scan.n {
-            if n < 2 || n > 10_000_000 {
+            if !(2..=10_000_000).contains(&n) {
                 return Err(bad(source, &at("n"), n, "must be in [2, 10000000]"));
             }
         }

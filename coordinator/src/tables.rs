@@ -56,7 +56,7 @@ impl Table {
         }
     }
 
-    fn to_parquet(self, table: &str, sweep: SweepId) -> Result<Vec<u8>, CoordinatorError> {
+    fn into_parquet(self, table: &str, sweep: SweepId) -> Result<Vec<u8>, CoordinatorError> {
         let mut fields = Vec::new();
         let mut arrays: Vec<ArrayRef> = Vec::new();
         for (name, col) in self.cols {
@@ -162,10 +162,10 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
                 let c = a.get("c_lag").and_then(Value::as_array).cloned().unwrap_or_default();
                 let ce = a.get("c_lag_err").and_then(Value::as_array).cloned().unwrap_or_default();
                 let np = a.get("n_pairs").and_then(Value::as_array).cloned().unwrap_or_default();
-                for k in 0..lags.len() {
+                for (k, lag) in lags.iter().enumerate() {
                     t.u("point_id", Some(p.id.0));
                     params(&mut t, &p.spec);
-                    t.f("lag_tau", lags[k].as_f64());
+                    t.f("lag_tau", lag.as_f64());
                     t.f("c", c.get(k).and_then(Value::as_f64));
                     t.f("c_err", ce.get(k).and_then(Value::as_f64));
                     t.u("n_pairs", np.get(k).and_then(Value::as_u64));
@@ -231,7 +231,7 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
             )));
         }
     }
-    t.to_parquet(table, sweep)
+    t.into_parquet(table, sweep)
 }
 
 fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec) {
