@@ -1,0 +1,160 @@
+//! The coordinator's gRPC contract against misbehaving clients, in process
+//! over loopback: replayed, out-of-order, malformed and foreign chunks get
+//! the right status and store nothing; completion needs every sample; the
+//! health service answers SERVING.
+
+use std::time::Duration;
+
+use granflux_coordinator::CoordinatorConfig;
+use granflux_proto::v1 as pb;
+use granflux_proto::v1::sweeps_client::SweepsClient;
+use granflux_proto::v1::workers_client::WorkersClient;
+use tonic::Code;
+use tonic::transport::Channel;
+
+struct Server {
+    url: String,
+    stop: tokio::sync::watch::Sender<bool>,
+    handle: tokio::task::JoinHandle<()>,
+    _dir: tempfile::TempDir,
+}
+
+async fn start() -> Server {
+    let dir = tempfile::tempdir().unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let (stop, mut rx) = tokio::sync::watch::channel(false);
+    let data = dir.path().to_path_buf();
+    let handle = tokio::spawn(async move {
+        granflux_coordinator::serve(&data, CoordinatorConfig::default(), listener, async move {
+            let _ = rx.changed().await;
+        })
+        .await
+        .unwrap();
+    });
+    // Wait until it answers.
+    for _ in 0..100 {
+        if Channel::from_shared(url.clone()).unwrap().connect().await.is_ok() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    Server { url, stop, handle, _dir: dir }
+}
+
+const SWEEP: &str =
+    "name = \"g\"\ntau = 1.0\nseeds = 2\nrelax = 0.0\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n";
+
+fn chunk(attempt: u64, seq: u64, first: u64, len: usize) -> pb::Chunk {
+    let x: Vec<f64> = (0..len).map(|k| (k as f64).sin()).collect();
+    pb::Chunk {
+        attempt_id: attempt,
+        seq,
+        first_sample: first,
+        tau: (0..len).map(|k| (first as usize + k) as f64 * 0.1).collect(),
+        w_re: x.clone(),
+        w_im: x.clone(),
+        wy_re: x.clone(),
+        wy_im: x,
+        temperature: vec![1.0; len],
+        collisions: vec![0; len],
+        momentum: vec![0.0; len],
+    }
+}
+
+async fn upload(client: &mut WorkersClient<Channel>, chunks: Vec<pb::Chunk>) -> Result<pb::UploadReply, tonic::Status> {
+    client.upload_chunks(tokio_stream::iter(chunks)).await.map(|r| r.into_inner())
+}
+
+#[tokio::test]
+async fn chunks_are_checked_and_idempotent() {
+    let server = start().await;
+    let mut sweeps = SweepsClient::connect(server.url.clone()).await.unwrap();
+    let mut workers = WorkersClient::connect(server.url.clone()).await.unwrap();
+    let reply =
+        sweeps.submit_sweep(pb::SubmitSweepRequest { toml: SWEEP.into(), source_name: "g".into() }).await.unwrap();
+    let sweep_id = reply.into_inner().sweep_id;
+    let w = workers
+        .register_worker(pb::RegisterWorkerRequest { hostname: "t".into(), slots: 1, version: "t".into() })
+        .await
+        .unwrap()
+        .into_inner()
+        .worker_id;
+    let lease = workers.lease_job(pb::LeaseJobRequest { worker_id: w }).await.unwrap().into_inner();
+    let a = lease.attempt_id;
+    assert_eq!(lease.job.as_ref().unwrap().tau, 1.0);
+    // tau = 1 at interval 0.1: 10 samples.
+
+    // A chunk for an attempt nobody holds.
+    let e = upload(&mut workers, vec![chunk(a + 1000, 0, 0, 5)]).await.unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
+    // Malformed: columns of different lengths, NaN, empty.
+    let mut bad = chunk(a, 0, 0, 5);
+    bad.w_im.pop();
+    assert_eq!(upload(&mut workers, vec![bad]).await.unwrap_err().code(), Code::InvalidArgument);
+    let mut nan = chunk(a, 0, 0, 5);
+    nan.temperature[2] = f64::NAN;
+    assert_eq!(upload(&mut workers, vec![nan]).await.unwrap_err().code(), Code::InvalidArgument);
+    let mut inf = chunk(a, 0, 0, 5);
+    inf.w_re[0] = f64::INFINITY;
+    assert_eq!(upload(&mut workers, vec![inf]).await.unwrap_err().code(), Code::InvalidArgument);
+    assert_eq!(upload(&mut workers, vec![chunk(a, 0, 0, 0)]).await.unwrap_err().code(), Code::InvalidArgument);
+    // Out of order: seq 1 before seq 0.
+    assert_eq!(upload(&mut workers, vec![chunk(a, 1, 5, 5)]).await.unwrap_err().code(), Code::FailedPrecondition);
+    // Nothing was stored by any of the above.
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!(st.samples_received, 0);
+
+    // The first chunk, then a replay of it with the second: the replay is
+    // acknowledged but not stored twice.
+    let r = upload(&mut workers, vec![chunk(a, 0, 0, 5)]).await.unwrap();
+    assert_eq!((r.chunks_accepted, r.samples_accepted), (1, 5));
+    let r = upload(&mut workers, vec![chunk(a, 0, 0, 5), chunk(a, 1, 5, 5)]).await.unwrap();
+    assert_eq!((r.chunks_accepted, r.samples_accepted), (1, 5));
+    // A gap in the sample index is refused.
+    assert_eq!(upload(&mut workers, vec![chunk(a, 2, 11, 1)]).await.unwrap_err().code(), Code::FailedPrecondition);
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!(st.samples_received, 10);
+
+    // Completion must report every sample the job needs.
+    let e = workers
+        .complete_job(pb::CompleteJobRequest { attempt_id: a, samples: 9, ..Default::default() })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    workers.complete_job(pb::CompleteJobRequest { attempt_id: a, samples: 10, ..Default::default() }).await.unwrap();
+    // Chunks after completion belong to no lease.
+    assert_eq!(upload(&mut workers, vec![chunk(a, 2, 10, 1)]).await.unwrap_err().code(), Code::FailedPrecondition);
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!((st.jobs_done, st.jobs_queued, st.samples_received), (1, 1, 10));
+
+    // Unknown sweeps and tables.
+    let e = sweeps.get_sweep(pb::GetSweepRequest { sweep_id: 999 }).await.unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    let e = sweeps.pull_table(pb::PullTableRequest { sweep_id, table: "bogus".into() }).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    // A bad sweep is INVALID_ARGUMENT and creates nothing.
+    let e = sweeps
+        .submit_sweep(pb::SubmitSweepRequest { toml: "name = 1".into(), source_name: "x.toml".into() })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert_eq!(sweeps.list_sweeps(pb::ListSweepsRequest {}).await.unwrap().into_inner().sweeps.len(), 1);
+
+    let _ = server.stop.send(true);
+    server.handle.await.unwrap();
+}
+
+#[tokio::test]
+async fn health_service_reports_serving() {
+    let server = start().await;
+    let channel = Channel::from_shared(server.url.clone()).unwrap().connect().await.unwrap();
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    for service in ["", "granflux.v1.Sweeps", "granflux.v1.Workers"] {
+        let r =
+            health.check(tonic_health::pb::HealthCheckRequest { service: service.into() }).await.unwrap().into_inner();
+        assert_eq!(r.status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32, "{service:?}");
+    }
+    let _ = server.stop.send(true);
+    server.handle.await.unwrap();
+}
