@@ -18,22 +18,29 @@
 //! # Events
 //!
 //! Each disk keeps two predictions: its best known collision (time, partner,
-//! the partner's collision count at prediction) and its next cell crossing.
-//! The earlier of the two is its key in a complete binary tournament tree, so
-//! finding the next event is O(1) and updating a disk is O(log N). A
-//! collision prediction is stale when the partner has collided since
-//! (counts differ); a stale event makes the disk rescan its 3 x 3 cells. A
-//! cell crossing scans only the 3 newly adjacent cells: partners in the cells
-//! the disk stays next to were scanned before and their predictions kept, and
-//! a pair at contact always sits in adjacent cells because cells are at least
-//! sigma wide.
+//! the partner's collision count at prediction) and its next cell crossings
+//! along x and y. The earliest is its key in a calendar queue (`queue`,
+//! O(1) per update and per minimum). A collision prediction is stale when
+//! the partner has collided since (counts differ); a stale event makes the
+//! disk rescan its 3 x 3 cells. A cell crossing scans only the 3 newly
+//! adjacent cells: partners in the cells the disk stays next to were scanned
+//! before and their predictions kept, and a pair at contact always sits in
+//! adjacent cells because cells are at least sigma wide. A crossing changes
+//! no trajectory, so it moves neither the disk's reference point (only the
+//! periodic wrap shifts it) nor needs a division: the next crossing along
+//! the same axis is one cell time later.
 //!
 //! # Cells
 //!
 //! The gas is dilute (n sigma^2 = 0.01: about 0.01 disks in a sigma x sigma
 //! cell), so the cell side is chosen for cost, not for contact: by default
 //! about [`DEFAULT_CELL_OCCUPANCY`] disks per cell on average (see
-//! BENCHMARKS.md for the measurement behind that default).
+//! BENCHMARKS.md for the measurement behind that default). Cells are
+//! fixed-stride arrays (count, then members), not linked lists; a scan
+//! copies the members of all its cells into one list first, so its pair loop
+//! has a single, mispredicted, exit. With about 9 crossings per collision,
+//! the cost is dominated by crossings and by mispredicted branches (the
+//! sign of the approach speed, random cell occupancies), not by the queue.
 //!
 //! # Robustness
 //!
