@@ -294,14 +294,18 @@ impl CellLists {
     }
 }
 
-/// Cell stride (count + 7 disks) for which scans gather members with
-/// fixed-size copies; a cell holding more makes every stride grow and scans
-/// fall back to a per-cell loop.
+/// Initial cell stride (count + 7 disks); a cell holding more makes every
+/// stride double.
 const GATHER_STRIDE: usize = 8;
 
-/// Capacity of the gather lists: 9 cells of up to 7 disks, plus one block of
-/// slack because every copy moves a whole block.
-const GATHER_CAPACITY: usize = 9 * (GATHER_STRIDE - 1) + GATHER_STRIDE;
+/// Largest cell stride for which scans gather with fixed-size copies (cells
+/// reach 8 or more disks within a few t* at occupancy 1, so 16 is the usual
+/// stride in a run).
+const MAX_GATHER_STRIDE: usize = 32;
+
+/// Capacity of the gather lists: 9 cells of up to 31 disks, plus one block
+/// of slack because every copy moves a whole block.
+const GATHER_CAPACITY: usize = 9 * (MAX_GATHER_STRIDE - 1) + MAX_GATHER_STRIDE;
 
 /// Bucket width of the calendar queue in units of the mean time between
 /// events (measured: see BENCHMARKS.md).
@@ -503,38 +507,51 @@ impl MdEngine {
     /// a prediction that beats its own best. The probe's own disk may be
     /// among them: it is rejected like any receding pair (r = v = 0).
     ///
-    /// With the usual cell stride the members of all cells are first copied
-    /// into one list (fixed-size block copies), so the pair loop has one
-    /// exit instead of one per cell: cell occupancies are random, and each
-    /// loop exit was a mispredicted branch.
+    /// The members of all cells are first copied into one list (fixed-size
+    /// block copies for the strides up to `MAX_GATHER_STRIDE`), so the pair
+    /// loop has one exit instead of one per cell: cell occupancies are
+    /// random, and each loop exit was a mispredicted branch.
     #[inline(always)]
     fn scan(&mut self, p: &mut Probe, cells: &[(u32, f64, f64)]) {
-        let s_now = self.s_now;
-        let mut overlaps = 0;
-        if self.cells.stride == GATHER_STRIDE {
-            let mut n = 0;
-            for (c, &(cell, _, _)) in cells.iter().enumerate() {
-                let base = cell as usize * GATHER_STRIDE;
-                let block: &[u32; GATHER_STRIDE] =
-                    self.cells.slots[base..base + GATHER_STRIDE].try_into().expect("fixed stride");
-                self.gather_disk[n..n + GATHER_STRIDE - 1].copy_from_slice(&block[1..]);
-                self.gather_cell[n..n + GATHER_STRIDE - 1].fill(c as u8);
-                n += block[0] as usize;
-            }
-            self.stats.predictions += n as u64;
-            for e in 0..n {
-                let k = self.gather_disk[e];
-                let (_, sx, sy) = cells[self.gather_cell[e] as usize];
-                overlaps += offer(p, k, &mut self.disks, &mut self.queue, sx, sy, s_now);
-            }
-        } else {
-            for &(cell, sx, sy) in cells {
-                let members = self.cells.members(cell as usize);
-                self.stats.predictions += members.len() as u64;
-                for &k in members {
-                    overlaps += offer(p, k, &mut self.disks, &mut self.queue, sx, sy, s_now);
+        match self.cells.stride {
+            8 => self.scan_gathered::<8>(p, cells),
+            16 => self.scan_gathered::<16>(p, cells),
+            32 => self.scan_gathered::<32>(p, cells),
+            _ => {
+                let s_now = self.s_now;
+                let mut overlaps = 0;
+                for &(cell, sx, sy) in cells {
+                    let members = self.cells.members(cell as usize);
+                    self.stats.predictions += members.len() as u64;
+                    for &k in members {
+                        overlaps += offer(p, k, &mut self.disks, &mut self.queue, sx, sy, s_now);
+                    }
                 }
+                self.stats.overlaps += overlaps;
             }
+        }
+    }
+
+    /// `scan` for cell stride S: copies S - 1 slots per cell (whatever the
+    /// count) and advances by the count.
+    #[inline(always)]
+    fn scan_gathered<const S: usize>(&mut self, p: &mut Probe, cells: &[(u32, f64, f64)]) {
+        debug_assert!(cells.len() <= 9 && S <= MAX_GATHER_STRIDE);
+        let s_now = self.s_now;
+        let mut n = 0;
+        for (c, &(cell, _, _)) in cells.iter().enumerate() {
+            let base = cell as usize * S;
+            let block: &[u32; S] = self.cells.slots[base..base + S].try_into().expect("fixed stride");
+            self.gather_disk[n..n + S - 1].copy_from_slice(&block[1..]);
+            self.gather_cell[n..n + S - 1].fill(c as u8);
+            n += block[0] as usize;
+        }
+        self.stats.predictions += n as u64;
+        let mut overlaps = 0;
+        for e in 0..n {
+            let k = self.gather_disk[e];
+            let (_, sx, sy) = cells[self.gather_cell[e] as usize];
+            overlaps += offer(p, k, &mut self.disks, &mut self.queue, sx, sy, s_now);
         }
         self.stats.overlaps += overlaps;
     }
