@@ -48,6 +48,8 @@
 //! that recedes is left alone. Overlaps beyond rounding are counted in
 //! [`MdStats::overlaps`] and must stay zero.
 
+use std::hint::select_unpredictable;
+
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -800,9 +802,11 @@ impl MdEngine {
 /// the pair overlaps beyond rounding. The probe's own disk is rejected as
 /// receding (r = v = 0).
 ///
-/// Branches, not selects: computing the square root and division for every
-/// pair (to make the receding test a select) cost more than the mispredicted
-/// branches it saves (measured, BENCHMARKS.md).
+/// Selects, not branches: the sign of bb is a coin toss, so a branch on it
+/// is mispredicted for about half the pairs; computing the square root and
+/// division for every pair costs more instructions but less time once the
+/// scans are gathered (measured, BENCHMARKS.md). Only the rare "this beats a
+/// best" tests branch.
 #[inline(always)]
 fn offer(p: &mut Probe, k: u32, disks: &mut [Disk], queue: &mut CalendarQueue, sx: f64, sy: f64, s_now: f64) -> u64 {
     let ku = k as usize;
@@ -813,21 +817,14 @@ fn offer(p: &mut Probe, k: u32, disks: &mut [Disk], queue: &mut CalendarQueue, s
     let rx = p.x - (b.x + b.ux * dtk + sx);
     let ry = p.y - (b.y + b.uy * dtk + sy);
     let bb = rx * vx + ry * vy;
-    if bb >= 0.0 {
-        return 0;
-    }
     let c = rx * rx + ry * ry - 1.0;
-    let mut overlap = 0;
-    let t = if c <= 0.0 {
-        overlap = (c < -OVERLAP_TOLERANCE) as u64;
-        s_now
-    } else {
-        let disc = bb * bb - (vx * vx + vy * vy) * c;
-        if disc <= 0.0 {
-            return 0;
-        }
-        s_now + c / (disc.sqrt() - bb)
-    };
+    let disc = bb * bb - (vx * vx + vy * vy) * c;
+    let flight = s_now + c / (disc.sqrt() - bb);
+    let flight = select_unpredictable(disc > 0.0, flight, f64::INFINITY);
+    let t = select_unpredictable(c <= 0.0, s_now, flight);
+    let approaching = bb < 0.0;
+    let t = select_unpredictable(approaching, t, f64::INFINITY);
+    let overlap = (approaching & (c < -OVERLAP_TOLERANCE)) as u64;
     if t < p.best_t {
         p.best_t = t;
         p.best_k = k;
