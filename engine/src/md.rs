@@ -343,6 +343,8 @@ pub struct MdEngine {
     /// Scratch lists of a scan: candidate disks and the index of their cell.
     gather_disk: Box<[u32; GATHER_CAPACITY]>,
     gather_cell: Box<[u8; GATHER_CAPACITY]>,
+    /// Pairs of a scan that approach and meet.
+    candidates: Box<[Candidate; GATHER_CAPACITY]>,
     /// Internal clock now, since the last rebase.
     s_now: f64,
     /// Physical time (internal units) at the last rebase.
@@ -386,6 +388,7 @@ impl MdEngine {
             queue: CalendarQueue::new(n, QUEUE_BUCKETS_PER_DISK * n),
             gather_disk: Box::new([0; GATHER_CAPACITY]),
             gather_cell: Box::new([0; GATHER_CAPACITY]),
+            candidates: Box::new([Candidate::default(); GATHER_CAPACITY]),
             s_now: 0.0,
             tau_base: 0.0,
             stats: MdStats::default(),
@@ -537,7 +540,11 @@ impl MdEngine {
     }
 
     /// `scan` for cell stride S: copies S - 1 slots per cell (whatever the
-    /// count) and advances by the count.
+    /// count) and advances by the count. Then two passes: a branch-free one
+    /// that keeps the pairs which approach and meet (a few in ten), and one
+    /// that computes their contact times (square root, division) and offers
+    /// them. The same tests and formula as `offer`, without a coin-toss
+    /// branch on the approach and without a square root for every pair.
     #[inline(always)]
     fn scan_gathered<const S: usize>(&mut self, p: &mut Probe, cells: &[(u32, f64, f64)]) {
         debug_assert!(cells.len() <= 9 && S <= MAX_GATHER_STRIDE);
@@ -551,13 +558,34 @@ impl MdEngine {
             n += block[0] as usize;
         }
         self.stats.predictions += n as u64;
+        // Pass 1, branch-free: which pairs approach and meet (few do).
+        let mut m = 0;
         let mut overlaps = 0;
         for e in 0..n {
             let k = self.gather_disk[e];
             let (_, sx, sy) = cells[self.gather_cell[e] as usize];
-            overlaps += offer(p, k, &mut self.disks, &mut self.queue, sx, sy, s_now);
+            let b = &self.disks[k as usize];
+            let dtk = s_now - b.t;
+            let vx = p.ux - b.ux;
+            let vy = p.uy - b.uy;
+            let rx = p.x - (b.x + b.ux * dtk + sx);
+            let ry = p.y - (b.y + b.uy * dtk + sy);
+            let bb = rx * vx + ry * vy;
+            let c = rx * rx + ry * ry - 1.0;
+            let disc = bb * bb - (vx * vx + vy * vy) * c;
+            let approaching = bb < 0.0;
+            let meets = approaching & ((c <= 0.0) | (disc > 0.0));
+            overlaps += (approaching & (c < -OVERLAP_TOLERANCE)) as u64;
+            self.candidates[m] = Candidate { k, bb, c, disc };
+            m += meets as usize;
         }
         self.stats.overlaps += overlaps;
+        // Pass 2: contact times and offers for the pairs that meet.
+        for q in 0..m {
+            let Candidate { k, bb, c, disc } = self.candidates[q];
+            let t = if c <= 0.0 { s_now } else { s_now + c / (disc.sqrt() - bb) };
+            accept(p, k, t, &mut self.disks, &mut self.queue);
+        }
     }
 
     /// Forgets disk i's collision prediction and rescans its 3 x 3 cells.
@@ -812,7 +840,7 @@ impl MdEngine {
 #[inline(always)]
 fn offer(p: &mut Probe, k: u32, disks: &mut [Disk], queue: &mut CalendarQueue, sx: f64, sy: f64, s_now: f64) -> u64 {
     let ku = k as usize;
-    let b = &mut disks[ku];
+    let b = &disks[ku];
     let dtk = s_now - b.t;
     let vx = p.ux - b.ux;
     let vy = p.uy - b.uy;
@@ -827,6 +855,16 @@ fn offer(p: &mut Probe, k: u32, disks: &mut [Disk], queue: &mut CalendarQueue, s
     let approaching = bb < 0.0;
     let t = select_unpredictable(approaching, t, f64::INFINITY);
     let overlap = (approaching & (c < -OVERLAP_TOLERANCE)) as u64;
+    accept(p, k, t, disks, queue);
+    overlap
+}
+
+/// Each side of the pair (probe, k) keeps the contact time t if it beats its
+/// own best (k's event key is lowered when it does).
+#[inline(always)]
+fn accept(p: &mut Probe, k: u32, t: f64, disks: &mut [Disk], queue: &mut CalendarQueue) {
+    let ku = k as usize;
+    let b = &mut disks[ku];
     if t < p.best_t {
         p.best_t = t;
         p.best_k = k;
@@ -840,7 +878,15 @@ fn offer(p: &mut Probe, k: u32, disks: &mut [Disk], queue: &mut CalendarQueue, s
             queue.set(ku, t);
         }
     }
-    overlap
+}
+
+/// A pair that approaches and meets, found by the first pass of a scan.
+#[derive(Debug, Clone, Copy, Default)]
+struct Candidate {
+    k: u32,
+    bb: f64,
+    c: f64,
+    disc: f64,
 }
 
 /// Wraps a cell coordinate and returns the shift to add to a coordinate of a
