@@ -38,8 +38,9 @@
 //! BENCHMARKS.md for the measurement behind that default). Cells are
 //! fixed-stride arrays (count, then members), not linked lists; a scan
 //! copies the members of all its cells into one list first, so its pair loop
-//! has a single, mispredicted, exit, and pair predictions use selects rather
-//! than a branch on the coin-toss sign of the approach speed. With about 9
+//! has a single, mispredicted, exit, and a branch-free first pass picks the
+//! pairs that approach and meet instead of branching on the coin-toss sign
+//! of the approach speed. With about 9
 //! crossings per collision the cost is dominated by crossings, mispredicted
 //! branches and cache misses, not by instructions or the queue
 //! (BENCHMARKS.md).
