@@ -4,9 +4,12 @@
 use std::future::Future;
 use std::time::Duration;
 
+use granflux_proto::auth::RequireToken;
 use granflux_proto::v1 as pb;
 use tokio::net::TcpListener;
 use tokio_stream::wrappers::TcpListenerStream;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Identity, ServerTlsConfig};
 
 use crate::CoordinatorError;
 use crate::service::{Coordinator, CoordinatorConfig};
@@ -23,6 +26,8 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), CoordinatorError> {
+    let auth = RequireToken::new(cfg.token.clone());
+    let tls = cfg.tls.clone();
     let store = Store::open(data_dir).await?;
     let coordinator = Coordinator::open(store, cfg).await?;
     let ticker = coordinator.clone();
@@ -43,13 +48,25 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| CoordinatorError::Storage(format!("reflection: {e}")))?;
-    let result = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some((cert, key)) = tls {
+        builder = builder
+            .tls_config(ServerTlsConfig::new().identity(Identity::from_pem(cert, key)))
+            .map_err(|e| CoordinatorError::Storage(format!("TLS configuration: {e}")))?;
+    }
+    // Health and reflection stay open (liveness probes, tool discovery);
+    // both granflux services require the token when one is configured.
+    let result = builder
         .add_service(health_service)
         .add_service(reflection)
-        .add_service(
+        .add_service(InterceptedService::new(
             pb::sweeps_server::SweepsServer::new(coordinator.clone()).max_decoding_message_size(MAX_MESSAGE_BYTES),
-        )
-        .add_service(pb::workers_server::WorkersServer::new(coordinator).max_decoding_message_size(MAX_MESSAGE_BYTES))
+            auth.clone(),
+        ))
+        .add_service(InterceptedService::new(
+            pb::workers_server::WorkersServer::new(coordinator).max_decoding_message_size(MAX_MESSAGE_BYTES),
+            auth,
+        ))
         .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
         .await;
     tick.abort();

@@ -35,6 +35,10 @@ pub struct CoordinatorConfig {
     pub heartbeat_interval: Duration,
     /// Git revision recorded in the run files.
     pub git_revision: String,
+    /// Shared secret every call must carry (none: no check).
+    pub token: Option<granflux_proto::auth::Token>,
+    /// PEM certificate chain and private key for TLS (none: plain HTTP/2).
+    pub tls: Option<(Vec<u8>, Vec<u8>)>,
 }
 
 impl Default for CoordinatorConfig {
@@ -43,6 +47,8 @@ impl Default for CoordinatorConfig {
             sched: SchedConfig::default(),
             heartbeat_interval: Duration::from_secs(3),
             git_revision: "unknown".into(),
+            token: None,
+            tls: None,
         }
     }
 }

@@ -5,9 +5,10 @@
 //! Protobuf types stay at the edge: the coordinator and the worker convert
 //! them into validated domain types.
 
-#![allow(missing_docs, unreachable_pub, clippy::all)]
+pub mod auth;
 
 /// Generated code of package `granflux.v1`.
+#[allow(missing_docs, unreachable_pub, clippy::all)]
 pub mod v1 {
     tonic::include_proto!("granflux.v1");
 }

@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::Context;
 use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
 use granflux_coordinator::CoordinatorConfig;
+use granflux_proto::auth::{BearerToken, Token};
 use granflux_proto::v1 as pb;
 use granflux_proto::v1::sweeps_client::SweepsClient;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -17,6 +18,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Value, json};
 use tokio::net::TcpListener;
 use tokio_stream::StreamExt;
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
 use crate::cmd::simulate::GIT_REVISION;
@@ -24,6 +26,32 @@ use crate::usage::usage;
 
 /// Default coordinator URL.
 const DEFAULT_URL: &str = "http://127.0.0.1:7070";
+
+/// How to reach a coordinator.
+#[derive(Debug, Clone, clap::Args)]
+pub(crate) struct Conn {
+    /// Coordinator URL (`http://` or `https://`).
+    #[arg(long, default_value = DEFAULT_URL)]
+    coordinator: String,
+    /// File holding the shared-secret token (default: $GRANFLUX_TOKEN, if set).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// CA certificate (PEM) that signed an https:// coordinator's certificate.
+    #[arg(long)]
+    ca_cert: Option<PathBuf>,
+}
+
+impl Conn {
+    fn token(&self) -> anyhow::Result<Option<Token>> {
+        Token::from_file_or_env(self.token_file.as_deref()).map_err(|e| usage(e.to_string()))
+    }
+    fn ca(&self) -> anyhow::Result<Option<Vec<u8>>> {
+        self.ca_cert
+            .as_ref()
+            .map(|p| std::fs::read(p).map_err(|e| usage(format!("--ca-cert {}: {e}", p.display()))))
+            .transpose()
+    }
+}
 
 /// Arguments of `granflux coordinator`.
 #[derive(Debug, clap::Args)]
@@ -40,14 +68,26 @@ pub(crate) struct CoordinatorArgs {
     /// Write the listening address to this file once bound (for scripts).
     #[arg(long)]
     address_file: Option<PathBuf>,
+    /// File holding the shared-secret token every call must carry (default:
+    /// $GRANFLUX_TOKEN, if set). Required on a non-loopback address.
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// Serve a non-loopback address without a token (not recommended).
+    #[arg(long)]
+    allow_no_token: bool,
+    /// TLS certificate chain (PEM); with --tls-key, serve https://.
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM).
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
 }
 
 /// Arguments of `granflux worker`.
 #[derive(Debug, clap::Args)]
 pub(crate) struct WorkerArgs {
-    /// Coordinator URL.
-    #[arg(long, default_value = DEFAULT_URL)]
-    coordinator: String,
+    #[command(flatten)]
+    conn: Conn,
     /// Jobs run at once (default: the number of cores).
     #[arg(long)]
     slots: Option<usize>,
@@ -64,9 +104,8 @@ pub(crate) struct WorkerArgs {
 pub(crate) struct SubmitArgs {
     /// The sweep file (TOML).
     sweep: PathBuf,
-    /// Coordinator URL.
-    #[arg(long, default_value = DEFAULT_URL)]
-    coordinator: String,
+    #[command(flatten)]
+    conn: Conn,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -77,9 +116,8 @@ pub(crate) struct SubmitArgs {
 pub(crate) struct WatchArgs {
     /// Sweep id.
     id: u64,
-    /// Coordinator URL.
-    #[arg(long, default_value = DEFAULT_URL)]
-    coordinator: String,
+    #[command(flatten)]
+    conn: Conn,
     /// One JSON object per progress event.
     #[arg(long)]
     json: bool,
@@ -90,9 +128,8 @@ pub(crate) struct WatchArgs {
 pub(crate) struct StatusArgs {
     /// Sweep id (all sweeps if omitted).
     id: Option<u64>,
-    /// Coordinator URL.
-    #[arg(long, default_value = DEFAULT_URL)]
-    coordinator: String,
+    #[command(flatten)]
+    conn: Conn,
     /// JSON output.
     #[arg(long)]
     json: bool,
@@ -103,9 +140,8 @@ pub(crate) struct StatusArgs {
 pub(crate) struct CancelArgs {
     /// Sweep id.
     id: u64,
-    /// Coordinator URL.
-    #[arg(long, default_value = DEFAULT_URL)]
-    coordinator: String,
+    #[command(flatten)]
+    conn: Conn,
 }
 
 /// Arguments of `granflux pull`.
@@ -113,9 +149,8 @@ pub(crate) struct CancelArgs {
 pub(crate) struct PullArgs {
     /// Sweep id.
     id: u64,
-    /// Coordinator URL.
-    #[arg(long, default_value = DEFAULT_URL)]
-    coordinator: String,
+    #[command(flatten)]
+    conn: Conn,
     /// Which table.
     #[arg(long, value_parser = ["runs", "points", "correlations", "extrapolations", "timeseries"])]
     table: String,
@@ -159,18 +194,27 @@ fn cores() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
-async fn connect(url: &str) -> anyhow::Result<SweepsClient<Channel>> {
-    let endpoint = tonic::transport::Endpoint::from_shared(url.to_string())
-        .map_err(|e| usage(format!("--coordinator {url}: not a URL ({e})")))?
-        .connect_timeout(Duration::from_secs(5));
+type Client = SweepsClient<InterceptedService<Channel, BearerToken>>;
+
+async fn connect_with(url: &str, token: Option<&Token>, ca: Option<&[u8]>) -> anyhow::Result<Client> {
+    let endpoint = granflux_proto::auth::endpoint(url, ca).map_err(|e| usage(format!("--coordinator {url}: {e}")))?;
     let channel = endpoint.connect().await.with_context(|| format!("cannot reach the coordinator at {url}"))?;
-    Ok(SweepsClient::new(channel).max_decoding_message_size(64 << 20))
+    Ok(SweepsClient::with_interceptor(channel, BearerToken::new(token)).max_decoding_message_size(64 << 20))
+}
+
+async fn connect(conn: &Conn) -> anyhow::Result<Client> {
+    let token = conn.token()?;
+    let ca = conn.ca()?;
+    connect_with(&conn.coordinator, token.as_ref(), ca.as_deref()).await
 }
 
 /// gRPC errors: a refused request (bad sweep, unknown id) is a usage error.
 fn status_err(s: tonic::Status) -> anyhow::Error {
     match s.code() {
         tonic::Code::InvalidArgument | tonic::Code::NotFound => usage(s.message().to_string()),
+        tonic::Code::Unauthenticated => {
+            usage(format!("the coordinator refused the call: {} (check --token-file / GRANFLUX_TOKEN)", s.message()))
+        }
         _ => anyhow::anyhow!("coordinator: {} ({:?})", s.message(), s.code()),
     }
 }
@@ -179,11 +223,15 @@ async fn serve_on(
     listener: TcpListener,
     data: &Path,
     lease_timeout_ms: u64,
+    token: Option<Token>,
+    tls: Option<(Vec<u8>, Vec<u8>)>,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let cfg = CoordinatorConfig {
         sched: granflux_coordinator::sched::SchedConfig { lease_timeout_ms, ..Default::default() },
         git_revision: GIT_REVISION.to_string(),
+        token,
+        tls,
         ..Default::default()
     };
     granflux_coordinator::serve(data, cfg, listener, shutdown)
@@ -200,18 +248,36 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
     if !(args.lease_timeout.is_finite() && args.lease_timeout > 0.0) {
         return Err(usage(format!("--lease-timeout {}: must be > 0 seconds", args.lease_timeout)));
     }
+    let token = Token::from_file_or_env(args.token_file.as_deref()).map_err(|e| usage(e.to_string()))?;
+    if token.is_none() && !addr.ip().is_loopback() && !args.allow_no_token {
+        return Err(usage(format!(
+            "--listen {addr}: a non-loopback address needs a token (--token-file F or GRANFLUX_TOKEN), or --allow-no-token"
+        )));
+    }
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(c), Some(k)) => Some((
+            std::fs::read(c).map_err(|e| usage(format!("--tls-cert {}: {e}", c.display())))?,
+            std::fs::read(k).map_err(|e| usage(format!("--tls-key {}: {e}", k.display())))?,
+        )),
+        _ => None,
+    };
+    let scheme = if tls.is_some() { "https" } else { "http" };
     runtime()?.block_on(async move {
         let listener = TcpListener::bind(addr).await.map_err(|e| usage(format!("--listen {addr}: {e}")))?;
         let local = listener.local_addr()?;
-        println!("granflux coordinator listening on http://{local} (data: {})", args.data.display());
+        println!(
+            "granflux coordinator listening on {scheme}://{local} (data: {}, token {})",
+            args.data.display(),
+            if token.is_some() { "required" } else { "not required" }
+        );
         if let Some(f) = &args.address_file {
-            std::fs::write(f, format!("http://{local}\n"))
+            std::fs::write(f, format!("{scheme}://{local}\n"))
                 .with_context(|| format!("--address-file {}", f.display()))?;
         }
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        serve_on(listener, &args.data, (args.lease_timeout * 1000.0) as u64, shutdown).await
+        serve_on(listener, &args.data, (args.lease_timeout * 1000.0) as u64, token, tls, shutdown).await
     })
 }
 
@@ -229,11 +295,13 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         )));
     }
     let cfg = granflux_worker::WorkerConfig {
-        coordinator: args.coordinator.clone(),
+        coordinator: args.conn.coordinator.clone(),
         slots,
         chunk_samples: args.chunk_samples,
         idle_timeout: args.idle_timeout.map(Duration::from_secs_f64),
         hostname: hostname(),
+        token: args.conn.token()?,
+        ca_cert: args.conn.ca()?,
     };
     runtime()?.block_on(async move {
         let (tx, rx) = tokio::sync::watch::channel(false);
@@ -243,7 +311,7 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         });
         let report = granflux_worker::run_worker(cfg, rx)
             .await
-            .map_err(|e| usage(format!("--coordinator {}: {e}", args.coordinator)))?;
+            .map_err(|e| usage(format!("--coordinator {}: {e}", args.conn.coordinator)))?;
         eprintln!("worker done: {} jobs completed, {} failed", report.jobs_done, report.jobs_failed);
         Ok(())
     })
@@ -260,7 +328,7 @@ fn read_sweep(path: &Path) -> anyhow::Result<String> {
 pub(crate) fn submit(args: SubmitArgs) -> anyhow::Result<()> {
     let text = read_sweep(&args.sweep)?;
     runtime()?.block_on(async move {
-        let mut client = connect(&args.coordinator).await?;
+        let mut client = connect(&args.conn).await?;
         let reply = client
             .submit_sweep(pb::SubmitSweepRequest { toml: text, source_name: args.sweep.display().to_string() })
             .await
@@ -300,7 +368,7 @@ fn status_json(s: &pb::SweepStatus) -> Value {
 }
 
 /// Follows a sweep to its end, printing progress; returns the last status.
-async fn follow(client: &mut SweepsClient<Channel>, id: u64, json_lines: bool) -> anyhow::Result<pb::SweepStatus> {
+async fn follow(client: &mut Client, id: u64, json_lines: bool) -> anyhow::Result<pb::SweepStatus> {
     let mut stream = client.watch_sweep(pb::WatchSweepRequest { sweep_id: id }).await.map_err(status_err)?.into_inner();
     let bar = if !json_lines && std::io::stderr().is_terminal() {
         let b = ProgressBar::new(0);
@@ -365,7 +433,7 @@ fn finished_ok(s: &pb::SweepStatus) -> anyhow::Result<()> {
 
 pub(crate) fn watch(args: WatchArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
-        let mut client = connect(&args.coordinator).await?;
+        let mut client = connect(&args.conn).await?;
         let last = follow(&mut client, args.id, args.json).await?;
         finished_ok(&last)
     })
@@ -373,7 +441,7 @@ pub(crate) fn watch(args: WatchArgs) -> anyhow::Result<()> {
 
 pub(crate) fn status(args: StatusArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
-        let mut client = connect(&args.coordinator).await?;
+        let mut client = connect(&args.conn).await?;
         let list = match args.id {
             Some(id) => {
                 vec![client.get_sweep(pb::GetSweepRequest { sweep_id: id }).await.map_err(status_err)?.into_inner()]
@@ -405,7 +473,7 @@ pub(crate) fn status(args: StatusArgs) -> anyhow::Result<()> {
 
 pub(crate) fn cancel(args: CancelArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
-        let mut client = connect(&args.coordinator).await?;
+        let mut client = connect(&args.conn).await?;
         let s =
             client.cancel_sweep(pb::CancelSweepRequest { sweep_id: args.id }).await.map_err(status_err)?.into_inner();
         println!("sweep {} {}: {} jobs cancelled, {} done", s.sweep_id, s.state, s.jobs_cancelled, s.jobs_done);
@@ -413,7 +481,7 @@ pub(crate) fn cancel(args: CancelArgs) -> anyhow::Result<()> {
     })
 }
 
-async fn pull_bytes(client: &mut SweepsClient<Channel>, id: u64, table: &str) -> anyhow::Result<Vec<u8>> {
+async fn pull_bytes(client: &mut Client, id: u64, table: &str) -> anyhow::Result<Vec<u8>> {
     let mut stream = client
         .pull_table(pb::PullTableRequest { sweep_id: id, table: table.into() })
         .await
@@ -438,7 +506,7 @@ fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
 
 pub(crate) fn pull(args: PullArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
-        let mut client = connect(&args.coordinator).await?;
+        let mut client = connect(&args.conn).await?;
         let bytes = pull_bytes(&mut client, args.id, &args.table).await?;
         write_atomically(&args.out, &bytes)?;
         eprintln!("{} of sweep {}: {} bytes -> {}", args.table, args.id, bytes.len(), args.out.display());
@@ -541,7 +609,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         let mut server_stop = stop_rx.clone();
         let data = args.data.clone();
         let server = tokio::spawn(async move {
-            serve_on(listener, &data, 15_000, async move {
+            serve_on(listener, &data, 15_000, None, None, async move {
                 let _ = server_stop.changed().await;
             })
             .await
@@ -554,10 +622,12 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                 chunk_samples: 4096,
                 idle_timeout: None,
                 hostname: hostname(),
+                token: None,
+                ca_cert: None,
             };
             workers.push(tokio::spawn(granflux_worker::run_worker(cfg, stop_rx.clone())));
         }
-        let mut client = connect(&url).await?;
+        let mut client = connect_with(&url, None, None).await?;
         let reply = client
             .submit_sweep(pb::SubmitSweepRequest { toml: text, source_name: args.sweep.display().to_string() })
             .await

@@ -12,11 +12,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use granflux_engine::{Engine, EngineError, Sample};
+use granflux_proto::auth::BearerToken;
 use granflux_proto::v1 as pb;
 use granflux_proto::v1::workers_client::WorkersClient;
 use thiserror::Error;
 use tokio::sync::{Mutex, watch};
-use tonic::transport::{Channel, Endpoint};
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
 
 /// Errors that stop a worker.
 #[derive(Debug, Error)]
@@ -29,6 +31,9 @@ pub enum WorkerError {
         /// Why it is unusable.
         message: String,
     },
+    /// The coordinator refused this worker (e.g. a missing or wrong token).
+    #[error("the coordinator refused the worker: {0} (check --token-file / GRANFLUX_TOKEN)")]
+    Refused(String),
 }
 
 /// Worker settings.
@@ -44,6 +49,10 @@ pub struct WorkerConfig {
     pub idle_timeout: Option<Duration>,
     /// Reported host name.
     pub hostname: String,
+    /// Shared secret sent with every call.
+    pub token: Option<granflux_proto::auth::Token>,
+    /// CA certificate (PEM) for `https://` coordinators.
+    pub ca_cert: Option<Vec<u8>>,
 }
 
 /// What a worker did before it stopped.
@@ -64,10 +73,9 @@ type Active = Arc<Mutex<HashMap<u64, Arc<AtomicBool>>>>;
 
 /// Runs until `shutdown` turns true (or the idle timeout passes).
 pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) -> Result<WorkerReport, WorkerError> {
-    let endpoint = Endpoint::from_shared(cfg.coordinator.clone())
-        .map_err(|e| WorkerError::BadUrl { url: cfg.coordinator.clone(), message: e.to_string() })?
-        .connect_timeout(Duration::from_secs(5))
-        .tcp_nodelay(true);
+    let endpoint = granflux_proto::auth::endpoint(&cfg.coordinator, cfg.ca_cert.as_deref())
+        .map_err(|message| WorkerError::BadUrl { url: cfg.coordinator.clone(), message })?;
+    let bearer = BearerToken::new(cfg.token.as_ref());
     let report = Arc::new(Mutex::new(WorkerReport::default()));
     let mut backoff = Duration::from_millis(100);
     let last_work = Arc::new(Mutex::new(Instant::now()));
@@ -89,7 +97,7 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
                 continue;
             }
         };
-        let mut client = client_of(channel);
+        let mut client = client_of(channel, bearer.clone());
         let reg = match client
             .register_worker(pb::RegisterWorkerRequest {
                 hostname: cfg.hostname.clone(),
@@ -99,8 +107,14 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
             .await
         {
             Ok(r) => r.into_inner(),
+            Err(e) if e.code() == tonic::Code::Unauthenticated || e.code() == tonic::Code::PermissionDenied => {
+                return Err(WorkerError::Refused(e.message().to_string()));
+            }
             Err(e) => {
                 tracing::warn!("registration failed ({e}); retrying in {backoff:?}");
+                if idle_expired(&cfg, &last_work).await {
+                    break;
+                }
                 if wait_or_shutdown(&mut shutdown, backoff).await {
                     break;
                 }
@@ -145,8 +159,12 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
     Ok(r)
 }
 
-fn client_of(channel: Channel) -> WorkersClient<Channel> {
-    WorkersClient::new(channel).max_decoding_message_size(8 << 20).max_encoding_message_size(8 << 20)
+type Client = WorkersClient<InterceptedService<Channel, BearerToken>>;
+
+fn client_of(channel: Channel, bearer: BearerToken) -> Client {
+    WorkersClient::with_interceptor(channel, bearer)
+        .max_decoding_message_size(8 << 20)
+        .max_encoding_message_size(8 << 20)
 }
 
 async fn wait_or_shutdown(shutdown: &mut watch::Receiver<bool>, d: Duration) -> bool {
@@ -163,7 +181,7 @@ async fn idle_expired(cfg: &WorkerConfig, last_work: &Mutex<Instant>) -> bool {
     }
 }
 
-async fn heartbeat_loop(mut client: WorkersClient<Channel>, worker_id: u64, every: Duration, active: Active) {
+async fn heartbeat_loop(mut client: Client, worker_id: u64, every: Duration, active: Active) {
     let mut interval = tokio::time::interval(every);
     loop {
         interval.tick().await;
@@ -193,7 +211,7 @@ enum SlotEnd {
 }
 
 async fn slot_loop(
-    mut client: WorkersClient<Channel>,
+    mut client: Client,
     worker_id: u64,
     cfg: WorkerConfig,
     active: Active,
@@ -277,7 +295,7 @@ fn to_chunk(attempt: u64, seq: u64, first: u64, s: &[Sample]) -> pb::Chunk {
 }
 
 async fn run_job(
-    client: &mut WorkersClient<Channel>,
+    client: &mut Client,
     attempt: u64,
     job: &pb::JobSpec,
     abandon: Arc<AtomicBool>,
@@ -385,7 +403,7 @@ fn is_transport(status: &tonic::Status) -> bool {
     matches!(status.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled)
 }
 
-async fn fail(client: &mut WorkersClient<Channel>, attempt: u64, message: String, retryable: bool) -> JobOutcome {
+async fn fail(client: &mut Client, attempt: u64, message: String, retryable: bool) -> JobOutcome {
     tracing::warn!("attempt {attempt} failed: {message}");
     match client.fail_job(pb::FailJobRequest { attempt_id: attempt, message, retryable }).await {
         Ok(_) => JobOutcome::Failed,
