@@ -820,3 +820,50 @@ impl pb::workers_server::Workers for Coordinator {
         Ok(Response::new(pb::FailJobReply {}))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! Property-based fuzzing of the chunk decoder: any chunk either decodes
+    //! to finite samples of consistent length or is refused, never a panic.
+    use super::*;
+    use proptest::prelude::*;
+
+    fn vec_f64() -> impl Strategy<Value = Vec<f64>> {
+        proptest::collection::vec(any::<f64>(), 0..8)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+        #[test]
+        fn chunk_decoder_never_panics(
+            tau in vec_f64(), w_re in vec_f64(), w_im in vec_f64(), wy_re in vec_f64(), wy_im in vec_f64(),
+            temperature in vec_f64(), momentum in vec_f64(),
+            collisions in proptest::collection::vec(any::<u64>(), 0..8),
+            seq in any::<u64>(), attempt in any::<u64>(),
+        ) {
+            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum };
+            if let Ok(samples) = chunk_samples(&c) {
+                prop_assert_eq!(samples.len(), c.tau.len());
+                prop_assert!(!samples.is_empty());
+                prop_assert!(samples.iter().all(|s| s.tau.is_finite() && s.w_re.is_finite() && s.temperature.is_finite()));
+            }
+        }
+    }
+
+    #[test]
+    fn oversized_chunks_are_refused() {
+        let n = MAX_CHUNK_SAMPLES + 1;
+        let c = pb::Chunk {
+            tau: vec![0.0; n],
+            w_re: vec![0.0; n],
+            w_im: vec![0.0; n],
+            wy_re: vec![0.0; n],
+            wy_im: vec![0.0; n],
+            temperature: vec![1.0; n],
+            collisions: vec![0; n],
+            momentum: vec![0.0; n],
+            ..Default::default()
+        };
+        assert!(chunk_samples(&c).unwrap_err().to_string().contains("at most"));
+    }
+}

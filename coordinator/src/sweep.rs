@@ -562,4 +562,45 @@ collisions = ["paper", "ntc"]
         let s = parse(&format!("allow_unstable = true\n{scan}")).unwrap();
         assert_eq!(s.points.len(), 1);
     }
+
+    mod fuzz {
+        //! Property-based fuzzing of the sweep parser: arbitrary text and
+        //! mutated valid files never panic; whatever is accepted obeys the
+        //! limits.
+        use super::super::*;
+        use proptest::prelude::*;
+
+        const VALID: &str = "name = \"f\"\ntau = 10.0\nseeds = 2\n[[scan]]\nengine = \"dsmc\"\nalpha = [0.8]\nn = [1000]\nf = [10.0]\ncells = [20]\ndt = [0.02]\n";
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(512))]
+            #[test]
+            fn arbitrary_text_never_panics(text in "\\PC{0,400}") {
+                let _ = parse_sweep(&text, "fuzz.toml");
+            }
+
+            #[test]
+            fn mutated_valid_files_never_panic(pos in 0usize..200, byte in any::<u8>(), cut in 0usize..200) {
+                let mut bytes = VALID.as_bytes().to_vec();
+                let p = pos % bytes.len();
+                bytes[p] = byte;
+                bytes.truncate(bytes.len() - cut % bytes.len());
+                if let Ok(text) = String::from_utf8(bytes)
+                    && let Ok(sweep) = parse_sweep(&text, "fuzz.toml")
+                {
+                    prop_assert!(sweep.n_jobs() <= MAX_JOBS);
+                    for p in &sweep.points {
+                        prop_assert!(p.spec.alpha > 0.0 && p.spec.alpha <= 1.0);
+                        prop_assert!(p.spec.tau > 0.0 && p.runs >= 1);
+                    }
+                }
+            }
+
+            #[test]
+            fn numbers_anywhere_never_panic(alpha in any::<f64>(), n in any::<u64>(), f in any::<f64>(), dt in any::<f64>(), cells in any::<u64>(), seeds in any::<u32>()) {
+                let text = format!("name = \"f\"\ntau = 10.0\nseeds = {seeds}\n[[scan]]\nengine = \"dsmc\"\nalpha = [{alpha:?}]\nn = [{n}]\nf = [{f:?}]\ncells = [{cells}]\ndt = [{dt:?}]\n");
+                let _ = parse_sweep(&text, "fuzz.toml");
+            }
+        }
+    }
 }
