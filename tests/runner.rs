@@ -4,47 +4,17 @@
 //! time series compared bit for bit with `granflux simulate` at the job's
 //! seed.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use common::{run, spawn, wait_for_file};
 
 use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
 use granflux_format::read_timeseries;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
-
-const BIN: &str = env!("CARGO_BIN_EXE_granflux");
-
-/// Kills the child process when dropped (also when a test fails).
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn spawn(args: &[&str]) -> Proc {
-    Proc(Command::new(BIN).args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("binary starts"))
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().expect("binary runs")
-}
-
-fn wait_for_file(path: &Path, timeout: Duration) -> String {
-    let start = Instant::now();
-    loop {
-        if let Ok(s) = std::fs::read_to_string(path)
-            && s.ends_with('\n')
-        {
-            return s.trim().to_string();
-        }
-        assert!(start.elapsed() < timeout, "{} did not appear", path.display());
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
 
 const SWEEP: &str = r#"
 name = "e2e"
