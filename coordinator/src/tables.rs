@@ -272,4 +272,11 @@ fn point_row(t: &mut Table, p: &PointRow) {
     t.s("normalization", s("normalization"));
     t.s("error_method", s("error_method"));
     t.s("analysis_error", p.analysis_error.clone());
+    // Theory at the point, for plotting next to the measurement.
+    let th = granflux_analysis::theory::Theory::new(p.spec.alpha, p.spec.n, p.spec.density);
+    t.f("omega0", Some(th.omega0));
+    t.f("k_tilde", Some(th.k_tilde));
+    t.f("nu_tilde_theory", Some(th.nu_tilde_theory));
+    t.f("nu_tilde_theory_modified", Some(th.nu_tilde_theory_modified));
+    t.u("near_critical", Some((p.spec.n as f64 / th.n_critical >= 0.8) as u64));
 }
