@@ -377,10 +377,10 @@ async fn run_job(
     match client.complete_job(req).await {
         Ok(_) => JobOutcome::Done { overhead: result.overhead, busy: result.wall },
         Err(status) if is_transport(&status) => JobOutcome::Disconnected,
-        Err(status) => {
-            tracing::warn!("completion of attempt {attempt} refused: {}", status.message());
-            JobOutcome::Failed
-        }
+        // A refused completion (e.g. the coordinator could not store the
+        // run) is reported as a retryable failure, so the job is tried
+        // again and, after too many attempts, fails with this message.
+        Err(status) => fail(client, attempt, format!("completion refused: {}", status.message()), true).await,
     }
 }
 

@@ -1,0 +1,124 @@
+//! Faults that leave both processes alive: a network cut between worker
+//! and coordinator (through a TCP relay the test controls), and a data
+//! directory that cannot take a job's run file.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::net::{Shutdown, TcpListener, TcpStream};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use common::{check_md_runs_reproduce, coordinator, run, spawn, submit, wait_for_file, wait_until};
+
+const LONG: Duration = Duration::from_secs(120);
+
+/// A loopback TCP relay to `target`; while `cut` is set it drops every
+/// connection and refuses new ones (accepts and closes at once).
+fn relay(target: String, cut: Arc<AtomicBool>) -> String {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    std::thread::spawn(move || {
+        for client in listener.incoming() {
+            let Ok(client) = client else { continue };
+            if cut.load(Ordering::SeqCst) {
+                let _ = client.shutdown(Shutdown::Both);
+                continue;
+            }
+            let Ok(server) = TcpStream::connect(&target) else { continue };
+            for (mut from, mut to) in [
+                (client.try_clone().unwrap(), server.try_clone().unwrap()),
+                (server.try_clone().unwrap(), client.try_clone().unwrap()),
+            ] {
+                let cut = cut.clone();
+                std::thread::spawn(move || {
+                    let mut buf = [0u8; 16384];
+                    loop {
+                        if cut.load(Ordering::SeqCst) {
+                            break;
+                        }
+                        let _ = from.set_read_timeout(Some(Duration::from_millis(50)));
+                        match from.read(&mut buf) {
+                            Ok(0) => break,
+                            Ok(n) => {
+                                if to.write_all(&buf[..n]).is_err() {
+                                    break;
+                                }
+                            }
+                            Err(e)
+                                if e.kind() == std::io::ErrorKind::WouldBlock
+                                    || e.kind() == std::io::ErrorKind::TimedOut => {}
+                            Err(_) => break,
+                        }
+                    }
+                    let _ = from.shutdown(Shutdown::Both);
+                    let _ = to.shutdown(Shutdown::Both);
+                });
+            }
+        }
+    });
+    format!("http://{addr}")
+}
+
+#[test]
+fn network_cut_workers_back_off_and_resume_without_duplicates() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let addr = dir.path().join("addr");
+    let _c = coordinator(&data, "127.0.0.1:0", &addr);
+    let url = wait_for_file(&addr, Duration::from_secs(30));
+    let cut = Arc::new(AtomicBool::new(false));
+    let via = relay(url.trim_start_matches("http://").to_string(), cut.clone());
+    let id = submit(
+        dir.path(),
+        &url,
+        "name = \"cut\"\ntau = 300.0\nseeds = 4\nrelax = 20.0\nseed = 8\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [500]\n",
+    );
+    let _w = spawn(&["worker", "--coordinator", &via, "--slots", "2", "--chunk-samples", "128"]);
+    wait_until(&url, &id, "the first chunks", LONG, |s| s["samples_received"].as_u64().unwrap_or(0) >= 256);
+    // Cut for longer than the 2 s lease: the coordinator re-queues the jobs.
+    cut.store(true, Ordering::SeqCst);
+    std::thread::sleep(Duration::from_secs(3));
+    let during = common::status(&url, &id).unwrap();
+    cut.store(false, Ordering::SeqCst);
+    let done = wait_until(&url, &id, "completion after the cut", LONG, |s| s["state"] != "running");
+    assert_eq!(done["state"], "done", "{done} (during the cut: {during})");
+    assert_eq!(done["jobs_done"], 4);
+    let (attempts, _) = check_md_runs_reproduce(dir.path(), &data, &url, &id, "300", "500");
+    assert_eq!(attempts.len(), 4, "each job stored once");
+    assert!(attempts.iter().any(|a| *a > 1), "the cut must have cost at least one lease: {attempts:?}");
+}
+
+#[test]
+fn unwritable_run_directory_fails_the_job_cleanly_and_keeps_serving() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let addr = dir.path().join("addr");
+    let _c = coordinator(&data, "127.0.0.1:0", &addr);
+    let url = wait_for_file(&addr, Duration::from_secs(30));
+    // A file where sweep 1's run directory must go: every completion of
+    // sweep 1 fails to store (as a full or broken disk would).
+    std::fs::write(data.join("runs").join("sweep-1"), b"in the way").unwrap();
+    let id = submit(
+        dir.path(),
+        &url,
+        "name = \"disk\"\ntau = 5.0\nseeds = 1\nrelax = 5.0\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n",
+    );
+    let _w = spawn(&["worker", "--coordinator", &url, "--slots", "1"]);
+    let end = wait_until(&url, &id, "the job to fail", LONG, |s| s["state"] != "running");
+    assert_eq!(end["state"], "failed", "{end}");
+    assert_eq!(end["jobs_failed"], 1);
+    let errors = end["recent_errors"].to_string();
+    assert!(errors.contains("completion refused") && errors.contains("storage"), "{errors}");
+    // The coordinator keeps serving: a second sweep on a healthy path completes.
+    let id2 = submit(
+        dir.path(),
+        &url,
+        "name = \"ok\"\ntau = 5.0\nseeds = 1\nrelax = 5.0\nseed = 1\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n",
+    );
+    let end2 = wait_until(&url, &id2, "the second sweep", LONG, |s| s["state"] != "running");
+    assert_eq!(end2["state"], "done", "{end2}");
+    let out = run(&["status", "--coordinator", &url, "--json"]);
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 2);
+}
