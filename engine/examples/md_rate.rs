@@ -20,16 +20,22 @@ fn main() {
     let s0 = e.stats();
     let t = Instant::now();
     let mut k = 0;
+    // Checksum of the bits of every sample: the same seed and build must
+    // print the same value, and a pure layout change must not move it.
+    let mut checksum = 0u64;
     while e.tau() < tau {
         k += 1;
         e.advance_to(5.0 + k as f64 * dts).unwrap();
-        let _ = e.sample();
+        let x = e.sample();
+        for v in [x.w.0, x.w.1, x.wy.0, x.wy.1, x.temperature, x.momentum] {
+            checksum = (checksum.rotate_left(7) ^ v.to_bits()).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
     }
     let dt = t.elapsed().as_secs_f64();
     let s = e.stats();
     let c = (s.collisions - s0.collisions) as f64;
     println!(
-        "n={n} alpha={alpha} occ={occ} cells={} coll/s={:.3e} cross/coll={:.2} stale/coll={:.2} pred/coll={:.1} T={:.4} overlaps={} total_collisions={}",
+        "n={n} alpha={alpha} occ={occ} cells={} coll/s={:.3e} cross/coll={:.2} stale/coll={:.2} pred/coll={:.1} T={:.4} overlaps={} total_collisions={} checksum={checksum:016x}",
         e.cells_per_side(),
         c / dt,
         (s.crossings - s0.crossings) as f64 / c,
