@@ -29,6 +29,7 @@ pub mod units;
 mod driver;
 mod error;
 mod params;
+mod phase;
 
 pub use driver::{Engine, Observer, RunPlan, RunSummary, Sample, SampleBuffer, StateSample, relax, run};
 pub use error::EngineError;

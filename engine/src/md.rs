@@ -70,6 +70,7 @@ mod queue;
 use queue::CalendarQueue;
 
 use crate::driver::{Engine, StateSample};
+use crate::phase::Phase;
 use crate::units::{Units, V_TH};
 use crate::{Density, EngineError, Restitution};
 
@@ -335,6 +336,8 @@ pub struct MdEngine {
     units: Units,
     side: f64,
     inv_side: f64,
+    /// e^{i 2 pi x / L} for the samples.
+    phase: Phase,
     /// Cells per side.
     m: usize,
     cell_side: f64,
@@ -385,6 +388,7 @@ impl MdEngine {
             units,
             side,
             inv_side: 1.0 / side,
+            phase: Phase::new(side),
             m,
             cell_side,
             restitution_factor: 0.5 * (1.0 + cfg.alpha.get()),
@@ -923,46 +927,6 @@ fn axis_exit(x: f64, u: f64, lo: f64, hi: f64) -> f64 {
     }
 }
 
-/// Bins of [`sin_cos_by_value`] over one period.
-const TRIG_BINS: usize = 64;
-
-/// Phases per call of [`sin_cos_by_value`] in `sample` (128 disks): the
-/// buffers stay on the stack and in L1 (whole-gas buffers, 56 KB at
-/// N = 1000, cost more L1 misses than they saved).
-const TRIG_CHUNK: usize = 256;
-
-/// `out[i] = phases[i].sin_cos()` for every i, with the calls made in the
-/// order of the phase (a counting sort into `TRIG_BINS` bins). The values
-/// are those of calls in index order (sin_cos is a pure function); only the
-/// order of the calls differs. The library sin_cos branches on the range and
-/// quadrant of its argument, a coin toss per call for random positions:
-/// sampling every 0.1 t* was about a quarter of md_rate's time and of its
-/// mispredicted branches (BENCHMARKS.md). In phase order consecutive calls
-/// take the same path.
-fn sin_cos_by_value(phases: &[f64], out: &mut [(f64, f64); TRIG_CHUNK]) {
-    debug_assert!(phases.len() <= TRIG_CHUNK);
-    let scale = TRIG_BINS as f64 / std::f64::consts::TAU;
-    // `as` saturates (NaN gives 0); phases just outside [0, 2 pi) go to the
-    // end bins.
-    let bin = |p: f64| ((p * scale) as isize).clamp(0, TRIG_BINS as isize - 1) as usize;
-    let mut start = [0u16; TRIG_BINS + 1];
-    for &p in phases {
-        start[bin(p) + 1] += 1;
-    }
-    for b in 0..TRIG_BINS {
-        start[b + 1] += start[b];
-    }
-    let mut order = [0u16; TRIG_CHUNK];
-    for (i, &p) in phases.iter().enumerate() {
-        let b = bin(p);
-        order[start[b] as usize] = i as u16;
-        start[b] += 1;
-    }
-    for &i in &order[..phases.len()] {
-        out[i as usize] = phases[i as usize].sin_cos();
-    }
-}
-
 impl Engine for MdEngine {
     fn n_particles(&self) -> usize {
         self.disks.len()
@@ -993,32 +957,25 @@ impl Engine for MdEngine {
     }
 
     fn sample(&self) -> StateSample {
-        let k = 2.0 * std::f64::consts::PI / self.side;
+        // e^{i k_m x} by the table-and-polynomial phases shared with DSMC
+        // (within ~5e-16 of sin_cos per term, no data-dependent branch):
+        // sampling with the library sin_cos was about a quarter of the time
+        // of a run sampling every 0.1 t* (BENCHMARKS.md).
         let g = (1.0 + self.omega * self.s_now) / V_TH;
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
-        for chunk in self.disks.chunks(TRIG_CHUNK / 2) {
-            let mut phases = [0.0; TRIG_CHUNK];
-            for (d, ph) in chunk.iter().zip(phases.chunks_exact_mut(2)) {
-                let dt = self.s_now - d.t;
-                let x = d.x + d.ux * dt;
-                let y = d.y + d.uy * dt;
-                ph[0] = k * x;
-                ph[1] = k * y;
-            }
-            let mut trig = [(0.0, 0.0); TRIG_CHUNK];
-            sin_cos_by_value(&phases[..2 * chunk.len()], &mut trig);
-            for (d, t) in chunk.iter().zip(trig.chunks_exact(2)) {
-                let (vx, vy) = (d.ux * g, d.uy * g);
-                let ((sx, cx), (sy, cy)) = (t[0], t[1]);
-                wr += vy * cx;
-                wi += vy * sx;
-                wyr += vx * cy;
-                wyi += vx * sy;
-                px += vx;
-                py += vy;
-                v2 += vx * vx + vy * vy;
-            }
+        for d in &self.disks {
+            let dt = self.s_now - d.t;
+            let (cx, sx) = self.phase.cis(d.x + d.ux * dt);
+            let (cy, sy) = self.phase.cis(d.y + d.uy * dt);
+            let (vx, vy) = (d.ux * g, d.uy * g);
+            wr += vy * cx;
+            wi += vy * sx;
+            wyr += vx * cy;
+            wyi += vx * sy;
+            px += vx;
+            py += vy;
+            v2 += vx * vx + vy * vy;
         }
         let n = self.disks.len() as f64;
         // T = m <|v - v_mean|^2> / 2 in 2D; v is in v_th = sqrt(2 T0), so
@@ -1046,28 +1003,6 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
 
-    /// Phase-ordered sines and cosines are bit for bit those of calls in
-    /// index order, including phases outside one period, a full chunk and NaN.
-    #[test]
-    fn sin_cos_by_value_matches_index_order() {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
-        for len in [0, 1, 2, 37, super::TRIG_CHUNK] {
-            let mut phases: Vec<f64> = (0..len).map(|_| rng.random_range(-1.0..8.0)).collect();
-            if len > 2 {
-                phases[1] = f64::NAN;
-                phases[2] = -0.0;
-            }
-            let mut out = [(0.0, 0.0); super::TRIG_CHUNK];
-            super::sin_cos_by_value(&phases, &mut out);
-            for (i, &p) in phases.iter().enumerate() {
-                let (s, c) = p.sin_cos();
-                assert_eq!((out[i].0.to_bits(), out[i].1.to_bits()), (s.to_bits(), c.to_bits()), "phase {p}");
-            }
-        }
-    }
-
-    /// The cell arrays hold the same sets as a reference `Vec<Vec<_>>` under
-    /// random moves, including moves that overfill a cell and grow the stride.
     #[test]
     fn cell_lists_match_reference_under_random_moves() {
         let (n_cells, n_disks) = (6, 40);

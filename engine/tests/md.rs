@@ -268,3 +268,29 @@ fn crowded_cells_grow_and_keep_the_physics() {
     assert_eq!(results[0].0, results[1].0, "collision count {results:?}");
     assert!((results[0].1 - results[1].1).abs() < 1e-9, "temperature {results:?}");
 }
+
+/// The sampled W (table-and-polynomial phases) against a direct sum with
+/// the library sin_cos over the engine's own positions and velocities: each
+/// phase term is within ~5e-16 (engine/src/phase.rs), so whole sums of
+/// O(sqrt(N)) size from N terms of O(1) agree to better than 1e-12 relative
+/// to N; the temperature and momentum use no phases and agree to rounding.
+#[test]
+fn sample_matches_a_direct_sum_with_std_sin_cos() {
+    let mut e = engine(1000, 0.8, 21);
+    e.advance_to(7.3).unwrap();
+    let s = e.sample();
+    let k = 2.0 * std::f64::consts::PI / e.box_side();
+    let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
+    for ((x, y), (vx, vy)) in e.positions_now().into_iter().zip(e.velocities_now()) {
+        let (sx, cx) = (k * x).sin_cos();
+        let (sy, cy) = (k * y).sin_cos();
+        wr += vy * cx;
+        wi += vy * sx;
+        wyr += vx * cy;
+        wyi += vx * sy;
+    }
+    let scale = 1000.0;
+    for (got, want) in [(s.w.0, wr), (s.w.1, wi), (s.wy.0, wyr), (s.wy.1, wyi)] {
+        assert!((got - want).abs() < 1e-12 * scale, "{got} vs {want}");
+    }
+}

@@ -5,10 +5,10 @@ use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::collide::{Cell, CellTally};
-use super::phase::Phase;
 use super::{CollisionScheme, DsmcConfig, DsmcStats, G_MAX_INITIAL, STEP_TOLERANCE};
 use crate::EngineError;
 use crate::driver::{Engine, StateSample};
+use crate::phase::Phase;
 use crate::units::{Units, V_TH};
 
 /// Independent counters per cell in the sort (see `DsmcEngine::sort`).

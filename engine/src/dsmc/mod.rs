@@ -136,7 +136,7 @@
 //! 10). T_g / T0 is the velocity variance of all fictive particles about
 //! their mean (as in MD); momentum is |sum v| / N~ in m v_th. The phases
 //! come from a table plus a short polynomial, accurate to ~5e-16 per term
-//! (see `phase.rs`; relative error of a whole W below 1e-12 is tested,
+//! (see `crate::phase`; relative error of a whole W below 1e-12 is tested,
 //! observed ~1e-15), and cheaper than `f64::sin_cos` (BENCHMARKS-dsmc.md).
 //!
 //! **Centre-of-mass drift (4b).** Collisions conserve momentum to rounding
@@ -158,7 +158,7 @@
 
 mod collide;
 mod engine;
-mod phase;
+
 mod stats;
 
 use std::fmt;
