@@ -38,7 +38,8 @@ async fn main() {
         "name = \"ingest\"\ntau = {tau}\nseeds = {workers}\nrelax = 0.0\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n"
     );
     let mut sweeps = SweepsClient::connect(url.clone()).await.unwrap();
-    let reply = sweeps.submit_sweep(pb::SubmitSweepRequest { toml, source_name: "ingest".into() }).await.unwrap().into_inner();
+    let reply =
+        sweeps.submit_sweep(pb::SubmitSweepRequest { toml, source_name: "ingest".into() }).await.unwrap().into_inner();
     let started = Instant::now();
     let mut tasks = Vec::new();
     for w in 0..workers {
@@ -46,7 +47,11 @@ async fn main() {
         tasks.push(tokio::spawn(async move {
             let mut client = WorkersClient::connect(url).await.unwrap().max_encoding_message_size(8 << 20);
             let id = client
-                .register_worker(pb::RegisterWorkerRequest { hostname: format!("synthetic-{w}"), slots: 1, version: "bench".into() })
+                .register_worker(pb::RegisterWorkerRequest {
+                    hostname: format!("synthetic-{w}"),
+                    slots: 1,
+                    version: "bench".into(),
+                })
                 .await
                 .unwrap()
                 .into_inner()
@@ -74,7 +79,11 @@ async fn main() {
             }));
             client.upload_chunks(stream).await.unwrap();
             client
-                .complete_job(pb::CompleteJobRequest { attempt_id: attempt, samples: samples_per_job, ..Default::default() })
+                .complete_job(pb::CompleteJobRequest {
+                    attempt_id: attempt,
+                    samples: samples_per_job,
+                    ..Default::default()
+                })
                 .await
                 .unwrap();
         }));
