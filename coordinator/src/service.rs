@@ -116,7 +116,11 @@ impl Coordinator {
     /// Opens the store and rebuilds the in-memory state from it: unfinished
     /// jobs are queued again, finished points not yet analysed are analysed.
     pub async fn open(store: Store, cfg: CoordinatorConfig) -> Result<Self, CoordinatorError> {
+        // No attempt survives a restart: their chunks are superseded.
         store.abandon_running_attempts(unix_now()).await?;
+        store.delete_all_chunks().await?;
+        let _ = std::fs::remove_dir_all(store.dir().join("chunks"));
+        let _ = std::fs::create_dir_all(store.dir().join("chunks"));
         let mut state = State { sched: Scheduler::new(cfg.sched, store.max_attempt_id().await?), ..Default::default() };
         for s in store.sweeps().await? {
             state.sweeps.insert(
@@ -692,9 +696,17 @@ impl pb::workers_server::Workers for Coordinator {
             let chunk = chunk?;
             let attempt = AttemptId(chunk.attempt_id);
             let rows = chunk_samples(&chunk)?;
+            // Check and reserve the sequence number in one step, so two
+            // streams replaying the same attempt cannot both store a chunk.
+            // If storing then fails, the attempt has a hole and its
+            // completion is refused (the job is retried).
             let verdict = {
-                let st = self.inner.state.lock().await;
-                st.sched.check_chunk(attempt, chunk.seq, chunk.first_sample)
+                let mut st = self.inner.state.lock().await;
+                let v = st.sched.check_chunk(attempt, chunk.seq, chunk.first_sample);
+                if v == Ok(ChunkVerdict::Accept) {
+                    st.sched.chunk_stored(attempt, rows.len() as u64, self.now_ms());
+                }
+                v
             };
             match verdict {
                 Err(refusal) => return Err(Status::failed_precondition(refusal.to_string())),
@@ -710,7 +722,6 @@ impl pb::workers_server::Workers for Coordinator {
             self.inner.store.insert_chunk(attempt, seq, chunk.first_sample, rows.len() as u64, &rel).await?;
             let now = self.now_ms();
             let mut st = self.inner.state.lock().await;
-            st.sched.chunk_stored(attempt, rows.len() as u64, now);
             let last_collisions = rows.last().map(|s| s.collisions).unwrap_or(0);
             let prev = st.attempt_collisions.insert(attempt, last_collisions).unwrap_or(0);
             let job = st.sched.lease_of(attempt).map(|l| l.job);

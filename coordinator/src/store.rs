@@ -361,6 +361,12 @@ impl Store {
         Ok(())
     }
 
+    /// Forgets every stored chunk (at start-up, when no attempt is live).
+    pub async fn delete_all_chunks(&self) -> Result<(), CoordinatorError> {
+        sqlx::query("DELETE FROM chunks").execute(&self.pool).await?;
+        Ok(())
+    }
+
     /// An attempt's chunks in sequence order.
     pub async fn chunks_of(&self, attempt: AttemptId) -> Result<Vec<ChunkRow>, CoordinatorError> {
         let rows = sqlx::query("SELECT seq, first_sample, rows, path FROM chunks WHERE attempt_id = ? ORDER BY seq")
