@@ -188,6 +188,28 @@ fn run_embedded_reports_points_and_extrapolations() {
     assert_eq!(last["points"].as_array().unwrap().len(), 4);
     assert_eq!(last["extrapolations"].as_array().unwrap().len(), 2);
     assert!(data.join("granflux.sqlite").exists());
+
+    // Reuse (issue 9): the same sweep again computes nothing; more seeds
+    // compute only the new replicas; --force recomputes everything.
+    let first: Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().next().unwrap()).unwrap();
+    assert_eq!(first["reused"], 0);
+    let again = run(&["run", sweep.to_str().unwrap(), "--workers", "1", "--data", data.to_str().unwrap(), "--json"]);
+    assert!(again.status.success());
+    let lines: Vec<Value> =
+        String::from_utf8_lossy(&again.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines[0]["reused"], 8, "{}", lines[0]);
+    assert_eq!(lines.last().unwrap()["state"], "done");
+    assert_eq!(lines.last().unwrap()["extrapolations"].as_array().unwrap().len(), 2);
+    std::fs::write(&sweep, SWEEP.replace("seeds = 2", "seeds = 3")).unwrap();
+    let more = run(&["run", sweep.to_str().unwrap(), "--workers", "2", "--data", data.to_str().unwrap(), "--json"]);
+    let lines: Vec<Value> =
+        String::from_utf8_lossy(&more.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!((lines[0]["jobs"].as_u64(), lines[0]["reused"].as_u64()), (Some(12), Some(8)), "{}", lines[0]);
+    assert!(lines.last().unwrap()["points"].as_array().unwrap().iter().all(|p| p["n_runs"] == 3));
+    let forced =
+        run(&["run", sweep.to_str().unwrap(), "--workers", "2", "--data", data.to_str().unwrap(), "--json", "--force"]);
+    let first: Value = serde_json::from_str(String::from_utf8_lossy(&forced.stdout).lines().next().unwrap()).unwrap();
+    assert_eq!(first["reused"], 0);
     // A bad file fails before anything starts.
     std::fs::write(&sweep, "name = \"x\"\ntau = 1.0\nseeds = 1\nscan = []\n").unwrap();
     let out = run(&["run", sweep.to_str().unwrap(), "--data", data.to_str().unwrap()]);

@@ -38,8 +38,11 @@ async fn main() {
         "name = \"ingest\"\ntau = {tau}\nseeds = {workers}\nrelax = 0.0\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n"
     );
     let mut sweeps = SweepsClient::connect(url.clone()).await.unwrap();
-    let reply =
-        sweeps.submit_sweep(pb::SubmitSweepRequest { toml, source_name: "ingest".into() }).await.unwrap().into_inner();
+    let reply = sweeps
+        .submit_sweep(pb::SubmitSweepRequest { toml, source_name: "ingest".into(), force: true })
+        .await
+        .unwrap()
+        .into_inner();
     let started = Instant::now();
     let mut tasks = Vec::new();
     for w in 0..workers {

@@ -222,13 +222,19 @@ impl Coordinator {
     }
 
     /// Submits a sweep; returns (id, jobs, points, name).
-    pub async fn submit(&self, toml: &str, source: &str) -> Result<(SweepId, u64, u64, String), CoordinatorError> {
+    pub async fn submit(
+        &self,
+        toml: &str,
+        source: &str,
+        force: bool,
+    ) -> Result<(SweepId, u64, u64, String, u64), CoordinatorError> {
         let sweep = parse_sweep(toml, source)?;
         let seeds: Vec<Vec<u64>> =
             sweep.points.iter().map(|p| (0..p.runs).map(|r| job_seed(sweep.seed, &p.spec, r)).collect()).collect();
-        let (sweep_id, ids) = self.inner.store.insert_sweep(&sweep, toml, &seeds, unix_now()).await?;
+        let (sweep_id, ids) = self.inner.store.insert_sweep(&sweep, toml, &seeds, force, unix_now()).await?;
         let mut st = self.inner.state.lock().await;
-        let mut expected = 0;
+        let (mut expected, mut received, mut reused) = (0, 0, 0);
+        let mut complete_points = Vec::new();
         for (point, (point_id, jobs)) in sweep.points.iter().zip(&ids) {
             let mut info = PointInfo {
                 sweep: sweep_id,
@@ -237,13 +243,22 @@ impl Coordinator {
                 jobs: Vec::new(),
                 analyzed: false,
             };
-            for &(job, replica, seed) in jobs {
+            for j in jobs {
                 let mut spec = point.spec.clone();
-                spec.seed = seed;
-                expected += spec.plan().n_samples();
-                st.sched.add_job(job, sweep_id, *point_id, JobState::Queued, 0);
-                st.jobs.insert(job, JobInfo { sweep: sweep_id, point: *point_id, replica, spec });
-                info.jobs.push(job);
+                spec.seed = j.seed;
+                let n_samples = spec.plan().n_samples();
+                expected += n_samples;
+                if j.reused {
+                    reused += 1;
+                    received += n_samples;
+                }
+                let state = if j.reused { JobState::Done } else { JobState::Queued };
+                st.sched.add_job(j.id, sweep_id, *point_id, state, 0);
+                st.jobs.insert(j.id, JobInfo { sweep: sweep_id, point: *point_id, replica: j.replica, spec });
+                info.jobs.push(j.id);
+            }
+            if jobs.iter().all(|j| j.reused) {
+                complete_points.push(*point_id);
             }
             st.points.insert(*point_id, info);
         }
@@ -254,7 +269,7 @@ impl Coordinator {
                 created_at: unix_now(),
                 cancelled: false,
                 expected_samples: expected,
-                samples_received: 0,
+                samples_received: received,
                 pending_analyses: 0,
                 history: VecDeque::new(),
                 collisions_received: 0,
@@ -262,8 +277,12 @@ impl Coordinator {
             },
         );
         drop(st);
+        // Points made entirely of reused jobs are analysed at once.
+        for p in complete_points {
+            self.schedule_analysis(p).await;
+        }
         self.inner.changed.notify_waiters();
-        Ok((sweep_id, sweep.n_jobs(), sweep.points.len() as u64, sweep.name))
+        Ok((sweep_id, sweep.n_jobs(), sweep.points.len() as u64, sweep.name, reused))
     }
 
     /// A sweep's status.
@@ -581,8 +600,8 @@ impl pb::sweeps_server::Sweeps for Coordinator {
     ) -> Result<Response<pb::SubmitSweepReply>, Status> {
         let r = req.into_inner();
         let source = if r.source_name.is_empty() { "sweep" } else { r.source_name.as_str() };
-        let (id, jobs, points, name) = self.submit(&r.toml, source).await?;
-        Ok(Response::new(pb::SubmitSweepReply { sweep_id: id.0, jobs, points, name }))
+        let (id, jobs, points, name, reused) = self.submit(&r.toml, source, r.force).await?;
+        Ok(Response::new(pb::SubmitSweepReply { sweep_id: id.0, jobs, points, name, reused }))
     }
 
     async fn get_sweep(&self, req: Request<pb::GetSweepRequest>) -> Result<Response<pb::SweepStatus>, Status> {

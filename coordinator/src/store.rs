@@ -140,8 +140,27 @@ pub fn spec_from_json(v: &Value) -> Result<RunSpec, CoordinatorError> {
     })
 }
 
-/// Ids created for a new sweep: per point, its jobs as (id, replica, seed).
-pub type SweepIds = (SweepId, Vec<(PointId, Vec<(JobId, u32, u64)>)>);
+/// A job created with a new sweep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NewJob {
+    /// Id.
+    pub id: JobId,
+    /// Replica index within its point.
+    pub replica: u32,
+    /// Seed.
+    pub seed: u64,
+    /// True when an identical stored job's data was taken instead of a run.
+    pub reused: bool,
+}
+
+/// Ids created for a new sweep: per point, its jobs.
+pub type SweepIds = (SweepId, Vec<(PointId, Vec<NewJob>)>);
+
+/// What makes two jobs identical: every parameter, the seed and the engine
+/// version (a new engine version recomputes).
+pub fn job_key(spec: &RunSpec, seed: u64) -> String {
+    format!("{} seed={seed} engine_version={}", crate::sweep::canonical(spec), granflux_engine::ENGINE_VERSION)
+}
 
 impl Store {
     /// Opens (creating if needed) the data directory and its database, and
@@ -173,6 +192,7 @@ impl Store {
         sweep: &Sweep,
         toml: &str,
         seeds: &[Vec<u64>],
+        force: bool,
         now: i64,
     ) -> Result<SweepIds, CoordinatorError> {
         let mut tx = self.pool.begin().await?;
@@ -201,15 +221,34 @@ impl Store {
             .get(0);
             let mut jobs = Vec::with_capacity(point_seeds.len());
             for (replica, &seed) in point_seeds.iter().enumerate() {
-                let job_id: i64 = sqlx::query("INSERT INTO jobs (sweep_id, point_id, replica, seed, state) VALUES (?, ?, ?, ?, 'queued') RETURNING id")
+                let key = job_key(&point.spec, seed);
+                let stored: Option<(String, Option<String>)> = if force {
+                    None
+                } else {
+                    sqlx::query("SELECT run_path, summary FROM jobs WHERE job_key = ? AND state = 'done' AND run_path IS NOT NULL ORDER BY id LIMIT 1")
+                        .bind(&key)
+                        .fetch_optional(&mut *tx)
+                        .await?
+                        .map(|r| (r.get(0), r.get(1)))
+                };
+                let reused = stored.is_some();
+                let (state, run_path, summary) = match stored {
+                    Some((path, summary)) => ("done", Some(path), summary),
+                    None => ("queued", None, None),
+                };
+                let job_id: i64 = sqlx::query("INSERT INTO jobs (sweep_id, point_id, replica, seed, state, job_key, run_path, summary) VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id")
                     .bind(sweep_id)
                     .bind(point_id)
                     .bind(replica as i64)
                     .bind(seed as i64)
+                    .bind(state)
+                    .bind(&key)
+                    .bind(run_path)
+                    .bind(summary)
                     .fetch_one(&mut *tx)
                     .await?
                     .get(0);
-                jobs.push((JobId(job_id as u64), replica as u32, seed));
+                jobs.push(NewJob { id: JobId(job_id as u64), replica: replica as u32, seed, reused });
             }
             out.push((PointId(point_id as u64), jobs));
         }

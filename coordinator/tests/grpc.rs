@@ -71,8 +71,10 @@ async fn chunks_are_checked_and_idempotent() {
     let server = start().await;
     let mut sweeps = SweepsClient::connect(server.url.clone()).await.unwrap();
     let mut workers = WorkersClient::connect(server.url.clone()).await.unwrap();
-    let reply =
-        sweeps.submit_sweep(pb::SubmitSweepRequest { toml: SWEEP.into(), source_name: "g".into() }).await.unwrap();
+    let reply = sweeps
+        .submit_sweep(pb::SubmitSweepRequest { toml: SWEEP.into(), source_name: "g".into(), force: false })
+        .await
+        .unwrap();
     let sweep_id = reply.into_inner().sweep_id;
     let w = workers
         .register_worker(pb::RegisterWorkerRequest { hostname: "t".into(), slots: 1, version: "t".into() })
@@ -135,7 +137,7 @@ async fn chunks_are_checked_and_idempotent() {
     assert_eq!(e.code(), Code::InvalidArgument);
     // A bad sweep is INVALID_ARGUMENT and creates nothing.
     let e = sweeps
-        .submit_sweep(pb::SubmitSweepRequest { toml: "name = 1".into(), source_name: "x.toml".into() })
+        .submit_sweep(pb::SubmitSweepRequest { toml: "name = 1".into(), source_name: "x.toml".into(), force: false })
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::InvalidArgument);

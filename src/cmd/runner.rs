@@ -104,6 +104,10 @@ pub(crate) struct WorkerArgs {
 pub(crate) struct SubmitArgs {
     /// The sweep file (TOML).
     sweep: PathBuf,
+    /// Recompute jobs identical to stored ones (same engine version,
+    /// parameters and seed) instead of reusing their data.
+    #[arg(long)]
+    force: bool,
     #[command(flatten)]
     conn: Conn,
     /// Print one JSON object.
@@ -174,6 +178,9 @@ pub(crate) struct RunArgs {
     /// Progress and results as JSON lines.
     #[arg(long)]
     json: bool,
+    /// Recompute jobs identical to ones already stored in DIR.
+    #[arg(long)]
+    force: bool,
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
@@ -330,18 +337,25 @@ pub(crate) fn submit(args: SubmitArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let mut client = connect(&args.conn).await?;
         let reply = client
-            .submit_sweep(pb::SubmitSweepRequest { toml: text, source_name: args.sweep.display().to_string() })
+            .submit_sweep(pb::SubmitSweepRequest {
+                toml: text,
+                source_name: args.sweep.display().to_string(),
+                force: args.force,
+            })
             .await
             .map_err(status_err)?
             .into_inner();
         if args.json {
             println!(
                 "{}",
-                json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name})
+                json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name, "reused": reply.reused})
             );
         } else {
             println!("{}", reply.sweep_id);
-            eprintln!("sweep {} ({}): {} points, {} jobs", reply.sweep_id, reply.name, reply.points, reply.jobs);
+            eprintln!(
+                "sweep {} ({}): {} points, {} jobs ({} reused from stored identical jobs)",
+                reply.sweep_id, reply.name, reply.points, reply.jobs, reply.reused
+            );
         }
         Ok(())
     })
@@ -629,16 +643,20 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         let mut client = connect_with(&url, None, None).await?;
         let reply = client
-            .submit_sweep(pb::SubmitSweepRequest { toml: text, source_name: args.sweep.display().to_string() })
+            .submit_sweep(pb::SubmitSweepRequest {
+                toml: text,
+                source_name: args.sweep.display().to_string(),
+                force: args.force,
+            })
             .await
             .map_err(status_err)?
             .into_inner();
         if args.json {
-            println!("{}", json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name, "data": args.data}));
+            println!("{}", json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name, "reused": reply.reused, "data": args.data}));
         } else {
             eprintln!(
-                "sweep {} ({}): {} points, {} jobs on {n_workers} local workers; data in {}",
-                reply.sweep_id, reply.name, reply.points, reply.jobs, args.data.display()
+                "sweep {} ({}): {} points, {} jobs ({} reused from stored identical jobs) on {n_workers} local workers; data in {}",
+                reply.sweep_id, reply.name, reply.points, reply.jobs, reply.reused, args.data.display()
             );
         }
         let last = follow(&mut client, reply.sweep_id, args.json).await?;
