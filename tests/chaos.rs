@@ -43,13 +43,13 @@ fn random_kills_lose_and_corrupt_nothing() {
             "name = \"chaos\"\ntau = 250.0\nseeds = {seeds}\nrelax = 20.0\nseed = 11\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [500]\n"
         ),
     );
-    let mut workers = vec![worker(&url), worker(&url)];
+    let mut workers = [worker(&url), worker(&url)];
     let mut rng = 0x5eed_u64;
     let (mut worker_kills, mut coordinator_kills) = (0, 0);
     let started = Instant::now();
     for _ in 0..rounds {
         std::thread::sleep(Duration::from_millis(150 + next(&mut rng) % 600));
-        if next(&mut rng) % 3 == 0 {
+        if next(&mut rng).is_multiple_of(3) {
             coord.kill9();
             coordinator_kills += 1;
             std::thread::sleep(Duration::from_millis(next(&mut rng) % 500));

@@ -43,17 +43,8 @@ pub fn write_chunk(dir: &Path, attempt: AttemptId, seq: u64, samples: &[Sample])
 }
 
 fn push_all(w: &mut TimeSeriesWriter, ts: &TimeSeries) -> Result<(), CoordinatorError> {
-    for k in 0..ts.tau.len() {
-        w.push(&Sample {
-            tau: ts.tau[k],
-            w_re: ts.w_re[k],
-            w_im: ts.w_im[k],
-            wy_re: ts.wy_re[k],
-            wy_im: ts.wy_im[k],
-            temperature: ts.temperature[k],
-            collisions: ts.collisions[k],
-            momentum: ts.momentum[k],
-        })?;
+    for k in 0..ts.len() {
+        w.push(&ts.sample(k))?;
     }
     Ok(())
 }

@@ -231,6 +231,32 @@ pub struct TimeSeries {
     pub momentum: Vec<f64>,
 }
 
+impl TimeSeries {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.tau.len()
+    }
+
+    /// True when there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.tau.is_empty()
+    }
+
+    /// Sample `k` as the engine reported it.
+    pub fn sample(&self, k: usize) -> Sample {
+        Sample {
+            tau: self.tau[k],
+            w_re: self.w_re[k],
+            w_im: self.w_im[k],
+            wy_re: self.wy_re[k],
+            wy_im: self.wy_im[k],
+            temperature: self.temperature[k],
+            collisions: self.collisions[k],
+            momentum: self.momentum[k],
+        }
+    }
+}
+
 /// Reads a time-series file written by [`TimeSeriesWriter`].
 pub fn read_timeseries(path: &Path) -> Result<TimeSeries, FormatError> {
     let perr = |e: &dyn std::fmt::Display| FormatError::Parquet { path: path.to_path_buf(), message: e.to_string() };

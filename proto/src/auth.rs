@@ -115,6 +115,22 @@ impl tonic::service::Interceptor for RequireToken {
     }
 }
 
+/// An endpoint for `url` (`http://` or `https://`); `https` needs the CA
+/// certificate (PEM) that signed the coordinator's certificate.
+pub fn endpoint(url: &str, ca_pem: Option<&[u8]>) -> Result<tonic::transport::Endpoint, String> {
+    let ep = tonic::transport::Endpoint::from_shared(url.to_string()).map_err(|e| format!("not a URL ({e})"))?;
+    let ep = ep.connect_timeout(std::time::Duration::from_secs(5)).tcp_nodelay(true);
+    if url.starts_with("https://") {
+        let ca = ca_pem.ok_or("an https:// coordinator needs --ca-cert (the CA that signed its certificate)")?;
+        let tls = tonic::transport::ClientTlsConfig::new().ca_certificate(tonic::transport::Certificate::from_pem(ca));
+        ep.tls_config(tls).map_err(|e| format!("TLS configuration: {e}"))
+    } else if url.starts_with("http://") {
+        Ok(ep)
+    } else {
+        Err("must start with http:// or https://".into())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,21 +148,5 @@ mod tests {
         assert_eq!(require.call(bad.call(Request::new(())).unwrap()).unwrap_err().code(), tonic::Code::Unauthenticated);
         assert_eq!(require.call(Request::new(())).unwrap_err().code(), tonic::Code::Unauthenticated);
         assert!(RequireToken::new(None).call(Request::new(())).is_ok());
-    }
-}
-
-/// An endpoint for `url` (`http://` or `https://`); `https` needs the CA
-/// certificate (PEM) that signed the coordinator's certificate.
-pub fn endpoint(url: &str, ca_pem: Option<&[u8]>) -> Result<tonic::transport::Endpoint, String> {
-    let ep = tonic::transport::Endpoint::from_shared(url.to_string()).map_err(|e| format!("not a URL ({e})"))?;
-    let ep = ep.connect_timeout(std::time::Duration::from_secs(5)).tcp_nodelay(true);
-    if url.starts_with("https://") {
-        let ca = ca_pem.ok_or("an https:// coordinator needs --ca-cert (the CA that signed its certificate)")?;
-        let tls = tonic::transport::ClientTlsConfig::new().ca_certificate(tonic::transport::Certificate::from_pem(ca));
-        ep.tls_config(tls).map_err(|e| format!("TLS configuration: {e}"))
-    } else if url.starts_with("http://") {
-        Ok(ep)
-    } else {
-        Err("must start with http:// or https://".into())
     }
 }

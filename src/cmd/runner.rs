@@ -332,24 +332,28 @@ fn read_sweep(path: &Path) -> anyhow::Result<String> {
     std::fs::read_to_string(path).map_err(|e| usage(format!("{}: cannot read the sweep file ({e})", path.display())))
 }
 
+async fn submit_text(
+    client: &mut Client,
+    toml: String,
+    path: &Path,
+    force: bool,
+) -> anyhow::Result<pb::SubmitSweepReply> {
+    let request = pb::SubmitSweepRequest { toml, source_name: path.display().to_string(), force };
+    Ok(client.submit_sweep(request).await.map_err(status_err)?.into_inner())
+}
+
+/// The `--json` object of a submission (`run` adds the data directory).
+fn submitted_json(reply: &pb::SubmitSweepReply) -> Value {
+    json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name, "reused": reply.reused})
+}
+
 pub(crate) fn submit(args: SubmitArgs) -> anyhow::Result<()> {
     let text = read_sweep(&args.sweep)?;
     runtime()?.block_on(async move {
         let mut client = connect(&args.conn).await?;
-        let reply = client
-            .submit_sweep(pb::SubmitSweepRequest {
-                toml: text,
-                source_name: args.sweep.display().to_string(),
-                force: args.force,
-            })
-            .await
-            .map_err(status_err)?
-            .into_inner();
+        let reply = submit_text(&mut client, text, &args.sweep, args.force).await?;
         if args.json {
-            println!(
-                "{}",
-                json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name, "reused": reply.reused})
-            );
+            println!("{}", submitted_json(&reply));
         } else {
             println!("{}", reply.sweep_id);
             eprintln!(
@@ -642,17 +646,11 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
             workers.push(tokio::spawn(granflux_worker::run_worker(cfg, stop_rx.clone())));
         }
         let mut client = connect_with(&url, None, None).await?;
-        let reply = client
-            .submit_sweep(pb::SubmitSweepRequest {
-                toml: text,
-                source_name: args.sweep.display().to_string(),
-                force: args.force,
-            })
-            .await
-            .map_err(status_err)?
-            .into_inner();
+        let reply = submit_text(&mut client, text, &args.sweep, args.force).await?;
         if args.json {
-            println!("{}", json!({"sweep_id": reply.sweep_id, "jobs": reply.jobs, "points": reply.points, "name": reply.name, "reused": reply.reused, "data": args.data}));
+            let mut v = submitted_json(&reply);
+            v["data"] = json!(args.data);
+            println!("{v}");
         } else {
             eprintln!(
                 "sweep {} ({}): {} points, {} jobs ({} reused from stored identical jobs) on {n_workers} local workers; data in {}",
