@@ -46,6 +46,11 @@ enum Command {
     Cancel(cmd::runner::CancelArgs),
     /// Download an aggregated table of a sweep as Parquet.
     Pull(cmd::runner::PullArgs),
+    /// Draw the paper's figures (PNG and SVG) from a coordinator's data directory.
+    Figures(cmd::figures::FiguresArgs),
+    /// Place workers through a cluster scheduler while jobs are queued.
+    #[command(subcommand)]
+    Alloc(cmd::alloc::AllocCommand),
 }
 
 fn main() -> ExitCode {
@@ -63,6 +68,8 @@ fn main() -> ExitCode {
         Command::Status(args) => cmd::runner::status(args),
         Command::Cancel(args) => cmd::runner::cancel(args),
         Command::Pull(args) => cmd::runner::pull(args),
+        Command::Figures(args) => cmd::figures::run(args),
+        Command::Alloc(args) => cmd::alloc::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

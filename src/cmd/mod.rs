@@ -1,7 +1,9 @@
 //! One module per subcommand.
 
+pub(crate) mod alloc;
 pub(crate) mod analyze;
 pub(crate) mod extrapolate;
+pub(crate) mod figures;
 pub(crate) mod runner;
 pub(crate) mod simulate;
 pub(crate) mod theory;
