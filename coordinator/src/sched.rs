@@ -159,6 +159,28 @@ impl Counts {
     }
 }
 
+/// What a cluster allocator needs to know: queued work against free slots.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ClusterCounts {
+    /// Jobs waiting for a worker, over all sweeps.
+    pub jobs_queued: u64,
+    /// Jobs leased right now.
+    pub jobs_running: u64,
+    /// Workers seen (registration, lease request or heartbeat) within the
+    /// lease timeout.
+    pub workers_live: u64,
+    /// Slots of the live workers.
+    pub slots_live: u64,
+    /// Slots of the live workers not holding a lease.
+    pub slots_free: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct WorkerSeen {
+    slots: u32,
+    last_seen_ms: u64,
+}
+
 /// The scheduler state.
 #[derive(Debug, Clone, Default)]
 pub struct Scheduler {
@@ -167,6 +189,7 @@ pub struct Scheduler {
     queue: VecDeque<JobId>,
     leases: BTreeMap<AttemptId, Lease>,
     next_attempt: u64,
+    workers: BTreeMap<WorkerId, WorkerSeen>,
 }
 
 impl Scheduler {
@@ -326,6 +349,37 @@ impl Scheduler {
         cancelled
     }
 
+    /// Records a worker's registration with its slot count.
+    pub fn worker_registered(&mut self, worker: WorkerId, slots: u32, now_ms: u64) {
+        self.workers.insert(worker, WorkerSeen { slots, last_seen_ms: now_ms });
+    }
+
+    /// Records that a worker called in (lease request or heartbeat). A worker
+    /// registered with an earlier coordinator process is counted with one slot
+    /// until it registers again.
+    pub fn worker_seen(&mut self, worker: WorkerId, now_ms: u64) {
+        self.workers.entry(worker).or_insert(WorkerSeen { slots: 1, last_seen_ms: now_ms }).last_seen_ms = now_ms;
+    }
+
+    /// Queued work against live capacity, for cluster allocators. Workers not
+    /// seen for a lease timeout are forgotten.
+    pub fn cluster(&mut self, now_ms: u64) -> ClusterCounts {
+        let timeout = self.cfg.lease_timeout_ms;
+        self.workers.retain(|_, w| now_ms.saturating_sub(w.last_seen_ms) < timeout);
+        let mut c = ClusterCounts {
+            jobs_queued: self.jobs.values().filter(|e| e.state == JobState::Queued).count() as u64,
+            jobs_running: self.leases.len() as u64,
+            ..Default::default()
+        };
+        for (id, w) in &self.workers {
+            let held = self.leases.values().filter(|l| l.worker == *id).count() as u64;
+            c.workers_live += 1;
+            c.slots_live += u64::from(w.slots);
+            c.slots_free += u64::from(w.slots).saturating_sub(held);
+        }
+        c
+    }
+
     /// Counters of one sweep.
     pub fn counts(&self, sweep: SweepId) -> Counts {
         let mut c = Counts::default();
@@ -424,6 +478,23 @@ mod tests {
         let c = s.counts(SweepId(1));
         assert_eq!((c.cancelled, c.running, c.queued), (3, 0, 0));
         assert!(c.finished());
+    }
+
+    #[test]
+    fn cluster_counts_live_workers_and_free_slots() {
+        let mut s = sched();
+        s.worker_registered(WorkerId(1), 2, 0);
+        s.worker_registered(WorkerId(2), 4, 0);
+        let _ = s.lease(WorkerId(1), 10).unwrap();
+        let c = s.cluster(100);
+        assert_eq!(c, ClusterCounts { jobs_queued: 2, jobs_running: 1, workers_live: 2, slots_live: 6, slots_free: 5 });
+        // Worker 2 goes silent; worker 1 keeps calling in.
+        s.worker_seen(WorkerId(1), 900);
+        let c = s.cluster(1500);
+        assert_eq!((c.workers_live, c.slots_live, c.slots_free), (1, 2, 1));
+        // A worker known only from a heartbeat counts one slot.
+        s.worker_seen(WorkerId(7), 1500);
+        assert_eq!(s.cluster(1600).slots_live, 3);
     }
 
     #[test]

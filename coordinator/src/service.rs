@@ -657,6 +657,17 @@ impl pb::sweeps_server::Sweeps for Coordinator {
             bytes.chunks(1 << 20).map(|c| Ok(pb::TablePiece { data: c.to_vec() })).collect();
         Ok(Response::new(Box::pin(tokio_stream::iter(pieces))))
     }
+
+    async fn get_cluster(&self, _req: Request<pb::GetClusterRequest>) -> Result<Response<pb::ClusterStatus>, Status> {
+        let c = self.inner.state.lock().await.sched.cluster(self.now_ms());
+        Ok(Response::new(pb::ClusterStatus {
+            jobs_queued: c.jobs_queued,
+            jobs_running: c.jobs_running,
+            workers_live: c.workers_live,
+            slots_live: c.slots_live,
+            slots_free: c.slots_free,
+        }))
+    }
 }
 
 #[tonic::async_trait]
@@ -667,6 +678,7 @@ impl pb::workers_server::Workers for Coordinator {
     ) -> Result<Response<pb::RegisterWorkerReply>, Status> {
         let r = req.into_inner();
         let id = self.inner.store.insert_worker(&r.hostname, r.slots, &r.version, unix_now()).await?;
+        self.inner.state.lock().await.sched.worker_registered(id, r.slots, self.now_ms());
         Ok(Response::new(pb::RegisterWorkerReply {
             worker_id: id.0,
             heartbeat_interval_ms: self.inner.cfg.heartbeat_interval.as_millis() as u64,
@@ -679,6 +691,7 @@ impl pb::workers_server::Workers for Coordinator {
         let now = self.now_ms();
         let leased = {
             let mut st = self.inner.state.lock().await;
+            st.sched.worker_seen(worker, now);
             match st.sched.lease(worker, now) {
                 Some((job, attempt)) => {
                     let attempts = st.sched.job(job).map(|e| e.attempts).unwrap_or(1);
@@ -703,7 +716,12 @@ impl pb::workers_server::Workers for Coordinator {
     async fn heartbeat(&self, req: Request<pb::HeartbeatRequest>) -> Result<Response<pb::HeartbeatReply>, Status> {
         let r = req.into_inner();
         let attempts: Vec<AttemptId> = r.attempt_ids.iter().map(|a| AttemptId(*a)).collect();
-        let abandon = self.inner.state.lock().await.sched.heartbeat(WorkerId(r.worker_id), &attempts, self.now_ms());
+        let now = self.now_ms();
+        let abandon = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.worker_seen(WorkerId(r.worker_id), now);
+            st.sched.heartbeat(WorkerId(r.worker_id), &attempts, now)
+        };
         Ok(Response::new(pb::HeartbeatReply { abandon_attempt_ids: abandon.iter().map(|a| a.0).collect() }))
     }
 
