@@ -28,7 +28,12 @@ pub enum EngineError {
         /// Attempts made before giving up.
         attempts: u64,
     },
-    /// The dynamics became numerically invalid (non-finite state).
+    /// The dynamics became numerically invalid (non-finite state), or the
+    /// MD event loop stopped making progress: inelastic collapse or runaway
+    /// clustering, whose message starts with
+    /// [`crate::md::COLLAPSE_PREFIX`] (see [`EngineError::is_collapse`] and
+    /// [`crate::md::COLLAPSE_RATE_FACTOR`] for the criterion). A collapse is
+    /// a property of the parameters: retrying the same run collapses again.
     #[error("numerical failure at tau = {tau}: {what}")]
     Numerical {
         /// Time (units of t*) at which it was detected.
@@ -39,6 +44,13 @@ pub enum EngineError {
 }
 
 impl EngineError {
+    /// True for the MD collapse guard's error (inelastic collapse or runaway
+    /// clustering): deterministic for the run's parameters and seed, so not
+    /// worth retrying.
+    pub fn is_collapse(&self) -> bool {
+        matches!(self, EngineError::Numerical { what, .. } if what.starts_with(crate::md::COLLAPSE_PREFIX))
+    }
+
     pub(crate) fn invalid(name: &'static str, value: impl ToString, allowed: impl Into<String>) -> Self {
         EngineError::InvalidParameter { name, value: value.to_string(), allowed: allowed.into() }
     }

@@ -86,6 +86,52 @@ const OVERLAP_TOLERANCE: f64 = 1e-9;
 
 const NO_PARTNER: u32 = u32::MAX;
 
+/// Collapse guard: an `advance_to` fails once the gas has done more than this
+/// many times the collisions (and events) that the Enskog rate at the
+/// current temperature predicts for the interval, plus
+/// [`COLLAPSE_SLACK_PER_DISK`] per disk.
+///
+/// Why 100: the Enskog rate per disk is chi(n) n sigma sqrt(4 pi T / m).
+/// A cluster raises it locally by its density (at most ~115 times
+/// n sigma^2 = 0.01, hexagonal packing) times its chi, but clustered
+/// regions are also colder (they dissipate more), and only part of the gas
+/// is in them; a whole-gas rate 100 times the dilute one at the global
+/// temperature is beyond any cluster at finite temperature. Inelastic
+/// collapse (infinitely many collisions in finite time, McNamara and Young)
+/// passes any finite bound, so it is caught after a bounded amount of work
+/// instead of hanging the event loop.
+pub const COLLAPSE_RATE_FACTOR: f64 = 100.0;
+
+/// Collisions (and events) per disk always allowed in one `advance_to`, so
+/// short intervals with few expected collisions cannot trip the guard.
+pub const COLLAPSE_SLACK_PER_DISK: f64 = 100.0;
+
+/// Start of the message of the collapse error (see
+/// [`crate::EngineError::is_collapse`]).
+pub const COLLAPSE_PREFIX: &str = "inelastic collapse or runaway clustering";
+
+/// Events between two checks of the collapse guard.
+const GUARD_CHECK_EVENTS: u64 = 4096;
+
+/// Limits of one `advance_to` (see [`MdEngine::collapse_guard`]).
+#[derive(Debug, Clone, Copy)]
+struct CollapseGuard {
+    /// Internal-clock span of the advance.
+    ds: f64,
+    /// Expected collisions per disk per unit of s (Enskog).
+    per_disk: f64,
+    /// Largest number of collisions and of events allowed.
+    collisions: f64,
+    events: f64,
+}
+
+/// Enskog pair correlation at contact for hard disks (Henderson):
+/// chi = (1 - 7 phi / 16) / (1 - phi)^2 with phi = pi n sigma^2 / 4.
+fn enskog_chi(density: f64) -> f64 {
+    let phi = std::f64::consts::PI * density / 4.0;
+    (1.0 - 7.0 * phi / 16.0) / ((1.0 - phi) * (1.0 - phi))
+}
+
 /// Parameters of an MD run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MdConfig {
@@ -362,6 +408,20 @@ pub struct MdEngine {
     /// Physical time (internal units) at the last rebase.
     tau_base: f64,
     stats: MdStats,
+    /// (1 - alpha^2) / 4: energy lost per collision over (s . v_ij)^2.
+    loss_factor: f64,
+    /// Kinetic energy lost in collisions since creation, in T0 (physical
+    /// velocities, all disks together).
+    energy_dissipated: f64,
+    /// Sums over disks of |u_x| + |u_y| and of |u|^2 at the last full
+    /// prediction (rebase): the event and collision rates the collapse
+    /// guard compares with.
+    rate_abs_u: f64,
+    rate_u2: f64,
+    /// True when the state is exactly what a rebase leaves (every disk at
+    /// s = 0, every prediction rebuilt from scratch): the points where a
+    /// checkpoint is exact.
+    synced: bool,
 }
 
 impl MdEngine {
@@ -405,11 +465,17 @@ impl MdEngine {
             s_now: 0.0,
             tau_base: 0.0,
             stats: MdStats::default(),
+            loss_factor: 0.25 * (1.0 - cfg.alpha.get() * cfg.alpha.get()),
+            energy_dissipated: 0.0,
+            rate_abs_u: 0.0,
+            rate_u2: 0.0,
+            synced: false,
         };
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(cfg.seed);
         engine.place(&mut rng)?;
         engine.remove_mean_velocity();
         engine.predict_all();
+        engine.synced = true;
         Ok(engine)
     }
 
@@ -628,7 +694,9 @@ impl MdEngine {
     fn predict_all(&mut self) {
         // Bucket width: the mean time between events, estimated from the
         // crossing rate sum (|u_x| + |u_y|) / l (crossings are most events).
-        let rate: f64 = self.disks.iter().map(|d| d.ux.abs() + d.uy.abs()).sum::<f64>() / self.cell_side;
+        self.rate_abs_u = self.disks.iter().map(|d| d.ux.abs() + d.uy.abs()).sum::<f64>();
+        self.rate_u2 = self.disks.iter().map(|d| d.ux * d.ux + d.uy * d.uy).sum::<f64>();
+        let rate = self.rate_abs_u / self.cell_side;
         let width = if rate > 0.0 { QUEUE_BUCKET_EVENTS / rate } else { 1.0 };
         self.queue.reset(self.s_now, width);
         for i in 0..self.disks.len() {
@@ -690,6 +758,8 @@ impl MdEngine {
         let (nx, ny) = (rx / r, ry / r);
         let vn = (a.ux - b.ux) * nx + (a.uy - b.uy) * ny;
         if vn < 0.0 {
+            let g = 1.0 + self.omega * self.s_now;
+            self.energy_dissipated += self.loss_factor * vn * vn * g * g;
             let q = self.restitution_factor * vn;
             let di = &mut self.disks[i];
             di.ux -= q * nx;
@@ -765,6 +835,80 @@ impl MdEngine {
         }
         self.predict_all();
         self.stats.rebases += 1;
+    }
+
+    /// Limits on the collisions and events of one `advance_to` over `ds` of
+    /// the internal clock, from the Enskog rate at the temperature of the
+    /// last rebase (see [`COLLAPSE_RATE_FACTOR`]).
+    fn collapse_guard(&self, ds: f64) -> CollapseGuard {
+        let n = self.disks.len() as f64;
+        let density = self.cfg.density.get();
+        // Temperature of u at the last rebase: T = <|u|^2> / 2 (m = 1, the
+        // mean is removed); the Enskog frequency per disk is
+        // chi n sigma sqrt(4 pi T / m) (physics.md section 4, times chi).
+        let t_u = (self.rate_u2 / (2.0 * n)).max(0.0);
+        let per_disk = enskog_chi(density) * density * (4.0 * std::f64::consts::PI * t_u).sqrt();
+        let expected_collisions = 0.5 * n * per_disk * ds.max(0.0);
+        let expected_crossings = self.rate_abs_u / self.cell_side * ds.max(0.0);
+        let slack = COLLAPSE_SLACK_PER_DISK * n;
+        CollapseGuard {
+            ds,
+            per_disk,
+            collisions: COLLAPSE_RATE_FACTOR * expected_collisions + slack,
+            // Each collision is one event plus about one stale event.
+            events: COLLAPSE_RATE_FACTOR * (3.0 * expected_collisions + expected_crossings) + 3.0 * slack,
+        }
+    }
+
+    /// Fails with the collapse error when the collisions or events since
+    /// `start` exceed the guard's limits.
+    fn check_guard(&self, guard: &CollapseGuard, events: u64, start: u64) -> Result<(), EngineError> {
+        let collisions = self.stats.collisions - start;
+        if (collisions as f64) <= guard.collisions && (events as f64) <= guard.events {
+            return Ok(());
+        }
+        let n = self.disks.len() as f64;
+        // Over the whole interval: a lower bound on the rate seen so far.
+        let per_disk_per_s = 2.0 * collisions as f64 / n / guard.ds.max(f64::MIN_POSITIVE);
+        let t_star = self.units.t_star;
+        Err(EngineError::Numerical {
+            tau: self.tau(),
+            what: format!(
+                "{COLLAPSE_PREFIX}: {collisions} collisions and {events} events in one advance of {:.4} t*, \
+                 over {COLLAPSE_RATE_FACTOR} times the Enskog rate ({:.3} collisions per particle per t* \
+                 expected, at least {:.3} seen); largest cell holds {} disks, {:.1} times the mean; \
+                 alpha = {} and N = {} are past what the dilute-gas dynamics can run \
+                 (lower N or raise alpha)",
+                guard.ds / t_star,
+                guard.per_disk * t_star,
+                per_disk_per_s * t_star,
+                self.max_cell_occupancy(),
+                self.clustering(),
+                self.cfg.alpha.get(),
+                self.disks.len(),
+            ),
+        })
+    }
+
+    /// Largest number of disks in one cell right now.
+    pub fn max_cell_occupancy(&self) -> usize {
+        (0..self.m * self.m).map(|c| self.cells.members(c).len()).max().unwrap_or(0)
+    }
+
+    /// Clustering indicator: the largest cell occupancy over the mean
+    /// (N / cells). For a homogeneous gas it is the maximum of about
+    /// N / occupancy Poisson counts, 5 to 7 at N = 1000 and the default
+    /// occupancy of 1; clusters raise it.
+    pub fn clustering(&self) -> f64 {
+        let mean = self.disks.len() as f64 / (self.m * self.m) as f64;
+        self.max_cell_occupancy() as f64 / mean
+    }
+
+    /// Kinetic energy lost in collisions since creation, in T0, summed over
+    /// all disks (physical velocities): each collision adds
+    /// (1 - alpha^2) / 4 (s . v_ij)^2.
+    pub fn energy_dissipated(&self) -> f64 {
+        self.energy_dissipated
     }
 
     /// Physical time elapsed (internal units) at internal clock s.
@@ -948,7 +1092,19 @@ impl Engine for MdEngine {
                 what: format!("advance_to({tau}) goes back in time"),
             });
         }
-        while self.step(s_target) {}
+        let guard = self.collapse_guard(s_target - self.s_now);
+        let start = self.stats.collisions;
+        let mut events = 0u64;
+        while self.step(s_target) {
+            events += 1;
+            if events % GUARD_CHECK_EVENTS == 0 {
+                self.check_guard(&guard, events, start)?;
+            }
+        }
+        self.check_guard(&guard, events, start)?;
+        if events > 0 || s_target != self.s_now {
+            self.synced = false;
+        }
         self.s_now = s_target;
         if dtau >= self.cfg.rebase_interval * self.units.t_star {
             self.rebase();
