@@ -3,6 +3,7 @@
 use std::ops::ControlFlow;
 
 use crate::EngineError;
+use crate::checkpoint::{Checkpoint, EngineState, RunState};
 
 /// One measurement of the system state.
 ///
@@ -49,6 +50,14 @@ pub struct StateSample {
 pub trait Observer {
     /// Called once per sample, in time order.
     fn on_sample(&mut self, sample: &Sample) -> ControlFlow<()>;
+
+    /// Called by [`run_checkpointed`] and [`resume`] right after the sample
+    /// that makes `samples_emitted` samples delivered, with a checkpoint
+    /// from which [`resume`] continues at sample index `samples_emitted`,
+    /// bit-identical to this run. The default ignores it.
+    fn checkpoint(&mut self, samples_emitted: u64, checkpoint: &Checkpoint) {
+        let _ = (samples_emitted, checkpoint);
+    }
 }
 
 /// An observer that keeps every sample in memory.
@@ -90,6 +99,19 @@ pub trait Engine {
     /// Overlapping pairs detected (MD); 0 for DSMC.
     fn overlaps(&self) -> u64 {
         0
+    }
+    /// The full state, if the engine is at a point where resuming from it
+    /// is exact (MD: right after a clock rebase; DSMC: always), else None.
+    /// The default (an engine without checkpoints) is None, which makes
+    /// [`run_checkpointed`] take none.
+    fn save_state(&self) -> Option<EngineState> {
+        None
+    }
+    /// Replaces the state by one saved from an engine of the same kind and
+    /// configuration (checked: an `InvalidParameter` named `checkpoint`
+    /// otherwise).
+    fn restore_state(&mut self, state: &EngineState) -> Result<(), EngineError> {
+        Err(EngineError::invalid("checkpoint", state.describe(), "this engine cannot restore checkpoints"))
     }
 }
 
@@ -170,22 +192,103 @@ pub fn relax<E: Engine + ?Sized>(engine: &mut E, plan: &RunPlan) -> Result<(), E
 }
 
 /// Relaxes `engine`, then samples it every `plan.sample_interval` for
-/// `plan.duration`, reporting each sample to `observer`.
+/// `plan.duration`, reporting each sample to `observer`. The same as
+/// [`run_checkpointed`] with no checkpoints.
 pub fn run<E: Engine + ?Sized, O: Observer + ?Sized>(
     engine: &mut E,
     plan: &RunPlan,
     observer: &mut O,
 ) -> Result<RunSummary, EngineError> {
+    run_checkpointed(engine, plan, 0, observer)
+}
+
+/// [`run`], also giving `observer` a [`Checkpoint`] (through
+/// [`Observer::checkpoint`]) after a sample whenever at least
+/// `checkpoint_every` samples were delivered since the last checkpoint
+/// (or the start) and the engine is at a point where resuming is exact;
+/// 0 = never. Checkpoints do not change the samples: a run gives the same
+/// samples whatever `checkpoint_every` is. None is taken after the last
+/// sample.
+pub fn run_checkpointed<E: Engine + ?Sized, O: Observer + ?Sized>(
+    engine: &mut E,
+    plan: &RunPlan,
+    checkpoint_every: u64,
+    observer: &mut O,
+) -> Result<RunSummary, EngineError> {
     plan.validate()?;
     relax(engine, plan)?;
-    let tau_relax = engine.tau();
-    let relax_collisions = engine.collisions();
+    let run = RunState {
+        relax_collisions_per_particle: plan.relax_collisions_per_particle,
+        sample_interval: plan.sample_interval,
+        samples_emitted: 0,
+        tau_relax: engine.tau(),
+        relax_collisions: engine.collisions(),
+        momentum_max: 0.0,
+    };
+    measure(engine, plan, checkpoint_every, run, observer)
+}
+
+/// Continues the run that took `checkpoint` (from its next sample, index
+/// [`Checkpoint::samples_emitted`]) on `engine`, which must be built from
+/// the same configuration (any fresh engine of it: its state is replaced).
+/// The samples, checkpoints and summary are bit-identical to those of the
+/// uninterrupted run. `plan` must have the checkpoint's relaxation and
+/// sample interval; its duration may differ (samples are placed by index).
+/// Errors: an `InvalidParameter` named `checkpoint` saying what differs.
+pub fn resume<E: Engine + ?Sized, O: Observer + ?Sized>(
+    engine: &mut E,
+    plan: &RunPlan,
+    checkpoint_every: u64,
+    checkpoint: &Checkpoint,
+    observer: &mut O,
+) -> Result<RunSummary, EngineError> {
+    plan.validate()?;
+    let run = checkpoint.run;
+    if checkpoint.engine_version != crate::ENGINE_VERSION {
+        return Err(EngineError::invalid(
+            "checkpoint",
+            format!("engine version {}", checkpoint.engine_version),
+            format!("a checkpoint written by engine version {}", crate::ENGINE_VERSION),
+        ));
+    }
+    if run.relax_collisions_per_particle.to_bits() != plan.relax_collisions_per_particle.to_bits()
+        || run.sample_interval.to_bits() != plan.sample_interval.to_bits()
+    {
+        return Err(EngineError::invalid(
+            "checkpoint",
+            format!("relax = {}, sample-interval = {}", run.relax_collisions_per_particle, run.sample_interval),
+            format!(
+                "a checkpoint of a run with relax = {}, sample-interval = {}",
+                plan.relax_collisions_per_particle, plan.sample_interval
+            ),
+        ));
+    }
+    engine.restore_state(&checkpoint.state)?;
+    measure(engine, plan, checkpoint_every, run, observer)
+}
+
+/// The measurement loop from sample `run.samples_emitted` on.
+fn measure<E: Engine + ?Sized, O: Observer + ?Sized>(
+    engine: &mut E,
+    plan: &RunPlan,
+    checkpoint_every: u64,
+    mut run: RunState,
+    observer: &mut O,
+) -> Result<RunSummary, EngineError> {
+    let (tau_relax, relax_collisions) = (run.tau_relax, run.relax_collisions);
     let n_samples = plan.n_samples();
-    let mut summary =
-        RunSummary { samples: 0, tau_relax, relax_collisions, collisions: 0, momentum_max: 0.0, stopped_early: false };
-    for k in 0..n_samples {
+    let mut summary = RunSummary {
+        samples: run.samples_emitted,
+        tau_relax,
+        relax_collisions,
+        collisions: engine.collisions() - relax_collisions,
+        momentum_max: run.momentum_max,
+        stopped_early: false,
+    };
+    let mut last_checkpoint = run.samples_emitted;
+    for k in run.samples_emitted..n_samples {
         // Sample times are computed from k, never accumulated, so they do
-        // not drift over long runs.
+        // not drift over long runs (and a resumed run places them alike).
         let target = tau_relax + k as f64 * plan.sample_interval;
         engine.advance_to(target)?;
         let state = engine.sample();
@@ -208,6 +311,15 @@ pub fn run<E: Engine + ?Sized, O: Observer + ?Sized>(
         if observer.on_sample(&sample).is_break() {
             summary.stopped_early = true;
             break;
+        }
+        let emitted = k + 1;
+        let due = checkpoint_every > 0 && emitted - last_checkpoint >= checkpoint_every && emitted < n_samples;
+        if due && let Some(state) = engine.save_state() {
+            run.samples_emitted = emitted;
+            run.momentum_max = summary.momentum_max;
+            let cp = Checkpoint { engine_version: crate::ENGINE_VERSION.to_string(), run, state };
+            observer.checkpoint(emitted, &cp);
+            last_checkpoint = emitted;
         }
     }
     Ok(summary)

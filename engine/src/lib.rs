@@ -26,12 +26,16 @@ pub mod dsmc;
 pub mod md;
 pub mod units;
 
+mod checkpoint;
 mod driver;
 mod error;
 mod params;
 mod phase;
 
-pub use driver::{Engine, Observer, RunPlan, RunSummary, Sample, SampleBuffer, StateSample, relax, run};
+pub use checkpoint::{Checkpoint, EngineState, FORMAT_VERSION as CHECKPOINT_FORMAT_VERSION};
+pub use driver::{
+    Engine, Observer, RunPlan, RunSummary, Sample, SampleBuffer, StateSample, relax, resume, run, run_checkpointed,
+};
 pub use error::EngineError;
 pub use params::{Density, Restitution};
 

@@ -66,8 +66,10 @@ use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 mod queue;
+mod snapshot;
 
 use queue::CalendarQueue;
+pub(crate) use snapshot::MdState;
 
 use crate::driver::{Engine, StateSample};
 use crate::phase::Phase;
@@ -123,6 +125,15 @@ struct CollapseGuard {
     /// Largest number of collisions and of events allowed.
     collisions: f64,
     events: f64,
+}
+
+/// Cells per side of the grid for a validated configuration: about
+/// `cell_occupancy` disks per cell, cells at least sigma wide, at least 3.
+fn cells_per_side(cfg: &MdConfig) -> usize {
+    let density = cfg.density.get();
+    let side = Units::box_side(cfg.n_particles, density);
+    let target_side = (cfg.cell_occupancy / density).sqrt().max(1.0);
+    ((side / target_side).floor() as usize).clamp(3, u16::MAX as usize)
 }
 
 /// Enskog pair correlation at contact for hard disks (Henderson):
@@ -433,8 +444,7 @@ impl MdEngine {
         let density = cfg.density.get();
         let units = Units::new(density);
         let side = Units::box_side(n, density);
-        let target_side = (cfg.cell_occupancy / density).sqrt().max(1.0);
-        let m = ((side / target_side).floor() as usize).clamp(3, u16::MAX as usize);
+        let m = cells_per_side(cfg);
         let cell_side = side / m as f64;
         debug_assert!(cell_side >= 1.0);
         let line = |c: usize, scale: usize| -> [Line; 3] {
@@ -835,6 +845,7 @@ impl MdEngine {
         }
         self.predict_all();
         self.stats.rebases += 1;
+        self.synced = true;
     }
 
     /// Limits on the collisions and events of one `advance_to` over `ds` of
@@ -1097,7 +1108,7 @@ impl Engine for MdEngine {
         let mut events = 0u64;
         while self.step(s_target) {
             events += 1;
-            if events % GUARD_CHECK_EVENTS == 0 {
+            if events.is_multiple_of(GUARD_CHECK_EVENTS) {
                 self.check_guard(&guard, events, start)?;
             }
         }
@@ -1150,6 +1161,14 @@ impl Engine for MdEngine {
 
     fn overlaps(&self) -> u64 {
         self.stats.overlaps
+    }
+
+    fn save_state(&self) -> Option<crate::EngineState> {
+        self.snapshot()
+    }
+
+    fn restore_state(&mut self, state: &crate::EngineState) -> Result<(), EngineError> {
+        self.restore(state)
     }
 }
 

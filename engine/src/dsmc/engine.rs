@@ -11,6 +11,10 @@ use crate::driver::{Engine, StateSample};
 use crate::phase::Phase;
 use crate::units::{Units, V_TH};
 
+mod snapshot;
+
+pub(crate) use snapshot::DsmcState;
+
 /// Independent counters per cell in the sort (see `DsmcEngine::sort`).
 const SORT_LANES: usize = 4;
 
@@ -429,5 +433,13 @@ impl Engine for DsmcEngine {
 
     fn collisions_per_particle(&self) -> f64 {
         2.0 * self.stats.collisions as f64 / self.n_fictive as f64
+    }
+
+    fn save_state(&self) -> Option<crate::EngineState> {
+        Some(self.snapshot())
+    }
+
+    fn restore_state(&mut self, state: &crate::EngineState) -> Result<(), EngineError> {
+        self.restore(state)
     }
 }

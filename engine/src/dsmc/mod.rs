@@ -165,6 +165,7 @@ use std::fmt;
 use std::str::FromStr;
 
 pub use engine::DsmcEngine;
+pub(crate) use engine::DsmcState;
 pub use stats::DsmcStats;
 
 use crate::units::Units;
