@@ -141,9 +141,14 @@ fn main() -> ExitCode {
             clustering_max = clustering_max.max(e.clustering());
             let done = (e.collisions() - c0) as f64;
             let wall = started.elapsed().as_secs_f64();
+            // Running figures, so that a run cut short still reports them.
+            let mean_t = temps.iter().sum::<f64>() / temps.len() as f64;
+            let d = e.energy_dissipated() - d0;
+            let bal = (d - (injected - (e_now - e_start))) / d;
             println!(
-                "  {:.3e} collisions, tau = {:.0} t*, T_g = {:.4}, |p|/N = {:.2e}, overlaps {} (engine {}), \
-                 clustering {:.1}, {:.0} s, {:.3e} coll/s",
+                "  {:.3e} collisions, tau = {:.0} t*, T_g = {:.4} (mean so far {mean_t:.5}), |p|/N = {:.2e} \
+                 (max {momentum_max:.2e}), overlaps {} (engine {}), clustering {:.1}, energy balance {bal:+.2e}, \
+                 {:.0} s, {:.3e} coll/s",
                 done,
                 e.tau() - tau0,
                 s.temperature,

@@ -312,6 +312,12 @@ impl Checkpoint {
         self.run.samples_emitted
     }
 
+    /// The engine part, as [`crate::Engine::restore_state`] takes it
+    /// ([`crate::resume`] does this and restores the run position too).
+    pub fn engine_state(&self) -> &EngineState {
+        &self.state
+    }
+
     /// Engine kind and parameters the checkpoint belongs to.
     pub fn describe(&self) -> String {
         self.state.describe()
@@ -319,7 +325,11 @@ impl Checkpoint {
 
     /// The encoding described in the module docs.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut w = Writer::default();
+        let hint = match &self.state.0 {
+            StateKind::Md(s) => s.encoded_len_hint(),
+            StateKind::Dsmc(s) => s.encoded_len_hint(),
+        };
+        let mut w = Writer { buf: Vec::with_capacity(hint + 256) };
         w.buf.extend_from_slice(&MAGIC);
         w.u32(FORMAT_VERSION);
         w.bytes(self.engine_version.as_bytes());

@@ -110,7 +110,19 @@ pub const COLLAPSE_SLACK_PER_DISK: f64 = 100.0;
 
 /// Start of the message of the collapse error (see
 /// [`crate::EngineError::is_collapse`]).
-pub const COLLAPSE_PREFIX: &str = "inelastic collapse or runaway clustering";
+pub const COLLAPSE_PREFIX: &str = "inelastic collapse or clustering";
+
+/// Range of T_g / T0 outside which a run with omega0 > 0 stops at a rebase
+/// (the second half of the collapse guard). In the stationary
+/// representation the anti-drag restores what the collisions take, so the
+/// steady T_g stays near T0 (0.8 to 1.05 in every stable case measured,
+/// STABILITY.md). Once clusters form, the disks outside them collide
+/// rarely while the anti-drag heats every disk as e^{2 omega0 tau}: T_g
+/// runs away (measured: 10^3 T0 within 20 t* at alpha = 0.3, N = 4000,
+/// above the critical size), and the samples no longer describe a
+/// homogeneous state. A factor 10 either way is far outside any
+/// fluctuation of a homogeneous gas of a few hundred disks or more.
+pub const HOMOGENEOUS_TEMPERATURE_RANGE: (f64, f64) = (0.1, 10.0);
 
 /// Events between two checks of the collapse guard.
 const GUARD_CHECK_EVENTS: u64 = 4096;
@@ -120,6 +132,8 @@ const GUARD_CHECK_EVENTS: u64 = 4096;
 struct CollapseGuard {
     /// Internal-clock span of the advance.
     ds: f64,
+    /// The same span in t*.
+    dtau: f64,
     /// Expected collisions per disk per unit of s (Enskog).
     per_disk: f64,
     /// Largest number of collisions and of events allowed.
@@ -429,6 +443,10 @@ pub struct MdEngine {
     /// guard compares with.
     rate_abs_u: f64,
     rate_u2: f64,
+    /// Energy of u lost in collisions since the last full prediction, so
+    /// that the temperature is known at any time without a pass over the
+    /// disks: E_u = rate_u2 / 2 - u_energy_lost.
+    u_energy_lost: f64,
     /// True when the state is exactly what a rebase leaves (every disk at
     /// s = 0, every prediction rebuilt from scratch): the points where a
     /// checkpoint is exact.
@@ -479,6 +497,7 @@ impl MdEngine {
             energy_dissipated: 0.0,
             rate_abs_u: 0.0,
             rate_u2: 0.0,
+            u_energy_lost: 0.0,
             synced: false,
         };
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(cfg.seed);
@@ -706,6 +725,7 @@ impl MdEngine {
         // crossing rate sum (|u_x| + |u_y|) / l (crossings are most events).
         self.rate_abs_u = self.disks.iter().map(|d| d.ux.abs() + d.uy.abs()).sum::<f64>();
         self.rate_u2 = self.disks.iter().map(|d| d.ux * d.ux + d.uy * d.uy).sum::<f64>();
+        self.u_energy_lost = 0.0;
         let rate = self.rate_abs_u / self.cell_side;
         let width = if rate > 0.0 { QUEUE_BUCKET_EVENTS / rate } else { 1.0 };
         self.queue.reset(self.s_now, width);
@@ -769,7 +789,9 @@ impl MdEngine {
         let vn = (a.ux - b.ux) * nx + (a.uy - b.uy) * ny;
         if vn < 0.0 {
             let g = 1.0 + self.omega * self.s_now;
-            self.energy_dissipated += self.loss_factor * vn * vn * g * g;
+            let loss = self.loss_factor * vn * vn;
+            self.u_energy_lost += loss;
+            self.energy_dissipated += loss * g * g;
             let q = self.restitution_factor * vn;
             let di = &mut self.disks[i];
             di.ux -= q * nx;
@@ -864,6 +886,7 @@ impl MdEngine {
         let slack = COLLAPSE_SLACK_PER_DISK * n;
         CollapseGuard {
             ds,
+            dtau: (self.tau_of(self.s_now + ds.max(0.0)) - self.tau_of(self.s_now)) / self.units.t_star,
             per_disk,
             collisions: COLLAPSE_RATE_FACTOR * expected_collisions + slack,
             // Each collision is one event plus about one stale event.
@@ -879,23 +902,53 @@ impl MdEngine {
             return Ok(());
         }
         let n = self.disks.len() as f64;
-        // Over the whole interval: a lower bound on the rate seen so far.
-        let per_disk_per_s = 2.0 * collisions as f64 / n / guard.ds.max(f64::MIN_POSITIVE);
-        let t_star = self.units.t_star;
+        // Both rates over the whole interval (the collisions seen so far
+        // give a lower bound on the rate).
+        let dtau = guard.dtau.max(f64::MIN_POSITIVE);
+        let expected = guard.per_disk * guard.ds / dtau;
+        let seen = 2.0 * collisions as f64 / n / dtau;
         Err(EngineError::Numerical {
             tau: self.tau(),
             what: format!(
-                "{COLLAPSE_PREFIX}: {collisions} collisions and {events} events in one advance of {:.4} t*, \
-                 over {COLLAPSE_RATE_FACTOR} times the Enskog rate ({:.3} collisions per particle per t* \
-                 expected, at least {:.3} seen); largest cell holds {} disks, {:.1} times the mean; \
-                 alpha = {} and N = {} are past what the dilute-gas dynamics can run \
-                 (lower N or raise alpha)",
-                guard.ds / t_star,
-                guard.per_disk * t_star,
-                per_disk_per_s * t_star,
+                "{COLLAPSE_PREFIX}: {collisions} collisions and {events} events in an advance of {:.4} t*, \
+                 over {COLLAPSE_RATE_FACTOR} times the Enskog rate ({expected:.3} collisions per particle per t* \
+                 expected at the temperature of the last rebase, at least {seen:.1} seen); largest cell holds {} \
+                 disks, {:.1} times the mean; alpha = {}, density = {}, N = {} are beyond what this event-driven \
+                 dynamics can run (raise alpha, lower the density or N)",
+                guard.dtau,
                 self.max_cell_occupancy(),
                 self.clustering(),
                 self.cfg.alpha.get(),
+                self.cfg.density.get(),
+                self.disks.len(),
+            ),
+        })
+    }
+
+    /// Fails with the collapse error when, with omega0 > 0, the kinetic
+    /// temperature now (from the energy at the last rebase minus what the
+    /// collisions took since, times the clock's growth: O(1), no pass over
+    /// the disks) is outside [`HOMOGENEOUS_TEMPERATURE_RANGE`]. Checked at
+    /// the end of every `advance_to`, so no sample outside it is ever
+    /// taken.
+    fn check_homogeneous(&self) -> Result<(), EngineError> {
+        let g = 1.0 + self.omega * self.s_now;
+        let t = (0.5 * self.rate_u2 - self.u_energy_lost) * g * g / self.disks.len() as f64;
+        let (lo, hi) = HOMOGENEOUS_TEMPERATURE_RANGE;
+        if self.omega == 0.0 || (lo..=hi).contains(&t) {
+            return Ok(());
+        }
+        Err(EngineError::Numerical {
+            tau: self.tau(),
+            what: format!(
+                "{COLLAPSE_PREFIX}: T_g = {t:.4e} T0, outside [{lo}, {hi}] T0: the homogeneous state is lost \
+                 (the stationary representation keeps T_g near T0 only while the gas stays homogeneous); \
+                 largest cell holds {} disks, {:.1} times the mean; alpha = {}, density = {}, N = {} \
+                 (raise alpha, lower the density or N)",
+                self.max_cell_occupancy(),
+                self.clustering(),
+                self.cfg.alpha.get(),
+                self.cfg.density.get(),
                 self.disks.len(),
             ),
         })
@@ -1120,7 +1173,7 @@ impl Engine for MdEngine {
         if dtau >= self.cfg.rebase_interval * self.units.t_star {
             self.rebase();
         }
-        Ok(())
+        self.check_homogeneous()
     }
 
     fn sample(&self) -> StateSample {

@@ -69,6 +69,11 @@ impl MdState {
         describe_config(&self.cfg)
     }
 
+    /// About the size of the encoded state, to size the buffer once.
+    pub(crate) fn encoded_len_hint(&self) -> usize {
+        self.disks.len() * (DISK_BYTES + 4) + self.cell_len.len() * 4 + 128
+    }
+
     pub(crate) fn encode_config(&self, w: &mut Writer) {
         encode_config(&self.cfg, w);
     }

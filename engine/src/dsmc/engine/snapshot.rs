@@ -63,6 +63,11 @@ impl DsmcState {
         describe_config(&self.cfg)
     }
 
+    /// About the size of the encoded state, to size the buffer once.
+    pub(crate) fn encoded_len_hint(&self) -> usize {
+        self.particles.len() * 32 + self.g_max.len() * 16 + 160
+    }
+
     pub(crate) fn encode_config(&self, w: &mut Writer) {
         encode_config(&self.cfg, w);
     }
