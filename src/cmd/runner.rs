@@ -32,20 +32,20 @@ const DEFAULT_URL: &str = "http://127.0.0.1:7070";
 pub(crate) struct Conn {
     /// Coordinator URL (`http://` or `https://`).
     #[arg(long, default_value = DEFAULT_URL)]
-    coordinator: String,
+    pub(crate) coordinator: String,
     /// File holding the shared-secret token (default: $GRANFLUX_TOKEN, if set).
     #[arg(long)]
-    token_file: Option<PathBuf>,
+    pub(crate) token_file: Option<PathBuf>,
     /// CA certificate (PEM) that signed an https:// coordinator's certificate.
     #[arg(long)]
-    ca_cert: Option<PathBuf>,
+    pub(crate) ca_cert: Option<PathBuf>,
 }
 
 impl Conn {
-    fn token(&self) -> anyhow::Result<Option<Token>> {
+    pub(crate) fn token(&self) -> anyhow::Result<Option<Token>> {
         Token::from_file_or_env(self.token_file.as_deref()).map_err(|e| usage(e.to_string()))
     }
-    fn ca(&self) -> anyhow::Result<Option<Vec<u8>>> {
+    pub(crate) fn ca(&self) -> anyhow::Result<Option<Vec<u8>>> {
         self.ca_cert
             .as_ref()
             .map(|p| std::fs::read(p).map_err(|e| usage(format!("--ca-cert {}: {e}", p.display()))))
