@@ -20,6 +20,7 @@ pub mod service;
 pub mod store;
 pub mod sweep;
 pub mod tables;
+pub mod target;
 
 pub use error::CoordinatorError;
 pub use server::serve;

@@ -22,6 +22,7 @@ use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::sched::{ChunkVerdict, JobState, Retry, SchedConfig, Scheduler};
 use crate::store::Store;
 use crate::sweep::{job_seed, parse_sweep};
+use crate::target::{Decision, GroupPoint, Target, TargetState, estimate, group_decision, point_decision};
 
 /// Largest number of samples one chunk may carry.
 pub const MAX_CHUNK_SAMPLES: usize = 65_536;
@@ -68,11 +69,19 @@ struct PointInfo {
     group_key: String,
     jobs: Vec<JobId>,
     analyzed: bool,
+    /// Runs in the last stored analysis.
+    analyzed_runs: u32,
+    target: Option<Target>,
+    target_state: Option<TargetState>,
+    /// The target quantity's (value, err) at the last analysis.
+    progress: Option<(f64, f64)>,
 }
 
 #[derive(Debug, Clone)]
 struct SweepInfo {
     name: String,
+    seed: u64,
+    force: bool,
     created_at: i64,
     cancelled: bool,
     expected_samples: u64,
@@ -92,6 +101,9 @@ struct State {
     sweeps: BTreeMap<SweepId, SweepInfo>,
     /// Last cumulative collision count seen per attempt.
     attempt_collisions: HashMap<AttemptId, u64>,
+    /// Per (sweep, group) with a c_inf target: the group's run count at its
+    /// last decision (a decision is taken once per round).
+    group_decided: HashMap<(SweepId, String), u64>,
 }
 
 struct Inner {
@@ -127,6 +139,8 @@ impl Coordinator {
                 s.id,
                 SweepInfo {
                     name: s.name,
+                    seed: s.seed,
+                    force: s.force,
                     created_at: s.created_at,
                     cancelled: s.state == "cancelled",
                     expected_samples: 0,
@@ -146,7 +160,23 @@ impl Coordinator {
                     spec: p.spec,
                     group_key: p.group_key,
                     jobs: Vec::new(),
-                    analyzed: p.analysis.is_some() || p.analysis_error.is_some(),
+                    // A target still running is re-decided from a fresh
+                    // analysis (the process may have died between storing
+                    // the analysis and queueing the runs it asked for).
+                    analyzed: (p.analysis.is_some() || p.analysis_error.is_some())
+                        && p.target_state != Some(TargetState::Running),
+                    analyzed_runs: p
+                        .analysis
+                        .as_ref()
+                        .and_then(|a| a.get("n_runs"))
+                        .and_then(Value::as_u64)
+                        .unwrap_or(0) as u32,
+                    target: p.target,
+                    target_state: p.target_state,
+                    progress: match (p.target, &p.analysis) {
+                        (Some(t), Some(a)) if !t.quantity.is_group() => Some(estimate(a, t.quantity)),
+                        _ => None,
+                    },
                 },
             );
         }
@@ -242,6 +272,10 @@ impl Coordinator {
                 group_key: point.group.text(),
                 jobs: Vec::new(),
                 analyzed: false,
+                analyzed_runs: 0,
+                target: point.target,
+                target_state: point.target.map(|_| TargetState::Running),
+                progress: None,
             };
             for j in jobs {
                 let mut spec = point.spec.clone();
@@ -266,6 +300,8 @@ impl Coordinator {
             sweep_id,
             SweepInfo {
                 name: sweep.name.clone(),
+                seed: sweep.seed,
+                force,
                 created_at: unix_now(),
                 cancelled: false,
                 expected_samples: expected,
@@ -312,7 +348,14 @@ impl Coordinator {
         self.status(sweep).await
     }
 
-    async fn schedule_analysis(&self, point: PointId) {
+    /// Counts a pending analysis and runs it in the background. Returns a
+    /// boxed `Send` future: analyses can schedule analyses (a target's reused
+    /// runs), and the named type breaks the cycle in the futures' types.
+    fn schedule_analysis(&self, point: PointId) -> Pin<Box<dyn std::future::Future<Output = ()> + Send + '_>> {
+        Box::pin(self.schedule_analysis_inner(point))
+    }
+
+    async fn schedule_analysis_inner(&self, point: PointId) {
         {
             let mut st = self.inner.state.lock().await;
             let Some(p) = st.points.get(&point) else { return };
@@ -322,9 +365,19 @@ impl Coordinator {
             }
         }
         let this = self.clone();
-        tokio::spawn(async move {
+        let task = Box::pin(async move {
             if let Err(e) = this.analyze(point).await {
                 tracing::warn!("analysis of point {point} failed: {e}");
+            }
+            // The analysed flag must be set before the group decision looks.
+            {
+                let mut st = this.inner.state.lock().await;
+                if let Some(p) = st.points.get_mut(&point) {
+                    p.analyzed = true;
+                }
+            }
+            if let Err(e) = this.decide_group(point).await {
+                tracing::warn!("target decision for point {point} failed: {e}");
             }
             let mut st = this.inner.state.lock().await;
             if let Some(p) = st.points.get_mut(&point) {
@@ -338,6 +391,7 @@ impl Coordinator {
             this.finish_sweep_if_done(point).await;
             this.inner.changed.notify_waiters();
         });
+        tokio::spawn(task);
     }
 
     async fn analyze(&self, point: PointId) -> Result<(), CoordinatorError> {
@@ -356,6 +410,7 @@ impl Coordinator {
             .collect();
         let dir = store.dir().to_path_buf();
         let spec2 = spec.clone();
+        let n_paths = paths.len() as u32;
         let result = tokio::task::spawn_blocking(move || data::analyze_runs(&dir, &spec2, &paths))
             .await
             .map_err(|e| CoordinatorError::Storage(format!("analysis task: {e}")))?;
@@ -368,6 +423,22 @@ impl Coordinator {
                     push_error(s, format!("point {point}: {e}"));
                 }
             }
+        }
+        let target = {
+            let mut st = self.inner.state.lock().await;
+            let p = st.points.get_mut(&point).expect("analysed points exist");
+            p.analyzed_runs = n_paths;
+            p.target
+        };
+        if let Some(t) = target.filter(|t| !t.quantity.is_group()) {
+            let (value, err) = result.as_ref().map(|a| estimate(a, t.quantity)).unwrap_or((f64::NAN, f64::NAN));
+            let runs = {
+                let mut st = self.inner.state.lock().await;
+                let p = st.points.get_mut(&point).expect("analysed points exist");
+                p.progress = Some((value, err));
+                p.jobs.len() as u32
+            };
+            self.enact(point, point_decision(&t, runs, value, err)).await?;
         }
         // The group's extrapolation, once every point of it is analysed.
         let group: Vec<_> = store.points(Some(sweep)).await?.into_iter().filter(|p| p.group_key == group_key).collect();
@@ -409,6 +480,131 @@ impl Coordinator {
         Ok(())
     }
 
+    /// Takes the `c_inf` decision of `point`'s group once every point of
+    /// the group is done and analysed with all its runs, once per round.
+    async fn decide_group(&self, point: PointId) -> Result<(), CoordinatorError> {
+        let (sweep, group_key, target, members) = {
+            let mut st = self.inner.state.lock().await;
+            let p = &st.points[&point];
+            let Some(t) = p.target.filter(|t| t.quantity.is_group()) else { return Ok(()) };
+            let (sweep, group_key) = (p.sweep, p.group_key.clone());
+            let members: Vec<(PointId, usize, u32)> = st
+                .points
+                .iter()
+                .filter(|(_, q)| q.sweep == sweep && q.group_key == group_key)
+                .map(|(id, q)| (*id, q.spec.n, q.jobs.len() as u32))
+                .collect();
+            let settled = members.iter().all(|(id, _, runs)| {
+                let q = &st.points[id];
+                st.sched.point_done_all(q) && q.analyzed_runs == *runs
+            });
+            let total: u64 = members.iter().map(|(_, _, r)| u64::from(*r)).sum();
+            let key = (sweep, group_key.clone());
+            if !settled || st.group_decided.get(&key) == Some(&total) {
+                return Ok(());
+            }
+            st.group_decided.insert(key, total);
+            (sweep, group_key, t, members)
+        };
+        let rows = self.inner.store.points(Some(sweep)).await?;
+        let group: Vec<GroupPoint> = members
+            .iter()
+            .map(|(id, n, runs)| GroupPoint {
+                n: *n,
+                runs: *runs,
+                analysis: rows.iter().find(|r| r.id == *id).and_then(|r| r.analysis.clone()).unwrap_or(Value::Null),
+            })
+            .collect();
+        let fit = |pts: &[(usize, &Value)]| {
+            let mut distinct: Vec<usize> = pts.iter().map(|(n, _)| *n).collect();
+            distinct.sort_unstable();
+            distinct.dedup();
+            if distinct.len() < 2 || pts.iter().any(|(_, a)| a.is_null()) {
+                return None;
+            }
+            let x = data::extrapolate_group(pts).ok()?;
+            let get = |k: &str| x.get(k).and_then(Value::as_f64);
+            Some((get("c_inf")?, get("c_inf_err")?)).filter(|(v, e)| v.is_finite() && e.is_finite())
+        };
+        let progress = fit(&group.iter().map(|g| (g.n, &g.analysis)).collect::<Vec<_>>());
+        let decision = group_decision(&target, &group, fit);
+        {
+            let mut st = self.inner.state.lock().await;
+            for (id, _, _) in &members {
+                if let Some(q) = st.points.get_mut(id) {
+                    q.progress = Some(progress.unwrap_or((f64::NAN, f64::NAN)));
+                }
+            }
+        }
+        match decision {
+            Decision::More { index, total } => self.enact(members[index].0, Decision::More { index: 0, total }).await,
+            stop => {
+                tracing::info!("target {} of {group_key}: {stop:?}", target.describe());
+                for (id, _, _) in &members {
+                    self.enact(*id, stop).await?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Applies a target decision to one point: records a stop, or queues the
+    /// runs `total` asks for (reusing identical stored jobs unless the sweep
+    /// was forced). Nothing is added to a cancelled sweep.
+    async fn enact(&self, point: PointId, decision: Decision) -> Result<(), CoordinatorError> {
+        let state = match decision {
+            Decision::Met => TargetState::Met,
+            Decision::MaxRuns => TargetState::MaxRuns,
+            Decision::More { total, .. } => {
+                let (sweep, seed, force, spec, have) = {
+                    let st = self.inner.state.lock().await;
+                    let p = &st.points[&point];
+                    let s = &st.sweeps[&p.sweep];
+                    if s.cancelled {
+                        return Ok(());
+                    }
+                    (p.sweep, s.seed, s.force, p.spec.clone(), p.jobs.len() as u32)
+                };
+                if total <= have {
+                    return Ok(());
+                }
+                let jobs = self.inner.store.add_jobs(sweep, seed, point, &spec, have..total, force).await?;
+                let all_reused = jobs.iter().all(|j| j.reused);
+                {
+                    let mut st = self.inner.state.lock().await;
+                    for j in &jobs {
+                        let mut spec = spec.clone();
+                        spec.seed = j.seed;
+                        let n_samples = spec.plan().n_samples();
+                        if let Some(s) = st.sweeps.get_mut(&sweep) {
+                            s.expected_samples += n_samples;
+                            if j.reused {
+                                s.samples_received += n_samples;
+                            }
+                        }
+                        let js = if j.reused { JobState::Done } else { JobState::Queued };
+                        st.sched.add_job(j.id, sweep, point, js, 0);
+                        st.jobs.insert(j.id, JobInfo { sweep, point, replica: j.replica, spec });
+                        if let Some(p) = st.points.get_mut(&point) {
+                            p.jobs.push(j.id);
+                        }
+                    }
+                }
+                tracing::info!("point {point}: target asks for {total} runs (had {have})");
+                if all_reused {
+                    self.schedule_analysis(point).await;
+                }
+                self.inner.changed.notify_waiters();
+                return Ok(());
+            }
+        };
+        self.inner.store.set_target_state(point, state).await?;
+        if let Some(p) = self.inner.state.lock().await.points.get_mut(&point) {
+            p.target_state = Some(state);
+        }
+        Ok(())
+    }
+
     async fn finish_sweep_if_done(&self, point: PointId) {
         let done = {
             let st = self.inner.state.lock().await;
@@ -436,7 +632,8 @@ fn push_error(s: &mut SweepInfo, msg: String) {
 fn status_of(st: &State, sweep: SweepId, now_ms: u64) -> Option<pb::SweepStatus> {
     let s = st.sweeps.get(&sweep)?;
     let c = st.sched.counts(sweep);
-    let points: Vec<&PointInfo> = st.points.values().filter(|p| p.sweep == sweep).collect();
+    let with_ids: Vec<(&PointId, &PointInfo)> = st.points.iter().filter(|(_, p)| p.sweep == sweep).collect();
+    let points: Vec<&PointInfo> = with_ids.iter().map(|(_, p)| *p).collect();
     let analyzed = points.iter().filter(|p| p.analyzed).count() as u64;
     let state = if s.cancelled {
         "cancelled"
@@ -484,7 +681,48 @@ fn status_of(st: &State, sweep: SweepId, now_ms: u64) -> Option<pb::SweepStatus>
         extrapolations: 0,
         created_at: s.created_at,
         recent_errors: s.recent_errors.iter().cloned().collect(),
+        targets: target_progress(&with_ids),
     })
+}
+
+/// Short label of a point for `watch`.
+fn point_label(spec: &RunSpec) -> String {
+    let mut s = format!("{} alpha={} n={}", spec.engine.as_str(), spec.alpha, spec.n);
+    if let Some(d) = &spec.dsmc {
+        s.push_str(&format!(" f={} cells={} dt={} {}", d.f, d.cells, d.dt, d.scheme.as_str()));
+    }
+    s
+}
+
+fn target_progress(points: &[(&PointId, &PointInfo)]) -> Vec<pb::TargetProgress> {
+    let mut out: Vec<pb::TargetProgress> = Vec::new();
+    let mut groups: BTreeMap<&str, usize> = BTreeMap::new();
+    for (id, p) in points {
+        let Some(t) = p.target else { continue };
+        let (value, error) = p.progress.unwrap_or((f64::NAN, f64::NAN));
+        let state = p.target_state.unwrap_or(TargetState::Running).as_str().to_string();
+        let runs = p.jobs.len() as u32;
+        if t.quantity.is_group() {
+            if let Some(&i) = groups.get(p.group_key.as_str()) {
+                out[i].runs += runs;
+                out[i].max_runs += t.max_runs;
+                continue;
+            }
+            groups.insert(&p.group_key, out.len());
+        }
+        out.push(pb::TargetProgress {
+            point_id: if t.quantity.is_group() { 0 } else { id.0 },
+            label: if t.quantity.is_group() { p.group_key.clone() } else { point_label(&p.spec) },
+            quantity: t.quantity.as_str().into(),
+            value,
+            error,
+            goal_error: if value.is_finite() { t.goal_error(value) } else { f64::NAN },
+            runs,
+            max_runs: t.max_runs,
+            state,
+        });
+    }
+    out
 }
 
 impl Scheduler {

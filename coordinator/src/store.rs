@@ -14,7 +14,8 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePo
 
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
-use crate::sweep::Sweep;
+use crate::sweep::{Sweep, job_seed};
+use crate::target::{Target, TargetState};
 
 static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
 
@@ -65,6 +66,10 @@ pub struct PointRow {
     pub analysis: Option<Value>,
     /// Why the analysis failed, when it did.
     pub analysis_error: Option<String>,
+    /// Precision target, when the point has one.
+    pub target: Option<Target>,
+    /// Where the target stands.
+    pub target_state: Option<TargetState>,
 }
 
 /// A sweep row.
@@ -78,6 +83,10 @@ pub struct SweepRow {
     pub state: String,
     /// Unix seconds.
     pub created_at: i64,
+    /// Sweep seed (job seeds derive from it).
+    pub seed: u64,
+    /// Submitted with --force (runs added by targets are recomputed too).
+    pub force: bool,
 }
 
 /// A stored chunk.
@@ -91,6 +100,49 @@ pub struct ChunkRow {
     pub rows: u64,
     /// File, relative to the data directory.
     pub path: String,
+}
+
+/// Inserts one job at (sweep, point, replica), reusing a finished identical
+/// job (same [`job_key`]) unless `force`.
+async fn insert_job(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    (sweep_id, point_id, replica): (i64, i64, u32),
+    spec: &RunSpec,
+    seed: u64,
+    force: bool,
+) -> Result<NewJob, CoordinatorError> {
+    let key = job_key(spec, seed);
+    let stored: Option<(String, Option<String>)> = if force {
+        None
+    } else {
+        sqlx::query(
+            "SELECT run_path, summary FROM jobs WHERE job_key = ? AND state = 'done' AND run_path IS NOT NULL ORDER BY id LIMIT 1",
+        )
+        .bind(&key)
+        .fetch_optional(&mut **tx)
+        .await?
+        .map(|r| (r.get(0), r.get(1)))
+    };
+    let reused = stored.is_some();
+    let (state, run_path, summary) = match stored {
+        Some((path, summary)) => ("done", Some(path), summary),
+        None => ("queued", None, None),
+    };
+    let job_id: i64 = sqlx::query(
+        "INSERT INTO jobs (sweep_id, point_id, replica, seed, state, job_key, run_path, summary) VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+    )
+    .bind(sweep_id)
+    .bind(point_id)
+    .bind(i64::from(replica))
+    .bind(seed as i64)
+    .bind(state)
+    .bind(&key)
+    .bind(run_path)
+    .bind(summary)
+    .fetch_one(&mut **tx)
+    .await?
+    .get(0);
+    Ok(NewJob { id: JobId(job_id as u64), replica, seed, reused })
 }
 
 /// JSON form of a run specification (the seed is stored per job).
@@ -197,63 +249,73 @@ impl Store {
     ) -> Result<SweepIds, CoordinatorError> {
         let mut tx = self.pool.begin().await?;
         let sweep_id: i64 = sqlx::query(
-            "INSERT INTO sweeps (name, toml, state, seed, created_at) VALUES (?, ?, 'running', ?, ?) RETURNING id",
+            "INSERT INTO sweeps (name, toml, state, seed, created_at, force) VALUES (?, ?, 'running', ?, ?, ?) RETURNING id",
         )
         .bind(&sweep.name)
         .bind(toml)
         .bind(sweep.seed as i64)
         .bind(now)
+        .bind(force)
         .fetch_one(&mut *tx)
         .await?
         .get(0);
         let mut out = Vec::with_capacity(sweep.points.len());
         for (idx, (point, point_seeds)) in sweep.points.iter().zip(seeds).enumerate() {
             let point_id: i64 = sqlx::query(
-                "INSERT INTO points (sweep_id, idx, spec, group_key, n) VALUES (?, ?, ?, ?, ?) RETURNING id",
+                "INSERT INTO points (sweep_id, idx, spec, group_key, n, target, target_state) VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id",
             )
             .bind(sweep_id)
             .bind(idx as i64)
             .bind(spec_to_json(&point.spec).to_string())
             .bind(point.group.text())
             .bind(point.spec.n as i64)
+            .bind(point.target.map(|t| json!(t).to_string()))
+            .bind(point.target.map(|_| TargetState::Running.as_str()))
             .fetch_one(&mut *tx)
             .await?
             .get(0);
             let mut jobs = Vec::with_capacity(point_seeds.len());
             for (replica, &seed) in point_seeds.iter().enumerate() {
-                let key = job_key(&point.spec, seed);
-                let stored: Option<(String, Option<String>)> = if force {
-                    None
-                } else {
-                    sqlx::query("SELECT run_path, summary FROM jobs WHERE job_key = ? AND state = 'done' AND run_path IS NOT NULL ORDER BY id LIMIT 1")
-                        .bind(&key)
-                        .fetch_optional(&mut *tx)
-                        .await?
-                        .map(|r| (r.get(0), r.get(1)))
-                };
-                let reused = stored.is_some();
-                let (state, run_path, summary) = match stored {
-                    Some((path, summary)) => ("done", Some(path), summary),
-                    None => ("queued", None, None),
-                };
-                let job_id: i64 = sqlx::query("INSERT INTO jobs (sweep_id, point_id, replica, seed, state, job_key, run_path, summary) VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id")
-                    .bind(sweep_id)
-                    .bind(point_id)
-                    .bind(replica as i64)
-                    .bind(seed as i64)
-                    .bind(state)
-                    .bind(&key)
-                    .bind(run_path)
-                    .bind(summary)
-                    .fetch_one(&mut *tx)
-                    .await?
-                    .get(0);
-                jobs.push(NewJob { id: JobId(job_id as u64), replica: replica as u32, seed, reused });
+                let place = (sweep_id, point_id, replica as u32);
+                jobs.push(insert_job(&mut tx, place, &point.spec, seed, force).await?);
             }
             out.push((PointId(point_id as u64), jobs));
         }
         tx.commit().await?;
         Ok((SweepId(sweep_id as u64), out))
+    }
+
+    /// Adds replicas `from..to` to a point (a precision target asked for
+    /// them), with the seeds `granflux` derives for those replicas, reusing
+    /// identical stored jobs unless `force`. One transaction.
+    pub async fn add_jobs(
+        &self,
+        sweep: SweepId,
+        sweep_seed: u64,
+        point: PointId,
+        spec: &RunSpec,
+        replicas: std::ops::Range<u32>,
+        force: bool,
+    ) -> Result<Vec<NewJob>, CoordinatorError> {
+        let mut tx = self.pool.begin().await?;
+        let mut jobs = Vec::with_capacity(replicas.len());
+        for replica in replicas {
+            let seed = job_seed(sweep_seed, spec, replica);
+            let place = (sweep.0 as i64, point.0 as i64, replica);
+            jobs.push(insert_job(&mut tx, place, spec, seed, force).await?);
+        }
+        tx.commit().await?;
+        Ok(jobs)
+    }
+
+    /// Records where a point's target stands.
+    pub async fn set_target_state(&self, point: PointId, state: TargetState) -> Result<(), CoordinatorError> {
+        sqlx::query("UPDATE points SET target_state = ? WHERE id = ?")
+            .bind(state.as_str())
+            .bind(point.0 as i64)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
     }
 
     /// Registers a worker.
@@ -431,7 +493,7 @@ impl Store {
 
     /// Every sweep, newest first.
     pub async fn sweeps(&self) -> Result<Vec<SweepRow>, CoordinatorError> {
-        let rows = sqlx::query("SELECT id, name, state, created_at FROM sweeps ORDER BY id DESC")
+        let rows = sqlx::query("SELECT id, name, state, created_at, seed, force FROM sweeps ORDER BY id DESC")
             .fetch_all(&self.pool)
             .await?;
         Ok(rows
@@ -441,6 +503,8 @@ impl Store {
                 name: r.get(1),
                 state: r.get(2),
                 created_at: r.get(3),
+                seed: r.get::<i64, _>(4) as u64,
+                force: r.get(5),
             })
             .collect())
     }
@@ -448,17 +512,19 @@ impl Store {
     /// Points of a sweep (all sweeps with `None`), in order.
     pub async fn points(&self, sweep: Option<SweepId>) -> Result<Vec<PointRow>, CoordinatorError> {
         let rows = match sweep {
-            Some(s) => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error FROM points WHERE sweep_id = ? ORDER BY idx")
+            Some(s) => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state FROM points WHERE sweep_id = ? ORDER BY idx")
                 .bind(s.0 as i64)
                 .fetch_all(&self.pool)
                 .await?,
-            None => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error FROM points ORDER BY id").fetch_all(&self.pool).await?,
+            None => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state FROM points ORDER BY id").fetch_all(&self.pool).await?,
         };
         rows.iter()
             .map(|r| {
                 let spec: String = r.get(2);
                 let spec: Value = serde_json::from_str(&spec).map_err(|e| CoordinatorError::Storage(e.to_string()))?;
                 let analysis: Option<String> = r.get(4);
+                let target: Option<String> = r.get(6);
+                let target_state: Option<String> = r.get(7);
                 Ok(PointRow {
                     id: PointId(r.get::<i64, _>(0) as u64),
                     sweep: SweepId(r.get::<i64, _>(1) as u64),
@@ -466,6 +532,8 @@ impl Store {
                     group_key: r.get(3),
                     analysis: analysis.and_then(|a| serde_json::from_str(&a).ok()),
                     analysis_error: r.get(5),
+                    target: target.and_then(|t| serde_json::from_str(&t).ok()),
+                    target_state: target_state.as_deref().and_then(TargetState::parse),
                 })
             })
             .collect()

@@ -26,7 +26,18 @@
 //! collisions = ["paper"]      # or "ntc" (default ["paper"])
 //! ```
 //!
-//! A scan may override `seeds` and `tau`. Every scan is a Cartesian product
+//! A scan may override `seeds` and `tau`. Instead of a fixed `seeds`, a scan
+//! (or the whole file) may give a precision target (see [`crate::target`]):
+//!
+//! ```toml
+//! target = { quantity = "c", rel_error = 0.01, min_runs = 4, max_runs = 64 }
+//! ```
+//!
+//! with `quantity` one of nu_tilde, c, c_raw, nu_tilde_prime (per point) or
+//! c_inf (per N -> infinity group), `rel_error` or `abs_error` (one of them),
+//! `min_runs` (default 4, at least 2) and `max_runs` (default 64).
+//!
+//! Every scan is a Cartesian product
 //! of its lists; every (point, replica) is a job. Unknown keys, wrong types,
 //! empty lists, out-of-range values, unstable sizes (unless
 //! `allow_unstable = true`), duplicate points and sweeps of more than
@@ -44,6 +55,7 @@ use granflux_format::{DsmcParams, EngineKind, RunSpec};
 use serde::Deserialize;
 
 use crate::CoordinatorError;
+use crate::target::{Goal, Quantity, Target};
 
 /// Largest number of jobs one sweep may expand to.
 pub const MAX_JOBS: u64 = 100_000;
@@ -62,7 +74,8 @@ struct SweepFile {
     sample_interval: f64,
     #[serde(default = "default_relax")]
     relax: f64,
-    seeds: u32,
+    seeds: Option<u32>,
+    target: Option<TargetFile>,
     #[serde(default)]
     seed: u64,
     #[serde(default)]
@@ -92,7 +105,71 @@ struct ScanFile {
     dt: Option<Vec<f64>>,
     collisions: Option<Vec<String>>,
     seeds: Option<u32>,
+    target: Option<TargetFile>,
     tau: Option<f64>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TargetFile {
+    quantity: String,
+    rel_error: Option<f64>,
+    abs_error: Option<f64>,
+    min_runs: Option<u32>,
+    max_runs: Option<u32>,
+}
+
+/// Default `min_runs` of a target.
+pub const DEFAULT_MIN_RUNS: u32 = 4;
+/// Default `max_runs` of a target.
+pub const DEFAULT_MAX_RUNS: u32 = 64;
+
+fn check_target(source: &str, key: &str, t: &TargetFile) -> Result<Target, CoordinatorError> {
+    let quantity = Quantity::parse(&t.quantity).ok_or_else(|| {
+        bad(
+            source,
+            &format!("{key}.quantity"),
+            format!("{:?}", t.quantity),
+            &format!("must be one of {}", Quantity::NAMES),
+        )
+    })?;
+    let goal = match (t.rel_error, t.abs_error) {
+        (Some(r), None) => {
+            if !(r.is_finite() && r > 0.0 && r < 1.0) {
+                return Err(bad(source, &format!("{key}.rel_error"), r, "must be in (0, 1)"));
+            }
+            Goal::Rel(r)
+        }
+        (None, Some(a)) => {
+            if !(a.is_finite() && a > 0.0) {
+                return Err(bad(source, &format!("{key}.abs_error"), a, "must be a finite number > 0"));
+            }
+            Goal::Abs(a)
+        }
+        (Some(_), Some(_)) => {
+            return Err(bad(source, key, "rel_error and abs_error", "give one of rel_error or abs_error, not both"));
+        }
+        (None, None) => return Err(bad(source, key, "(no error goal)", "give rel_error or abs_error")),
+    };
+    let min_runs = t.min_runs.unwrap_or(DEFAULT_MIN_RUNS);
+    let max_runs = t.max_runs.unwrap_or(DEFAULT_MAX_RUNS.max(min_runs));
+    if !(2..=MAX_SEEDS).contains(&min_runs) {
+        return Err(bad(
+            source,
+            &format!("{key}.min_runs"),
+            min_runs,
+            &format!("must be in [2, {MAX_SEEDS}] (the jackknife needs two runs)"),
+        ));
+    }
+    if !(min_runs..=MAX_SEEDS).contains(&max_runs) {
+        return Err(bad(
+            source,
+            &format!("{key}.max_runs"),
+            max_runs,
+            &format!("must be in [min_runs = {min_runs}, {MAX_SEEDS}]"),
+        ));
+    }
+    Ok(Target { quantity, goal, min_runs, max_runs })
 }
 
 /// What N -> infinity extrapolations group by: everything but N.
@@ -143,8 +220,10 @@ impl GroupKey {
 pub struct Point {
     /// The run, seed aside.
     pub spec: RunSpec,
-    /// Independent runs.
+    /// Independent runs to start with (`min_runs` under a target).
     pub runs: u32,
+    /// Precision target: more runs are added until it is met.
+    pub target: Option<Target>,
     /// Extrapolation group.
     pub group: GroupKey,
 }
@@ -161,9 +240,14 @@ pub struct Sweep {
 }
 
 impl Sweep {
-    /// Total jobs.
+    /// Jobs queued at submission.
     pub fn n_jobs(&self) -> u64 {
         self.points.iter().map(|p| p.runs as u64).sum()
+    }
+
+    /// Jobs the sweep may grow to (targets at their `max_runs`).
+    pub fn max_jobs(&self) -> u64 {
+        self.points.iter().map(|p| p.target.map_or(p.runs, |t| t.max_runs) as u64).sum()
     }
 }
 
@@ -181,7 +265,10 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
     if !(file.density.is_finite() && file.density > 0.0 && file.density <= granflux_engine::Density::MAX) {
         return Err(bad(source, "density", file.density, "must be in (0, 0.5]"));
     }
-    check_seeds(source, "seeds", file.seeds)?;
+    if let Some(s) = file.seeds {
+        check_seeds(source, "seeds", s)?;
+    }
+    let file_target = file.target.as_ref().map(|t| check_target(source, "target", t)).transpose()?;
     if file.scan.is_empty() {
         return Err(bad(source, "scan", "[]", "needs at least one [[scan]] table"));
     }
@@ -194,8 +281,29 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
             .engine
             .parse()
             .map_err(|_| bad(source, &at("engine"), format!("{:?}", scan.engine), "must be \"md\" or \"dsmc\""))?;
-        let runs = scan.seeds.unwrap_or(file.seeds);
-        check_seeds(source, &at("seeds"), runs)?;
+        let scan_target = scan.target.as_ref().map(|t| check_target(source, &at("target"), t)).transpose()?;
+        let (runs, target, max_runs) = match (scan.seeds, scan_target) {
+            (Some(_), Some(_)) => {
+                return Err(bad(source, &at("target"), "(given with seeds)", "give seeds or a target, not both"));
+            }
+            (Some(s), None) => {
+                check_seeds(source, &at("seeds"), s)?;
+                (s, None, s)
+            }
+            (None, Some(t)) => (t.min_runs, Some(t), t.max_runs),
+            (None, None) => match (file.seeds, file_target) {
+                (_, Some(t)) => (t.min_runs, Some(t), t.max_runs),
+                (Some(s), None) => (s, None, s),
+                (None, None) => {
+                    return Err(bad(
+                        source,
+                        &at("seeds"),
+                        "(missing)",
+                        "give seeds = N or target = { quantity = ..., rel_error = ... } in the scan or at the top",
+                    ));
+                }
+            },
+        };
         let tau = scan.tau.unwrap_or(file.tau);
         nonempty(source, &at("alpha"), scan.alpha.len())?;
         nonempty(source, &at("n"), scan.n.len())?;
@@ -279,13 +387,15 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
                 dsmc_lists = Some((f, dt, cells, schemes));
             }
         }
-        n_jobs = n_jobs.saturating_add(count.saturating_mul(runs as u64));
+        n_jobs = n_jobs.saturating_add(count.saturating_mul(max_runs as u64));
         if n_jobs > MAX_JOBS {
             return Err(bad(
                 source,
                 &format!("scan[{si}]"),
                 format!("{n_jobs} jobs so far"),
-                &format!("a sweep may have at most {MAX_JOBS} jobs (points x seeds); split it or use fewer seeds"),
+                &format!(
+                    "a sweep may have at most {MAX_JOBS} jobs (points x seeds, or x max_runs under a target); split it or use fewer seeds"
+                ),
             ));
         }
         for &alpha in &scan.alpha {
@@ -347,7 +457,7 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
                     if !seen.insert(key.clone()) {
                         return Err(bad(source, &format!("scan[{si}]"), key, "this point appears twice in the sweep"));
                     }
-                    points.push(Point { spec, runs, group });
+                    points.push(Point { spec, runs, target, group });
                 }
             }
         }

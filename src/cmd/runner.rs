@@ -382,7 +382,37 @@ fn status_json(s: &pb::SweepStatus) -> Value {
         "points_total": s.points_total,
         "points_analyzed": s.points_analyzed,
         "recent_errors": s.recent_errors,
+        "targets": s.targets.iter().map(|t| json!({
+            "point_id": t.point_id,
+            "label": t.label,
+            "quantity": t.quantity,
+            "value": finite_or_null(t.value),
+            "error": finite_or_null(t.error),
+            "goal_error": finite_or_null(t.goal_error),
+            "runs": t.runs,
+            "max_runs": t.max_runs,
+            "state": t.state,
+        })).collect::<Vec<_>>(),
     })
+}
+
+fn finite_or_null(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// One line per precision target: value, error against the goal, runs.
+fn target_lines(s: &pb::SweepStatus) -> Vec<String> {
+    s.targets
+        .iter()
+        .map(|t| {
+            let est = if t.value.is_finite() {
+                format!("{} = {:.5} +- {:.5} (goal {:.5})", t.quantity, t.value, t.error, t.goal_error)
+            } else {
+                format!("{} = (no estimate yet)", t.quantity)
+            };
+            format!("  target {}: {est}, runs {}/{} max, {}", t.label, t.runs, t.max_runs, t.state)
+        })
+        .collect()
 }
 
 /// Follows a sweep to its end, printing progress; returns the last status.
@@ -409,8 +439,20 @@ async fn follow(client: &mut Client, id: u64, json_lines: bool) -> anyhow::Resul
             bar.set_length(s.jobs_total);
             bar.set_position(s.jobs_done + s.jobs_failed + s.jobs_cancelled);
             let eta = if s.eta_seconds >= 0.0 { format!("{:.0}s", s.eta_seconds) } else { "?".into() };
+            let targets = if s.targets.is_empty() {
+                String::new()
+            } else {
+                let met = s.targets.iter().filter(|t| t.state == "met").count();
+                let worst = s
+                    .targets
+                    .iter()
+                    .filter(|t| t.state == "running" && t.goal_error > 0.0)
+                    .map(|t| t.error / t.goal_error)
+                    .fold(f64::NAN, f64::max);
+                format!(", targets {met}/{} met (worst error/goal {worst:.2})", s.targets.len())
+            };
             bar.set_message(format!(
-                "{} running, {} failed, {:.2e} coll/s, ETA {eta}, points {}/{}",
+                "{} running, {} failed, {:.2e} coll/s, ETA {eta}, points {}/{}{targets}",
                 s.jobs_running, s.jobs_failed, s.collisions_per_second, s.points_analyzed, s.points_total
             ));
             if bar.is_hidden() && (last_line.elapsed() > Duration::from_secs(5) || s.state != "running") {
@@ -425,6 +467,9 @@ async fn follow(client: &mut Client, id: u64, json_lines: bool) -> anyhow::Resul
                     s.points_analyzed,
                     s.points_total
                 );
+                for line in target_lines(&s) {
+                    eprintln!("{line}");
+                }
                 last_line = std::time::Instant::now();
             }
         }
@@ -483,6 +528,11 @@ pub(crate) fn status(args: StatusArgs) -> anyhow::Result<()> {
                     s.points_analyzed,
                     s.points_total
                 );
+                if args.id.is_some() {
+                    for line in target_lines(s) {
+                        println!("{line}");
+                    }
+                }
             }
         }
         Ok(())
