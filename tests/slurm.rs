@@ -7,8 +7,9 @@
 //! queue stays empty, cancelling its pending tasks.
 //!
 //! The third runs `deploy/slurm/test-cluster.sh` with this build: a real
-//! single-node Slurm (munged, slurmctld, slurmd) on 127.0.0.1 whose array
-//! tasks run a small sweep. Without Slurm it is skipped with a message,
+//! single-node Slurm (munged, slurmctld, slurmd) on 127.0.0.1, the
+//! coordinator as a Slurm job, and array tasks (from alloc, and by hand
+//! through the address file) running small sweeps. Without Slurm it is skipped with a message,
 //! unless GRANFLUX_REQUIRE_SLURM=1 (CI), where it fails.
 
 mod common;
@@ -202,8 +203,8 @@ echo "$id;testcluster"
     let mut log = String::new();
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut log).unwrap();
     assert!(status.success(), "{log}");
-    assert!(log.contains("submitted array job 41 (2 tasks)"), "{log}");
-    assert!(log.contains("submitted array job 42 (1 tasks)"), "{log}");
+    assert!(log.contains("submitted array job 41 (2 task(s))"), "{log}");
+    assert!(log.contains("submitted array job 42 (1 task(s))"), "{log}");
     assert!(log.contains("at the maximum (3 of our tasks alive)"), "{log}");
     assert!(log.contains("no queued or running job for 1s: exiting"), "{log}");
     assert!(!log.contains(TOKEN));
@@ -290,8 +291,13 @@ fn real_slurm_cluster_runs_a_sweep_on_worker_array_tasks() {
     assert_eq!(rows, 6);
     // Slurm's own record: completed tasks of granflux-workers arrays.
     let jobcomp = std::fs::read_to_string(results.path().join("jobcomp.txt")).unwrap();
-    let tasks = jobcomp.lines().filter(|l| l.contains("Name=granflux-workers JobState=COMPLETED")).count();
-    assert!(tasks >= 1 && jobcomp.lines().all(|l| l.contains("ArrayTaskId=")), "{jobcomp}");
+    let workers: Vec<&str> = jobcomp.lines().filter(|l| l.contains("Name=granflux-workers")).collect();
+    let tasks = workers.len();
+    // At least one task from alloc and the one submitted by hand, all array
+    // tasks that ended by themselves; and the coordinator job.
+    assert!(tasks >= 2, "{jobcomp}");
+    assert!(workers.iter().all(|l| l.contains("JobState=COMPLETED") && l.contains("ArrayTaskId=")), "{jobcomp}");
+    assert!(jobcomp.contains("Name=granflux-coordinator"), "{jobcomp}");
     let alloc_log = std::fs::read_to_string(results.path().join("alloc.log")).unwrap();
     assert!(alloc_log.contains("submitted array job"), "{alloc_log}");
     eprintln!("real Slurm: {tasks} worker array tasks, {:.1} s in all", start.elapsed().as_secs_f64());

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # End-to-end test of the Slurm path against a real Slurm: a single-node
 # cluster on 127.0.0.1 (munged, slurmctld, slurmd started here as ordinary
-# background processes, no systemd, no cgroups), a granflux coordinator, and
-# `granflux alloc slurm` submitting deploy/slurm/workers.sbatch arrays through
-# the real sbatch while a small sweep is queued.
+# background processes, no systemd, no cgroups), the granflux coordinator as
+# a Slurm job (deploy/slurm/coordinator.sbatch, writing its address to a
+# file), `granflux alloc slurm` submitting deploy/slurm/workers.sbatch arrays
+# through the real sbatch while a small sweep is queued, then a worker array
+# submitted by hand that finds the coordinator through the address file.
 #
 #   deploy/slurm/test-cluster.sh [PATH/TO/granflux]     (default: granflux on PATH)
 #
@@ -136,14 +138,23 @@ done
 [ "$state" = idle ] || fail "node $NODE is not idle after 60 s (sinfo: ${state:-no answer})"
 say "node $NODE idle"
 
-# The coordinator, with a token (file mode 0600) the workers get by path.
-(umask 077 && head -c 32 /dev/urandom | base64 >"$DIR/token")
-start coordinator "$DIR/log/coordinator.log" "$BIN" coordinator --listen 127.0.0.1:0 --data "$DIR/data" \
-  --address-file "$DIR/address" --token-file "$DIR/token" --lease-timeout 3
-for _ in $(seq 300); do [ -s "$DIR/address" ] && break; sleep 0.1; done
-URL=$(cat "$DIR/address" 2>/dev/null) || fail "the coordinator wrote no address file"
-CONN=(--coordinator "$URL" --token-file "$DIR/token")
-say "coordinator at $URL"
+export GRANFLUX_BIN=$BIN   # the batch scripts run this binary (sbatch --export=ALL)
+cd "$DIR"
+
+# The coordinator as a Slurm job on one of the node's CPUs: it creates the
+# token (0600), binds 0.0.0.0 on a free port (GRANFLUX_PORT=0) and writes
+# http://NODE:PORT to the address file.
+COORD_JOB=$(sbatch --parsable --cpus-per-task=1 --output="$DIR/out/coordinator-%j.out" \
+  --export=ALL,GRANFLUX_DATA="$DIR/data",GRANFLUX_ADDRESS_FILE="$DIR/address",GRANFLUX_PORT=0 \
+  "$HERE/coordinator.sbatch") || fail "sbatch coordinator.sbatch failed"
+for _ in $(seq 600); do [ -s "$DIR/address" ] && break; sleep 0.1; done
+URL=$(cat "$DIR/address" 2>/dev/null) || fail "coordinator job $COORD_JOB wrote no address file in 60 s"
+[[ "$URL" =~ ^http://[^:/]+:[1-9][0-9]*$ ]] || fail "address file holds '$URL', expected http://NODE:PORT"
+[ "$(stat -c %a "$DIR/data/token")" = 600 ] || fail "the coordinator job's token file is not mode 0600"
+CONN=(--coordinator "$URL" --token-file "$DIR/data/token")
+"$BIN" status "${CONN[@]}" >/dev/null || fail "the coordinator job at $URL does not answer"
+! "$BIN" status --coordinator "$URL" >/dev/null 2>&1 || fail "the coordinator job answers without the token"
+say "coordinator: Slurm job $COORD_JOB at $URL (token required)"
 
 # A small MD sweep: 6 jobs of a fraction of a second each.
 cat >"$DIR/sweep.toml" <<'EOF'
@@ -162,8 +173,6 @@ EOF
 ID=$("$BIN" submit "$DIR/sweep.toml" "${CONN[@]}") || fail "granflux submit failed"
 say "sweep $ID submitted"
 
-cd "$DIR"
-export GRANFLUX_BIN=$BIN   # the batch script runs this binary (sbatch --export=ALL)
 ALLOC=("$BIN" alloc slurm "${CONN[@]}" --script "$HERE/workers.sbatch" --cpus-per-worker 1
   --sbatch-arg="--output=$DIR/out/worker-%A_%a.out" --sbatch-arg=--time=10)
 
@@ -179,12 +188,13 @@ grep -q "giving up after 3 consecutive failure" "$DIR/log/alloc-fail.log" &&
   grep -qi "invalid partition" "$DIR/log/alloc-fail.log" ||
   fail "alloc's failure message lacks the sbatch command or its stderr"
 [ "$(grep -c 'retrying in' "$DIR/log/alloc-fail.log")" = 2 ] || fail "alloc did not back off twice before giving up"
-[ -z "$(squeue -h -o %A)" ] || fail "a failed submission left a job in Slurm"
+[ "$(squeue -h -o %A)" = "$COORD_JOB" ] || fail "a failed submission left a job in Slurm"
 say "alloc gave up cleanly after 3 failed sbatch calls: $(tail -n 1 "$DIR/log/alloc-fail.log")"
 
-# 2. The real allocator: at most 2 workers (the node has $(nproc) CPUs),
-# workers exit after 5 s idle, the allocator 6 s after the queue empties.
-start alloc "$DIR/log/alloc.log" "${ALLOC[@]}" --max-workers 2 --array-size 2 --idle-timeout 5 \
+# 2. The real allocator: at most 1 worker (the coordinator holds one of the
+# node's CPUs), workers exit after 5 s idle, the allocator 6 s after the
+# queue empties.
+start alloc "$DIR/log/alloc.log" "${ALLOC[@]}" --max-workers 1 --array-size 2 --idle-timeout 5 \
   --poll 1 --exit-after-idle 6
 ALLOC_PID=${PIDS[-1]}
 timeout 180 "$BIN" watch "$ID" "${CONN[@]}" >/dev/null 2>"$DIR/log/watch.log" ||
@@ -202,13 +212,14 @@ say "sweep $ID done: $TOTAL/$TOTAL jobs, runs table $(stat -c %s "$DIR/runs.parq
 for _ in $(seq 600); do kill -0 "$ALLOC_PID" 2>/dev/null || break; sleep 0.1; done
 kill -0 "$ALLOC_PID" 2>/dev/null && fail "alloc still running 60 s after the sweep ended"
 wait "$ALLOC_PID" || fail "alloc exited with status $?"
-for _ in $(seq 600); do [ -z "$(squeue -h -o %A)" ] && break; sleep 0.1; done
-[ -z "$(squeue -h -o %A)" ] || fail "worker tasks still in Slurm 60 s after the sweep: $(squeue -h -r -o '%i %T')"
+workers_left() { squeue -h -r -n granflux-workers -o %i; }
+for _ in $(seq 600); do [ -z "$(workers_left)" ] && break; sleep 0.1; done
+[ -z "$(workers_left)" ] || fail "worker tasks still in Slurm 60 s after the sweep: $(workers_left)"
 
 # Evidence that the jobs ran in Slurm array tasks started by the allocator.
 mapfile -t ARRAYS < <(sed -n 's/.*submitted array job \([0-9]*\) .*/\1/p' "$DIR/log/alloc.log")
 [ "${#ARRAYS[@]}" -ge 1 ] || fail "alloc logged no submission"
-grep -q "AtMax\|Covered" "$DIR/log/alloc.log" || say "note: alloc never reached its maximum (jobs were short)"
+grep -q "at the maximum (1 of our tasks alive)" "$DIR/log/alloc.log" || fail "alloc did not hold at its maximum of 1"
 TASKS=0
 DONE=0
 for a in "${ARRAYS[@]}"; do
@@ -230,10 +241,33 @@ done
   fail "Slurm recorded a different number of completed worker tasks than the $TASKS outputs"
 say "all $TOTAL jobs ran in $TASKS Slurm array tasks of ${#ARRAYS[@]} array job(s) (${ARRAYS[*]}), every task exited on its idle timeout"
 
+# 3. By hand: a worker array that reads the coordinator's address file.
+sed -e 's/^name = .*/name = "slurm-by-hand"/' -e 's/^seed = .*/seed = 9/' -e 's/^seeds = .*/seeds = 1/' \
+  "$DIR/sweep.toml" >"$DIR/sweep2.toml"
+ID2=$("$BIN" submit "$DIR/sweep2.toml" "${CONN[@]}") || fail "granflux submit (second sweep) failed"
+HAND=$(sbatch --parsable --array=0-0 --cpus-per-task=1 --output="$DIR/out/hand-%A_%a.out" \
+  --export=ALL,GRANFLUX_ADDRESS_FILE="$DIR/address",GRANFLUX_TOKEN_FILE="$DIR/data/token",GRANFLUX_IDLE=3 \
+  "$HERE/workers.sbatch") || fail "sbatch workers.sbatch by hand failed"
+timeout 120 "$BIN" watch "$ID2" "${CONN[@]}" >/dev/null 2>"$DIR/log/watch2.log" ||
+  fail "sweep $ID2 did not finish on the hand-submitted array $HAND: $(tail -n 1 "$DIR/log/watch2.log")"
+for _ in $(seq 600); do [ -z "$(workers_left)" ] && break; sleep 0.1; done
+[ -z "$(workers_left)" ] || fail "hand-submitted worker $HAND still in Slurm 60 s after its sweep"
+grep -q "^granflux worker: slurm job ${HAND}_0 on .* coordinator $URL\$" "$DIR/out/hand-${HAND}_0.out" &&
+  grep -q "^worker done: 2 jobs completed" "$DIR/out/hand-${HAND}_0.out" ||
+  fail "the hand-submitted array task did not run sweep $ID2's 2 jobs through the address file"
+say "sweep $ID2 (2 jobs) done by hand-submitted array task ${HAND}_0, which read $URL from the address file"
+
+# The coordinator job ends with scancel (SIGTERM); its state stays in the data directory.
+scancel "$COORD_JOB"
+for _ in $(seq 300); do [ -z "$(squeue -h -o %A)" ] && break; sleep 0.1; done
+[ -z "$(squeue -h -o %A)" ] || fail "coordinator job $COORD_JOB still in Slurm 30 s after scancel"
+grep -q "^granflux coordinator: slurm job $COORD_JOB at $URL\$" "$DIR/out/coordinator-$COORD_JOB.out" ||
+  fail "the coordinator job's output does not name its address"
+
 if [ -n "${GRANFLUX_SLURM_RESULTS:-}" ]; then
   mkdir -p "$GRANFLUX_SLURM_RESULTS"
   cp "$DIR/runs.parquet" "$DIR/log/alloc.log" "$DIR/log/alloc-fail.log" "$DIR/log/jobcomp.txt" "$DIR"/out/*.out \
     "$GRANFLUX_SLURM_RESULTS/"
   echo "$STATUS" >"$GRANFLUX_SLURM_RESULTS/status.json"
 fi
-echo "test-cluster: OK: sweep $ID ($TOTAL jobs) on $TASKS Slurm array tasks in $((SECONDS - T0)) s"
+echo "test-cluster: OK: coordinator as Slurm job $COORD_JOB; sweep $ID ($TOTAL jobs) on $TASKS array tasks from alloc; sweep $ID2 on hand-submitted array $HAND; $((SECONDS - T0)) s"

@@ -526,7 +526,7 @@ impl State {
             log(
                 start,
                 format_args!(
-                    "submitted array job {id} ({k} tasks) for {} queued jobs, 0 free slots, {} of our tasks alive before: `{}`",
+                    "submitted array job {id} ({k} task(s)) for {} queued jobs, 0 free slots, {} of our tasks alive before: `{}`",
                     c.jobs_queued,
                     t.alive(),
                     shell_line(&slurm.sbatch, &sargs)
