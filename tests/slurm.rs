@@ -102,6 +102,15 @@ fn alloc_gives_up_after_repeated_sbatch_failures() {
     assert_eq!(stderr.matches("retrying in").count(), 2, "{stderr}");
     assert!(start.elapsed() >= Duration::from_millis(600), "{:?}", start.elapsed());
     assert!(!stderr.contains(TOKEN), "the token leaked into the log");
+
+    // --once: one decision, one submission, exit 0.
+    let ok = script(dir.path(), "ok-sbatch", "echo 77\n");
+    let out = alloc(&url, &token, &workers, &["--sbatch", ok.to_str().unwrap(), "--once", "--array-size", "4"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("submitted array job 77 (4 task(s)) for 6 queued jobs"), "{stderr}");
 }
 
 #[test]
