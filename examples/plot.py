@@ -1,16 +1,23 @@
 #!/usr/bin/env python3
-"""Plot a sweep's pulled tables with pandas and matplotlib.
+"""Plot a sweep's pulled tables with pandas and matplotlib, for users who plot
+themselves (`granflux figures DATA_DIR --out DIR` draws the same figures
+without Python).
 
     granflux pull ID --coordinator URL --table points --out points.parquet
     granflux pull ID --coordinator URL --table correlations --out correlations.parquet
     granflux pull ID --coordinator URL --table extrapolations --out extrapolations.parquet
+    granflux pull ID --coordinator URL --table timeseries --out timeseries.parquet   # Fig. 1 only
     pip install pandas pyarrow matplotlib
-    python3 examples/plot.py points.parquet correlations.parquet extrapolations.parquet --out plots/
+    python3 examples/plot.py points.parquet correlations.parquet extrapolations.parquet \\
+        [--timeseries timeseries.parquet] [--alpha 0.8] [--n 1000] --out plots/
 
-Writes correlations.png (C_perp(tau) / C(0) on a log scale, one curve per
-point), nu_vs_inv_n.png (nu~ and nu~' against 1/N with the weighted linear
-fits' intercepts) and c_inf.png (c_inf against alpha per group, with c = 1).
-Times are in t* = lambda0 / v_th.
+Writes fig1_temperature.png (T_g(tau), mean over runs with a +-1 s.e. band;
+needs --timeseries), fig2_correlation.png (C_perp(tau) / C_perp(0) on a log
+scale at one alpha and N), fig3_correlation_sizes.png (C_perp for several N of
+one DSMC group, MD dashed), fig4_nu_tilde.png and fig5_nu_tilde_prime.png
+(against 1/N with the stored linear fits) and fig6_c_inf.png (c_inf against
+alpha per variant, with c = 1). Times are in t* = lambda0 / v_th; nu~, nu~'
+and c are dimensionless. Error bars are one standard error.
 """
 import argparse
 import pathlib
@@ -19,14 +26,70 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+
+TAU = r"$\tau$ [$t^*$]"
+FLOOR = 0.01  # lowest C_perp / C_perp(0) shown
 
 
 def label(row):
+    """Legend text of a point: MD, or DSMC with its cells and f."""
     if row["engine"] == "md":
-        return f"MD alpha={row['alpha']:g} N={int(row['n'])}"
-    return (f"DSMC alpha={row['alpha']:g} N={int(row['n'])} f={row['f']:g} "
-            f"m_c={int(row['cells'])**2} {row['collisions_scheme']}")
+        return "MD"
+    m = int(row["cells"])
+    cells = "$m_c$ = 1 (homogeneous)" if m == 1 else f"$m_c$ = {m}x{m}"
+    return f"DSMC {cells}, f = {row['f']:g}"
+
+
+def variant(group_key):
+    """A group key without its alpha: what stays fixed along Figs. 4-6."""
+    return " ".join(t for t in group_key.split() if not t.startswith("alpha="))
+
+
+def focus(points, alpha, n):
+    """The (alpha, N) of Figs. 1-2: as asked, else (0.8, 1000), else the most common."""
+    pairs = points.groupby(["alpha", "n"]).size().sort_values(ascending=False)
+    if alpha is not None:
+        pairs = pairs[pairs.index.get_level_values(0) == alpha]
+    if n is not None:
+        pairs = pairs[pairs.index.get_level_values(1) == n]
+    if pairs.empty:
+        raise SystemExit(f"no stored point at alpha={alpha} N={n}")
+    return (0.8, 1000) if (0.8, 1000) in pairs.index else pairs.index[0]
+
+
+def save(fig, out, name, written):
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=150)
+    plt.close(fig)
+    written.append(out / name)
+
+
+def correlation_axes(ax, curves):
+    """Log axis cut where the slowest curve falls below the floor."""
+    ends = [c.loc[c["y"] < FLOOR, "lag_tau"].min() for c in curves]
+    ends = [e for e in ends if pd.notna(e)]
+    ax.set_yscale("log")
+    ax.set_ylim(FLOOR, 1.5)
+    if ends:
+        ax.set_xlim(0, 1.3 * max(ends))
+    ax.set_xlabel(TAU)
+    ax.set_ylabel(r"$C_\perp(\tau) / C_\perp(0)$")
+    ax.legend(fontsize=7)
+
+
+def normalized(corr, point_id):
+    c = corr[corr["point_id"] == point_id].sort_values("lag_tau").copy()
+    c0 = c["c"].iloc[0]
+    c["y"], c["yerr"] = c["c"] / c0, c["c_err"] / c0
+    return c
+
+
+def plot_correlation(ax, c, name, **kw):
+    keep = c[c["y"] > 0]
+    every = max(1, len(keep) // 40)
+    ax.errorbar(keep["lag_tau"], keep["y"], yerr=keep["yerr"], label=name, lw=1, errorevery=every, capsize=2, **kw)
 
 
 def main():
@@ -34,6 +97,9 @@ def main():
     ap.add_argument("points")
     ap.add_argument("correlations")
     ap.add_argument("extrapolations")
+    ap.add_argument("--timeseries", help="pulled timeseries table (for Fig. 1)")
+    ap.add_argument("--alpha", type=float, help="alpha of Figs. 1-3 (default 0.8 when stored)")
+    ap.add_argument("--n", type=int, help="N of Figs. 1-2 (default 1000 when stored)")
     ap.add_argument("--out", default=".")
     args = ap.parse_args()
     out = pathlib.Path(args.out)
@@ -41,58 +107,109 @@ def main():
     points = pd.read_parquet(args.points)
     corr = pd.read_parquet(args.correlations)
     extra = pd.read_parquet(args.extrapolations)
+    written = []
+    alpha, n = focus(points, args.alpha, args.n)
+    here = points[(points["alpha"] == alpha) & (points["n"] == n)].sort_values(["engine", "cells", "f"], na_position="first")
+    title = rf"$\alpha$ = {alpha:g}, N = {n}"
 
-    fig, ax = plt.subplots(figsize=(7, 5))
-    for pid, c in corr.groupby("point_id"):
-        c = c.sort_values("lag_tau")
-        c0 = c["c"].iloc[0]
-        ax.errorbar(c["lag_tau"], c["c"] / c0, yerr=c["c_err"] / c0, label=label(c.iloc[0]), lw=1, errorevery=10)
-    ax.set_yscale("log")
-    ax.set_ylim(1e-2, 1.2)
-    # Show the decay, not the noise floor: up to where the slowest curve
-    # first falls below 1% of C(0), with some margin.
-    ends = [g.loc[g["c"] < 0.01 * g["c"].iloc[0], "lag_tau"].min() for _, g in corr.sort_values("lag_tau").groupby("point_id")]
-    ends = [e for e in ends if pd.notna(e)]
-    if ends:
-        ax.set_xlim(0, 1.3 * max(ends))
-    ax.set_xlabel(r"$\tau$ [$t^* = \lambda_0 / v_{th}$]")
-    ax.set_ylabel(r"$C_\perp(\tau) / C_\perp(0)$")
-    ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(out / "correlations.png", dpi=150)
+    if args.timeseries:  # Fig. 1: bin each run, then mean and s.e. over runs.
+        ts = pd.read_parquet(args.timeseries)
+        fig, ax = plt.subplots(figsize=(8, 5))
+        for _, p in here.iterrows():
+            runs = ts[ts["point_id"] == p["point_id"]]
+            if runs.empty:
+                continue
+            edges = np.linspace(0, runs.groupby("job_id")["tau"].max().min(), 101)
+            runs = runs.assign(bin=pd.cut(runs["tau"], edges, labels=False, include_lowest=True)).dropna(subset=["bin"])
+            per_run = runs.groupby(["bin", "job_id"])["temperature"].mean().unstack()
+            mid = 0.5 * (edges[:-1] + edges[1:])[per_run.index.astype(int)]
+            mean, sem = per_run.mean(axis=1), per_run.std(axis=1) / np.sqrt(per_run.shape[1])
+            line = ax.plot(mid, mean, lw=1.2, label=f"{label(p)} ({per_run.shape[1]} runs)")[0]
+            ax.fill_between(mid, mean - sem.fillna(0), mean + sem.fillna(0), color=line.get_color(), alpha=0.25)
+        ax.axhline(1.0, color="k", ls="--", lw=1, label="$T_g = T_0$")
+        ax.set_xlabel(TAU)
+        ax.set_ylabel("$T_g / T_0$")
+        ax.set_title(f"Fig. 1: granular temperature, {title}")
+        ax.legend(fontsize=7)
+        save(fig, out, "fig1_temperature.png", written)
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharex=True)
-    for key, g in points.dropna(subset=["nu_tilde"]).groupby("group_key"):
-        g = g.sort_values("n")
-        x = 1.0 / g["n"]
-        for ax, col, name in [(axes[0], "nu_tilde", r"$\tilde\nu$"), (axes[1], "nu_tilde_prime", r"$\tilde\nu'$")]:
-            line = ax.errorbar(x, g[col], yerr=g[f"{col}_err"], marker="o", ls="none", label=key)
+    # Fig. 2: MD against homogeneous and inhomogeneous DSMC at (alpha, N).
+    fig, ax = plt.subplots(figsize=(8, 5))
+    curves = []
+    for _, p in here.iterrows():
+        c = normalized(corr, p["point_id"])
+        if len(c):
+            plot_correlation(ax, c, label(p))
+            curves.append(c)
+    ax.set_title(rf"Fig. 2: $C_\perp(\tau)$, {title}")
+    correlation_axes(ax, curves)
+    save(fig, out, "fig2_correlation.png", written)
+
+    # Fig. 3: the DSMC group (fixed f, N~_c) with the most N at alpha, MD dashed.
+    dsmc = points[(points["engine"] == "dsmc") & (points["alpha"] == alpha) & points["nu_tilde"].notna()]
+    sizes = dsmc.groupby("group_key")["n"].nunique()
+    if len(sizes) and sizes.max() >= 2:
+        group = sizes.idxmax()
+        fig, ax = plt.subplots(figsize=(8, 5))
+        curves = []
+        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        for k, (_, p) in enumerate(dsmc[dsmc["group_key"] == group].sort_values("n").iterrows()):
+            color = colors[k % len(colors)]
+            c = normalized(corr, p["point_id"])
+            plot_correlation(ax, c, f"DSMC N = {p['n']}, $m_c$ = {int(p['cells'])}x{int(p['cells'])}", color=color)
+            curves.append(c)
+            md = points[(points["engine"] == "md") & (points["alpha"] == alpha) & (points["n"] == p["n"])]
+            if len(md):
+                plot_correlation(ax, normalized(corr, md["point_id"].iloc[0]), f"MD N = {p['n']}", color=color, ls="--")
+        ax.set_title(rf"Fig. 3: $C_\perp(\tau)$ for several N, {variant(group)}", fontsize=9)
+        correlation_axes(ax, curves)
+        save(fig, out, "fig3_correlation_sizes.png", written)
+
+    # Figs. 4, 5: nu~ and nu~' against 1/N per alpha, MD squares, DSMC circles.
+    for col, name, fname in [("nu_tilde", r"$\tilde\nu$", "fig4_nu_tilde.png"),
+                             ("nu_tilde_prime", r"$\tilde\nu' = c\,\tilde\nu$", "fig5_nu_tilde_prime.png")]:
+        fig, ax = plt.subplots(figsize=(8, 5))
+        colors = {a: plt.rcParams["axes.prop_cycle"].by_key()["color"][k % 10]
+                  for k, a in enumerate(sorted(points["alpha"].unique()))}
+        for key, g in points.dropna(subset=[col]).groupby("group_key"):
+            g = g.sort_values("n")
+            md = g["engine"].iloc[0] == "md"
+            a = g["alpha"].iloc[0]
+            x = 1.0 / g["n"]
+            near = g["n_over_n_critical"] >= 0.8
+            ax.errorbar(x, g[col], yerr=g[f"{col}_err"], marker="s" if md else "o", ls="none", capsize=3,
+                        color=colors[a], mfc="white" if near.all() else colors[a],
+                        label=f"{'MD' if md else 'DSMC'} $\\alpha$ = {a:g}")
             e = extra[extra["group_key"] == key]
             if len(e):
-                inf, slope = e[f"{col}_inf"].iloc[0], e[f"{col}_slope"].iloc[0]
-                xs = [0.0, x.max()]
-                ax.plot(xs, [inf + slope * v for v in xs], color=line[0].get_color(), lw=1)
-            ax.set_ylabel(name)
-    for ax in axes:
+                xs = np.array([0.0, x.max() * 1.05])
+                ax.plot(xs, e[f"{col}_inf"].iloc[0] + e[f"{col}_slope"].iloc[0] * xs,
+                        color=colors[a], lw=1, ls="--" if md else "-")
         ax.set_xlabel("1/N")
-        ax.set_xlim(left=0)
-        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 0))
-    axes[0].legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(out / "nu_vs_inv_n.png", dpi=150)
+        ax.set_ylabel(f"{name} (dimensionless)")
+        ax.set_xlim(left=-0.00005)
+        ax.set_title(f"Fig. {4 if col == 'nu_tilde' else 5}: {name} against 1/N (lines: linear fits, MD dashed)",
+                     fontsize=9)
+        ax.legend(fontsize=7)
+        save(fig, out, fname, written)
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    extra = extra.assign(kind=extra["group_key"].str.replace(r"alpha=[0-9.]+ ?", "", regex=True))
-    for kind, g in extra.dropna(subset=["c_inf"]).groupby("kind"):
+    # Fig. 6: c_inf against alpha per variant, with c = 1.
+    fig, ax = plt.subplots(figsize=(7, 5))
+    extra = extra.assign(kind=extra["group_key"].map(variant)).dropna(subset=["c_inf"])
+    markers = iter(["o", "D", "^", "v", "p", "h"])
+    for kind, g in sorted(extra.groupby("kind"), key=lambda kg: "engine=md" not in kg[0]):
         g = g.sort_values("alpha")
-        ax.errorbar(g["alpha"], g["c_inf"], yerr=g["c_inf_err"], marker="o", capsize=3, label=kind)
-    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+        md = "engine=md" in kind
+        ax.errorbar(g["alpha"], g["c_inf"], yerr=g["c_inf_err"], marker="s" if md else next(markers, "o"),
+                    capsize=3, ls="none", label="MD" if md else kind.replace("engine=dsmc ", "DSMC "))
+    ax.axhline(1.0, color="k", lw=0.8, ls="--", label="c = 1 (FDR)")
     ax.set_xlabel(r"$\alpha$")
-    ax.set_ylabel(r"$c_\infty$")
-    ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(out / "c_inf.png", dpi=150)
-    print(f"wrote {out / 'correlations.png'}, {out / 'nu_vs_inv_n.png'}, {out / 'c_inf.png'}")
+    ax.set_ylabel(r"$c_\infty = \tilde\nu'_\infty / \tilde\nu_\infty$")
+    ax.set_title(r"Fig. 6: $c_\infty$ against $\alpha$")
+    ax.legend(fontsize=7)
+    save(fig, out, "fig6_c_inf.png", written)
+    for path in written:
+        print(path)
 
 
 if __name__ == "__main__":
