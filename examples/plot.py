@@ -67,29 +67,30 @@ def save(fig, out, name, written):
 
 
 def correlation_axes(ax, curves):
-    """Log axis cut where the slowest curve falls below the floor."""
-    ends = [c.loc[c["y"] < FLOOR, "lag_tau"].min() for c in curves]
-    ends = [e for e in ends if pd.notna(e)]
+    """Log axis up to a little past where the slowest curve reaches the floor."""
+    ends = [c["lag_tau"].max() for c in curves if len(c)]
     ax.set_yscale("log")
     ax.set_ylim(FLOOR, 1.5)
     if ends:
-        ax.set_xlim(0, 1.3 * max(ends))
+        ax.set_xlim(0, 1.1 * max(ends))
     ax.set_xlabel(TAU)
     ax.set_ylabel(r"$C_\perp(\tau) / C_\perp(0)$")
     ax.legend(fontsize=7)
 
 
 def normalized(corr, point_id):
+    """C_perp / C_perp(0) of a point, until it first falls below the floor
+    (the noise beyond says nothing)."""
     c = corr[corr["point_id"] == point_id].sort_values("lag_tau").copy()
     c0 = c["c"].iloc[0]
     c["y"], c["yerr"] = c["c"] / c0, c["c_err"] / c0
-    return c
+    below = np.flatnonzero(~(c["y"].to_numpy() >= FLOOR))
+    return c.iloc[: below[0] if len(below) else len(c)]
 
 
 def plot_correlation(ax, c, name, **kw):
-    keep = c[c["y"] > 0]
-    every = max(1, len(keep) // 40)
-    ax.errorbar(keep["lag_tau"], keep["y"], yerr=keep["yerr"], label=name, lw=1, errorevery=every, capsize=2, **kw)
+    every = max(1, len(c) // 20)
+    ax.errorbar(c["lag_tau"], c["y"], yerr=c["yerr"], label=name, lw=1, errorevery=every, capsize=2, **kw)
 
 
 def main():
@@ -165,13 +166,22 @@ def main():
         correlation_axes(ax, curves)
         save(fig, out, "fig3_correlation_sizes.png", written)
 
-    # Figs. 4, 5: nu~ and nu~' against 1/N per alpha, MD squares, DSMC circles.
+    # Figs. 4, 5: nu~ and nu~' against 1/N per alpha, MD squares, DSMC circles:
+    # MD and the DSMC variant with the most fits (the paper's f = 10, N~_c = 25 on ties).
+    analysed = points.dropna(subset=["nu_tilde"]).assign(kind=lambda d: d["group_key"].map(variant))
+    dsmc_kinds = analysed[analysed["engine"] == "dsmc"]["kind"]
+    if len(dsmc_kinds):
+        fits = extra["group_key"].map(variant).value_counts()
+        score = {k: (fits.get(k, 0), (dsmc_kinds == k).sum(), " f=10 " in k and "fictive_per_cell=25 " in k)
+                 for k in dsmc_kinds.unique()}
+        main_dsmc = max(score, key=score.get)
+        analysed = analysed[(analysed["engine"] == "md") | (analysed["kind"] == main_dsmc)]
     for col, name, fname in [("nu_tilde", r"$\tilde\nu$", "fig4_nu_tilde.png"),
                              ("nu_tilde_prime", r"$\tilde\nu' = c\,\tilde\nu$", "fig5_nu_tilde_prime.png")]:
         fig, ax = plt.subplots(figsize=(8, 5))
         colors = {a: plt.rcParams["axes.prop_cycle"].by_key()["color"][k % 10]
                   for k, a in enumerate(sorted(points["alpha"].unique()))}
-        for key, g in points.dropna(subset=[col]).groupby("group_key"):
+        for key, g in analysed.dropna(subset=[col]).groupby("group_key"):
             g = g.sort_values("n")
             md = g["engine"].iloc[0] == "md"
             a = g["alpha"].iloc[0]
