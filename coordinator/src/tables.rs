@@ -280,3 +280,25 @@ fn point_row(t: &mut Table, p: &PointRow) {
     t.f("nu_tilde_theory_modified", Some(th.nu_tilde_theory_modified));
     t.u("near_critical", Some((p.spec.n as f64 / th.n_critical >= 0.8) as u64));
 }
+
+/// The migration versions recorded in `dir`'s database and those this build
+/// applies, `(applied, known)`, read over a read-only connection. A reader
+/// such as `granflux figures` checks them before [`Store::open`], which
+/// would otherwise migrate a database written by an older granflux (perhaps
+/// under a live coordinator of that version).
+pub async fn schema_versions(dir: &std::path::Path) -> Result<(Vec<i64>, Vec<i64>), CoordinatorError> {
+    use sqlx::ConnectOptions;
+    use sqlx::Connection;
+    let mut conn = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(dir.join("granflux.sqlite"))
+        .read_only(true)
+        .busy_timeout(std::time::Duration::from_secs(10))
+        .connect()
+        .await?;
+    let applied: Vec<i64> = sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success ORDER BY version")
+        .fetch_all(&mut conn)
+        .await?;
+    conn.close().await?;
+    let known = sqlx::migrate!("./migrations").iter().map(|m| m.version).collect();
+    Ok((applied, known))
+}

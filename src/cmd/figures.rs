@@ -18,6 +18,7 @@ use std::sync::OnceLock;
 use anyhow::Context;
 use granflux_analysis::theory::{Sonine, nu_tilde};
 use granflux_coordinator::store::{PointRow, Store, SweepRow};
+use granflux_coordinator::tables::schema_versions;
 use granflux_format::{EngineKind, RunSpec, read_timeseries};
 use plotters::coord::Shift;
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
@@ -135,8 +136,10 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")
 }
 
-/// Opens the data directory (refusing a directory without a database, so
-/// that nothing is created there) and reads the selected sweeps.
+/// Opens the data directory and reads the selected sweeps. A directory
+/// without a database is refused before anything could be created there,
+/// and so is a database at another schema version (opening it through
+/// `Store::open` would migrate it, perhaps under a live coordinator).
 fn load(dir: &Path, choice: Option<&str>) -> anyhow::Result<Stored> {
     if !dir.is_dir() {
         return Err(usage(format!("{}: no such data directory", dir.display())));
@@ -145,6 +148,19 @@ fn load(dir: &Path, choice: Option<&str>) -> anyhow::Result<Stored> {
         return Err(usage(format!("{}: not a granflux data directory (no {DB_FILE} in it)", dir.display())));
     }
     runtime()?.block_on(async {
+        let (applied, known) = schema_versions(dir)
+            .await
+            .map_err(|e| usage(format!("{}: not a granflux database ({e})", dir.join(DB_FILE).display())))?;
+        if applied != known {
+            let last = |v: &[i64]| v.last().copied().unwrap_or(0);
+            return Err(usage(format!(
+                "{}: the database is at schema version {}, this granflux expects {}; a reader does not migrate it \
+                 (draw with the granflux that wrote it, or open it once with this version's `granflux coordinator`)",
+                dir.display(),
+                last(&applied),
+                last(&known)
+            )));
+        }
         let store = Store::open(dir).await.with_context(|| format!("opening the data directory {}", dir.display()))?;
         let sweeps = store.sweeps().await?;
         if sweeps.is_empty() {
@@ -445,7 +461,7 @@ fn mean_and_sem(values: &[f64]) -> (f64, f64) {
 fn binned_mean(runs: &[(Vec<f64>, Vec<f64>)], bins: usize) -> Vec<Pt> {
     let start = runs.iter().filter_map(|(t, _)| t.first().copied()).fold(f64::NEG_INFINITY, f64::max);
     let end = runs.iter().filter_map(|(t, _)| t.last().copied()).fold(f64::INFINITY, f64::min);
-    if runs.is_empty() || !(end > start) {
+    if runs.is_empty() || end.partial_cmp(&start) != Some(std::cmp::Ordering::Greater) {
         return Vec::new();
     }
     let width = (end - start) / bins as f64;
@@ -511,7 +527,7 @@ fn focus(points: &[Point], alpha: Option<f64>, n: Option<usize>) -> anyhow::Resu
 /// The points at (alpha, N) passing `keep`, one per physical parameter set
 /// (a point stored in two groups, e.g. by cells and by N~_c, or in two
 /// sweeps, counts once: the copy with the most runs).
-fn points_at<'a>(stored: &'a Stored, (alpha, n): (f64, usize), keep: impl Fn(&Point) -> bool) -> Vec<&'a Point> {
+fn points_at(stored: &Stored, (alpha, n): (f64, usize), keep: impl Fn(&Point) -> bool) -> Vec<&Point> {
     let physics = |p: &Point| {
         let d = p.spec.dsmc.as_ref();
         (p.spec.engine, d.map(|d| (d.f.to_bits(), d.cells, d.dt.to_bits(), d.scheme)))
@@ -598,7 +614,7 @@ fn normalized_correlation(p: &Point) -> Option<Vec<Pt>> {
     };
     let (lags, c, err) = (arr("lag_tau"), arr("c_lag"), arr("c_lag_err"));
     let c0 = *c.first()?;
-    if !(c0 > 0.0) || lags.len() != c.len() {
+    if c0.is_nan() || c0 <= 0.0 || lags.len() != c.len() {
         return None;
     }
     Some(
@@ -617,7 +633,7 @@ fn correlation_series(curves: Vec<(String, RGBColor, Line, Vec<Pt>)>) -> (Vec<Se
     let curves: Vec<_> = curves
         .into_iter()
         .map(|(label, color, line, pts)| {
-            let end = pts.iter().position(|p| !(p.y >= CORRELATION_FLOOR)).unwrap_or(pts.len());
+            let end = pts.iter().position(|p| p.y.is_nan() || p.y < CORRELATION_FLOOR).unwrap_or(pts.len());
             (label, color, line, pts[..end].to_vec())
         })
         .collect();
@@ -721,7 +737,7 @@ fn main_dsmc_variant(stored: &Stored) -> Option<String> {
         }
     }
     let paper = |v: &str| v.contains(" f=10 ") && v.contains("fictive_per_cell=25 ");
-    variants.sort_by(|a, b| (b.1, b.2, paper(&b.0)).cmp(&(a.1, a.2, paper(&a.0))));
+    variants.sort_by_key(|v| std::cmp::Reverse((v.1, v.2, paper(&v.0))));
     variants.into_iter().next().map(|(v, _, _)| v)
 }
 
