@@ -21,6 +21,32 @@
 //! assert_eq!(samples.samples.len(), summary.samples as usize);
 //! assert!(samples.samples.iter().all(|s: &Sample| s.temperature > 0.0));
 //! ```
+//!
+//! Exact checkpoints ([`Checkpoint`], issue 6): an observer that keeps
+//! them, bytes that survive anywhere, and a resumed run that continues
+//! bit-identically (see `checkpoint`'s module docs for where they are
+//! taken and why resuming is exact):
+//!
+//! ```
+//! use std::ops::ControlFlow;
+//! use granflux_engine::{md::{MdConfig, MdEngine}, resume, run_checkpointed, Checkpoint, Observer, RunPlan, Sample};
+//!
+//! #[derive(Default)]
+//! struct Keep { samples: Vec<Sample>, last: Option<Vec<u8>> }
+//! impl Observer for Keep {
+//!     fn on_sample(&mut self, s: &Sample) -> ControlFlow<()> { self.samples.push(*s); ControlFlow::Continue(()) }
+//!     fn checkpoint(&mut self, _emitted: u64, cp: &Checkpoint) { self.last = Some(cp.to_bytes()); }
+//! }
+//!
+//! let cfg = MdConfig::new(100, 0.01, 0.9, 0.11847, 7).unwrap();
+//! let plan = RunPlan { relax_collisions_per_particle: 2.0, duration: 12.0, sample_interval: 0.5 };
+//! let mut full = Keep::default();
+//! run_checkpointed(&mut MdEngine::new(&cfg).unwrap(), &plan, 4, &mut full).unwrap();
+//! let cp = Checkpoint::from_bytes(full.last.as_ref().unwrap()).unwrap();
+//! let mut rest = Keep::default();
+//! resume(&mut MdEngine::new(&cfg).unwrap(), &plan, 4, &cp, &mut rest).unwrap();
+//! assert_eq!(rest.samples, full.samples[cp.samples_emitted() as usize..]);
+//! ```
 
 pub mod dsmc;
 pub mod md;

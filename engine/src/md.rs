@@ -58,6 +58,36 @@
 //! An overlapping pair that approaches collides at once; an overlapping pair
 //! that recedes is left alone. Overlaps beyond rounding are counted in
 //! [`MdStats::overlaps`] and must stay zero.
+//!
+//! # Collapse and clustering guard
+//!
+//! Every `advance_to` stops with the collapse error
+//! ([`crate::EngineError::is_collapse`]) instead of hanging or returning
+//! garbage, in two cases. (1) The collisions (or events) of the advance
+//! exceed [`COLLAPSE_RATE_FACTOR`] = 100 times what the Enskog rate at the
+//! temperature of the last rebase predicts, plus 100 per disk: inelastic
+//! collapse (infinitely many collisions in finite time) passes any such
+//! bound, a dense cluster at finite temperature does not (the constant's
+//! docs give the reasoning). Checked every 4096 events, so the cost is a
+//! counter. (2) With omega0 > 0, the kinetic temperature at the end of an
+//! advance is outside [`HOMOGENEOUS_TEMPERATURE_RANGE`] = [0.1, 10] T0:
+//! the stationary representation keeps T_g near T0 only while the gas is
+//! homogeneous; once clusters or the shear mode grow (beyond the critical
+//! size, or at strong inelasticity and density) the disks outside the
+//! clusters heat as e^{2 omega0 tau} and T_g runs away. The temperature is
+//! the energy at the last rebase minus the tracked collisional losses
+//! since, times the clock's growth: O(1), no pass over the disks. Both
+//! messages give the largest cell occupancy against the mean
+//! ([`MdEngine::clustering`], 5 to 7 for a homogeneous gas at N = 1000).
+//! Measured outcomes are in STABILITY.md.
+//!
+//! # Checkpoints
+//!
+//! [`crate::Engine::save_state`] is Some right after a rebase, where the
+//! whole continuation follows from the disks, the cell lists in their
+//! member order, the clock offset and the counters; `restore_state` puts
+//! those back and runs the same full re-prediction as the rebase did. See
+//! `crate::checkpoint` for why this is exact and what it costs.
 
 use std::hint::select_unpredictable;
 
