@@ -35,6 +35,64 @@ fn worker_killed_mid_job_is_replaced_and_data_is_exact() {
     assert_eq!(attempts, vec![2], "the dead attempt was superseded by a second one");
 }
 
+/// Issue 6: a re-leased job resumes from the last checkpoint its dead
+/// worker sent with a chunk, not from zero, and the stored series is still
+/// bit-identical to an uninterrupted `granflux simulate`.
+#[test]
+fn resumed_job_continues_from_its_checkpoint_and_is_exact() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let addr = dir.path().join("addr");
+    let _c = coordinator(&data, "127.0.0.1:0", &addr);
+    let url = wait_for_file(&addr, Duration::from_secs(30));
+    let id = submit(
+        dir.path(),
+        &url,
+        "name = \"r\"\ntau = 600.0\nseeds = 1\nrelax = 20.0\nseed = 5\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [1000]\n",
+    );
+    // A checkpoint with every chunk (the MD engine offers one at the first
+    // clock rebase after each 256 samples).
+    let mut victim = spawn(&[
+        "worker",
+        "--coordinator",
+        &url,
+        "--slots",
+        "1",
+        "--chunk-samples",
+        "256",
+        "--checkpoint-interval",
+        "0",
+    ]);
+    let mid = wait_until(&url, &id, "the first chunks", LONG, |s| s["samples_received"].as_u64().unwrap_or(0) >= 1024);
+    assert_eq!(mid["jobs_done"], 0, "the job must still be running when the worker dies");
+    victim.kill9();
+    let _rescuer = spawn(&["worker", "--coordinator", &url, "--slots", "1"]);
+    let done = wait_until(&url, &id, "completion", LONG, |s| s["state"] != "running");
+    assert_eq!(done["state"], "done", "{done}");
+    let (attempts, _) = check_md_runs_reproduce(dir.path(), &data, &url, &id, "600", "1000");
+    assert_eq!(attempts, vec![2]);
+    // check_md_runs_reproduce pulled the runs table: the second attempt
+    // resumed after at least the 1024 samples seen before the kill minus a
+    // chunk and a rebase (256 + 50 samples), and before the end (6000).
+    let file = std::fs::File::open(dir.path().join("runs.parquet")).unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
+    let mut resumed = Vec::new();
+    for batch in reader {
+        let batch = batch.unwrap();
+        let col = batch.column_by_name("resumed_from_sample").expect("runs table has resumed_from_sample");
+        let col = col.as_any().downcast_ref::<arrow::array::UInt64Array>().unwrap();
+        resumed.extend(col.iter().map(|v| v.unwrap_or(0)));
+    }
+    assert_eq!(resumed.len(), 1);
+    assert!((1024 - 306..6000).contains(&resumed[0]), "resumed from sample {}", resumed[0]);
+    // Nothing of the dead attempt or its checkpoints is left behind.
+    let leftovers: Vec<_> = ["chunks", "checkpoints"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(data.join(d)).into_iter().flatten().flatten().map(|e| e.path()))
+        .collect();
+    assert!(leftovers.is_empty(), "left behind: {leftovers:?}");
+}
+
 #[test]
 fn coordinator_killed_and_restarted_completes_the_sweep() {
     let dir = tempfile::tempdir().unwrap();

@@ -78,6 +78,7 @@ async fn main() {
                     temperature: vec![0.98; len],
                     collisions: (0..len as u64).map(|k| (first + k) * 125).collect(),
                     momentum: vec![1e-17; len],
+                    checkpoint: Vec::new(),
                 }
             }));
             client.upload_chunks(stream).await.unwrap();

@@ -81,6 +81,54 @@ pub fn assemble_run(
     Ok((rel, if rows > 0 { t_sum / rows as f64 } else { f64::NAN }, rows))
 }
 
+/// Writes `bytes` to `dir/rel` through a temporary file and a rename, so a
+/// crash leaves the old file or the new one, never a torn one.
+pub fn write_atomic(dir: &Path, rel: &str, bytes: &[u8]) -> Result<(), CoordinatorError> {
+    let path = dir.join(rel);
+    let io = |e: std::io::Error| CoordinatorError::Storage(format!("{}: {e}", path.display()));
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(io)?;
+    }
+    let tmp = path.with_extension("tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(io)?;
+    std::io::Write::write_all(&mut f, bytes).map_err(io)?;
+    f.sync_all().map_err(io)?;
+    std::fs::rename(&tmp, &path).map_err(io)
+}
+
+/// Removes files given relative to `dir`, and their directories once empty.
+pub fn remove_files(dir: &Path, rels: &[String]) {
+    for rel in rels {
+        let path = dir.join(rel);
+        let _ = std::fs::remove_file(&path);
+        if let Some(parent) = path.parent() {
+            let _ = std::fs::remove_dir(parent);
+        }
+    }
+}
+
+/// Removes every file under `dir/sub` whose relative path is not in `keep`
+/// (start-up cleanup of superseded chunks and checkpoints).
+pub fn remove_unreferenced(dir: &Path, sub: &str, keep: &std::collections::HashSet<String>) {
+    fn walk(dir: &Path, at: &Path, keep: &std::collections::HashSet<String>) {
+        let Ok(entries) = std::fs::read_dir(at) else { return };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(dir, &p, keep);
+                let _ = std::fs::remove_dir(&p);
+            } else if let Ok(rel) = p.strip_prefix(dir)
+                && !keep.contains(&rel.to_string_lossy().to_string())
+            {
+                let _ = std::fs::remove_file(&p);
+            }
+        }
+    }
+    let root = dir.join(sub);
+    walk(dir, &root, keep);
+    let _ = std::fs::create_dir_all(&root);
+}
+
 /// Removes an attempt's chunk directory (after its run file is recorded).
 pub fn remove_chunks(dir: &Path, attempt: AttemptId) {
     let _ = std::fs::remove_dir_all(dir.join(format!("chunks/a{attempt}")));

@@ -61,6 +61,20 @@ pub struct JobEntry {
     pub state: JobState,
     /// Attempts started so far.
     pub attempts: u32,
+    /// Where the next attempt resumes, when a checkpoint is stored.
+    pub resume: Option<Resume>,
+}
+
+/// A stored checkpoint a job's next attempt resumes from: the attempt whose
+/// chunks `0..next_seq` hold the samples `0..samples` before it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Resume {
+    /// The attempt holding the chunks.
+    pub attempt: AttemptId,
+    /// Chunks kept (sequence numbers below this).
+    pub next_seq: u64,
+    /// Samples kept (the checkpoint resumes at this index).
+    pub samples: u64,
 }
 
 /// A live lease.
@@ -210,7 +224,26 @@ impl Scheduler {
         if state == JobState::Queued {
             self.queue.push_back(id);
         }
-        self.jobs.insert(id, JobEntry { sweep, point, state, attempts });
+        self.jobs.insert(id, JobEntry { sweep, point, state, attempts, resume: None });
+    }
+
+    /// Records a checkpoint a job's next attempt may resume from.
+    pub fn set_resume(&mut self, job: JobId, resume: Option<Resume>) {
+        if let Some(e) = self.jobs.get_mut(&job) {
+            e.resume = resume;
+        }
+    }
+
+    /// Takes back a resume point given with a lease (its checkpoint could
+    /// not be read): the attempt starts from sample 0.
+    pub fn restart_from_zero(&mut self, attempt: AttemptId) {
+        if let Some(l) = self.leases.get_mut(&attempt) {
+            l.next_seq = 0;
+            l.samples = 0;
+            if let Some(e) = self.jobs.get_mut(&l.job) {
+                e.resume = None;
+            }
+        }
     }
 
     /// A job's entry.
@@ -223,7 +256,8 @@ impl Scheduler {
         self.leases.get(&attempt)
     }
 
-    /// Gives the next queued job to `worker`.
+    /// Gives the next queued job to `worker`. A job with a resume point
+    /// starts its chunks at the point's sequence number and sample index.
     pub fn lease(&mut self, worker: WorkerId, now_ms: u64) -> Option<(JobId, AttemptId)> {
         while let Some(job) = self.queue.pop_front() {
             let Some(entry) = self.jobs.get_mut(&job) else { continue };
@@ -234,9 +268,10 @@ impl Scheduler {
             self.next_attempt += 1;
             entry.state = JobState::Running(attempt);
             entry.attempts += 1;
+            let (next_seq, samples) = entry.resume.map_or((0, 0), |r| (r.next_seq, r.samples));
             self.leases.insert(
                 attempt,
-                Lease { job, worker, deadline_ms: now_ms + self.cfg.lease_timeout_ms, next_seq: 0, samples: 0 },
+                Lease { job, worker, deadline_ms: now_ms + self.cfg.lease_timeout_ms, next_seq, samples },
             );
             return Some((job, attempt));
         }
@@ -322,8 +357,11 @@ impl Scheduler {
     }
 
     /// An attempt failed; retryable failures go back to the queue.
+    /// A failure the worker reported also drops the job's resume point: the
+    /// next attempt starts from zero (the checkpoint may be what failed).
     pub fn fail(&mut self, attempt: AttemptId, retryable: bool) -> Result<(JobId, Retry), Refusal> {
         let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        self.set_resume(lease.job, None);
         Ok((lease.job, self.retry(lease.job, retryable)))
     }
 
@@ -495,6 +533,39 @@ mod tests {
         // A worker known only from a heartbeat counts one slot.
         s.worker_seen(WorkerId(7), 1500);
         assert_eq!(s.cluster(1600).slots_live, 3);
+    }
+
+    #[test]
+    fn expired_job_resumes_from_its_checkpoint_and_a_failure_drops_it() {
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 10 }, 0);
+        s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
+        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        for seq in 0..3 {
+            assert_eq!(s.check_chunk(a, seq, seq * 10), Ok(ChunkVerdict::Accept));
+            s.chunk_stored(a, 10, 10);
+        }
+        // A checkpoint after the second chunk (20 samples).
+        s.set_resume(j, Some(Resume { attempt: a, next_seq: 2, samples: 20 }));
+        assert_eq!(s.expire(5_000).len(), 1);
+        let (j2, b) = s.lease(WorkerId(2), 5_000).unwrap();
+        assert_eq!(j2, j);
+        // The new attempt continues at chunk 2, sample 20.
+        assert!(matches!(s.check_chunk(b, 0, 0), Ok(ChunkVerdict::Duplicate)));
+        assert!(matches!(s.check_chunk(b, 3, 20), Err(Refusal::OutOfOrder { expected: 2, .. })));
+        assert_eq!(s.check_chunk(b, 2, 20), Ok(ChunkVerdict::Accept));
+        s.chunk_stored(b, 30, 5_001);
+        assert_eq!(s.lease_of(b).unwrap().samples, 50);
+        // A reported failure starts the next attempt from zero.
+        assert_eq!(s.fail(b, true).unwrap(), (j, Retry::Requeued));
+        let (_, c) = s.lease(WorkerId(2), 6_000).unwrap();
+        assert_eq!((s.lease_of(c).unwrap().next_seq, s.lease_of(c).unwrap().samples), (0, 0));
+        // So does a checkpoint that cannot be read.
+        s.set_resume(j, Some(Resume { attempt: c, next_seq: 1, samples: 10 }));
+        assert_eq!(s.expire(60_000).len(), 1);
+        let (_, d) = s.lease(WorkerId(2), 60_000).unwrap();
+        assert_eq!(s.lease_of(d).unwrap().next_seq, 1);
+        s.restart_from_zero(d);
+        assert_eq!((s.lease_of(d).unwrap().next_seq, s.job(j).unwrap().resume), (0, None));
     }
 
     #[test]

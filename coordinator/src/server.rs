@@ -17,7 +17,7 @@ use crate::store::Store;
 
 /// Largest gRPC message accepted (a chunk of [`crate::service::MAX_CHUNK_SAMPLES`]
 /// samples is about 4.2 MB).
-pub const MAX_MESSAGE_BYTES: usize = 8 << 20;
+pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 
 /// Opens the data directory and serves until `shutdown` resolves.
 pub async fn serve(

@@ -19,7 +19,7 @@ use tonic::{Request, Response, Status, Streaming};
 use crate::CoordinatorError;
 use crate::data;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
-use crate::sched::{ChunkVerdict, JobState, Retry, SchedConfig, Scheduler};
+use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler};
 use crate::store::Store;
 use crate::sweep::{job_seed, parse_sweep};
 use crate::target::{Decision, GroupPoint, Target, TargetState, estimate, group_decision, point_decision};
@@ -104,6 +104,8 @@ struct State {
     /// Per (sweep, group) with a c_inf target: the group's run count at its
     /// last decision (a decision is taken once per round).
     group_decided: HashMap<(SweepId, String), u64>,
+    /// The newest checkpoint file (relative path) of each unfinished job.
+    checkpoint_files: HashMap<JobId, String>,
 }
 
 struct Inner {
@@ -130,9 +132,13 @@ impl Coordinator {
     pub async fn open(store: Store, cfg: CoordinatorConfig) -> Result<Self, CoordinatorError> {
         // No attempt survives a restart: their chunks are superseded.
         store.abandon_running_attempts(unix_now()).await?;
-        store.delete_all_chunks().await?;
-        let _ = std::fs::remove_dir_all(store.dir().join("chunks"));
-        let _ = std::fs::create_dir_all(store.dir().join("chunks"));
+        // Their chunks are superseded, except those before an unfinished
+        // job's checkpoint: its next attempt resumes after them.
+        store.delete_unresumable_chunks().await?;
+        let keep = store.referenced_files().await?;
+        for sub in ["chunks", "checkpoints"] {
+            data::remove_unreferenced(store.dir(), sub, &keep);
+        }
         let mut state = State { sched: Scheduler::new(cfg.sched, store.max_attempt_id().await?), ..Default::default() };
         for s in store.sweeps().await? {
             state.sweeps.insert(
@@ -199,6 +205,12 @@ impl Coordinator {
                 }
             }
             state.sched.add_job(j.id, j.sweep, j.point, js, j.attempts);
+            if js == JobState::Queued
+                && let Some((resume, path)) = j.checkpoint.clone()
+            {
+                state.sched.set_resume(j.id, Some(resume));
+                state.checkpoint_files.insert(j.id, path);
+            }
             state.jobs.insert(j.id, JobInfo { sweep: j.sweep, point: j.point, replica: j.replica, spec });
         }
         let coordinator = Coordinator {
@@ -605,6 +617,51 @@ impl Coordinator {
         Ok(())
     }
 
+    /// Stores a job's newest checkpoint (taken after chunk `seq`, resuming at
+    /// sample `samples`): the file first (its own name, written atomically),
+    /// then the database row, then the previous file is removed; a crash in
+    /// between leaves the older checkpoint in force, never a mismatch.
+    async fn store_checkpoint(
+        &self,
+        attempt: AttemptId,
+        seq: u64,
+        samples: u64,
+        bytes: Vec<u8>,
+    ) -> Result<(), CoordinatorError> {
+        let Some(job) = self.inner.state.lock().await.sched.lease_of(attempt).map(|l| l.job) else { return Ok(()) };
+        let rel = format!("checkpoints/job-{job}-{samples}.ckpt");
+        let dir = self.inner.store.dir().to_path_buf();
+        let rel2 = rel.clone();
+        tokio::task::spawn_blocking(move || data::write_atomic(&dir, &rel2, &bytes))
+            .await
+            .map_err(|e| CoordinatorError::Storage(format!("checkpoint writer: {e}")))??;
+        let resume = Resume { attempt, next_seq: seq + 1, samples };
+        self.inner.store.set_checkpoint(job, resume, &rel).await?;
+        let old = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.set_resume(job, Some(resume));
+            st.checkpoint_files.insert(job, rel.clone())
+        };
+        if let Some(old) = old.filter(|o| *o != rel) {
+            data::remove_files(self.inner.store.dir(), &[old]);
+        }
+        Ok(())
+    }
+
+    /// Forgets a job's checkpoint (memory, database and file).
+    async fn drop_checkpoint(&self, job: JobId) -> Result<(), CoordinatorError> {
+        let file = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.set_resume(job, None);
+            st.checkpoint_files.remove(&job)
+        };
+        self.inner.store.clear_checkpoint(job).await?;
+        if let Some(f) = file {
+            data::remove_files(self.inner.store.dir(), &[f]);
+        }
+        Ok(())
+    }
+
     async fn finish_sweep_if_done(&self, point: PointId) {
         let done = {
             let st = self.inner.state.lock().await;
@@ -932,23 +989,45 @@ impl pb::workers_server::Workers for Coordinator {
             st.sched.worker_seen(worker, now);
             match st.sched.lease(worker, now) {
                 Some((job, attempt)) => {
-                    let attempts = st.sched.job(job).map(|e| e.attempts).unwrap_or(1);
-                    Some((job, attempt, attempts, spec_to_pb(job, &st.jobs[&job])))
+                    let entry = st.sched.job(job);
+                    let attempts = entry.map(|e| e.attempts).unwrap_or(1);
+                    let resume = entry.and_then(|e| e.resume);
+                    let file = st.checkpoint_files.get(&job).cloned();
+                    Some((job, attempt, attempts, spec_to_pb(job, &st.jobs[&job]), resume.zip(file)))
                 }
                 None => None,
             }
         };
-        match leased {
-            Some((job, attempt, attempts, spec)) => {
-                self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
-                self.inner.changed.notify_waiters();
-                Ok(Response::new(pb::LeaseJobReply { job: Some(spec), attempt_id: attempt.0, drained: false }))
-            }
-            None => {
-                let drained = self.inner.state.lock().await.sched.queue_empty();
-                Ok(Response::new(pb::LeaseJobReply { job: None, attempt_id: 0, drained }))
+        let Some((job, attempt, attempts, spec, resume)) = leased else {
+            let drained = self.inner.state.lock().await.sched.queue_empty();
+            return Ok(Response::new(pb::LeaseJobReply { drained, ..Default::default() }));
+        };
+        self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
+        let mut reply = pb::LeaseJobReply { job: Some(spec), attempt_id: attempt.0, ..Default::default() };
+        if let Some((r, file)) = resume {
+            // The chunks before the checkpoint become this attempt's; the
+            // dead attempt's later chunks are dropped.
+            let dropped = self.inner.store.hand_over_chunks(job, r, attempt).await?;
+            data::remove_files(self.inner.store.dir(), &dropped);
+            match std::fs::read(self.inner.store.dir().join(&file)) {
+                Ok(bytes) => {
+                    self.inner.state.lock().await.sched.set_resume(job, Some(Resume { attempt, ..r }));
+                    tracing::info!("job {job}: attempt {attempt} resumes at sample {}", r.samples);
+                    reply.checkpoint = bytes;
+                    reply.resume_seq = r.next_seq;
+                    reply.resume_sample = r.samples;
+                }
+                Err(e) => {
+                    tracing::warn!("job {job}: checkpoint {file} unreadable ({e}); attempt {attempt} starts from zero");
+                    self.drop_checkpoint(job).await?;
+                    self.inner.state.lock().await.sched.restart_from_zero(attempt);
+                    let moved = self.inner.store.delete_chunks_of(attempt).await?;
+                    data::remove_files(self.inner.store.dir(), &moved);
+                }
             }
         }
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(reply))
     }
 
     async fn heartbeat(&self, req: Request<pb::HeartbeatRequest>) -> Result<Response<pb::HeartbeatReply>, Status> {
@@ -971,6 +1050,22 @@ impl pb::workers_server::Workers for Coordinator {
             let chunk = chunk?;
             let attempt = AttemptId(chunk.attempt_id);
             let rows = chunk_samples(&chunk)?;
+            // A checkpoint must decode and resume exactly after this chunk.
+            let checkpoint_ok = if chunk.checkpoint.is_empty() {
+                false
+            } else {
+                let ckpt = granflux_engine::Checkpoint::from_bytes(&chunk.checkpoint)
+                    .map_err(|e| Status::invalid_argument(format!("chunk {}: checkpoint: {e}", chunk.seq)))?;
+                let after = chunk.first_sample + rows.len() as u64;
+                if ckpt.samples_emitted() != after {
+                    return Err(Status::invalid_argument(format!(
+                        "chunk {}: checkpoint resumes at sample {} but the chunk ends at {after}",
+                        chunk.seq,
+                        ckpt.samples_emitted()
+                    )));
+                }
+                true
+            };
             // Check and reserve the sequence number in one step, so two
             // streams replaying the same attempt cannot both store a chunk.
             // If storing then fails, the attempt has a hole and its
@@ -995,6 +1090,9 @@ impl pb::workers_server::Workers for Coordinator {
                 .await
                 .map_err(|e| Status::internal(format!("chunk writer: {e}")))??;
             self.inner.store.insert_chunk(attempt, seq, chunk.first_sample, rows.len() as u64, &rel).await?;
+            if checkpoint_ok {
+                self.store_checkpoint(attempt, seq, chunk.first_sample + rows.len() as u64, chunk.checkpoint).await?;
+            }
             let now = self.now_ms();
             let mut st = self.inner.state.lock().await;
             let last_collisions = rows.last().map(|s| s.collisions).unwrap_or(0);
@@ -1041,6 +1139,7 @@ impl pb::workers_server::Workers for Coordinator {
             )));
         }
         let chunks = self.inner.store.chunks_of(attempt).await?;
+        let chunk_paths: Vec<String> = chunks.iter().map(|c| c.path.clone()).collect();
         let meta = {
             let mut m = info.spec.metadata(&self.inner.cfg.git_revision);
             m.insert("job_id".into(), job.to_string());
@@ -1065,6 +1164,7 @@ impl pb::workers_server::Workers for Coordinator {
             "momentum_max": r.momentum_max,
             "overlaps": r.overlaps,
             "overhead_seconds": r.overhead_seconds,
+            "resumed_from_sample": r.resumed_from_sample,
         });
         let point = {
             let mut st = self.inner.state.lock().await;
@@ -1073,7 +1173,11 @@ impl pb::workers_server::Workers for Coordinator {
             info.point
         };
         self.inner.store.finish_job(attempt, job, &summary, &rel, unix_now()).await?;
+        data::remove_files(self.inner.store.dir(), &chunk_paths);
         data::remove_chunks(self.inner.store.dir(), attempt);
+        if let Some(f) = self.inner.state.lock().await.checkpoint_files.remove(&job) {
+            data::remove_files(self.inner.store.dir(), &[f]);
+        }
         let point_done = self.inner.state.lock().await.sched.point_done(point);
         if point_done {
             self.schedule_analysis(point).await;
@@ -1098,6 +1202,7 @@ impl pb::workers_server::Workers for Coordinator {
         };
         let job_state = if retry == Retry::Requeued { "queued" } else { "failed" };
         self.inner.store.end_attempt(attempt, "failed", job, job_state, Some(&r.message), unix_now()).await?;
+        self.drop_checkpoint(job).await?;
         if retry == Retry::GaveUp {
             let point = self.inner.state.lock().await.jobs[&job].point;
             self.finish_sweep_if_done(point).await;
@@ -1127,7 +1232,7 @@ mod tests {
             collisions in proptest::collection::vec(any::<u64>(), 0..8),
             seq in any::<u64>(), attempt in any::<u64>(),
         ) {
-            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum };
+            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum, checkpoint: Vec::new() };
             if let Ok(samples) = chunk_samples(&c) {
                 prop_assert_eq!(samples.len(), c.tau.len());
                 prop_assert!(!samples.is_empty());

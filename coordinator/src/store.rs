@@ -14,6 +14,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePo
 
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
+use crate::sched::Resume;
 use crate::sweep::{Sweep, job_seed};
 use crate::target::{Target, TargetState};
 
@@ -49,6 +50,8 @@ pub struct JobRow {
     pub error: Option<String>,
     /// Stored time series, relative to the data directory.
     pub run_path: Option<String>,
+    /// The checkpoint its next attempt resumes from, with its file.
+    pub checkpoint: Option<(Resume, String)>,
 }
 
 /// A point row.
@@ -414,8 +417,99 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         sqlx::query("DELETE FROM chunks WHERE attempt_id = ?").bind(attempt.0 as i64).execute(&mut *tx).await?;
+        sqlx::query("UPDATE jobs SET checkpoint_attempt = NULL, checkpoint_seq = NULL, checkpoint_samples = NULL, checkpoint_path = NULL WHERE id = ?")
+            .bind(job.0 as i64)
+            .execute(&mut *tx)
+            .await?;
         tx.commit().await?;
         Ok(())
+    }
+
+    /// Records a job's newest checkpoint: `resume` (its chunks are those of
+    /// `resume.attempt` below `resume.next_seq`) and its file.
+    pub async fn set_checkpoint(&self, job: JobId, resume: Resume, path: &str) -> Result<(), CoordinatorError> {
+        sqlx::query("UPDATE jobs SET checkpoint_attempt = ?, checkpoint_seq = ?, checkpoint_samples = ?, checkpoint_path = ? WHERE id = ?")
+            .bind(resume.attempt.0 as i64)
+            .bind(resume.next_seq as i64 - 1)
+            .bind(resume.samples as i64)
+            .bind(path)
+            .bind(job.0 as i64)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Forgets a job's checkpoint (its next attempt starts from zero).
+    pub async fn clear_checkpoint(&self, job: JobId) -> Result<(), CoordinatorError> {
+        sqlx::query("UPDATE jobs SET checkpoint_attempt = NULL, checkpoint_seq = NULL, checkpoint_samples = NULL, checkpoint_path = NULL WHERE id = ?")
+            .bind(job.0 as i64)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Hands the chunks before a job's checkpoint from the attempt that
+    /// stored them to the attempt resuming it, and drops that attempt's later
+    /// chunks, in one transaction. Returns the paths of the dropped chunks.
+    pub async fn hand_over_chunks(
+        &self,
+        job: JobId,
+        resume: Resume,
+        to: AttemptId,
+    ) -> Result<Vec<String>, CoordinatorError> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("UPDATE chunks SET attempt_id = ? WHERE attempt_id = ? AND seq < ?")
+            .bind(to.0 as i64)
+            .bind(resume.attempt.0 as i64)
+            .bind(resume.next_seq as i64)
+            .execute(&mut *tx)
+            .await?;
+        let dropped: Vec<String> = sqlx::query("SELECT path FROM chunks WHERE attempt_id = ?")
+            .bind(resume.attempt.0 as i64)
+            .fetch_all(&mut *tx)
+            .await?
+            .iter()
+            .map(|r| r.get(0))
+            .collect();
+        sqlx::query("DELETE FROM chunks WHERE attempt_id = ?").bind(resume.attempt.0 as i64).execute(&mut *tx).await?;
+        sqlx::query("UPDATE jobs SET checkpoint_attempt = ? WHERE id = ?")
+            .bind(to.0 as i64)
+            .bind(job.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(dropped)
+    }
+
+    /// Drops every chunk of `attempt` (a resumed attempt restarting from zero).
+    pub async fn delete_chunks_of(&self, attempt: AttemptId) -> Result<Vec<String>, CoordinatorError> {
+        let mut tx = self.pool.begin().await?;
+        let paths: Vec<String> = sqlx::query("SELECT path FROM chunks WHERE attempt_id = ?")
+            .bind(attempt.0 as i64)
+            .fetch_all(&mut *tx)
+            .await?
+            .iter()
+            .map(|r| r.get(0))
+            .collect();
+        sqlx::query("DELETE FROM chunks WHERE attempt_id = ?").bind(attempt.0 as i64).execute(&mut *tx).await?;
+        tx.commit().await?;
+        Ok(paths)
+    }
+
+    /// Every file (relative path) the database still refers to under
+    /// `chunks/` and `checkpoints/`.
+    pub async fn referenced_files(&self) -> Result<std::collections::HashSet<String>, CoordinatorError> {
+        let mut out = std::collections::HashSet::new();
+        for r in sqlx::query("SELECT path FROM chunks").fetch_all(&self.pool).await? {
+            out.insert(r.get::<String, _>(0));
+        }
+        for r in sqlx::query("SELECT checkpoint_path FROM jobs WHERE checkpoint_path IS NOT NULL")
+            .fetch_all(&self.pool)
+            .await?
+        {
+            out.insert(r.get::<String, _>(0));
+        }
+        Ok(out)
     }
 
     /// Sets the state of jobs (e.g. cancelled).
@@ -465,6 +559,21 @@ impl Store {
     /// Forgets every stored chunk (at start-up, when no attempt is live).
     pub async fn delete_all_chunks(&self) -> Result<(), CoordinatorError> {
         sqlx::query("DELETE FROM chunks").execute(&self.pool).await?;
+        Ok(())
+    }
+
+    /// At start-up: drops every chunk except those before an unfinished
+    /// job's checkpoint (its next attempt resumes after them).
+    pub async fn delete_unresumable_chunks(&self) -> Result<(), CoordinatorError> {
+        sqlx::query(
+            "DELETE FROM chunks WHERE NOT EXISTS (SELECT 1 FROM jobs WHERE jobs.state != 'done' \
+             AND jobs.checkpoint_attempt = chunks.attempt_id AND chunks.seq <= jobs.checkpoint_seq)",
+        )
+        .execute(&self.pool)
+        .await?;
+        sqlx::query("UPDATE jobs SET checkpoint_attempt = NULL, checkpoint_seq = NULL, checkpoint_samples = NULL, checkpoint_path = NULL WHERE state = 'done'")
+            .execute(&self.pool)
+            .await?;
         Ok(())
     }
 
@@ -542,11 +651,11 @@ impl Store {
     /// Jobs of a sweep (all with `None`), in id order.
     pub async fn jobs(&self, sweep: Option<SweepId>) -> Result<Vec<JobRow>, CoordinatorError> {
         let rows = match sweep {
-            Some(s) => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path FROM jobs WHERE sweep_id = ? ORDER BY id")
+            Some(s) => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path FROM jobs WHERE sweep_id = ? ORDER BY id")
                 .bind(s.0 as i64)
                 .fetch_all(&self.pool)
                 .await?,
-            None => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path FROM jobs ORDER BY id")
+            None => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path FROM jobs ORDER BY id")
                 .fetch_all(&self.pool)
                 .await?,
         };
@@ -565,6 +674,18 @@ impl Store {
                     summary: summary.and_then(|s| serde_json::from_str(&s).ok()),
                     error: r.get(8),
                     run_path: r.get(9),
+                    checkpoint: match (
+                        r.get::<Option<i64>, _>(10),
+                        r.get::<Option<i64>, _>(11),
+                        r.get::<Option<i64>, _>(12),
+                        r.get::<Option<String>, _>(13),
+                    ) {
+                        (Some(a), Some(seq), Some(samples), Some(path)) => Some((
+                            Resume { attempt: AttemptId(a as u64), next_seq: seq as u64 + 1, samples: samples as u64 },
+                            path,
+                        )),
+                        _ => None,
+                    },
                 }
             })
             .collect())

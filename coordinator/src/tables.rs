@@ -253,6 +253,7 @@ fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec) {
     t.f("tau_relax", g("tau_relax"));
     t.f("momentum_max", g("momentum_max"));
     t.u("overlaps", s.and_then(|s| s.get("overlaps").and_then(Value::as_u64)));
+    t.u("resumed_from_sample", s.and_then(|s| s.get("resumed_from_sample").and_then(Value::as_u64)));
     t.s("run_path", j.run_path.clone());
     t.s("error", j.error.clone());
 }

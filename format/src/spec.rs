@@ -162,6 +162,18 @@ impl Engine for AnyEngine {
             AnyEngine::Dsmc(e) => e.overlaps(),
         }
     }
+    fn save_state(&self) -> Option<granflux_engine::EngineState> {
+        match self {
+            AnyEngine::Md(e) => e.save_state(),
+            AnyEngine::Dsmc(e) => e.save_state(),
+        }
+    }
+    fn restore_state(&mut self, state: &granflux_engine::EngineState) -> Result<(), EngineError> {
+        match self {
+            AnyEngine::Md(e) => e.restore_state(state),
+            AnyEngine::Dsmc(e) => e.restore_state(state),
+        }
+    }
 }
 
 fn invalid(name: &'static str, value: impl ToString, allowed: impl Into<String>) -> EngineError {

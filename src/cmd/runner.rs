@@ -97,6 +97,10 @@ pub(crate) struct WorkerArgs {
     /// Samples per streamed chunk.
     #[arg(long, default_value_t = 4096)]
     chunk_samples: usize,
+    /// Seconds between the engine checkpoints sent with chunks (a re-leased
+    /// job resumes from its last one); 0 sends one with every chunk.
+    #[arg(long, default_value_t = 60.0)]
+    checkpoint_interval: f64,
 }
 
 /// Arguments of `granflux submit`.
@@ -301,6 +305,17 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
             granflux_coordinator::service::MAX_CHUNK_SAMPLES
         )));
     }
+    if !(args.checkpoint_interval.is_finite() && args.checkpoint_interval >= 0.0) {
+        return Err(usage(format!(
+            "--checkpoint-interval {}: must be a number of seconds >= 0",
+            args.checkpoint_interval
+        )));
+    }
+    if let Some(t) = args.idle_timeout
+        && !(t.is_finite() && t >= 0.0)
+    {
+        return Err(usage(format!("--idle-timeout {t}: must be a number of seconds >= 0")));
+    }
     let cfg = granflux_worker::WorkerConfig {
         coordinator: args.conn.coordinator.clone(),
         slots,
@@ -309,6 +324,7 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         hostname: hostname(),
         token: args.conn.token()?,
         ca_cert: args.conn.ca()?,
+        checkpoint_interval: Some(Duration::from_secs_f64(args.checkpoint_interval)),
     };
     runtime()?.block_on(async move {
         let (tx, rx) = tokio::sync::watch::channel(false);
@@ -692,6 +708,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                 hostname: hostname(),
                 token: None,
                 ca_cert: None,
+                checkpoint_interval: Some(Duration::from_secs(60)),
             };
             workers.push(tokio::spawn(granflux_worker::run_worker(cfg, stop_rx.clone())));
         }

@@ -53,7 +53,15 @@ pub struct WorkerConfig {
     pub token: Option<granflux_proto::auth::Token>,
     /// CA certificate (PEM) for `https://` coordinators.
     pub ca_cert: Option<Vec<u8>>,
+    /// Send an engine checkpoint with a chunk at most this often (None:
+    /// never). A re-leased job resumes from its last one.
+    pub checkpoint_interval: Option<Duration>,
 }
+
+/// Largest checkpoint sent (bytes): a bigger one is skipped, and the job
+/// resumes from an earlier one or from zero (the coordinator's message limit
+/// is 64 MiB, which also holds the chunk's samples).
+pub const MAX_CHECKPOINT_BYTES: usize = 48 << 20;
 
 /// What a worker did before it stopped.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -163,8 +171,8 @@ type Client = WorkersClient<InterceptedService<Channel, BearerToken>>;
 
 fn client_of(channel: Channel, bearer: BearerToken) -> Client {
     WorkersClient::with_interceptor(channel, bearer)
-        .max_decoding_message_size(8 << 20)
-        .max_encoding_message_size(8 << 20)
+        .max_decoding_message_size(64 << 20)
+        .max_encoding_message_size(64 << 20)
 }
 
 async fn wait_or_shutdown(shutdown: &mut watch::Receiver<bool>, d: Duration) -> bool {
@@ -247,7 +255,13 @@ async fn slot_loop(
         let attempt = reply.attempt_id;
         let abandon = Arc::new(AtomicBool::new(false));
         active.lock().await.insert(attempt, abandon.clone());
-        let outcome = run_job(&mut client, attempt, &job, abandon, cfg.chunk_samples).await;
+        let resume = (!reply.checkpoint.is_empty()).then_some(Resume {
+            checkpoint: reply.checkpoint,
+            seq: reply.resume_seq,
+            sample: reply.resume_sample,
+        });
+        let opts = JobOptions { chunk_samples: cfg.chunk_samples, checkpoint_interval: cfg.checkpoint_interval };
+        let outcome = run_job(&mut client, attempt, &job, abandon, opts, resume).await;
         active.lock().await.remove(&attempt);
         *last_work.lock().await = Instant::now();
         let mut r = report.lock().await;
@@ -278,6 +292,81 @@ struct EngineResult {
     overhead: f64,
 }
 
+/// Where a re-leased job resumes: the coordinator's stored checkpoint.
+struct Resume {
+    checkpoint: Vec<u8>,
+    seq: u64,
+    sample: u64,
+}
+
+#[derive(Clone, Copy)]
+struct JobOptions {
+    chunk_samples: usize,
+    checkpoint_interval: Option<Duration>,
+}
+
+/// A batch of samples for the uploader, with the checkpoint taken right
+/// after its last sample (if one is due).
+struct Batch {
+    samples: Vec<Sample>,
+    checkpoint: Vec<u8>,
+}
+
+/// The engine-thread side of a job: buffers samples into chunks, sends a
+/// chunk early with a checkpoint when one is due, stops when abandoned or
+/// when the uploader has gone.
+struct ChunkObserver {
+    tx: tokio::sync::mpsc::Sender<Batch>,
+    buf: Vec<Sample>,
+    chunk_samples: usize,
+    abandon: Arc<AtomicBool>,
+    overhead: Duration,
+    checkpoint_interval: Option<Duration>,
+    last_checkpoint: Instant,
+    closed: bool,
+}
+
+impl ChunkObserver {
+    fn send(&mut self, checkpoint: Vec<u8>) -> bool {
+        let t = Instant::now();
+        let samples = std::mem::replace(&mut self.buf, Vec::with_capacity(self.chunk_samples));
+        let ok = self.tx.blocking_send(Batch { samples, checkpoint }).is_ok();
+        self.overhead += t.elapsed();
+        self.closed |= !ok;
+        ok
+    }
+}
+
+impl granflux_engine::Observer for ChunkObserver {
+    fn on_sample(&mut self, s: &Sample) -> ControlFlow<()> {
+        if self.closed || self.abandon.load(Ordering::Relaxed) {
+            return ControlFlow::Break(());
+        }
+        // A full buffer goes when the next sample arrives, so a checkpoint
+        // offered right after a chunk's last sample can still travel with it.
+        if self.buf.len() >= self.chunk_samples && !self.send(Vec::new()) {
+            return ControlFlow::Break(());
+        }
+        self.buf.push(*s);
+        ControlFlow::Continue(())
+    }
+
+    fn checkpoint(&mut self, _samples_emitted: u64, checkpoint: &granflux_engine::Checkpoint) {
+        // A checkpoint travels with the chunk that ends at it; with an empty
+        // buffer (a chunk just went) the next one is taken instead.
+        let Some(every) = self.checkpoint_interval else { return };
+        if self.closed || self.buf.is_empty() || self.last_checkpoint.elapsed() < every {
+            return;
+        }
+        let bytes = checkpoint.to_bytes();
+        if bytes.len() > MAX_CHECKPOINT_BYTES {
+            return;
+        }
+        self.last_checkpoint = Instant::now();
+        self.send(bytes);
+    }
+}
+
 fn to_chunk(attempt: u64, seq: u64, first: u64, s: &[Sample]) -> pb::Chunk {
     pb::Chunk {
         attempt_id: attempt,
@@ -291,6 +380,7 @@ fn to_chunk(attempt: u64, seq: u64, first: u64, s: &[Sample]) -> pb::Chunk {
         temperature: s.iter().map(|x| x.temperature).collect(),
         collisions: s.iter().map(|x| x.collisions).collect(),
         momentum: s.iter().map(|x| x.momentum).collect(),
+        checkpoint: Vec::new(),
     }
 }
 
@@ -299,52 +389,67 @@ async fn run_job(
     attempt: u64,
     job: &pb::JobSpec,
     abandon: Arc<AtomicBool>,
-    chunk_samples: usize,
+    opts: JobOptions,
+    resume: Option<Resume>,
 ) -> JobOutcome {
     let spec = match granflux_coordinator::spec_from_pb(job) {
         Ok(s) => s,
         Err(e) => return fail(client, attempt, format!("bad job specification: {e}"), false).await,
     };
-    let chunk_samples = chunk_samples.clamp(1, granflux_coordinator::service::MAX_CHUNK_SAMPLES);
-    let (tx, rx) = tokio::sync::mpsc::channel::<Vec<Sample>>(4);
+    let chunk_samples = opts.chunk_samples.clamp(1, granflux_coordinator::service::MAX_CHUNK_SAMPLES);
+    // A checkpoint that does not decode, or does not resume where the
+    // coordinator says, fails the attempt; the coordinator then drops it and
+    // the next attempt starts from zero.
+    let checkpoint = match &resume {
+        None => None,
+        Some(r) => match granflux_engine::Checkpoint::from_bytes(&r.checkpoint) {
+            Ok(c) if c.samples_emitted() == r.sample => Some(c),
+            Ok(c) => {
+                let msg = format!("checkpoint resumes at sample {}, lease says {}", c.samples_emitted(), r.sample);
+                return fail(client, attempt, msg, true).await;
+            }
+            Err(e) => return fail(client, attempt, format!("checkpoint: {e}"), true).await,
+        },
+    };
+    let (first_seq, first_sample) = resume.as_ref().map_or((0, 0), |r| (r.seq, r.sample));
+    if first_sample > 0 {
+        tracing::info!("attempt {attempt}: resuming job {} at sample {first_sample}", job.job_id);
+    }
+    let (tx, rx) = tokio::sync::mpsc::channel::<Batch>(4);
     let abandon2 = abandon.clone();
     let engine_task = tokio::task::spawn_blocking(move || -> Result<EngineResult, EngineError> {
         let started = Instant::now();
         let mut engine = spec.build_engine()?;
         let plan = spec.plan();
-        let mut buf = Vec::with_capacity(chunk_samples);
-        let mut overhead = Duration::ZERO;
-        let mut observer = |s: &Sample| {
-            if abandon2.load(Ordering::Relaxed) {
-                return ControlFlow::Break(());
-            }
-            buf.push(*s);
-            if buf.len() >= chunk_samples {
-                let t = Instant::now();
-                let full = std::mem::replace(&mut buf, Vec::with_capacity(chunk_samples));
-                let sent = tx.blocking_send(full);
-                overhead += t.elapsed();
-                if sent.is_err() {
-                    return ControlFlow::Break(());
-                }
-            }
-            ControlFlow::Continue(())
+        let mut observer = ChunkObserver {
+            tx,
+            buf: Vec::with_capacity(chunk_samples),
+            chunk_samples,
+            abandon: abandon2,
+            overhead: Duration::ZERO,
+            checkpoint_interval: opts.checkpoint_interval,
+            last_checkpoint: Instant::now(),
+            closed: false,
         };
-        let summary = granflux_engine::run(&mut engine, &plan, &mut observer)?;
-        if !buf.is_empty() && !summary.stopped_early {
-            let t = Instant::now();
-            let _ = tx.blocking_send(std::mem::take(&mut buf));
-            overhead += t.elapsed();
+        // Offer checkpoints about once per chunk; the observer keeps one per
+        // checkpoint interval.
+        let every = if opts.checkpoint_interval.is_some() { chunk_samples as u64 } else { 0 };
+        let summary = match &checkpoint {
+            None => granflux_engine::run_checkpointed(&mut engine, &plan, every, &mut observer)?,
+            Some(c) => granflux_engine::resume(&mut engine, &plan, every, c, &mut observer)?,
+        };
+        if !observer.buf.is_empty() && !summary.stopped_early {
+            observer.send(Vec::new());
         }
         Ok(EngineResult {
             summary,
             overlaps: engine.overlaps(),
             wall: started.elapsed().as_secs_f64(),
-            overhead: overhead.as_secs_f64(),
+            overhead: observer.overhead.as_secs_f64(),
         })
     });
     let mut upload_client = client.clone();
-    let upload = upload_client.upload_chunks(chunk_stream(attempt, rx));
+    let upload = upload_client.upload_chunks(chunk_stream(attempt, first_seq, first_sample, rx));
     let (upload, engine) = tokio::join!(upload, engine_task);
     if abandon.load(Ordering::Relaxed) {
         return JobOutcome::Abandoned;
@@ -373,6 +478,7 @@ async fn run_job(
         momentum_max: result.summary.momentum_max,
         overlaps: result.overlaps,
         overhead_seconds: result.overhead,
+        resumed_from_sample: first_sample,
     };
     match client.complete_job(req).await {
         Ok(_) => JobOutcome::Done { overhead: result.overhead, busy: result.wall },
@@ -384,17 +490,21 @@ async fn run_job(
     }
 }
 
-/// The chunks of one attempt as a request stream, numbered from 0.
+/// The chunks of one attempt as a request stream, numbered from `first_seq`
+/// (0, or the resume point's) and starting at sample `first_sample`.
 fn chunk_stream(
     attempt: u64,
-    rx: tokio::sync::mpsc::Receiver<Vec<Sample>>,
+    first_seq: u64,
+    first_sample: u64,
+    rx: tokio::sync::mpsc::Receiver<Batch>,
 ) -> impl tokio_stream::Stream<Item = pb::Chunk> + Send + 'static {
     use tokio_stream::StreamExt;
-    let (mut seq, mut first) = (0u64, 0u64);
+    let (mut seq, mut first) = (first_seq, first_sample);
     tokio_stream::wrappers::ReceiverStream::new(rx).map(move |batch| {
-        let c = to_chunk(attempt, seq, first, &batch);
+        let mut c = to_chunk(attempt, seq, first, &batch.samples);
+        c.checkpoint = batch.checkpoint;
         seq += 1;
-        first += batch.len() as u64;
+        first += batch.samples.len() as u64;
         c
     })
 }
