@@ -16,7 +16,8 @@
 //!   reduction of the variance of c_inf it would bring (the extrapolation
 //!   redone with point i's errors scaled by sqrt(n_i / (n_i + b_i))) per
 //!   unit of CPU (b_i runs of cost proportional to N_i), and the best one
-//!   is queued. Small N points are cheap but far from 1/N = 0; large N
+//!   is queued; if fewer runs than a doubling are projected to meet the
+//!   goal, only those are (the last round does not overshoot). Small N points are cheap but far from 1/N = 0; large N
 //!   points pin the intercept: the score weighs both.
 //! - A goal that is met, or `max_runs` reached everywhere it could help, ends
 //!   the target; the latter is reported as `max_runs`, never as met.
@@ -225,13 +226,9 @@ pub fn group_decision(
     if target.met(value, err) {
         return Decision::Met;
     }
-    let mut best: Option<(f64, usize, u32)> = None;
-    for (i, p) in points.iter().enumerate() {
-        if p.runs >= target.max_runs {
-            continue;
-        }
-        let total = p.runs.saturating_mul(2).max(p.runs + 1).min(target.max_runs);
-        let added = total - p.runs;
+    // The projected c_inf error with point i grown to `total` runs.
+    let projected = |i: usize, total: u32| -> Option<f64> {
+        let p = &points[i];
         let shrink = f64::from(p.runs) / f64::from(total);
         let mut scaled = p.analysis.clone();
         for k in ["nu_tilde_err", "nu_tilde_prime_err"] {
@@ -244,16 +241,38 @@ pub fn group_decision(
         }
         let trial: Vec<(usize, &Value)> =
             points.iter().enumerate().map(|(j, q)| (q.n, if j == i { &scaled } else { &q.analysis })).collect();
-        let Some((_, new_err)) = extrapolate(&trial) else { continue };
+        extrapolate(&trial).map(|(_, e)| e)
+    };
+    let mut best: Option<(f64, usize, u32)> = None;
+    for (i, p) in points.iter().enumerate() {
+        if p.runs >= target.max_runs {
+            continue;
+        }
+        let total = p.runs.saturating_mul(2).max(p.runs + 1).min(target.max_runs);
+        let added = total - p.runs;
+        let Some(new_err) = projected(i, total) else { continue };
         let gain = (err * err - new_err * new_err) / (f64::from(added) * p.n as f64);
         if best.is_none_or(|(g, _, _)| gain > g) {
             best = Some((gain, i, total));
         }
     }
-    match best {
-        Some((_, index, total)) => Decision::More { index, total },
-        None => Decision::MaxRuns,
-    }
+    let Some((_, index, doubled)) = best else { return Decision::MaxRuns };
+    // If growing the chosen point alone is projected to meet the goal before
+    // doubling, take the smallest such count (no overshoot in the last round).
+    let goal = target.goal_error(value);
+    let have = points[index].runs;
+    let meets = |total: u32| projected(index, total).is_some_and(|e| e <= goal);
+    let total = if meets(doubled) {
+        let (mut lo, mut hi) = (have, doubled);
+        while hi - lo > 1 {
+            let mid = lo + (hi - lo) / 2;
+            if meets(mid) { hi = mid } else { lo = mid }
+        }
+        hi
+    } else {
+        doubled
+    };
+    Decision::More { index, total }
 }
 
 #[cfg(test)]
@@ -312,6 +331,25 @@ mod tests {
 
     fn point(n: usize, runs: u32, err: f64) -> GroupPoint {
         GroupPoint { n, runs, analysis: json!({"nu_tilde_prime": 1.0 + 100.0 / n as f64, "nu_tilde_prime_err": err}) }
+    }
+
+    #[test]
+    fn group_last_round_takes_only_the_runs_projected_to_meet_the_goal() {
+        // With err ~ 1/sqrt(runs) at the chosen point, the goal sits between
+        // the current error and the doubled one: the count is the smallest
+        // whose projection meets it, checked against the projection itself.
+        let pts = [point(1000, 16, 0.01), point(3000, 16, 0.01)];
+        let pairs: Vec<(usize, &Value)> = pts.iter().map(|p| (p.n, &p.analysis)).collect();
+        let (_, e0) = fake_extrapolate(&pairs).unwrap();
+        let t = Target { quantity: Quantity::CInf, goal: Goal::Abs(0.93 * e0), min_runs: 4, max_runs: 64 };
+        let Decision::More { index, total } = group_decision(&t, &pts, fake_extrapolate) else { panic!() };
+        assert!(total > 16 && total < 32, "total {total}");
+        let err_at = |runs: u32| {
+            let mut trial = pts.to_vec();
+            trial[index] = point(pts[index].n, runs, 0.01 * (16.0 / f64::from(runs)).sqrt());
+            fake_extrapolate(&trial.iter().map(|p| (p.n, &p.analysis)).collect::<Vec<_>>()).unwrap().1
+        };
+        assert!(err_at(total) <= 0.93 * e0 && err_at(total - 1) > 0.93 * e0);
     }
 
     #[test]
