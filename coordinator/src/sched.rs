@@ -399,6 +399,11 @@ impl Scheduler {
         self.workers.entry(worker).or_insert(WorkerSeen { slots: 1, last_seen_ms: now_ms }).last_seen_ms = now_ms;
     }
 
+    /// Forgets a worker that said goodbye (its leases expire as usual).
+    pub fn worker_gone(&mut self, worker: WorkerId) {
+        self.workers.remove(&worker);
+    }
+
     /// Queued work against live capacity, for cluster allocators. Workers not
     /// seen for a lease timeout are forgotten.
     pub fn cluster(&mut self, now_ms: u64) -> ClusterCounts {
@@ -533,6 +538,9 @@ mod tests {
         // A worker known only from a heartbeat counts one slot.
         s.worker_seen(WorkerId(7), 1500);
         assert_eq!(s.cluster(1600).slots_live, 3);
+        // One that unregisters stops counting at once.
+        s.worker_gone(WorkerId(7));
+        assert_eq!(s.cluster(1600).slots_live, 2);
     }
 
     #[test]

@@ -1186,6 +1186,15 @@ impl pb::workers_server::Workers for Coordinator {
         Ok(Response::new(pb::CompleteJobReply {}))
     }
 
+    async fn unregister_worker(
+        &self,
+        req: Request<pb::UnregisterWorkerRequest>,
+    ) -> Result<Response<pb::UnregisterWorkerReply>, Status> {
+        let worker = WorkerId(req.into_inner().worker_id);
+        self.inner.state.lock().await.sched.worker_gone(worker);
+        Ok(Response::new(pb::UnregisterWorkerReply {}))
+    }
+
     async fn fail_job(&self, req: Request<pb::FailJobRequest>) -> Result<Response<pb::FailJobReply>, Status> {
         let r = req.into_inner();
         let attempt = AttemptId(r.attempt_id);

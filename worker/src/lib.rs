@@ -159,6 +159,9 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
         }
         hb.abort();
         if !lost {
+            // Say goodbye, so allocators stop counting this worker's slots
+            // at once (best effort: a lease timeout does it otherwise).
+            let _ = client.unregister_worker(pb::UnregisterWorkerRequest { worker_id }).await;
             break;
         }
         tracing::warn!("lost the coordinator; reconnecting");
