@@ -171,6 +171,13 @@ def main():
             e = extra[extra.group_key == ga.group_key.iloc[0]]
             e = e.iloc[0] if len(e) else None
             far = refit(ga[ga.n_over_n_critical < 0.8])
+            gr = ga.dropna(subset=["c_raw"])
+            if len(gr) >= 2:
+                craw, _, ccov, craw_chi, _ = wls(1.0 / gr.n.values, gr.c_raw.values, gr.c_raw_err.values)
+                craw_s = pm(craw, np.sqrt(ccov[0, 0]), 3)
+            else:
+                craw, craw_s = np.nan, "-"
+            bend = (ga.c / ga.c_raw).mean()
             rows.append(dict(
                 method=name, alpha=a, Ns=len(ga),
                 nu_inf=pm(e.nu_tilde_inf, e.nu_tilde_inf_err, 4) if e is not None else "-",
@@ -178,6 +185,7 @@ def main():
                 c_inf=pm(e.c_inf, e.c_inf_err, 3) if e is not None else "-",
                 chi2=(f"{e.nu_tilde_chi2_per_dof:.1f} / {e.nu_tilde_prime_chi2_per_dof:.1f}" if e is not None else "-"),
                 c_inf_far=(pm(far["c_inf"], far["c_inf_err"], 3) + f" ({far['n_points']} N)") if far else "-",
+                c_raw_inf=craw_s, bend=f"{bend:.3f}",
                 nu_th=f"{th.nu_tilde_theory:.4f}", nu_th_mod=f"{th.nu_tilde_theory_modified:.4f}",
                 c_inf_v=(e.c_inf if e is not None else np.nan), c_inf_e=(e.c_inf_err if e is not None else np.nan),
                 nu_v=(e.nu_tilde_inf if e is not None else np.nan), nu_e=(e.nu_tilde_inf_err if e is not None else np.nan),
@@ -213,9 +221,50 @@ def main():
         ["method", "alpha", "CPU-s spent (model)", "c_inf", "CPU-h to 1% on nu~_inf", "CPU-h to ±0.01 on c_inf"]))
     et.to_csv(out / "extrapolations.csv", index=False)
     (out / "extrapolations.md").write_text(md_table(
-        et, ["method", "alpha", "Ns", "nu_inf", "nup_inf", "c_inf", "chi2", "c_inf_far", "nu_th", "nu_th_mod"],
+        et, ["method", "alpha", "Ns", "nu_inf", "nup_inf", "c_inf", "chi2", "c_inf_far", "c_raw_inf", "bend",
+             "nu_th", "nu_th_mod"],
         ["method", "alpha", "N values", "nu~_inf", "nu~'_inf", "c_inf", "chi2/dof (nu~ / nu~')",
-         "c_inf without N/N_c >= 0.8", "nu~ theory (standard)", "nu~ theory (modified)"]))
+         "c_inf without N/N_c >= 0.8", "c_raw linear in 1/N, N -> inf", "mean C0_fit / C0_raw",
+         "nu~ theory (standard)", "nu~ theory (modified)"]))
+
+    # --- DSMC minus MD at each (alpha, N), and the weighted mean over N ---
+    rows = []
+    md_all = points[PAPER_GROUPS["MD"](points)]
+    for name, sel in list(PAPER_GROUPS.items())[1:]:
+        g = points[sel(points)]
+        for a, ga in g.groupby("alpha"):
+            acc = {q: [] for q in ["nu_tilde", "c", "c_raw", "temperature_mean"]}
+            cells = {}
+            for _, r in ga.sort_values("n").iterrows():
+                m = md_all[(md_all.alpha == a) & (md_all.n == r.n)]
+                if not len(m):
+                    continue
+                m = m.iloc[0]
+                for q in acc:
+                    d, e = r[q] - m[q], np.hypot(r[f"{q}_err"], m[f"{q}_err"])
+                    if r.n_over_n_critical < 0.5:
+                        acc[q].append((d, e))
+                    if q == "c_raw":
+                        cells[int(r.n)] = pm(d, e, 3)
+            row = dict(method=name, alpha=a)
+            for q, v in acc.items():
+                if v:
+                    d, e = np.array(v).T
+                    w = 1 / e**2
+                    row[q] = pm((w * d).sum() / w.sum(), 1 / np.sqrt(w.sum()), 4 if q in ("nu_tilde", "temperature_mean") else 3)
+                    row[q + "_n"] = len(v)
+                else:
+                    row[q] = "-"
+            for n in [1000, 1500, 2000, 2500, 3000]:
+                row[f"craw_{n}"] = cells.get(n, "-")
+            rows.append(row)
+    dt_ = pd.DataFrame(rows)
+    if len(dt_):
+        (out / "offsets.md").write_text(md_table(
+            dt_, ["method", "alpha", "nu_tilde", "c", "c_raw", "temperature_mean",
+                  "craw_1000", "craw_1500", "craw_2000", "craw_2500", "craw_3000"],
+            ["method", "alpha", "nu~ - MD (mean over N/N_c < 0.5)", "c - MD (same)", "c_raw - MD (same)",
+             "T_g - MD (same)", "c_raw - MD, N = 1000", "1500", "2000", "2500", "3000"]))
 
     # --- run time against error: alpha = 0.8, N = 1000 and 3000 ---
     study = points[(points.alpha == 0.8) & points.n.isin([1000, 3000])].copy()
@@ -276,6 +325,7 @@ def main():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.5))
     for ax, q, name in [(axes[0], "nu", r"$\tilde\nu$"), (axes[1], "c", "c")]:
         col = f"cpu_{q}_1pc_blk" if f"cpu_{q}_1pc_blk" in st else f"cpu_{q}_1pc"
@@ -286,18 +336,50 @@ def main():
             y, ye = 100 * r[f"d_{q}"] / r[q], 100 * r[f"d_{q}_err"] / abs(r[q])
             ax.errorbar(r[col] / 3600, y, yerr=ye, marker=marker, color=color, mfc=mfc, ls="none", capsize=2)
             ax.annotate(("MD" if r.engine == "md" else f"f{r.f:g} M{int(r.cells)} dt{r['dt']:g} {r.scheme}")
-                        + f" N{r.n}", (r[col] / 3600, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+                        + f" N{r.n}", (r[col] / 3600, y), fontsize=5, xytext=(3, 3), textcoords="offset points")
         ax.axhline(0, color="k", lw=0.8)
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        if q == "c":
+            ax.set_ylim(-45, 45)
         ax.set_xlabel(f"CPU-hours to a 1% statistical error on {name} (block jackknife)")
         ax.set_ylabel(f"offset of {name} from MD at the same N [%]")
         ax.set_title(rf"{name}: $\alpha$ = 0.8; filled N = 1000, open N = 3000; "
                      "squares MD, circles paper, triangles ntc", fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "runtime_error.png", dpi=130)
+    # --- nu~_inf and c_inf against alpha, with the first-Sonine nu~ ---
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5))
+    offs = {name: 0.006 * (k - 1.5) for k, name in enumerate(PAPER_GROUPS)}
+    marks = {"MD": "s", "DSMC f=10 N~c=25": "o", "DSMC f=15 N~c=25": "D", "DSMC f=15 N~c=37.5": "^"}
+    for name, g in et.groupby("method", sort=False):
+        x = g.alpha + offs[name]
+        axes[0].errorbar(x, g.nu_v, yerr=g.nu_e, marker=marks[name], ls="none", capsize=3, label=name)
+        axes[1].errorbar(x, g.c_inf_v, yerr=g.c_inf_e, marker=marks[name], ls="none", capsize=3, label=name)
+        cr = [float(v.split(" ± ")[0]) if v != "-" else np.nan for v in g.c_raw_inf]
+        cre = [float(v.split(" ± ")[1]) if v != "-" else np.nan for v in g.c_raw_inf]
+        axes[2].errorbar(x, cr, yerr=cre, marker=marks[name], ls="none", capsize=3, label=name)
+    th = points.drop_duplicates("alpha").sort_values("alpha")
+    axes[0].plot(th.alpha, th.nu_tilde_theory, "k-", lw=1, label="first Sonine (standard)")
+    axes[0].plot(th.alpha, th.nu_tilde_theory_modified, "k--", lw=1, label="first Sonine (modified)")
+    axes[0].set_ylabel(r"$\tilde\nu_\infty$")
+    axes[1].set_ylabel(r"$c_\infty = \tilde\nu'_\infty / \tilde\nu_\infty$ (fitted C(0))")
+    axes[2].set_ylabel(r"$c$ from the raw C(0), linear in 1/N, N $\to\infty$")
+    for ax in axes:
+        ax.set_xlabel(r"$\alpha$")
+        ax.legend(fontsize=7)
+    for ax in axes[1:]:
+        ax.axhline(1.0, color="k", lw=0.8, ls=":")
+    axes[0].set_title(r"$\tilde\nu_\infty$ (weighted linear fits in 1/N, all N)", fontsize=9)
+    axes[1].set_title(r"Fig. 6: $c_\infty$ (crate's fits, all N)", fontsize=9)
+    axes[2].set_title("c from the raw C(0) (no exponential fit)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "inf_vs_alpha.png", dpi=130)
     print((out / "study.md").read_text())
     print((out / "extrapolations.md").read_text())
     print((out / "cost.md").read_text())
+    if (out / "offsets.md").exists():
+        print((out / "offsets.md").read_text())
 
 
 if __name__ == "__main__":
