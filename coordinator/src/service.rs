@@ -668,7 +668,8 @@ impl Coordinator {
             let Some(sweep) = st.points.get(&point).map(|p| p.sweep) else { return };
             let c = st.sched.counts(sweep);
             let s = &st.sweeps[&sweep];
-            (c.finished() && s.pending_analyses == 0 && !s.cancelled).then_some((sweep, c.failed > 0))
+            (c.finished() && s.pending_analyses == 0 && !s.cancelled && !target_running(&st, sweep))
+                .then_some((sweep, c.failed > 0))
         };
         if let Some((sweep, failed)) = done {
             let _ = self.inner.store.set_sweep_state(sweep, if failed { "failed" } else { "done" }).await;
@@ -696,6 +697,7 @@ fn status_of(st: &State, sweep: SweepId, now_ms: u64) -> Option<pb::SweepStatus>
         "cancelled"
     } else if c.finished()
         && s.pending_analyses == 0
+        && !target_running(st, sweep)
         && analyzed == points.iter().filter(|p| st.sched.point_done_all(p)).count() as u64
     {
         if c.failed > 0 { "failed" } else { "done" }
@@ -739,6 +741,21 @@ fn status_of(st: &State, sweep: SweepId, now_ms: u64) -> Option<pb::SweepStatus>
         created_at: s.created_at,
         recent_errors: s.recent_errors.iter().cloned().collect(),
         targets: target_progress(&with_ids),
+    })
+}
+
+/// True while a point of the sweep has a precision target still deciding:
+/// between the last job of a round and the decision on the next one, every
+/// job is done but the sweep is not.
+/// A point with a job failed for good cannot go on (its sweep ends failed).
+fn target_running(st: &State, sweep: SweepId) -> bool {
+    st.points.values().any(|p| {
+        p.sweep == sweep
+            && p.target_state == Some(TargetState::Running)
+            && !p
+                .jobs
+                .iter()
+                .any(|j| st.sched.job(*j).is_some_and(|e| matches!(e.state, JobState::Failed | JobState::Cancelled)))
     })
 }
 
