@@ -460,7 +460,10 @@ async fn run_job(
     let result = match engine {
         Ok(Ok(r)) => r,
         Ok(Err(e)) => {
-            let retryable = !matches!(e, EngineError::InvalidParameter { .. } | EngineError::PlacementFailed { .. });
+            // Bad parameters, a failed placement and an inelastic collapse or
+            // lost homogeneity repeat with the same seed: not retried.
+            let retryable = !matches!(e, EngineError::InvalidParameter { .. } | EngineError::PlacementFailed { .. })
+                && !e.is_collapse();
             return fail(client, attempt, e.to_string(), retryable).await;
         }
         Err(e) => return fail(client, attempt, format!("engine thread panicked: {e}"), true).await,
