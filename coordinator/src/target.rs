@@ -243,6 +243,20 @@ pub fn group_decision(
             points.iter().enumerate().map(|(j, q)| (q.n, if j == i { &scaled } else { &q.analysis })).collect();
         extrapolate(&trial).map(|(_, e)| e)
     };
+    // Keep the error estimates comparable: a point with fewer than a quarter
+    // of the group's largest run count is grown first. A jackknife error from
+    // n runs is itself uncertain by about 1/sqrt(2(n - 1)) (40% at n = 4);
+    // an underestimated one would win the fit's weight and never be grown
+    // (measured: a 4-run point at N = 400 kept while its neighbours took 500).
+    let most = points.iter().map(|p| p.runs).max().unwrap_or(0);
+    if let Some((i, p)) = points
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.runs < target.max_runs && p.runs.saturating_mul(4) < most)
+        .min_by_key(|(_, p)| p.runs)
+    {
+        return Decision::More { index: i, total: p.runs.saturating_mul(2).max(p.runs + 1).min(target.max_runs) };
+    }
     let mut best: Option<(f64, usize, u32)> = None;
     for (i, p) in points.iter().enumerate() {
         if p.runs >= target.max_runs {
@@ -350,6 +364,15 @@ mod tests {
             fake_extrapolate(&trial.iter().map(|p| (p.n, &p.analysis)).collect::<Vec<_>>()).unwrap().1
         };
         assert!(err_at(total) <= 0.93 * e0 && err_at(total - 1) > 0.93 * e0);
+    }
+
+    #[test]
+    fn group_grows_a_point_left_far_behind_first() {
+        // The 3000 point's 4-run error looks tiny, so the variance score
+        // alone would never grow it; the balance rule does.
+        let t = Target { quantity: Quantity::CInf, goal: Goal::Abs(1e-6), min_runs: 4, max_runs: 1024 };
+        let pts = [point(1000, 64, 0.01), point(1500, 64, 0.01), point(3000, 4, 0.0001)];
+        assert_eq!(group_decision(&t, &pts, fake_extrapolate), Decision::More { index: 2, total: 8 });
     }
 
     #[test]
