@@ -188,6 +188,16 @@ fn run_embedded_reports_points_and_extrapolations() {
     assert_eq!(last["points"].as_array().unwrap().len(), 4);
     assert_eq!(last["extrapolations"].as_array().unwrap().len(), 2);
     assert!(data.join("granflux.sqlite").exists());
+    // A point's stored run files analyse together with `granflux analyze`
+    // (jobs 1 and 2 are the two replicas of the first point).
+    let runs = data.join("runs/sweep-1");
+    let analyzed = run(&[
+        "analyze",
+        runs.join("job-1.parquet").to_str().unwrap(),
+        runs.join("job-2.parquet").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(analyzed.status.success(), "{}", String::from_utf8_lossy(&analyzed.stderr));
 
     // Reuse (issue 9): the same sweep again computes nothing; more seeds
     // compute only the new replicas; --force recomputes everything.

@@ -33,7 +33,9 @@ use crate::usage::usage;
 /// Metadata keys that may differ between runs of one point: the seed, build
 /// labels, and wall-clock or bookkeeping fields. Keys starting with `wall_`
 /// or ending in `_at` count as wall-clock fields too.
-pub(crate) const PER_RUN_KEYS: [&str; 11] = [
+/// A coordinator's run files also carry their job's place in a sweep
+/// (`replica`, and `sweep_id`/`point_id`, which differ for reused jobs).
+pub(crate) const PER_RUN_KEYS: [&str; 14] = [
     "seed",
     "git_revision",
     "granflux_version",
@@ -45,6 +47,9 @@ pub(crate) const PER_RUN_KEYS: [&str; 11] = [
     "worker_id",
     "elapsed_seconds",
     "out",
+    "replica",
+    "sweep_id",
+    "point_id",
 ];
 
 /// Version of the correlation table layout written by `--correlation-out`.

@@ -717,10 +717,11 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         if args.json {
             let mut v = submitted_json(&reply);
             v["data"] = json!(args.data);
+            v["coordinator"] = json!(url);
             println!("{v}");
         } else {
             eprintln!(
-                "sweep {} ({}): {} points, {} jobs ({} reused from stored identical jobs) on {n_workers} local workers; data in {}",
+                "sweep {} ({}): {} points, {} jobs ({} reused from stored identical jobs) on {n_workers} local workers; data in {}; coordinator at {url} (status, pull, cancel)",
                 reply.sweep_id, reply.name, reply.points, reply.jobs, reply.reused, args.data.display()
             );
         }
