@@ -106,6 +106,8 @@ struct State {
     group_decided: HashMap<(SweepId, String), u64>,
     /// The newest checkpoint file (relative path) of each unfinished job.
     checkpoint_files: HashMap<JobId, String>,
+    /// Completions whose job row is still being stored, per point.
+    completing: HashMap<PointId, u32>,
 }
 
 struct Inner {
@@ -1187,16 +1189,26 @@ impl pb::workers_server::Workers for Coordinator {
             let mut st = self.inner.state.lock().await;
             st.sched.complete(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
             st.attempt_collisions.remove(&attempt);
+            *st.completing.entry(info.point).or_default() += 1;
             info.point
         };
-        self.inner.store.finish_job(attempt, job, &summary, &rel, unix_now()).await?;
+        let stored = self.inner.store.finish_job(attempt, job, &summary, &rel, unix_now()).await;
+        // The point is analysed once its last job's row is stored: two jobs
+        // of a point completing together must not let the analysis read the
+        // database before the other's run file is recorded.
+        let last_stored = {
+            let mut st = self.inner.state.lock().await;
+            let n = st.completing.entry(point).or_default();
+            *n = n.saturating_sub(1);
+            *n == 0 && st.sched.point_done(point)
+        };
+        stored?;
         data::remove_files(self.inner.store.dir(), &chunk_paths);
         data::remove_chunks(self.inner.store.dir(), attempt);
         if let Some(f) = self.inner.state.lock().await.checkpoint_files.remove(&job) {
             data::remove_files(self.inner.store.dir(), &[f]);
         }
-        let point_done = self.inner.state.lock().await.sched.point_done(point);
-        if point_done {
+        if last_stored {
             self.schedule_analysis(point).await;
         }
         self.inner.changed.notify_waiters();
