@@ -11,27 +11,40 @@ use common::{check_md_runs_reproduce, coordinator, spawn, submit, wait_for_file,
 
 const LONG: Duration = Duration::from_secs(120);
 
-#[test]
-fn worker_killed_mid_job_is_replaced_and_data_is_exact() {
+/// A coordinator with one long MD job (~2 s at N = 1000, 600 t*) whose
+/// first worker (`victim_args`) is killed with SIGKILL once `samples` are
+/// stored; a second worker finishes it. Returns the finished sweep's runs
+/// checked bit for bit against `simulate`, and the attempt counts.
+fn kill_worker_mid_job(seed: u64, victim_args: &[&str], samples: u64) -> (tempfile::TempDir, Vec<u64>) {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     let addr = dir.path().join("addr");
     let _c = coordinator(&data, "127.0.0.1:0", &addr);
     let url = wait_for_file(&addr, Duration::from_secs(30));
-    // One job long enough (~2 s of MD) to be killed in the middle.
     let id = submit(
         dir.path(),
         &url,
-        "name = \"k\"\ntau = 600.0\nseeds = 1\nrelax = 20.0\nseed = 4\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [1000]\n",
+        &format!(
+            "name = \"k\"\ntau = 600.0\nseeds = 1\nrelax = 20.0\nseed = {seed}\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [1000]\n"
+        ),
     );
-    let mut victim = spawn(&["worker", "--coordinator", &url, "--slots", "1", "--chunk-samples", "256"]);
-    let mid = wait_until(&url, &id, "the first chunks", LONG, |s| s["samples_received"].as_u64().unwrap_or(0) >= 512);
+    let mut args = vec!["worker", "--coordinator", &url, "--slots", "1"];
+    args.extend_from_slice(victim_args);
+    let mut victim = spawn(&args);
+    let mid =
+        wait_until(&url, &id, "the first chunks", LONG, |s| s["samples_received"].as_u64().unwrap_or(0) >= samples);
     assert_eq!(mid["jobs_done"], 0, "the job must still be running when the worker dies");
     victim.kill9();
     let _rescuer = spawn(&["worker", "--coordinator", &url, "--slots", "1"]);
     let done = wait_until(&url, &id, "completion", LONG, |s| s["state"] != "running");
     assert_eq!(done["state"], "done", "{done}");
     let (attempts, _) = check_md_runs_reproduce(dir.path(), &data, &url, &id, "600", "1000");
+    (dir, attempts)
+}
+
+#[test]
+fn worker_killed_mid_job_is_replaced_and_data_is_exact() {
+    let (_dir, attempts) = kill_worker_mid_job(4, &["--chunk-samples", "256"], 512);
     assert_eq!(attempts, vec![2], "the dead attempt was superseded by a second one");
 }
 
@@ -40,37 +53,11 @@ fn worker_killed_mid_job_is_replaced_and_data_is_exact() {
 /// bit-identical to an uninterrupted `granflux simulate`.
 #[test]
 fn resumed_job_continues_from_its_checkpoint_and_is_exact() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("data");
-    let addr = dir.path().join("addr");
-    let _c = coordinator(&data, "127.0.0.1:0", &addr);
-    let url = wait_for_file(&addr, Duration::from_secs(30));
-    let id = submit(
-        dir.path(),
-        &url,
-        "name = \"r\"\ntau = 600.0\nseeds = 1\nrelax = 20.0\nseed = 5\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [1000]\n",
-    );
     // A checkpoint with every chunk (the MD engine offers one at the first
     // clock rebase after each 256 samples).
-    let mut victim = spawn(&[
-        "worker",
-        "--coordinator",
-        &url,
-        "--slots",
-        "1",
-        "--chunk-samples",
-        "256",
-        "--checkpoint-interval",
-        "0",
-    ]);
-    let mid = wait_until(&url, &id, "the first chunks", LONG, |s| s["samples_received"].as_u64().unwrap_or(0) >= 1024);
-    assert_eq!(mid["jobs_done"], 0, "the job must still be running when the worker dies");
-    victim.kill9();
-    let _rescuer = spawn(&["worker", "--coordinator", &url, "--slots", "1"]);
-    let done = wait_until(&url, &id, "completion", LONG, |s| s["state"] != "running");
-    assert_eq!(done["state"], "done", "{done}");
-    let (attempts, _) = check_md_runs_reproduce(dir.path(), &data, &url, &id, "600", "1000");
+    let (dir, attempts) = kill_worker_mid_job(5, &["--chunk-samples", "256", "--checkpoint-interval", "0"], 1024);
     assert_eq!(attempts, vec![2]);
+    let data = dir.path().join("data");
     // check_md_runs_reproduce pulled the runs table: the second attempt
     // resumed after at least the 1024 samples seen before the kill minus a
     // chunk and a rebase (256 + 50 samples), and before the end (6000).

@@ -107,6 +107,21 @@ pub(crate) const KIND_DSMC: u8 = 2;
 
 /// The error every decoding and matching failure becomes: an
 /// `InvalidParameter` named `checkpoint`, saying what was expected.
+/// Refuses a snapshot whose engine configuration (encoded by the engine's
+/// own `encode_config`) differs from this engine's: resuming another point
+/// would not be exact. `describe` names this engine's configuration.
+pub(crate) fn check_same_config(
+    mine: &Writer,
+    theirs: &Writer,
+    snapshot: String,
+    describe: impl FnOnce() -> String,
+) -> Result<(), EngineError> {
+    if mine.buf != theirs.buf {
+        return Err(bad(snapshot, format!("a checkpoint of this run ({}); this one is for another point", describe())));
+    }
+    Ok(())
+}
+
 pub(crate) fn bad(value: impl ToString, allowed: impl Into<String>) -> EngineError {
     EngineError::invalid("checkpoint", value, allowed)
 }

@@ -2,7 +2,7 @@
 //! explains why a rebase is where MD checkpoints are exact).
 
 use super::{CellLists, Disk, GATHER_STRIDE, MdConfig, MdEngine, MdStats, NO_PARTNER, cells_per_side};
-use crate::checkpoint::{EngineState, Reader, StateKind, Writer, bad};
+use crate::checkpoint::{EngineState, Reader, StateKind, Writer, bad, check_same_config};
 use crate::{Density, EngineError, Restitution};
 
 /// One disk as a checkpoint holds it (predictions are rebuilt).
@@ -272,12 +272,7 @@ impl MdEngine {
         let (mut mine, mut theirs) = (Writer::default(), Writer::default());
         encode_config(&self.cfg, &mut mine);
         encode_config(&s.cfg, &mut theirs);
-        if mine.buf != theirs.buf {
-            return Err(bad(
-                s.describe(),
-                format!("a checkpoint of this run ({}); this one is for another point", describe_config(&self.cfg)),
-            ));
-        }
+        check_same_config(&mine, &theirs, s.describe(), || describe_config(&self.cfg))?;
         self.disks = s
             .disks
             .iter()

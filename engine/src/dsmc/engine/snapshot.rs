@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::{DsmcEngine, Particle};
-use crate::checkpoint::{EngineState, Reader, StateKind, Writer, bad};
+use crate::checkpoint::{EngineState, Reader, StateKind, Writer, bad, check_same_config};
 use crate::dsmc::{CollisionScheme, DsmcConfig, DsmcStats};
 use crate::{Density, EngineError, Restitution};
 
@@ -228,12 +228,7 @@ impl DsmcEngine {
         let (mut mine, mut theirs) = (Writer::default(), Writer::default());
         encode_config(&self.cfg, &mut mine);
         encode_config(&s.cfg, &mut theirs);
-        if mine.buf != theirs.buf {
-            return Err(bad(
-                s.describe(),
-                format!("a checkpoint of this run ({}); this one is for another point", describe_config(&self.cfg)),
-            ));
-        }
+        check_same_config(&mine, &theirs, s.describe(), || describe_config(&self.cfg))?;
         self.p.copy_from_slice(&s.particles);
         self.g_max.copy_from_slice(&s.g_max);
         self.remainder.copy_from_slice(&s.remainder);
