@@ -13,14 +13,19 @@ use granflux_engine::{RunPlan, SampleBuffer, run};
 const N: usize = 1000;
 const DENSITY: f64 = 0.01;
 const DT: f64 = 0.1;
-/// Independent runs per point (the jackknife groups).
-const RUNS: usize = 6;
+/// Independent runs per point (the jackknife groups): 24, so that the
+/// jackknife error has 23 degrees of freedom and the bounds below are tails
+/// of t_23 (with 6 runs, t_5's heavy tails made a 3-error bound fail 3 % of
+/// fresh trajectories).
+const RUNS: usize = 24;
+/// Runs of the FDR-violation test: twice as many, for the margin derived there.
+const RUNS_FDR: usize = 48;
 /// Data per run: 4x less in debug builds, where MD is ~4x slower.
 const SCALE: f64 = if cfg!(debug_assertions) { 0.25 } else { 1.0 };
 /// Significance (in jackknife standard errors) demanded of c - 1 at
 /// alpha = 0.8. With a quarter of the data the error doubles, so a debug
 /// build asks for half the significance of the same effect.
-const Z_FDR: f64 = if cfg!(debug_assertions) { 1.5 } else { 3.0 };
+const Z_FDR: f64 = if cfg!(debug_assertions) { 1.0 } else { 2.0 };
 
 struct Runs {
     series: Vec<granflux_engine::Sample>,
@@ -92,11 +97,14 @@ fn report(label: &str, a: &PointAnalysis) {
 /// (up to O(1/N) from momentum conservation) with the measured one. With the
 /// v_th(0) normalisation each run's T is its random initial energy
 /// (relative spread 1 / sqrt(N) = 3 %), an error the jackknife over runs
-/// includes. Bound: 3 jackknife standard errors, plus a check that the error
-/// is below 5 % so the test can fail.
+/// includes. Bound: 5 jackknife standard errors, plus a check that the error
+/// is below 5 % so the test can fail. The two-sided t_23 tail beyond 5 is
+/// 4.7e-5 per check, so a fresh set of trajectories (e.g. after an engine
+/// change) fails a correct analysis with probability < 1e-4 (two checks); the
+/// seeds are fixed, so on a given tree the outcome never changes.
 #[test]
 fn elastic_md_obeys_equipartition() {
-    let runs = simulate(1.0, RUNS, 300.0 * SCALE, 101);
+    let runs = simulate(1.0, RUNS, 75.0 * SCALE, 101);
     for normalization in [Normalization::T0, Normalization::Measured] {
         let a = analyze(&runs, 1.0, normalization);
         report(&format!("alpha 1, {}", normalization.name()), &a);
@@ -109,12 +117,16 @@ fn elastic_md_obeys_equipartition() {
 /// finds about 12 % at N -> infinity; at N = 1000 we measure c_raw ~ 1.13
 /// with v_th(0) and ~ 1.15 with the measured T). Checked on c from the raw
 /// C(0) with both normalisations: at least [`Z_FDR`] jackknife standard
-/// errors above 1. 6 runs of 600 t* give an error ~ 0.022, so the expected
-/// margin is ~ 6 sigma and the 3 sigma bound fails by chance for a new set
-/// of trajectories (e.g. after an engine change) with probability ~ 1e-3.
+/// errors above 1. 24 runs of 150 t* gave c_raw - 1 = 0.108 +- 0.021 (v_th(0)
+/// normalisation), a margin of 5.2 errors; 48 runs gave 0.084 +- 0.013, 6.4
+/// errors (8.0 with the measured T). The bound fails when the t_47-distributed
+/// error of the estimate falls below -(6.4 - 2) = -4.4 errors: 4e-5 for a
+/// fresh set of trajectories (e.g. after an engine change; the two checks
+/// share their trajectories). The seeds are fixed, so on a given tree the
+/// outcome never changes.
 #[test]
 fn inelastic_md_violates_fdr() {
-    let runs = simulate(0.8, RUNS, 600.0 * SCALE, 201);
+    let runs = simulate(0.8, RUNS_FDR, 150.0 * SCALE, 201);
     for normalization in [Normalization::T0, Normalization::Measured] {
         let a = analyze(&runs, 0.8, normalization);
         report(&format!("alpha 0.8, {}", normalization.name()), &a);

@@ -3,15 +3,25 @@
 
 use granflux_analysis::correlation::{autocorrelation, lag_sums, lag_sums_direct};
 use granflux_analysis::extrapolate::weighted_line_fit;
-use granflux_analysis::fit::{FitWindow, fit_exponential};
+use granflux_analysis::AnalysisError;
+use granflux_analysis::fit::{FitWindow, MIN_WINDOW_LAGS, fit_exponential};
 use proptest::prelude::*;
 
 fn series(max_len: usize) -> impl Strategy<Value = (Vec<f64>, Vec<f64>)> {
     (1..max_len).prop_flat_map(|n| (prop::collection::vec(-10.0..10.0f64, n), prop::collection::vec(-10.0..10.0f64, n)))
 }
 
+/// C(l) = c0 exp(-l dt / tau0) over 5 tau0 plus 10 lags, and the window of
+/// the case: the default 0.8:0.2 fractions, or explicit lags 0.5 .. 1.5 tau0.
+fn exact_exponential(tau0: f64, c0: f64, dt: f64, explicit: bool) -> (Vec<f64>, FitWindow) {
+    let n = (5.0 * tau0 / dt) as usize + 10;
+    let c: Vec<f64> = (0..n).map(|l| c0 * (-(l as f64) * dt / tau0).exp()).collect();
+    let window = if explicit { FitWindow::lags(0.5 * tau0, 1.5 * tau0).unwrap() } else { FitWindow::default() };
+    (c, window)
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(64))]
+    #![proptest_config(granflux_testkit::proptest_config(64, 0x7072_6f70))]
 
     /// C(0) = mean |W|^2. Tolerance 1e-12 relative: the FFT's rounding error
     /// is about eps log2(p) ~ 3e-15 relative to sum |W|^2 for p <= 2^14.
@@ -50,20 +60,56 @@ proptest! {
 
     /// A noise-free exponential is recovered to rounding (1e-9 relative: ln
     /// and the centred sums lose a few digits at most) for any tau0, C0 and
-    /// either window kind.
+    /// either window kind, whenever the window holds the lags a fit needs.
+    /// The domain is the one `fit_exponential` promises: the sample interval
+    /// is drawn relative to tau0, dt / tau0 <= 0.3. The fraction window
+    /// 0.8:0.2 spans tau0 ln(1.25) .. tau0 ln(5), 1.386 tau0 wide, so it holds
+    /// at least floor(1.386 / 0.3) = 4 lags; the explicit window 0.5 .. 1.5
+    /// tau0 holds at least round(1 / 0.3) = 3 (MIN_WINDOW_LAGS). Coarser
+    /// sampling is the next property's business.
     #[test]
-    fn fit_recovers_exact_exponential(tau0 in 0.3..30.0f64, c0 in 1e-3..1e6f64, dt in 0.01..0.2f64, explicit in any::<bool>()) {
-        let n = (5.0 * tau0 / dt) as usize + 10;
-        let c: Vec<f64> = (0..n).map(|l| c0 * (-(l as f64) * dt / tau0).exp()).collect();
-        let window = if explicit { FitWindow::lags(0.5 * tau0, 1.5 * tau0).unwrap() } else { FitWindow::default() };
+    fn fit_recovers_exact_exponential(tau0 in 0.3..30.0f64, c0 in 1e-3..1e6f64, ratio in 0.003..0.3f64, explicit in any::<bool>()) {
+        let dt = ratio * tau0;
+        let (c, window) = exact_exponential(tau0, c0, dt, explicit);
         let fit = fit_exponential(&c, dt, &window).unwrap();
         prop_assert!((fit.tau0 / tau0 - 1.0).abs() < 1e-9);
         prop_assert!((fit.c0_fit / c0 - 1.0).abs() < 1e-9);
         prop_assert_eq!(fit.c0_raw, c0);
+        prop_assert!(fit.n_points() >= MIN_WINDOW_LAGS);
         // The fraction window spans ln(0.8) .. ln(0.2) in units of tau0.
         if !explicit {
             prop_assert!(c[fit.first_lag] <= 0.8 * c0 && c[fit.last_lag] >= 0.2 * c0);
             prop_assert!(c[fit.last_lag + 1] < 0.2 * c0 && (fit.first_lag == 0 || c[fit.first_lag - 1] > 0.8 * c0));
+        }
+    }
+
+    /// Over any sampling, fine or far too coarse (dt up to 3 tau0), the fit
+    /// succeeds exactly when the window holds MIN_WINDOW_LAGS lags and
+    /// otherwise returns `WindowTooShort` with the count it found: the lags
+    /// are counted here independently from the definition of each window.
+    #[test]
+    fn fit_refuses_exactly_the_windows_too_short(tau0 in 0.3..30.0f64, c0 in 1e-3..1e6f64, ratio in 0.003..3.0f64, explicit in any::<bool>()) {
+        let dt = ratio * tau0;
+        let (c, window) = exact_exponential(tau0, c0, dt, explicit);
+        let in_window = if explicit {
+            // Lags round(start / dt) ..= round(end / dt).
+            let (first, last) = ((0.5 * tau0 / dt).round() as usize, (1.5 * tau0 / dt).round() as usize);
+            last - first + 1
+        } else {
+            // C decreases, so the lags with 0.2 C0 <= C <= 0.8 C0 are one stretch.
+            c.iter().filter(|&&x| x <= 0.8 * c0 && x >= 0.2 * c0).count()
+        };
+        match fit_exponential(&c, dt, &window) {
+            Ok(fit) => {
+                prop_assert!(in_window >= MIN_WINDOW_LAGS, "fit accepted a window of {in_window} lags");
+                prop_assert_eq!(fit.n_points(), in_window);
+            }
+            Err(AnalysisError::WindowTooShort { found, needed, .. }) => {
+                prop_assert!(in_window < MIN_WINDOW_LAGS, "refused a window of {in_window} lags");
+                prop_assert_eq!(needed, MIN_WINDOW_LAGS);
+                prop_assert_eq!(found, in_window);
+            }
+            Err(e) => prop_assert!(false, "unexpected error {e}"),
         }
     }
 

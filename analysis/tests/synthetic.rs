@@ -9,7 +9,6 @@ use common::{complex_ou, mean_std};
 use granflux_analysis::pipeline::{AnalysisConfig, ErrorMethod, PointAnalysis, RunSeries, analyze_point};
 use granflux_analysis::transport::PointParams;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
 
 const DT: f64 = 0.1;
 
@@ -30,27 +29,39 @@ fn analyze_ou(n_runs: usize, n: usize, tau0: f64, amplitude: f64, seed: u64) -> 
     analyze_point(&runs, &AnalysisConfig::new(DT, params)).unwrap()
 }
 
-proptest! {
-    #![proptest_config(Config { cases: 8, rng_seed: RngSeed::Fixed(20240601), ..Config::default() })]
+/// Runs per experiment in the recovery property: many short runs rather than
+/// a few long ones, so that the jackknife error has 63 degrees of freedom and
+/// the bound below is a tail of Student's t_63, not t_3.
+const RECOVERY_RUNS: usize = 64;
 
-    /// The fit recovers tau0 and the amplitude of a synthetic OU process.
-    /// Bound: 4 jackknife standard errors (two-sided normal tail 6e-5 per
-    /// check, 16 checks: < 1e-3 chance of a false alarm for a random seed;
-    /// the seed is fixed, so the outcome is reproducible). That the
-    /// jackknife error is the right size is tested separately below; here we
-    /// also check that it is small (< 10 % of tau0), so the bound has teeth.
-    /// The estimator's bias (ln of an unbiased C, window selection) is
-    /// O(var) ~ 1e-3 relative, far below the bound.
+proptest! {
+    #![proptest_config(granflux_testkit::proptest_config(8, 20240601))]
+
+    /// The fit recovers tau0 and the amplitude of a synthetic OU process
+    /// (64 runs of 125 t* = 40-250 tau0 each, 8000 t* in all).
+    ///
+    /// Bound: 5.5 jackknife standard errors. (estimate - truth) / jackknife
+    /// error follows Student's t with 63 degrees of freedom, whose two-sided
+    /// tail beyond 5.5 is 7.4e-7; 8 cases of 3 checks: at most 1.8e-5 for a
+    /// fresh draw of seeds. The seed is fixed, so on a given tree the outcome
+    /// is the same every run (false-failure rate per CI run: 0). (Until
+    /// 2026-12-16 this test used 4 runs and 4 errors, whose t_3 tail is 2.8 %
+    /// per check, not the normal 6e-5 its comment claimed.) That the jackknife
+    /// error is the right size is tested separately below; here we also check
+    /// that it is small (< 5 % of tau0), so the bound has teeth. The
+    /// estimator's bias (ln of an unbiased C, window selection) is O(var) ~
+    /// 1e-3 relative, far below the bound.
     #[test]
     fn fit_recovers_ou_parameters(tau0 in 0.5..3.0f64, amplitude in 50.0..2000.0f64, seed in 0u64..1000) {
-        let a = analyze_ou(4, 20_000, tau0, amplitude, seed);
-        prop_assert!(a.tau0.err < 0.1 * tau0, "tau0 error {} too large to test", a.tau0.err);
-        prop_assert!((a.tau0.value - tau0).abs() < 4.0 * a.tau0.err, "tau0 {} +- {} vs {tau0}", a.tau0.value, a.tau0.err);
-        prop_assert!((a.c0_fit.value - amplitude).abs() < 4.0 * a.c0_fit.err,
+        let a = analyze_ou(RECOVERY_RUNS, 1250, tau0, amplitude, seed);
+        let z = 5.5;
+        prop_assert!(a.tau0.err < 0.05 * tau0, "tau0 error {} too large to test", a.tau0.err);
+        prop_assert!((a.tau0.value - tau0).abs() < z * a.tau0.err, "tau0 {} +- {} vs {tau0}", a.tau0.value, a.tau0.err);
+        prop_assert!((a.c0_fit.value - amplitude).abs() < z * a.c0_fit.err,
             "C0 fit {} +- {} vs {amplitude}", a.c0_fit.value, a.c0_fit.err);
-        prop_assert!((a.c0_raw.value - amplitude).abs() < 4.0 * a.c0_raw.err,
+        prop_assert!((a.c0_raw.value - amplitude).abs() < z * a.c0_raw.err,
             "C0 raw {} +- {} vs {amplitude}", a.c0_raw.value, a.c0_raw.err);
-        prop_assert_eq!(a.error_method, ErrorMethod::JackknifeRuns { n_runs: 4 });
+        prop_assert_eq!(a.error_method, ErrorMethod::JackknifeRuns { n_runs: RECOVERY_RUNS });
         // Window 0.8 .. 0.2 of C(0): lags tau0 ln(1/0.8) .. tau0 ln 5.
         let first = a.fit.first_lag as f64 * DT;
         let last = a.fit.last_lag as f64 * DT;
@@ -73,24 +84,33 @@ fn jackknife_vs_spread(experiments: &[PointAnalysis]) -> [(f64, f64); 3] {
     })
 }
 
+/// Standard deviations allowed in the calibration checks below. The two-sided
+/// normal tail beyond 4.4 is 1.1e-5; the three tests make 7 checks, so a
+/// fresh draw of seeds fails a correct jackknife with probability < 7.6e-5
+/// (union bound). The seeds are fixed: on a given tree the outcome is the
+/// same every run (false-failure rate per CI run: 0). Enough experiments
+/// are run that the bound still has teeth (each tolerance is printed).
+const CALIBRATION_Z: f64 = 4.4;
+
 /// Tolerance for rms(jackknife error) / spread with E experiments of G
 /// groups each: the sample spread has relative error 1 / sqrt(2 (E - 1)),
 /// the mean squared jackknife error 1 / sqrt(2 E (G - 1)) (chi-square with
-/// G - 1 degrees of freedom per experiment); three combined standard
-/// deviations.
+/// G - 1 degrees of freedom per experiment); [`CALIBRATION_Z`] combined
+/// standard deviations.
 fn tolerance(experiments: usize, groups: usize) -> f64 {
     let e = experiments as f64;
     let g = groups as f64;
-    3.0 * (1.0 / (2.0 * (e - 1.0)) + 1.0 / (2.0 * e * (g - 1.0))).sqrt()
+    CALIBRATION_Z * (1.0 / (2.0 * (e - 1.0)) + 1.0 / (2.0 * e * (g - 1.0))).sqrt()
 }
 
 /// The jackknife over runs gives the error that repeated experiments show:
-/// 40 experiments of 6 runs of 2000 tau0 each (fixed seeds).
+/// 200 experiments of 8 runs of 1500 tau0 each (fixed seeds; tolerance
+/// 0.24).
 #[test]
 fn jackknife_over_runs_matches_repeated_experiments() {
-    let (n_exp, n_runs) = (40, 6);
+    let (n_exp, n_runs) = (200, 8);
     let experiments: Vec<PointAnalysis> =
-        (0..n_exp).map(|e| analyze_ou(n_runs, 20_000, 1.0, 500.0, 7_000 + e as u64)).collect();
+        (0..n_exp).map(|e| analyze_ou(n_runs, 15_000, 1.0, 500.0, 7_000 + e as u64)).collect();
     let tol = tolerance(n_exp, n_runs);
     for ((ratio, spread), name) in jackknife_vs_spread(&experiments).into_iter().zip(["tau0", "c0_fit", "c0_raw"]) {
         eprintln!("{name}: ratio {ratio:.3} spread {spread:.4} tol {tol:.3}");
@@ -101,12 +121,12 @@ fn jackknife_over_runs_matches_repeated_experiments() {
     }
 }
 
-/// The block jackknife inside one run does the same: 40 single runs of
+/// The block jackknife inside one run does the same: 200 single runs of
 /// 8000 tau0 in 16 blocks of 500 tau0 (>> tau0, so neighbouring blocks are
-/// nearly independent).
+/// nearly independent; tolerance 0.23).
 #[test]
 fn block_jackknife_matches_repeated_experiments() {
-    let n_exp = 40;
+    let n_exp = 200;
     let experiments: Vec<PointAnalysis> =
         (0..n_exp).map(|e| analyze_ou(1, 80_000, 1.0, 500.0, 9_000 + e as u64)).collect();
     assert_eq!(experiments[0].error_method, ErrorMethod::BlockJackknife { n_blocks: 16, block_len: 5000 });
@@ -141,7 +161,7 @@ fn per_lag_error_matches_gaussian_theory() {
     }
     let ratio = (ratio_sq / (lags + 1) as f64).sqrt();
     eprintln!("per-lag ratio {ratio:.3}");
-    let tol = 3.0 / (2.0 * (n_runs as f64 - 1.0)).sqrt();
+    let tol = CALIBRATION_Z / (2.0 * (n_runs as f64 - 1.0)).sqrt();
     assert!((ratio - 1.0).abs() < tol, "per-lag jackknife / theory = {ratio:.3}, tol {tol:.3}");
     assert_eq!(a.n_pairs[0], (n_runs * n) as u64);
     assert_eq!(a.n_pairs[10], (n_runs * (n - 10)) as u64);

@@ -1343,12 +1343,15 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// The fixed proptest seed of this block (granflux_testkit's policy).
+    const SEED: u64 = 0x6368_756e;
+
     fn vec_f64() -> impl Strategy<Value = Vec<f64>> {
         proptest::collection::vec(any::<f64>(), 0..8)
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(512))]
+        #![proptest_config(granflux_testkit::proptest_config(512, SEED))]
         #[test]
         fn chunk_decoder_never_panics(
             tau in vec_f64(), w_re in vec_f64(), w_im in vec_f64(), wy_re in vec_f64(), wy_im in vec_f64(),

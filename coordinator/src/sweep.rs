@@ -680,10 +680,13 @@ collisions = ["paper", "ntc"]
         use super::super::*;
         use proptest::prelude::*;
 
+        /// The fixed proptest seed of this block (granflux_testkit's policy).
+        const SEED: u64 = 0x7377_6565;
+
         const VALID: &str = "name = \"f\"\ntau = 10.0\nseeds = 2\n[[scan]]\nengine = \"dsmc\"\nalpha = [0.8]\nn = [1000]\nf = [10.0]\ncells = [20]\ndt = [0.02]\n";
 
         proptest! {
-            #![proptest_config(ProptestConfig::with_cases(512))]
+            #![proptest_config(granflux_testkit::proptest_config(512, SEED))]
             #[test]
             fn arbitrary_text_never_panics(text in "\\PC{0,400}") {
                 let _ = parse_sweep(&text, "fuzz.toml");
