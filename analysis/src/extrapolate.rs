@@ -68,21 +68,36 @@ pub fn weighted_line_fit(x: &[f64], y: &[f64], err: &[f64]) -> Result<LineFit, A
     if distinct.len() < 2 {
         return Err(AnalysisError::TooFewSizes { found: distinct.len() });
     }
+    // Centred sums, with the centring done in two steps. With the raw sums,
+    // s sxx - sx^2 cancels catastrophically when the 1/N values are close
+    // (N = 5529 and 5690 missed an exact line's intercept by more than 1e-9
+    // relative). Centring on the weighted mean alone is not enough when one
+    // weight dominates: x_i - xbar of the heavy point is then below the
+    // rounding of xbar, and the intercept coefficients u_i lost 7e-6 (sum u_i
+    // = 1.0000069). So the deviations are taken from the heaviest point
+    // first (d_i = x_i - x_ref, one rounding), then from their weighted mean,
+    // which is small. Both cases were found by the line-fit property under
+    // other seeds; its bound, 1e-9 relative, holds here with margin (worst
+    // 1e-12 over 20,000 random cases with 1e-4 and O(1) errors mixed).
     let w: Vec<f64> = err.iter().map(|e| 1.0 / (e * e)).collect();
     let s: f64 = w.iter().sum();
-    let sx: f64 = w.iter().zip(x).map(|(w, x)| w * x).sum();
-    let sxx: f64 = w.iter().zip(x).map(|(w, x)| w * x * x).sum();
-    let sy: f64 = w.iter().zip(y).map(|(w, y)| w * y).sum();
-    let sxy: f64 = w.iter().zip(x).zip(y).map(|((w, x), y)| w * x * y).sum();
-    let delta = s * sxx - sx * sx;
-    let intercept = (sxx * sy - sx * sxy) / delta;
-    let slope = (s * sxy - sx * sy) / delta;
+    let heaviest = (0..w.len()).fold(0, |k, i| if w[i] > w[k] { i } else { k });
+    let x_ref = x[heaviest];
+    let dbar = w.iter().zip(x).map(|(w, x)| w * (x - x_ref)).sum::<f64>() / s;
+    let dev: Vec<f64> = x.iter().map(|x| (x - x_ref) - dbar).collect();
+    let xbar = x_ref + dbar;
+    let ybar = w.iter().zip(y).map(|(w, y)| w * y).sum::<f64>() / s;
+    let sxx: f64 = w.iter().zip(&dev).map(|(w, d)| w * d * d).sum();
+    let sxy: f64 = w.iter().zip(&dev).zip(y).map(|((w, d), y)| w * d * (y - ybar)).sum();
+    let slope = sxy / sxx;
+    let intercept = ybar - slope * xbar;
     let chi2 = x.iter().zip(y).zip(&w).map(|((x, y), w)| w * (y - intercept - slope * x).powi(2)).sum();
-    let intercept_coefficients = w.iter().zip(x).map(|(w, x)| w * (sxx - sx * x) / delta).collect();
+    // intercept = sum_i u_i y_i with u_i = w_i / s - w_i xbar (x_i - xbar) / sxx.
+    let intercept_coefficients = w.iter().zip(&dev).map(|(w, d)| w / s - w * xbar * d / sxx).collect();
     Ok(LineFit {
-        intercept: Estimate { value: intercept, err: (sxx / delta).sqrt() },
-        slope: Estimate { value: slope, err: (s / delta).sqrt() },
-        cov_intercept_slope: -sx / delta,
+        intercept: Estimate { value: intercept, err: (1.0 / s + xbar * xbar / sxx).sqrt() },
+        slope: Estimate { value: slope, err: (1.0 / sxx).sqrt() },
+        cov_intercept_slope: -xbar / sxx,
         chi2,
         dof: x.len() - 2,
         intercept_coefficients,

@@ -115,8 +115,12 @@ proptest! {
 
     /// Weighted least squares reproduces an exact line, and the reported
     /// intercept coefficients u_i satisfy intercept = sum u_i y_i (the basis of
-    /// the c_inf covariance). Tolerance 1e-9 relative: 1/N spans at most a
-    /// factor 10 here, so the normal equations lose at most ~4 digits.
+    /// the c_inf covariance). Tolerance 1e-9 relative: the fit uses centred
+    /// sums, whose rounding error in the intercept is ~ eps |y| xbar /
+    /// spread(x); two sizes among 100..10000 differ in 1/N by at least 1e-8
+    /// at 1/N <= 1e-2, so the loss is at most ~4 digits. (The raw normal
+    /// equations failed this for N = 5529 and 5690, and centring on the
+    /// weighted mean alone for N = 5560 and 5712 with errors 1e-4 and 0.6.)
     #[test]
     fn line_fit_is_exact_on_a_line(
         a in -5.0..5.0f64,
