@@ -38,7 +38,10 @@ proptest! {
     #![proptest_config(granflux_testkit::proptest_config(8, 20240601))]
 
     /// The fit recovers tau0 and the amplitude of a synthetic OU process
-    /// (64 runs of 125 t* = 40-250 tau0 each, 8000 t* in all).
+    /// (64 runs of 250 tau0 each, whatever tau0: the relative errors are then
+    /// the same at every tau0, about 2.3 % on tau0; with runs of a fixed
+    /// 125 t*, 7 of 20 explored seeds drew a tau0 near 3 whose error failed
+    /// the teeth check below).
     ///
     /// Bound: 5.5 jackknife standard errors. (estimate - truth) / jackknife
     /// error follows Student's t with 63 degrees of freedom, whose two-sided
@@ -53,7 +56,8 @@ proptest! {
     /// 1e-3 relative, far below the bound.
     #[test]
     fn fit_recovers_ou_parameters(tau0 in 0.5..3.0f64, amplitude in 50.0..2000.0f64, seed in 0u64..1000) {
-        let a = analyze_ou(RECOVERY_RUNS, 1250, tau0, amplitude, seed);
+        let samples_per_run = (250.0 * tau0 / DT).round() as usize;
+        let a = analyze_ou(RECOVERY_RUNS, samples_per_run, tau0, amplitude, seed);
         let z = 5.5;
         prop_assert!(a.tau0.err < 0.05 * tau0, "tau0 error {} too large to test", a.tau0.err);
         prop_assert!((a.tau0.value - tau0).abs() < z * a.tau0.err, "tau0 {} +- {} vs {tau0}", a.tau0.value, a.tau0.err);
