@@ -1,9 +1,21 @@
-//! Quick MD throughput probe: `cargo run --release -p granflux-engine --example md_rate -- N ALPHA OCCUPANCY TAU`.
+//! Quick MD throughput probe: `cargo run --release -p granflux-engine --example md_rate -- N ALPHA OCCUPANCY TAU [DT_SAMPLE]`.
+//! Relaxes to tau = 5 t*, then advances to TAU sampling every DT_SAMPLE
+//! (0.1) t*. `coll/s=` is collisions per CPU second of this thread over the
+//! sampled phase (`wall_coll/s=` the same per wall second).
 use granflux_engine::{
     Engine,
     md::{MdConfig, MdEngine},
 };
 use std::time::Instant;
+
+/// CPU time of this thread in seconds (Linux schedstat, nanoseconds), or
+/// NaN where it is not available.
+fn thread_cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
+        .map_or(f64::NAN, |ns| ns * 1e-9)
+}
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -19,6 +31,7 @@ fn main() {
     e.advance_to(5.0).unwrap();
     let s0 = e.stats();
     let t = Instant::now();
+    let cpu0 = thread_cpu_seconds();
     let mut k = 0;
     // Checksum of the bits of every sample: the same seed and build must
     // print the same value, and a pure layout change must not move it.
@@ -32,11 +45,13 @@ fn main() {
         }
     }
     let dt = t.elapsed().as_secs_f64();
+    let cpu = thread_cpu_seconds() - cpu0;
     let s = e.stats();
     let c = (s.collisions - s0.collisions) as f64;
     println!(
-        "n={n} alpha={alpha} occ={occ} cells={} coll/s={:.3e} cross/coll={:.2} stale/coll={:.2} pred/coll={:.1} T={:.4} overlaps={} total_collisions={} checksum={checksum:016x}",
+        "n={n} alpha={alpha} occ={occ} cells={} coll/s={:.3e} wall_coll/s={:.3e} cross/coll={:.2} stale/coll={:.2} pred/coll={:.1} T={:.4} overlaps={} total_collisions={} checksum={checksum:016x}",
         e.cells_per_side(),
+        c / cpu,
         c / dt,
         (s.crossings - s0.crossings) as f64 / c,
         (s.stale_events - s0.stale_events) as f64 / c,

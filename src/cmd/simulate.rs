@@ -208,7 +208,10 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     // be taken (`run` would relax the same way).
     granflux_engine::relax(&mut engine, &plan).context("simulation failed")?;
     let at_measurement = engine.stats();
+    // Rates are of the measured phase alone (relaxation excluded).
+    let measure_started = Instant::now();
     let summary = granflux_engine::run(&mut engine, &plan, &mut observer).context("simulation failed")?;
+    let measure_wall = measure_started.elapsed().as_secs_f64();
     progress.finish_and_clear();
     if let Some(e) = write_error {
         return Err(anyhow::Error::new(e).context("writing the time series failed"));
@@ -242,7 +245,8 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
         "collisions_per_particle": collisions_pp,
         "collision_frequency": if measured_tau > 0.0 { collisions_pp / measured_tau } else { 0.0 },
         "wall_seconds": wall,
-        "collisions_per_second": (summary.collisions + summary.relax_collisions) as f64 / wall,
+        "measure_wall_seconds": measure_wall,
+        "collisions_per_second": summary.collisions as f64 / measure_wall,
         "temperature_mean": t_mean,
         "temperature_err": t_err,
         "momentum_max": summary.momentum_max,
@@ -265,7 +269,7 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
                 "dt": d.dt,
                 "collisions_scheme": d.scheme.as_str(),
                 "fictive_per_cell": e.config().fictive_per_cell(),
-                "particle_steps_per_second": st.particle_steps as f64 / wall,
+                "particle_steps_per_second": st.particle_steps as f64 / measure_wall,
                 "collision_frequency": st.collision_frequency(),
                 "collision_frequency_kinetic": st.kinetic_collision_frequency(),
                 "collision_frequency_ratio": st.collision_frequency_ratio(),
