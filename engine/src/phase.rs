@@ -38,8 +38,9 @@ impl Phase {
         Phase { scale: TABLE_LEN as f64 / side, table }
     }
 
-    /// (cos, sin) of 2 pi x / side.
-    #[inline(always)]
+    /// (cos, sin) of 2 pi x / side: the reference that
+    /// [`Phase::cis_batch`] matches bit for bit (the tests compare them).
+    #[cfg(test)]
     pub(crate) fn cis(&self, x: f64) -> (f64, f64) {
         // Round u to the nearest integer j by the 1.5 * 2^52 trick (no
         // float-to-int conversion); j's low bits index the table and
@@ -57,6 +58,39 @@ impl Phase {
         (cj * cos_r - sj * sin_r, sj * cos_r + cj * sin_r)
     }
 }
+
+impl Phase {
+    /// `cis` of every `x[k]` into `(cos[k], sin[k])`, the same values bit for
+    /// bit. In two loops without data-dependent branches, so that the
+    /// compiler vectorises the reduction and the polynomials (one `cis` at a
+    /// time is a chain of ~20 dependent scalar operations per coordinate);
+    /// only the table lookup stays scalar. Callers pass blocks of
+    /// [`BATCH`] values, which stay in L1.
+    #[inline(always)]
+    pub(crate) fn cis_batch(&self, x: &[f64; BATCH], cos: &mut [f64; BATCH], sin: &mut [f64; BATCH]) {
+        const MAGIC: f64 = 6_755_399_441_055_744.0;
+        let mut index = [0u32; BATCH];
+        for k in 0..BATCH {
+            let u = x[k] * self.scale;
+            let shifted = u + MAGIC;
+            let j = shifted - MAGIC;
+            let r = (u - j) * (TAU / TABLE_LEN as f64);
+            let r2 = r * r;
+            sin[k] = r * (1.0 + r2 * (-1.0 / 6.0 + r2 * (1.0 / 120.0)));
+            cos[k] = 1.0 + r2 * (-0.5 + r2 * (1.0 / 24.0 + r2 * (-1.0 / 720.0)));
+            index[k] = (shifted.to_bits() as u32) & (TABLE_LEN as u32 - 1);
+        }
+        for k in 0..BATCH {
+            let (cj, sj) = self.table[index[k] as usize & (TABLE_LEN - 1)];
+            let (cos_r, sin_r) = (cos[k], sin[k]);
+            cos[k] = cj * cos_r - sj * sin_r;
+            sin[k] = sj * cos_r + cj * sin_r;
+        }
+    }
+}
+
+/// Block length of [`Phase::cis_batch`].
+pub(crate) const BATCH: usize = 64;
 
 #[cfg(test)]
 mod tests {
@@ -82,5 +116,25 @@ mod tests {
             }
         }
         assert!(worst < 2e-15, "worst absolute error {worst:e}");
+    }
+
+    /// The batched phases are the scalar ones, bit for bit (the samples of
+    /// both engines must not change with the batching).
+    #[test]
+    fn batch_matches_scalar_bit_for_bit() {
+        let side = 316.227_766_016_837_94;
+        let phase = Phase::new(side);
+        let mut x = [0.0; BATCH];
+        let (mut c, mut s) = ([0.0; BATCH], [0.0; BATCH]);
+        for round in 0..1000 {
+            for (k, v) in x.iter_mut().enumerate() {
+                *v = -side + 3.0 * side * ((round * BATCH + k) as f64 * 0.618_033_988_749_895).fract();
+            }
+            phase.cis_batch(&x, &mut c, &mut s);
+            for k in 0..BATCH {
+                let (ce, se) = phase.cis(x[k]);
+                assert_eq!((c[k].to_bits(), s[k].to_bits()), (ce.to_bits(), se.to_bits()), "x = {}", x[k]);
+            }
+        }
     }
 }

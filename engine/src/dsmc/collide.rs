@@ -33,6 +33,34 @@ pub(crate) fn below(rng: &mut Xoshiro256PlusPlus, n: usize) -> usize {
     ((rng.next_u64() as u128 * n as u128) >> 64) as usize
 }
 
+/// "paper": adds the collisions N~_k omega_k dt / 2 of this step to a
+/// cell's `remainder` and returns how many to perform now (its whole
+/// part); `rate_factor` = sigma sqrt(4 pi) dt / (2 f l_c^2) in internal
+/// units, so the step's share is rate_factor N~_k^2 sqrt(T_k). Cells of
+/// fewer than two particles owe nothing. Reads only the cell's own
+/// particles, so the engine runs it for every cell before any collision
+/// (a simple loop whose summation chains of successive cells overlap)
+/// with the same result as just before each cell's collisions.
+#[inline]
+pub(crate) fn paper_target(particles: &[Particle], rate_factor: f64, remainder: &mut f64) -> u64 {
+    let n = particles.len();
+    if n < 2 {
+        return 0;
+    }
+    let (mut sx, mut sy, mut s2) = (0.0, 0.0, 0.0);
+    for p in particles {
+        sx += p.vx;
+        sy += p.vy;
+        s2 += p.vx * p.vx + p.vy * p.vy;
+    }
+    let nf = n as f64;
+    // T_k = <|v - v_mean|^2> / 2 over the cell (physics.md: "the
+    // velocity variance in the cell", the plain 1 / N~_k mean).
+    let t_k = ((s2 - (sx * sx + sy * sy) / nf) / (2.0 * nf)).max(0.0);
+    *remainder += rate_factor * nf * nf * t_k.sqrt();
+    *remainder as u64
+}
+
 /// The particles of one cell and the per-cell state that persists between
 /// steps.
 pub(crate) struct Cell<'a> {
@@ -85,33 +113,16 @@ impl Cell<'_> {
         true
     }
 
-    /// "paper": performs the number of collisions N~_k omega_k dt / 2 fixed
-    /// from the cell's density and temperature estimate at the start of its
-    /// collision step; `rate_factor` = sigma sqrt(4 pi) dt / (2 f l_c^2) in
-    /// internal units, so the target is rate_factor N~_k^2 sqrt(T_k).
+    /// "paper": performs the `target` collisions that [`paper_target`]
+    /// fixed from the cell's density and temperature estimate at the start
+    /// of its collision step (the remainder already holds them).
     pub(crate) fn collide_paper(
         &mut self,
         rng: &mut Xoshiro256PlusPlus,
-        rate_factor: f64,
+        target: u64,
         restitution_factor: f64,
         tally: &mut CellTally,
     ) {
-        let n = self.particles.len();
-        if n < 2 {
-            return;
-        }
-        let (mut sx, mut sy, mut s2) = (0.0, 0.0, 0.0);
-        for p in self.particles.iter() {
-            sx += p.vx;
-            sy += p.vy;
-            s2 += p.vx * p.vx + p.vy * p.vy;
-        }
-        let nf = n as f64;
-        // T_k = <|v - v_mean|^2> / 2 over the cell (physics.md: "the
-        // velocity variance in the cell", the plain 1 / N~_k mean).
-        let t_k = ((s2 - (sx * sx + sy * sy) / nf) / (2.0 * nf)).max(0.0);
-        *self.remainder += rate_factor * nf * nf * t_k.sqrt();
-        let target = *self.remainder as u64;
         if target == 0 {
             return;
         }

@@ -4,11 +4,11 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-use super::collide::{Cell, CellTally};
+use super::collide::{Cell, CellTally, paper_target};
 use super::{CollisionScheme, DsmcConfig, DsmcStats, G_MAX_INITIAL, STEP_TOLERANCE};
 use crate::EngineError;
 use crate::driver::{Engine, StateSample};
-use crate::phase::Phase;
+use crate::phase::{BATCH, Phase};
 use crate::units::{Units, V_TH};
 
 mod snapshot;
@@ -33,6 +33,36 @@ impl Flight {
         } else {
             Flight { displacement: (omega * h).exp_m1() / omega, growth: (omega * h).exp() }
         }
+    }
+}
+
+/// The streaming of one particle over a step, with everything it needs in
+/// registers: drift removal, move, wrap, velocity growth, new cell.
+#[derive(Debug, Clone, Copy)]
+struct Mover {
+    drift: (f64, f64),
+    displacement: f64,
+    growth: f64,
+    side: f64,
+    inv_cell: f64,
+    /// M - 1 and M.
+    last: usize,
+    m: usize,
+}
+
+impl Mover {
+    /// The particle after the flight, and its cell.
+    #[inline(always)]
+    fn advance(&self, p: &Particle) -> (Particle, u32) {
+        let (mx, my) = self.drift;
+        let (d, g, side) = (self.displacement, self.growth, self.side);
+        let vx = p.vx - mx;
+        let vy = p.vy - my;
+        let x = wrap(p.x + vx * d, side);
+        let y = wrap(p.y + vy * d, side);
+        let cx = floor_index(x * self.inv_cell).min(self.last);
+        let cy = floor_index(y * self.inv_cell).min(self.last);
+        (Particle { x, y, vx: vx * g, vy: vy * g }, (cy * self.m + cx) as u32)
     }
 }
 
@@ -80,6 +110,8 @@ pub struct DsmcEngine {
     cursor: Vec<u32>,
     g_max: Vec<f64>,
     remainder: Vec<f64>,
+    /// Scratch for `paper`: collisions each cell performs this step.
+    owed: Vec<u64>,
     /// Mean velocity measured in the last streaming pass (internal units).
     drift: (f64, f64),
     rng: Xoshiro256PlusPlus,
@@ -122,6 +154,7 @@ impl DsmcEngine {
             cursor: vec![0; n_cells * SORT_LANES],
             g_max: vec![G_MAX_INITIAL; n_cells],
             remainder: vec![0.0; n_cells],
+            owed: vec![0; n_cells],
             drift: (0.0, 0.0),
             rng: Xoshiro256PlusPlus::seed_from_u64(cfg.seed),
             phase: Phase::new(side),
@@ -156,36 +189,17 @@ impl DsmcEngine {
         (cy * self.m + cx) as u32
     }
 
-    /// Streams every particle over `flight`: removes the drift measured in
-    /// the previous pass, moves, wraps, scales the velocity, records the
-    /// new cell. Returns the global T_g / T0 after streaming.
-    fn stream(&mut self, flight: Flight) -> f64 {
-        let (mx, my) = if self.cfg.remove_drift { self.drift } else { (0.0, 0.0) };
-        let (d, g, side) = (flight.displacement, flight.growth, self.side);
-        let (mut sx, mut sy, mut s2) = (0.0, 0.0, 0.0);
-        let (inv_cell, last, m) = (self.inv_cell_side, self.m - 1, self.m);
-        for (p, cell) in self.p.iter_mut().zip(self.cell_of.iter_mut()) {
-            let vx = p.vx - mx;
-            let vy = p.vy - my;
-            let x = wrap(p.x + vx * d, side);
-            let y = wrap(p.y + vy * d, side);
-            let (vx, vy) = (vx * g, vy * g);
-            *p = Particle { x, y, vx, vy };
-            sx += vx;
-            sy += vy;
-            s2 += vx * vx + vy * vy;
-            let cx = floor_index(x * inv_cell).min(last);
-            let cy = floor_index(y * inv_cell).min(last);
-            *cell = (cy * m + cx) as u32;
-        }
-        let nf = self.n_fictive as f64;
-        let (mean_x, mean_y) = (sx / nf, sy / nf);
-        self.drift = (mean_x, mean_y);
-        // Internal units: T / T0 = <|v - v_mean|^2> / 2.
-        0.5 * (s2 / nf - mean_x * mean_x - mean_y * mean_y)
-    }
-
-    /// Counting sort of `p` by `cell_of` into `spare`, then swap.
+    /// Streams every particle over `flight` and sorts them by cell into
+    /// `spare` (then swaps): removes the drift measured in the previous
+    /// pass, moves, wraps, scales the velocity. Returns the global T_g / T0
+    /// after streaming.
+    ///
+    /// Two passes, the counting sort fused into the streaming: the first
+    /// streams each particle in place, records its cell and counts it;
+    /// the second copies the particles into their sorted slots. (A separate
+    /// counting pass over the cell indices cost more; so did storing
+    /// nothing in the first pass and streaming again, bit for bit, in the
+    /// scatter: BENCHMARKS.md.)
     ///
     /// The particles arrive nearly sorted (most stay in their cell), so a
     /// plain counting sort increments the same counter for long runs of
@@ -194,11 +208,48 @@ impl DsmcEngine {
     /// cell (lane i mod SORT_LANES), which breaks the chain; within a cell
     /// the particles end up grouped by lane, a deterministic permutation
     /// that the uniform pair draws do not care about.
-    fn sort(&mut self) {
+    // Out of line (one call per step) so that profiles show the streaming
+    // and the collisions apart.
+    #[inline(never)]
+    fn stream_and_sort(&mut self, flight: Flight) -> f64 {
+        let mover = Mover {
+            drift: if self.cfg.remove_drift { self.drift } else { (0.0, 0.0) },
+            displacement: flight.displacement,
+            growth: flight.growth,
+            side: self.side,
+            inv_cell: self.inv_cell_side,
+            last: self.m - 1,
+            m: self.m,
+        };
+        let (mut sx, mut sy, mut s2) = (0.0, 0.0, 0.0);
         self.cursor.fill(0);
-        for (i, &c) in self.cell_of.iter().enumerate() {
+        for (i, (p, cell)) in self.p.iter_mut().zip(self.cell_of.iter_mut()).enumerate() {
+            let (q, c) = mover.advance(p);
+            *p = q;
+            sx += q.vx;
+            sy += q.vy;
+            s2 += q.vx * q.vx + q.vy * q.vy;
+            *cell = c;
             self.cursor[c as usize * SORT_LANES + i % SORT_LANES] += 1;
         }
+        self.prefix_sums();
+        let (src, dst) = (&self.p, &mut self.spare);
+        for (i, (&c, particle)) in self.cell_of.iter().zip(src).enumerate() {
+            let slot = &mut self.cursor[c as usize * SORT_LANES + i % SORT_LANES];
+            dst[*slot as usize] = *particle;
+            *slot += 1;
+        }
+        std::mem::swap(&mut self.p, &mut self.spare);
+        let nf = self.n_fictive as f64;
+        let (mean_x, mean_y) = (sx / nf, sy / nf);
+        self.drift = (mean_x, mean_y);
+        // Internal units: T / T0 = <|v - v_mean|^2> / 2.
+        0.5 * (s2 / nf - mean_x * mean_x - mean_y * mean_y)
+    }
+
+    /// Turns the per-lane counts in `cursor` into the first slot of each
+    /// lane, and sets `cell_start`.
+    fn prefix_sums(&mut self) {
         let mut start = 0u32;
         for (k, lanes) in self.cursor.chunks_exact_mut(SORT_LANES).enumerate() {
             self.cell_start[k] = start;
@@ -209,6 +260,17 @@ impl DsmcEngine {
             }
         }
         *self.cell_start.last_mut().expect("m_c + 1 entries") = start;
+    }
+
+    /// Counting sort of `p` by `cell_of` into `spare`, then swap (for the
+    /// initial state; the steps sort in [`DsmcEngine::stream_and_sort`],
+    /// with the same lanes).
+    fn sort(&mut self) {
+        self.cursor.fill(0);
+        for (i, &c) in self.cell_of.iter().enumerate() {
+            self.cursor[c as usize * SORT_LANES + i % SORT_LANES] += 1;
+        }
+        self.prefix_sums();
         let (src, dst) = (&self.p, &mut self.spare);
         for (i, (&c, particle)) in self.cell_of.iter().zip(src).enumerate() {
             let slot = &mut self.cursor[c as usize * SORT_LANES + i % SORT_LANES];
@@ -220,8 +282,15 @@ impl DsmcEngine {
 
     /// Collision phase in every cell; returns the energy dissipated per
     /// fictive particle (T0).
+    #[inline(never)]
     fn collide(&mut self) -> f64 {
         let mut tally = CellTally::default();
+        if self.cfg.scheme == CollisionScheme::Paper {
+            for (k, owed) in self.owed.iter_mut().enumerate() {
+                let cell = &self.p[self.cell_start[k] as usize..self.cell_start[k + 1] as usize];
+                *owed = paper_target(cell, self.paper_rate_factor, &mut self.remainder[k]);
+            }
+        }
         let rng = &mut self.rng;
         let mut rest = &mut self.p[..];
         for k in 0..self.g_max.len() {
@@ -231,7 +300,7 @@ impl DsmcEngine {
             let mut cell = Cell { particles, g_max: &mut self.g_max[k], remainder: &mut self.remainder[k] };
             match self.cfg.scheme {
                 CollisionScheme::Paper => {
-                    cell.collide_paper(rng, self.paper_rate_factor, self.restitution_factor, &mut tally)
+                    cell.collide_paper(rng, self.owed[k], self.restitution_factor, &mut tally)
                 }
                 CollisionScheme::Ntc => {
                     cell.collide_ntc(rng, self.ntc_pair_factor, self.restitution_factor, &mut tally)
@@ -250,8 +319,7 @@ impl DsmcEngine {
     /// half-integer times), sort, collide.
     fn step(&mut self) {
         let flight = if self.stats.steps == 0 { self.half_step } else { self.full_step };
-        let before = self.stream(flight);
-        self.sort();
+        let before = self.stream_and_sort(flight);
         let dissipated = self.collide();
         self.stats.steps += 1;
         self.stats.particle_steps += self.n_fictive as u64;
@@ -401,17 +469,28 @@ impl Engine for DsmcEngine {
         let Flight { displacement: d, growth } = self.pending();
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
-        for p in &self.p {
-            let (vx, vy) = (p.vx, p.vy);
-            let (cx, sx) = self.phase.cis(p.x + vx * d);
-            let (cy, sy) = self.phase.cis(p.y + vy * d);
-            wr += vy * cx;
-            wi += vy * sx;
-            wyr += vx * cy;
-            wyi += vx * sy;
-            px += vx;
-            py += vy;
-            v2 += vx * vx + vy * vy;
+        // Phases a block at a time (vectorised, the same values as one at a
+        // time); the sums stay in particle order, so the samples are the
+        // same bits as with `Phase::cis` per particle.
+        let (mut xs, mut ys) = ([0.0; BATCH], [0.0; BATCH]);
+        let (mut cxs, mut sxs, mut cys, mut sys) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
+        for block in self.p.chunks(BATCH) {
+            for (k, p) in block.iter().enumerate() {
+                xs[k] = p.x + p.vx * d;
+                ys[k] = p.y + p.vy * d;
+            }
+            self.phase.cis_batch(&xs, &mut cxs, &mut sxs);
+            self.phase.cis_batch(&ys, &mut cys, &mut sys);
+            for (k, p) in block.iter().enumerate() {
+                let (vx, vy) = (p.vx, p.vy);
+                wr += vy * cxs[k];
+                wi += vy * sxs[k];
+                wyr += vx * cys[k];
+                wyi += vx * sys[k];
+                px += vx;
+                py += vy;
+                v2 += vx * vx + vy * vy;
+            }
         }
         let nf = self.n_fictive as f64;
         // Velocities to v_th, and the f^{-1/2} weight of physics.md 4.
