@@ -222,6 +222,34 @@ impl DsmcEngine {
             m: self.m,
         };
         let (mut sx, mut sy, mut s2) = (0.0, 0.0, 0.0);
+        if self.m == 1 {
+            // One cell: no cells to find or count. The sort's permutation is
+            // then fixed (lane l = the particles i = l, l + 4, ... in order),
+            // so it is applied as a plain strided copy: the same order as
+            // the counting sort, without its chain of increments of the
+            // same four counters.
+            for p in &mut self.p {
+                let q = mover.advance(p).0;
+                *p = q;
+                sx += q.vx;
+                sy += q.vy;
+                s2 += q.vx * q.vx + q.vy * q.vy;
+            }
+            let n = self.n_fictive;
+            let mut start = [0; SORT_LANES];
+            let mut next = 0;
+            for (lane, first) in start.iter_mut().enumerate() {
+                *first = next;
+                next += (n + SORT_LANES - 1 - lane) / SORT_LANES;
+            }
+            for (k, group) in self.p.chunks(SORT_LANES).enumerate() {
+                for (&first, particle) in start.iter().zip(group) {
+                    self.spare[first + k] = *particle;
+                }
+            }
+            std::mem::swap(&mut self.p, &mut self.spare);
+            return self.finish_stream(sx, sy, s2);
+        }
         self.cursor.fill(0);
         for (i, (p, cell)) in self.p.iter_mut().zip(self.cell_of.iter_mut()).enumerate() {
             let (q, c) = mover.advance(p);
@@ -240,6 +268,12 @@ impl DsmcEngine {
             *slot += 1;
         }
         std::mem::swap(&mut self.p, &mut self.spare);
+        self.finish_stream(sx, sy, s2)
+    }
+
+    /// Keeps the drift of a streaming pass for the next one and returns
+    /// T_g / T0 from the pass's sums of u_x, u_y and |u|^2.
+    fn finish_stream(&mut self, sx: f64, sy: f64, s2: f64) -> f64 {
         let nf = self.n_fictive as f64;
         let (mean_x, mean_y) = (sx / nf, sy / nf);
         self.drift = (mean_x, mean_y);
