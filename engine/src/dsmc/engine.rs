@@ -18,6 +18,10 @@ pub(crate) use snapshot::DsmcState;
 /// Independent counters per cell in the sort (see `DsmcEngine::sort`).
 const SORT_LANES: usize = 4;
 
+/// Cells whose `paper` collision counts are computed together before their
+/// collisions (see `DsmcEngine::collide`).
+const COLLIDE_BLOCK: usize = 8;
+
 /// Exact streaming over one interval h (internal units):
 /// r += v (e^{omega h} - 1) / omega, v *= e^{omega h}.
 #[derive(Debug, Clone, Copy)]
@@ -319,25 +323,34 @@ impl DsmcEngine {
     #[inline(never)]
     fn collide(&mut self) -> f64 {
         let mut tally = CellTally::default();
-        if self.cfg.scheme == CollisionScheme::Paper {
-            for (k, owed) in self.owed.iter_mut().enumerate() {
-                let cell = &self.p[self.cell_start[k] as usize..self.cell_start[k + 1] as usize];
-                *owed = paper_target(cell, self.paper_rate_factor, &mut self.remainder[k]);
-            }
-        }
         let rng = &mut self.rng;
         let mut rest = &mut self.p[..];
-        for k in 0..self.g_max.len() {
-            let len = (self.cell_start[k + 1] - self.cell_start[k]) as usize;
-            let (particles, tail) = rest.split_at_mut(len);
-            rest = tail;
-            let mut cell = Cell { particles, g_max: &mut self.g_max[k], remainder: &mut self.remainder[k] };
-            match self.cfg.scheme {
-                CollisionScheme::Paper => {
-                    cell.collide_paper(rng, self.owed[k], self.restitution_factor, &mut tally)
+        let n_cells = self.g_max.len();
+        // Cells in blocks: `paper`'s counts for a whole block first (a
+        // simple loop whose summation chains of successive cells overlap),
+        // then the block's collisions while its particles are still in
+        // cache (counts for all cells at once lost that at f N = 1e5).
+        for block in (0..n_cells).step_by(COLLIDE_BLOCK) {
+            let cells = block..(block + COLLIDE_BLOCK).min(n_cells);
+            if self.cfg.scheme == CollisionScheme::Paper {
+                let start = self.cell_start[block] as usize;
+                for k in cells.clone() {
+                    let span = self.cell_start[k] as usize - start..self.cell_start[k + 1] as usize - start;
+                    self.owed[k] = paper_target(&rest[span], self.paper_rate_factor, &mut self.remainder[k]);
                 }
-                CollisionScheme::Ntc => {
-                    cell.collide_ntc(rng, self.ntc_pair_factor, self.restitution_factor, &mut tally)
+            }
+            for k in cells {
+                let len = (self.cell_start[k + 1] - self.cell_start[k]) as usize;
+                let (particles, tail) = std::mem::take(&mut rest).split_at_mut(len);
+                rest = tail;
+                let mut cell = Cell { particles, g_max: &mut self.g_max[k], remainder: &mut self.remainder[k] };
+                match self.cfg.scheme {
+                    CollisionScheme::Paper => {
+                        cell.collide_paper(rng, self.owed[k], self.restitution_factor, &mut tally)
+                    }
+                    CollisionScheme::Ntc => {
+                        cell.collide_ntc(rng, self.ntc_pair_factor, self.restitution_factor, &mut tally)
+                    }
                 }
             }
         }
