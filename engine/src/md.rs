@@ -102,7 +102,7 @@ use queue::CalendarQueue;
 pub(crate) use snapshot::MdState;
 
 use crate::driver::{Engine, StateSample};
-use crate::phase::{BATCH, Phase};
+use crate::phase::Phase;
 use crate::units::{Units, V_TH};
 use crate::{Density, EngineError, Restitution};
 
@@ -1261,27 +1261,18 @@ impl Engine for MdEngine {
         let g = (1.0 + self.omega * self.s_now) / V_TH;
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
-        // Phases a block at a time (vectorised, the same values as one at a
-        // time); the sums stay in disk order, so the samples are the same
-        // bits as with `Phase::cis` per disk.
-        let (mut xs, mut ys) = ([0.0; BATCH], [0.0; BATCH]);
-        let (mut cxs, mut sxs, mut cys, mut sys) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
-        for block in self.flights.chunks(BATCH) {
-            for (k, d) in block.iter().enumerate() {
-                (xs[k], ys[k]) = d.at(self.s_now);
-            }
-            self.phase.cis_batch(&xs, &mut cxs, &mut sxs);
-            self.phase.cis_batch(&ys, &mut cys, &mut sys);
-            for (k, d) in block.iter().enumerate() {
-                let (vx, vy) = (d.ux * g, d.uy * g);
-                wr += vy * cxs[k];
-                wi += vy * sxs[k];
-                wyr += vx * cys[k];
-                wyi += vx * sys[k];
-                px += vx;
-                py += vy;
-                v2 += vx * vx + vy * vy;
-            }
+        for d in &self.flights {
+            let (x, y) = d.at(self.s_now);
+            let (cx, sx) = self.phase.cis(x);
+            let (cy, sy) = self.phase.cis(y);
+            let (vx, vy) = (d.ux * g, d.uy * g);
+            wr += vy * cx;
+            wi += vy * sx;
+            wyr += vx * cy;
+            wyi += vx * sy;
+            px += vx;
+            py += vy;
+            v2 += vx * vx + vy * vy;
         }
         let n = self.disks.len() as f64;
         // T = m <|v - v_mean|^2> / 2 in 2D; v is in v_th = sqrt(2 T0), so

@@ -38,9 +38,9 @@ impl Phase {
         Phase { scale: TABLE_LEN as f64 / side, table }
     }
 
-    /// (cos, sin) of 2 pi x / side: the reference that
-    /// [`Phase::cis_batch`] matches bit for bit (the tests compare them).
-    #[cfg(test)]
+    /// (cos, sin) of 2 pi x / side (MD's samples; [`Phase::cis_batch`]
+    /// gives the same bits for blocks).
+    #[inline(always)]
     pub(crate) fn cis(&self, x: f64) -> (f64, f64) {
         // Round u to the nearest integer j by the 1.5 * 2^52 trick (no
         // float-to-int conversion); j's low bits index the table and
