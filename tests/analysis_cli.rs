@@ -168,7 +168,11 @@ fn analyze_recovers_synthetic_parameters_and_writes_the_correlation() {
     assert_eq!(v["n_runs"], 4);
     assert_eq!(v["error_method"], "jackknife_runs");
     assert_eq!(v["normalization"], "t0");
-    assert_eq!(v["modes"], "x");
+    // Both equivalent modes are the default (issue 14); these runs' y mode
+    // is an independent OU process of the same law, so the answers below
+    // hold for the pooled C as well.
+    assert_eq!(v["modes"], "both");
+    assert_eq!(v["estimator"], "fit");
     assert_eq!(v["fit_window"], "0.8:0.2");
     let f = |k: &str| v[k].as_f64().unwrap();
     let k2 = (2.0 * std::f64::consts::PI / 10f64.sqrt()).powi(2);
@@ -229,6 +233,35 @@ fn analyze_single_run_uses_block_jackknife() {
     assert!((v["fit_first_lag_tau"].as_f64().unwrap() - 0.3).abs() < 1e-12);
     let (tau0, err) = (v["tau0"].as_f64().unwrap(), v["tau0_err"].as_f64().unwrap());
     assert!((tau0 - 1.0).abs() < 4.0 * err && err < 0.05, "{tau0} +- {err}");
+}
+
+/// `--modes x` is the paper's single mode, recorded; the estimator named by
+/// `--estimator` is reported as `c_estimator` next to the paper's `c`; the
+/// pooled analysis carries each mode alone, and the x mode alone equals the
+/// `--modes x` analysis of the same files (same lag sums, same groups).
+#[test]
+fn analyze_modes_and_estimator_are_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let files = ou_runs(dir.path(), 1000, 1.0, &[21, 22, 23, 24], 20_000);
+    let mut args = vec!["analyze"];
+    args.extend(strs(&files));
+    args.extend(["--json", "--estimator", "integral"]);
+    let both = json_of(&granflux(&args));
+    args.extend(["--modes", "x"]);
+    let single = json_of(&granflux(&args));
+    assert_eq!((both["modes"].as_str(), single["modes"].as_str()), (Some("both"), Some("x")));
+    assert_eq!(both["estimator"], "integral");
+    assert_eq!(both["c_estimator"], both["c_int"]);
+    assert!(single.get("mode_correlation_c").is_none());
+    for k in ["c", "c_raw", "c_int", "nu_tilde"] {
+        let (a, b) = (both[format!("{k}_x")].as_f64().unwrap(), single[k].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-10 * b.abs(), "{k}: {a} vs {b}");
+    }
+    // The OU tau0 is 1 for every route: tau_int within 4 errors of it.
+    let (t, e) = (both["tau_int"].as_f64().unwrap(), both["tau_int_err"].as_f64().unwrap());
+    assert!((t - 1.0).abs() < 4.0 * e && e < 0.05, "tau_int {t} +- {e}");
+    let err = String::from_utf8_lossy(&granflux(&["analyze", strs(&files)[0], "--modes", "y"]).stderr).to_string();
+    assert!(err.contains("--modes") && err.contains("'y'") && err.contains("both"), "{err}");
 }
 
 /// Files of different points, repeated seeds and bad flags are refused with

@@ -230,3 +230,38 @@ pub fn fit_exponential(c: &[f64], sample_interval: f64, window: &FitWindow) -> R
         residual_rms,
     })
 }
+
+/// Integrated correlation time tau_int = int_0^inf C(tau) d tau / C(0), from
+/// the measured C up to the last lag of the fit window (trapezoid rule) and
+/// the fitted exponential beyond it: int_{t_e}^inf C0 e^{-tau/tau0} =
+/// C0 tau0 e^{-t_e/tau0}.
+///
+/// Why this cut: beyond the window C has fallen below its lower fraction
+/// (0.2 C(0) by default) and its relative noise grows, so integrating the
+/// measured C further adds mostly noise (the integral's variance grows
+/// linearly with the cut), while the exponential tail is what the fit
+/// describes well. Below the cut the non-exponential short-time part enters
+/// as measured, which is the point: for a pure exponential tau_int = tau0
+/// (to the trapezoid error, relative (dt / tau0)^2 / 12), and where the start
+/// is flatter than an exponential tau_int exceeds the fitted tau0 and the raw
+/// C(0) replaces the extrapolated one.
+///
+/// ```
+/// use granflux_analysis::fit::{FitWindow, fit_exponential, integrated_time};
+/// let dt = 0.01;
+/// let c: Vec<f64> = (0..2000).map(|l| 3.0 * (-(l as f64) * dt / 2.0).exp()).collect();
+/// let fit = fit_exponential(&c, dt, &FitWindow::default()).unwrap();
+/// // Trapezoid error (dt / tau0)^2 / 12 = 2e-6 relative.
+/// assert!((integrated_time(&c, dt, &fit) - 2.0).abs() < 1e-5);
+/// ```
+pub fn integrated_time(c: &[f64], sample_interval: f64, fit: &ExpFit) -> f64 {
+    let last = fit.last_lag.min(c.len() - 1);
+    let mut area = 0.5 * (c[0] + c[last]);
+    for x in &c[1..last] {
+        area += x;
+    }
+    area *= sample_interval;
+    let t_end = last as f64 * sample_interval;
+    let tail = fit.c0_fit * fit.tau0 * (-t_end / fit.tau0).exp();
+    (area + tail) / c[0]
+}

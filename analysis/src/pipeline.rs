@@ -9,11 +9,18 @@
 //! groups is a ratio of sums. Every delete-one estimate re-runs the whole
 //! pipeline on the remaining groups, window selection included, so the
 //! error covers everything the estimator does.
+//!
+//! Both transverse modes are pooled by default ([`Modes`]); each group
+//! holds both modes of its run (or block), so the jackknife error of the
+//! pooled estimate includes their correlation, and [`ModeCheck`] reports
+//! each mode alone on the same groups. Three routes from C to (nu~, c, nu~')
+//! are computed on every pass ([`Estimator`]): the paper's fitted C(0), the
+//! raw C(0), and the integrated correlation time with a fitted tail.
 
 use crate::AnalysisError;
 use crate::correlation::{LagSums, lag_sums};
 use crate::error::lag_text;
-use crate::fit::{ExpFit, FitWindow, MIN_WINDOW_LAGS, fit_exponential};
+use crate::fit::{ExpFit, FitWindow, MIN_WINDOW_LAGS, fit_exponential, integrated_time};
 use crate::jackknife::{Estimate, jackknife_covariance, jackknife_error};
 use crate::transport::{PointParams, transport};
 
@@ -39,22 +46,83 @@ impl Normalization {
 }
 
 /// Which transverse modes enter C.
+///
+/// The default pools both: the box is isotropic, so the two modes are
+/// statistically equivalent, and each run group carries both, so the
+/// jackknife over runs (or blocks) accounts for any correlation between
+/// them (they share the particles). `x` is the paper's single mode, one
+/// setting away.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Modes {
     /// W_perp = sum v_y exp(i k_m x) only (the paper's single mode).
-    #[default]
     X,
     /// Pool it with the equivalent mode sum v_x exp(i k_m y): lag sums and
     /// pair counts add, so C is their common average.
+    #[default]
     Both,
 }
 
 impl Modes {
+    /// Every accepted name, for error messages.
+    pub const NAMES: &'static str = "\"both\" (every equivalent mode) or \"x\" (the paper's single mode)";
+
     /// Name used on the command line and in tables: `x` or `both`.
     pub fn name(&self) -> &'static str {
         match self {
             Modes::X => "x",
             Modes::Both => "both",
+        }
+    }
+
+    /// Parses a name written by [`Modes::name`].
+    pub fn parse(s: &str) -> Option<Modes> {
+        match s {
+            "x" => Some(Modes::X),
+            "both" => Some(Modes::Both),
+            _ => None,
+        }
+    }
+}
+
+/// Which route from C to (nu~, c, nu~') feeds the N -> infinity limit.
+/// Every analysis computes all three; the estimator only says which one a
+/// sweep extrapolates and reports as its c_inf (the paper's is always
+/// reported beside it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Estimator {
+    /// The paper's: tau0 and C0 from the exponential fit, c from the fitted
+    /// C0 (eq. 2.11).
+    #[default]
+    Fit,
+    /// tau0 from the fit, c from the raw C(0) (lag 0).
+    Raw,
+    /// The integrated correlation time tau_int = int_0^inf C / C(0), the
+    /// measured C integrated up to the end of the fit window plus the
+    /// fitted exponential's tail beyond it; nu~ and c from tau_int and the
+    /// raw C(0) (the finite-k short-time part enters as measured).
+    Integral,
+}
+
+impl Estimator {
+    /// Every accepted name, for error messages.
+    pub const NAMES: &'static str = "\"fit\" (the paper's fitted C(0), eq. 2.11), \"raw\" (raw C(0), fitted tau0) or \"integral\" (integrated correlation time with a fitted tail, raw C(0))";
+
+    /// Name used in sweep files, on the command line and in tables.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Estimator::Fit => "fit",
+            Estimator::Raw => "raw",
+            Estimator::Integral => "integral",
+        }
+    }
+
+    /// Parses a name written by [`Estimator::name`].
+    pub fn parse(s: &str) -> Option<Estimator> {
+        match s {
+            "fit" => Some(Estimator::Fit),
+            "raw" => Some(Estimator::Raw),
+            "integral" => Some(Estimator::Integral),
+            _ => None,
         }
     }
 }
@@ -93,6 +161,8 @@ pub struct AnalysisConfig {
     pub normalization: Normalization,
     /// Modes pooled.
     pub modes: Modes,
+    /// Route extrapolated (every route is computed; see [`Estimator`]).
+    pub estimator: Estimator,
     /// Lags computed.
     pub max_lag: MaxLag,
     /// Blocks of the block jackknife (used only with a single run).
@@ -100,8 +170,9 @@ pub struct AnalysisConfig {
 }
 
 impl AnalysisConfig {
-    /// The defaults: window 0.8:0.2, v_th(0) normalisation, mode x, automatic
-    /// max lag, [`DEFAULT_BLOCKS`] blocks.
+    /// The defaults: window 0.8:0.2, v_th(0) normalisation, both modes, the
+    /// paper's fitted-C(0) estimator, automatic max lag, [`DEFAULT_BLOCKS`]
+    /// blocks.
     pub fn new(sample_interval: f64, params: PointParams) -> Self {
         AnalysisConfig {
             sample_interval,
@@ -109,6 +180,7 @@ impl AnalysisConfig {
             window: FitWindow::default(),
             normalization: Normalization::default(),
             modes: Modes::default(),
+            estimator: Estimator::default(),
             max_lag: MaxLag::default(),
             n_blocks: DEFAULT_BLOCKS,
         }
@@ -228,24 +300,108 @@ pub struct PointAnalysis {
     pub cov_nu_tilde_nu_tilde_prime: f64,
     /// Jackknife covariance of nu~ and nu~' from the raw C(0).
     pub cov_nu_tilde_nu_tilde_prime_raw: f64,
+    /// Integrated correlation time tau_int (t*), [`Estimator::Integral`].
+    pub tau_int: Estimate,
+    /// nu~ (2.10) with tau_int in place of tau0.
+    pub nu_tilde_int: Estimate,
+    /// c (2.11) with tau_int and the raw C(0).
+    pub c_int: Estimate,
+    /// nu~' = c_int nu~_int.
+    pub nu_tilde_prime_int: Estimate,
+    /// Jackknife covariance of nu~_int and nu~'_int.
+    pub cov_nu_tilde_nu_tilde_prime_int: f64,
+    /// With both modes pooled: each mode alone on the same groups, and how
+    /// correlated the two are (`None` for a single mode, or when a
+    /// single-mode fit failed; a warning then says why).
+    pub mode_check: Option<ModeCheck>,
     /// Mean T_g / T0 over all samples.
     pub temperature_mean: Estimate,
     /// Things the caller should show the user (e.g. short blocks).
     pub warnings: Vec<String>,
 }
 
+/// Quantities compared between the two modes, in [`ModeCheck`] order.
+pub const MODE_CHECK_QUANTITIES: [&str; 4] = ["nu_tilde", "c", "c_raw", "c_int"];
+
+/// Each mode alone, on the same jackknife groups as the pooled analysis.
+///
+/// The pooled error is what the jackknife gives for the pooled estimate
+/// (each group holds both modes of its runs, so their correlation is in
+/// it); this only shows how much pooling bought: for two modes whose
+/// estimates correlate with coefficient r, var(pooled) = var(single)
+/// (1 + r) / 2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModeCheck {
+    /// The x mode alone (the paper's): [`MODE_CHECK_QUANTITIES`].
+    pub x: [Estimate; 4],
+    /// The y mode alone.
+    pub y: [Estimate; 4],
+    /// Jackknife correlation coefficient of the x-only and y-only
+    /// estimates, per quantity (NaN when an error is zero).
+    pub correlation: [f64; 4],
+}
+
+/// One route's numbers at one N, for the N -> infinity fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Route {
+    /// c of the route.
+    pub c: Estimate,
+    /// nu~ of the route.
+    pub nu_tilde: Estimate,
+    /// nu~' = c nu~ of the route.
+    pub nu_tilde_prime: Estimate,
+    /// Jackknife covariance of nu~ and nu~'.
+    pub cov: f64,
+}
+
+impl PointAnalysis {
+    /// The numbers of one estimator's route.
+    pub fn route(&self, estimator: Estimator) -> Route {
+        match estimator {
+            Estimator::Fit => Route {
+                c: self.c,
+                nu_tilde: self.nu_tilde,
+                nu_tilde_prime: self.nu_tilde_prime,
+                cov: self.cov_nu_tilde_nu_tilde_prime,
+            },
+            Estimator::Raw => Route {
+                c: self.c_raw,
+                nu_tilde: self.nu_tilde,
+                nu_tilde_prime: self.nu_tilde_prime_raw,
+                cov: self.cov_nu_tilde_nu_tilde_prime_raw,
+            },
+            Estimator::Integral => Route {
+                c: self.c_int,
+                nu_tilde: self.nu_tilde_int,
+                nu_tilde_prime: self.nu_tilde_prime_int,
+                cov: self.cov_nu_tilde_nu_tilde_prime_int,
+            },
+        }
+    }
+}
+
 struct Group {
     run: usize,
-    sums: LagSums,
+    x: LagSums,
+    /// The y mode's sums (`None` when only x is analysed).
+    y: Option<LagSums>,
     t_sum: f64,
     t_count: usize,
+}
+
+/// Which of a group's modes a pooled correlation takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Take {
+    X,
+    Y,
+    Both,
 }
 
 /// The scalar outputs of one pass of the pipeline.
 #[derive(Debug, Clone, Copy)]
 struct Pass {
     fit: ExpFit,
-    values: [f64; 9],
+    values: [f64; N_VALUES],
 }
 
 const TAU0: usize = 0;
@@ -257,6 +413,13 @@ const C_RAW: usize = 5;
 const NU_PRIME: usize = 6;
 const NU_PRIME_RAW: usize = 7;
 const T_MEAN: usize = 8;
+const TAU_INT: usize = 9;
+const NU_INT: usize = 10;
+const C_INT: usize = 11;
+const NU_PRIME_INT: usize = 12;
+const N_VALUES: usize = 13;
+/// Indices of [`MODE_CHECK_QUANTITIES`] in a pass's values.
+const MODE_CHECK_INDEX: [usize; 4] = [NU, C, C_RAW, C_INT];
 
 fn build_groups(
     runs: &[RunSeries<'_>],
@@ -265,22 +428,17 @@ fn build_groups(
     n_blocks: usize,
 ) -> Result<(Vec<Group>, ErrorMethod), AnalysisError> {
     let mut groups = Vec::new();
-    let add_modes = |run: &RunSeries<'_>, start: usize, end: usize| -> Result<LagSums, AnalysisError> {
-        let mut sums = lag_sums(run.w_re, run.w_im, start, end, max_lag)?;
-        if modes == Modes::Both {
-            let y = lag_sums(run.wy_re, run.wy_im, start, end, max_lag)?;
-            sums.add_scaled(&y, 1.0);
-        }
-        Ok(sums)
+    let group = |k: usize, run: &RunSeries<'_>, start: usize, end: usize| -> Result<Group, AnalysisError> {
+        let x = lag_sums(run.w_re, run.w_im, start, end, max_lag)?;
+        let y = match modes {
+            Modes::Both => Some(lag_sums(run.wy_re, run.wy_im, start, end, max_lag)?),
+            Modes::X => None,
+        };
+        Ok(Group { run: k, x, y, t_sum: run.temperature[start..end].iter().sum(), t_count: end - start })
     };
     let method = if runs.len() >= 2 {
         for (k, run) in runs.iter().enumerate() {
-            groups.push(Group {
-                run: k,
-                sums: add_modes(run, 0, run.len())?,
-                t_sum: run.temperature.iter().sum(),
-                t_count: run.len(),
-            });
+            groups.push(group(k, run, 0, run.len())?);
         }
         ErrorMethod::JackknifeRuns { n_runs: runs.len() }
     } else {
@@ -290,12 +448,7 @@ fn build_groups(
         for b in 0..n_blocks {
             let start = b * block_len;
             let end = if b + 1 == n_blocks { n } else { start + block_len };
-            groups.push(Group {
-                run: 0,
-                sums: add_modes(run, start, end)?,
-                t_sum: run.temperature[start..end].iter().sum(),
-                t_count: end - start,
-            });
+            groups.push(group(0, run, start, end)?);
         }
         ErrorMethod::BlockJackknife { n_blocks, block_len }
     };
@@ -303,8 +456,14 @@ fn build_groups(
 }
 
 /// Pooled normalised correlation and mean temperature of all groups but
-/// `skip`.
-fn pooled(groups: &[Group], skip: Option<usize>, n_runs: usize, normalization: Normalization) -> (Vec<f64>, f64) {
+/// `skip`, from the modes `take` selects.
+fn pooled(
+    groups: &[Group],
+    skip: Option<usize>,
+    n_runs: usize,
+    normalization: Normalization,
+    take: Take,
+) -> (Vec<f64>, f64) {
     let mut t_sum = vec![0.0; n_runs];
     let mut t_count = vec![0usize; n_runs];
     for (g, group) in groups.iter().enumerate() {
@@ -313,23 +472,41 @@ fn pooled(groups: &[Group], skip: Option<usize>, n_runs: usize, normalization: N
             t_count[group.run] += group.t_count;
         }
     }
-    let mut total = LagSums::zeros(groups[0].sums.max_lag());
+    let mut total = LagSums::zeros(groups[0].x.max_lag());
     for (g, group) in groups.iter().enumerate() {
         if Some(g) != skip {
             let weight = match normalization {
                 Normalization::T0 => 1.0,
                 Normalization::Measured => t_count[group.run] as f64 / t_sum[group.run],
             };
-            total.add_scaled(&group.sums, weight);
+            if take != Take::Y {
+                total.add_scaled(&group.x, weight);
+            }
+            if take != Take::X
+                && let Some(y) = &group.y
+            {
+                total.add_scaled(y, weight);
+            }
         }
     }
     let t_mean = t_sum.iter().sum::<f64>() / t_count.iter().sum::<usize>() as f64;
     (total.correlation(), t_mean)
 }
 
+/// The take that the configured modes mean.
+fn take_of(modes: Modes) -> Take {
+    match modes {
+        Modes::X => Take::X,
+        Modes::Both => Take::Both,
+    }
+}
+
 fn pass(c: &[f64], t_mean: f64, cfg: &AnalysisConfig) -> Result<Pass, AnalysisError> {
     let fit = fit_exponential(c, cfg.sample_interval, &cfg.window)?;
     let t = transport(fit.tau0, fit.c0_fit, fit.c0_raw, &cfg.params);
+    let tau_int = integrated_time(c, cfg.sample_interval, &fit);
+    // The integral route: tau_int in place of tau0, and the raw C(0).
+    let ti = transport(tau_int, fit.c0_raw, fit.c0_raw, &cfg.params);
     Ok(Pass {
         fit,
         values: [
@@ -342,8 +519,46 @@ fn pass(c: &[f64], t_mean: f64, cfg: &AnalysisConfig) -> Result<Pass, AnalysisEr
             t.nu_tilde_prime,
             t.nu_tilde_prime_raw,
             t_mean,
+            tau_int,
+            ti.nu_tilde,
+            ti.c_raw,
+            ti.nu_tilde_prime_raw,
         ],
     })
+}
+
+/// Both modes alone on the same groups: their estimates and the jackknife
+/// correlation of the x-only and y-only values.
+fn mode_check(groups: &[Group], n_runs: usize, cfg: &AnalysisConfig) -> Result<ModeCheck, AnalysisError> {
+    let run = |take: Take| -> Result<([f64; N_VALUES], Vec<[f64; N_VALUES]>), AnalysisError> {
+        let (c, t) = pooled(groups, None, n_runs, cfg.normalization, take);
+        let all = pass(&c, t, cfg)?.values;
+        let loo = (0..groups.len())
+            .map(|g| {
+                let (c, t) = pooled(groups, Some(g), n_runs, cfg.normalization, take);
+                pass(&c, t, cfg).map(|p| p.values)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok((all, loo))
+    };
+    let (x_all, x_loo) = run(Take::X)?;
+    let (y_all, y_loo) = run(Take::Y)?;
+    let col = |loo: &[[f64; N_VALUES]], k: usize| -> Vec<f64> { loo.iter().map(|v| v[k]).collect() };
+    let mut check = ModeCheck {
+        x: [Estimate::default(); 4],
+        y: [Estimate::default(); 4],
+        correlation: [f64::NAN; 4],
+    };
+    for (q, &k) in MODE_CHECK_INDEX.iter().enumerate() {
+        let (xs, ys) = (col(&x_loo, k), col(&y_loo, k));
+        let (ex, ey) = (jackknife_error(&xs)?, jackknife_error(&ys)?);
+        check.x[q] = Estimate { value: x_all[k], err: ex };
+        check.y[q] = Estimate { value: y_all[k], err: ey };
+        if ex > 0.0 && ey > 0.0 {
+            check.correlation[q] = jackknife_covariance(&xs, &ys)? / (ex * ey);
+        }
+    }
+    Ok(check)
 }
 
 fn check_config(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<usize, AnalysisError> {
@@ -383,7 +598,7 @@ fn check_config(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<usize, A
 /// let re: Vec<f64> = (0..n).map(|t| (-(t as f64) * 0.1 / 2.0).exp()).collect();
 /// let zeros = vec![0.0; n];
 /// let temps = vec![1.0; n];
-/// let run = RunSeries { w_re: &re, w_im: &zeros, wy_re: &zeros, wy_im: &zeros, temperature: &temps };
+/// let run = RunSeries { w_re: &re, w_im: &zeros, wy_re: &re, wy_im: &zeros, temperature: &temps };
 /// let cfg = AnalysisConfig::new(0.1, PointParams::new(1000, 0.01, 0.0).unwrap());
 /// let a = analyze_point(&[run, run], &cfg).unwrap();
 /// assert_eq!(a.error_method.name(), "jackknife_runs");
@@ -406,7 +621,7 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
                 ));
             }
             let (groups, method) = build_groups(runs, cfg.modes, m, cfg.n_blocks)?;
-            let full = pooled(&groups, None, runs.len(), cfg.normalization);
+            let full = pooled(&groups, None, runs.len(), cfg.normalization, take_of(cfg.modes));
             (groups, method, full)
         }
         MaxLag::Auto => {
@@ -417,7 +632,7 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
             .min(cap);
             loop {
                 let (groups, method) = build_groups(runs, cfg.modes, m, cfg.n_blocks)?;
-                let full = pooled(&groups, None, runs.len(), cfg.normalization);
+                let full = pooled(&groups, None, runs.len(), cfg.normalization, take_of(cfg.modes));
                 let decayed = match cfg.window {
                     FitWindow::Fractions { lower, .. } => {
                         let c = &full.0;
@@ -438,10 +653,10 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
         ErrorMethod::JackknifeRuns { .. } => format!("run {g}"),
         ErrorMethod::BlockJackknife { .. } => format!("block {g}"),
     };
-    let mut loo_values: Vec<[f64; 9]> = Vec::with_capacity(groups.len());
+    let mut loo_values: Vec<[f64; N_VALUES]> = Vec::with_capacity(groups.len());
     let mut loo_c: Vec<Vec<f64>> = Vec::with_capacity(groups.len());
     for g in 0..groups.len() {
-        let (c, t_mean) = pooled(&groups, Some(g), n_runs, cfg.normalization);
+        let (c, t_mean) = pooled(&groups, Some(g), n_runs, cfg.normalization, take_of(cfg.modes));
         let p = pass(&c, t_mean, cfg).map_err(|e| AnalysisError::Jackknife { group: label(g), source: Box::new(e) })?;
         loo_values.push(p.values);
         loo_c.push(c);
@@ -455,8 +670,10 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
         .collect::<Result<Vec<_>, _>>()?;
     let mut n_pairs = vec![0u64; full.0.len()];
     for group in &groups {
-        for (total, p) in n_pairs.iter_mut().zip(&group.sums.pairs) {
-            *total += p;
+        for sums in std::iter::once(&group.x).chain(&group.y) {
+            for (total, p) in n_pairs.iter_mut().zip(&sums.pairs) {
+                *total += p;
+            }
         }
     }
     let tau0 = estimate(TAU0)?;
@@ -471,6 +688,16 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
             ));
         }
     }
+    let mode_check = match cfg.modes {
+        Modes::X => None,
+        Modes::Both => match mode_check(&groups, n_runs, cfg) {
+            Ok(m) => Some(m),
+            Err(e) => {
+                warnings.push(format!("single-mode comparison skipped (a single-mode fit failed: {e})"));
+                None
+            }
+        },
+    };
     Ok(PointAnalysis {
         n_runs,
         error_method,
@@ -489,6 +716,12 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
         cov_nu_tilde_nu_tilde_prime: jackknife_covariance(&column(NU), &column(NU_PRIME))?,
         cov_nu_tilde_nu_tilde_prime_raw: jackknife_covariance(&column(NU), &column(NU_PRIME_RAW))?,
         temperature_mean: estimate(T_MEAN)?,
+        tau_int: estimate(TAU_INT)?,
+        nu_tilde_int: estimate(NU_INT)?,
+        c_int: estimate(C_INT)?,
+        nu_tilde_prime_int: estimate(NU_PRIME_INT)?,
+        cov_nu_tilde_nu_tilde_prime_int: jackknife_covariance(&column(NU_INT), &column(NU_PRIME_INT))?,
+        mode_check,
         warnings,
     })
 }

@@ -6,7 +6,7 @@
 mod common;
 
 use common::{complex_ou, mean_std};
-use granflux_analysis::pipeline::{AnalysisConfig, ErrorMethod, PointAnalysis, RunSeries, analyze_point};
+use granflux_analysis::pipeline::{AnalysisConfig, ErrorMethod, Modes, PointAnalysis, RunSeries, analyze_point};
 use granflux_analysis::transport::PointParams;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
@@ -27,7 +27,10 @@ fn analyze_ou(n_runs: usize, n: usize, tau0: f64, amplitude: f64, seed: u64) -> 
         .collect();
     // N = 2 A makes c0_fit / (N/2) = c: the transport numbers follow too.
     let params = PointParams::new((2.0 * amplitude).round() as usize, 0.01, 0.0).unwrap();
-    analyze_point(&runs, &AnalysisConfig::new(DT, params)).unwrap()
+    // The y mode is a dummy here: analyse the x mode alone.
+    let mut cfg = AnalysisConfig::new(DT, params);
+    cfg.modes = Modes::X;
+    analyze_point(&runs, &cfg).unwrap()
 }
 
 proptest! {

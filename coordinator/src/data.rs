@@ -13,7 +13,7 @@ use std::path::Path;
 
 use granflux_analysis::extrapolate::{SizePoint, extrapolate};
 use granflux_analysis::jackknife::Estimate;
-use granflux_analysis::pipeline::{AnalysisConfig, PointAnalysis, RunSeries, analyze_point};
+use granflux_analysis::pipeline::{AnalysisConfig, Estimator, MODE_CHECK_QUANTITIES, PointAnalysis, RunSeries, analyze_point};
 use granflux_analysis::theory::Theory;
 use granflux_analysis::transport::PointParams;
 use granflux_engine::Sample;
@@ -23,6 +23,7 @@ use serde_json::{Value, json};
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, SweepId};
 use crate::store::ChunkRow;
+use crate::sweep::AnalysisSettings;
 
 /// Writes one chunk file; returns its path relative to `dir`.
 pub fn write_chunk(dir: &Path, attempt: AttemptId, seq: u64, samples: &[Sample]) -> Result<String, CoordinatorError> {
@@ -140,8 +141,14 @@ fn est(e: &Estimate) -> (Value, Value) {
 
 /// Analyses one point from its run files; the JSON has the fields of
 /// `granflux analyze --json` plus the correlation (`lag_tau`, `c_lag`,
-/// `c_lag_err`, `n_pairs`).
-pub fn analyze_runs(dir: &Path, spec: &RunSpec, run_paths: &[String]) -> Result<Value, CoordinatorError> {
+/// `c_lag_err`, `n_pairs`) and the settings used (`modes`, `estimator`,
+/// `fit_window`).
+pub fn analyze_runs(
+    dir: &Path,
+    spec: &RunSpec,
+    settings: &AnalysisSettings,
+    run_paths: &[String],
+) -> Result<Value, CoordinatorError> {
     let series: Vec<TimeSeries> = run_paths.iter().map(|p| read_timeseries(&dir.join(p))).collect::<Result<_, _>>()?;
     let runs: Vec<RunSeries<'_>> = series
         .iter()
@@ -155,7 +162,10 @@ pub fn analyze_runs(dir: &Path, spec: &RunSpec, run_paths: &[String]) -> Result<
         .collect();
     let params = PointParams::new(spec.n, spec.density, spec.omega0())
         .map_err(|e| CoordinatorError::InvalidData(e.to_string()))?;
-    let cfg = AnalysisConfig::new(spec.sample_interval, params);
+    let mut cfg = AnalysisConfig::new(spec.sample_interval, params);
+    cfg.modes = settings.modes;
+    cfg.estimator = settings.estimator;
+    cfg.window = settings.window;
     let a = analyze_point(&runs, &cfg).map_err(|e| CoordinatorError::InvalidData(format!("analysis: {e}")))?;
     Ok(point_json(&a, &cfg, spec))
 }
@@ -167,9 +177,12 @@ fn point_json(a: &PointAnalysis, cfg: &AnalysisConfig, spec: &RunSpec) -> Value 
         "fit_window": cfg.window.describe(),
         "normalization": cfg.normalization.name(),
         "modes": cfg.modes.name(),
+        "estimator": cfg.estimator.name(),
         "fit_first_lag_tau": a.fit.first_lag as f64 * cfg.sample_interval,
         "fit_last_lag_tau": a.fit.last_lag as f64 * cfg.sample_interval,
         "cov_nu_tilde_nu_tilde_prime": a.cov_nu_tilde_nu_tilde_prime,
+        "cov_nu_tilde_nu_tilde_prime_raw": a.cov_nu_tilde_nu_tilde_prime_raw,
+        "cov_nu_tilde_nu_tilde_prime_int": a.cov_nu_tilde_nu_tilde_prime_int,
         "n_over_n_critical": spec.n as f64 / Theory::new(spec.alpha, spec.n, spec.density).n_critical,
         "warnings": a.warnings,
         "lag_tau": (0..a.correlation.len()).map(|l| l as f64 * cfg.sample_interval).collect::<Vec<_>>(),
@@ -187,30 +200,82 @@ fn point_json(a: &PointAnalysis, cfg: &AnalysisConfig, spec: &RunSpec) -> Value 
         ("nu_tilde_prime", &a.nu_tilde_prime),
         ("nu_tilde_prime_raw", &a.nu_tilde_prime_raw),
         ("temperature_mean", &a.temperature_mean),
+        ("tau_int", &a.tau_int),
+        ("nu_tilde_int", &a.nu_tilde_int),
+        ("c_int", &a.c_int),
+        ("nu_tilde_prime_int", &a.nu_tilde_prime_int),
     ] {
         let (val, err) = est(e);
         v[name] = val;
         v[format!("{name}_err")] = err;
     }
+    mode_check_json(&mut v, a);
     v
 }
 
-/// The N -> infinity fit of one group from its points' (N, analysis).
+/// With both modes: each mode alone and their correlation, as
+/// `{quantity}_x`, `{quantity}_x_err`, `{quantity}_y`, `{quantity}_y_err`
+/// and `mode_correlation_{quantity}` (shared with `granflux analyze`).
+pub fn mode_check_json(v: &mut Value, a: &PointAnalysis) {
+    let Some(m) = &a.mode_check else { return };
+    for (q, name) in MODE_CHECK_QUANTITIES.iter().enumerate() {
+        v[format!("{name}_x")] = json!(m.x[q].value);
+        v[format!("{name}_x_err")] = json!(m.x[q].err);
+        v[format!("{name}_y")] = json!(m.y[q].value);
+        v[format!("{name}_y_err")] = json!(m.y[q].err);
+        v[format!("mode_correlation_{name}")] = json!(m.correlation[q]);
+    }
+}
+
+/// The analysis-JSON keys of one estimator's (nu~, nu~', their covariance).
+pub fn route_keys(estimator: Estimator) -> (&'static str, &'static str, &'static str) {
+    match estimator {
+        Estimator::Fit => ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime"),
+        Estimator::Raw => ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw"),
+        Estimator::Integral => ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int"),
+    }
+}
+
+/// The N -> infinity fit of one group from its points' (N, analysis), by
+/// the estimator the points were analysed with (they must agree), with the
+/// other routes beside it: `c_inf` is the chosen estimator's, `c_inf_paper`
+/// always the paper's (fitted C(0)), and `c_inf_{fit,raw,integral}` each
+/// route's (null where a point lacks that route, e.g. stored by an older
+/// granflux).
 pub fn extrapolate_group(points: &[(usize, &Value)]) -> Result<Value, CoordinatorError> {
-    let get = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
-    let sizes: Vec<SizePoint> = points
-        .iter()
-        .map(|(n, a)| SizePoint {
-            n_particles: *n as f64,
-            nu_tilde: Estimate { value: get(a, "nu_tilde"), err: get(a, "nu_tilde_err") },
-            nu_tilde_prime: Estimate { value: get(a, "nu_tilde_prime"), err: get(a, "nu_tilde_prime_err") },
-            cov: a.get("cov_nu_tilde_nu_tilde_prime").and_then(Value::as_f64),
-        })
-        .collect();
-    let x = extrapolate(&sizes).map_err(|e| CoordinatorError::InvalidData(format!("extrapolation: {e}")))?;
-    Ok(json!({
-        "n_points": sizes.len(),
-        "n_values": sizes.iter().map(|s| s.n_particles).collect::<Vec<_>>(),
+    let text = |a: &Value, k: &str| a.get(k).and_then(Value::as_str).map(str::to_string);
+    // Points stored before the settings were recorded used the fitted C(0).
+    let estimators: Vec<String> = points.iter().map(|(_, a)| text(a, "estimator").unwrap_or("fit".into())).collect();
+    if let Some(other) = estimators.iter().find(|e| **e != estimators[0]) {
+        return Err(CoordinatorError::InvalidData(format!(
+            "extrapolation: points analysed with different estimators ({} and {other})",
+            estimators[0]
+        )));
+    }
+    let estimator = Estimator::parse(&estimators[0]).ok_or_else(|| {
+        CoordinatorError::InvalidData(format!("extrapolation: unknown estimator {:?}", estimators[0]))
+    })?;
+    let route = |e: Estimator| -> Result<granflux_analysis::extrapolate::Extrapolation, CoordinatorError> {
+        let (nu, nup, cov) = route_keys(e);
+        let get = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
+        let sizes: Vec<SizePoint> = points
+            .iter()
+            .map(|(n, a)| SizePoint {
+                n_particles: *n as f64,
+                nu_tilde: Estimate { value: get(a, nu), err: get(a, &format!("{nu}_err")) },
+                nu_tilde_prime: Estimate { value: get(a, nup), err: get(a, &format!("{nup}_err")) },
+                cov: a.get(cov).and_then(Value::as_f64),
+            })
+            .collect();
+        extrapolate(&sizes).map_err(|e| CoordinatorError::InvalidData(format!("extrapolation: {e}")))
+    };
+    let x = route(estimator)?;
+    let mut v = json!({
+        "n_points": points.len(),
+        "n_values": points.iter().map(|(n, _)| *n as f64).collect::<Vec<_>>(),
+        "estimator": estimator.name(),
+        "modes": text(points[0].1, "modes"),
+        "fit_window": text(points[0].1, "fit_window"),
         "nu_tilde_inf": x.nu_tilde.intercept.value,
         "nu_tilde_inf_err": x.nu_tilde.intercept.err,
         "nu_tilde_slope": x.nu_tilde.slope.value,
@@ -224,5 +289,25 @@ pub fn extrapolate_group(points: &[(usize, &Value)]) -> Result<Value, Coordinato
         "c_inf": x.c_inf.value,
         "c_inf_err": x.c_inf.err,
         "cov_intercepts": x.cov_intercepts,
-    }))
+    });
+    for e in [Estimator::Fit, Estimator::Raw, Estimator::Integral] {
+        let (c, err, nu, nu_err) = match route(e) {
+            Ok(r) => (
+                json!(r.c_inf.value),
+                json!(r.c_inf.err),
+                json!(r.nu_tilde.intercept.value),
+                json!(r.nu_tilde.intercept.err),
+            ),
+            Err(_) => (Value::Null, Value::Null, Value::Null, Value::Null),
+        };
+        if e == Estimator::Fit {
+            v["c_inf_paper"] = c.clone();
+            v["c_inf_paper_err"] = err.clone();
+        }
+        v[format!("c_inf_{}", e.name())] = c;
+        v[format!("c_inf_{}_err", e.name())] = err;
+        v[format!("nu_tilde_inf_{}", e.name())] = nu;
+        v[format!("nu_tilde_inf_{}_err", e.name())] = nu_err;
+    }
+    Ok(v)
 }

@@ -21,7 +21,7 @@ use crate::data;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler};
 use crate::store::Store;
-use crate::sweep::{job_seed, parse_sweep};
+use crate::sweep::{AnalysisSettings, job_seed, parse_sweep};
 use crate::target::{Decision, GroupPoint, Target, TargetState, estimate, group_decision, point_decision};
 
 /// Largest number of samples one chunk may carry.
@@ -66,6 +66,7 @@ struct JobInfo {
 struct PointInfo {
     sweep: SweepId,
     spec: RunSpec,
+    settings: AnalysisSettings,
     group_key: String,
     jobs: Vec<JobId>,
     analyzed: bool,
@@ -166,6 +167,7 @@ impl Coordinator {
                 PointInfo {
                     sweep: p.sweep,
                     spec: p.spec,
+                    settings: p.settings,
                     group_key: p.group_key,
                     jobs: Vec::new(),
                     // A target still running is re-decided from a fresh
@@ -283,6 +285,7 @@ impl Coordinator {
             let mut info = PointInfo {
                 sweep: sweep_id,
                 spec: point.spec.clone(),
+                settings: point.analysis,
                 group_key: point.group.text(),
                 jobs: Vec::new(),
                 analyzed: false,
@@ -410,10 +413,10 @@ impl Coordinator {
 
     async fn analyze(&self, point: PointId) -> Result<(), CoordinatorError> {
         let store = &self.inner.store;
-        let (sweep, spec, group_key) = {
+        let (sweep, spec, group_key, settings) = {
             let st = self.inner.state.lock().await;
             let p = &st.points[&point];
-            (p.sweep, p.spec.clone(), p.group_key.clone())
+            (p.sweep, p.spec.clone(), p.group_key.clone(), p.settings)
         };
         let paths: Vec<String> = store
             .jobs(Some(sweep))
@@ -425,7 +428,7 @@ impl Coordinator {
         let dir = store.dir().to_path_buf();
         let spec2 = spec.clone();
         let n_paths = paths.len() as u32;
-        let result = tokio::task::spawn_blocking(move || data::analyze_runs(&dir, &spec2, &paths))
+        let result = tokio::task::spawn_blocking(move || data::analyze_runs(&dir, &spec2, &settings, &paths))
             .await
             .map_err(|e| CoordinatorError::Storage(format!("analysis task: {e}")))?;
         match &result {

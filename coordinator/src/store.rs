@@ -15,7 +15,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePo
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::sched::Resume;
-use crate::sweep::{Sweep, job_seed};
+use crate::sweep::{AnalysisSettings, Sweep, job_seed};
 use crate::target::{Target, TargetState};
 
 static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
@@ -73,6 +73,9 @@ pub struct PointRow {
     pub target: Option<Target>,
     /// Where the target stands.
     pub target_state: Option<TargetState>,
+    /// How its runs are analysed ([`AnalysisSettings::legacy`] for points
+    /// stored before the settings were recorded).
+    pub settings: AnalysisSettings,
 }
 
 /// A sweep row.
@@ -275,7 +278,7 @@ impl Store {
         let mut out = Vec::with_capacity(sweep.points.len());
         for (idx, (point, point_seeds)) in sweep.points.iter().zip(seeds).enumerate() {
             let point_id: i64 = sqlx::query(
-                "INSERT INTO points (sweep_id, idx, spec, group_key, n, target, target_state) VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id",
+                "INSERT INTO points (sweep_id, idx, spec, group_key, n, target, target_state, analysis_settings) VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
             )
             .bind(sweep_id)
             .bind(idx as i64)
@@ -284,6 +287,7 @@ impl Store {
             .bind(point.spec.n as i64)
             .bind(point.target.map(|t| json!(t).to_string()))
             .bind(point.target.map(|_| TargetState::Running.as_str()))
+            .bind(point.analysis.to_json().to_string())
             .fetch_one(&mut *tx)
             .await?
             .get(0);
@@ -643,11 +647,11 @@ impl Store {
     /// Points of a sweep (all sweeps with `None`), in order.
     pub async fn points(&self, sweep: Option<SweepId>) -> Result<Vec<PointRow>, CoordinatorError> {
         let rows = match sweep {
-            Some(s) => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state FROM points WHERE sweep_id = ? ORDER BY idx")
+            Some(s) => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state, analysis_settings FROM points WHERE sweep_id = ? ORDER BY idx")
                 .bind(s.0 as i64)
                 .fetch_all(&self.pool)
                 .await?,
-            None => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state FROM points ORDER BY id").fetch_all(&self.pool).await?,
+            None => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state, analysis_settings FROM points ORDER BY id").fetch_all(&self.pool).await?,
         };
         rows.iter()
             .map(|r| {
@@ -656,6 +660,15 @@ impl Store {
                 let analysis: Option<String> = r.get(4);
                 let target: Option<String> = r.get(6);
                 let target_state: Option<String> = r.get(7);
+                let settings: Option<String> = r.get(8);
+                let settings = match settings {
+                    None => AnalysisSettings::legacy(),
+                    Some(text) => {
+                        let v: Value =
+                            serde_json::from_str(&text).map_err(|e| CoordinatorError::Storage(e.to_string()))?;
+                        AnalysisSettings::from_json(&v, "stored analysis_settings")?
+                    }
+                };
                 Ok(PointRow {
                     id: PointId(r.get::<i64, _>(0) as u64),
                     sweep: SweepId(r.get::<i64, _>(1) as u64),
@@ -665,6 +678,7 @@ impl Store {
                     analysis_error: r.get(5),
                     target: target.and_then(|t| serde_json::from_str(&t).ok()),
                     target_state: target_state.as_deref().and_then(TargetState::parse),
+                    settings,
                 })
             })
             .collect()

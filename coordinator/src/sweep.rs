@@ -26,6 +26,21 @@
 //! collisions = ["paper"]      # or "ntc" (default ["paper"])
 //! ```
 //!
+//! Analysis settings (issue 14), top level only (an N -> infinity group is
+//! analysed one way), all optional:
+//!
+//! ```toml
+//! modes = "both"          # every equivalent mode (default), or "x": the paper's single mode
+//! estimator = "fit"       # route to c_inf: "fit" (the paper's fitted C(0), default), "raw", "integral"
+//! fit_window = "0.8:0.2"  # UPPER:LOWER fractions of C(0) (default), or instead:
+//! # fit_lags = "1.0:5.0"  # START:END lags in t*
+//! ```
+//!
+//! They are recorded with every point's analysis and every extrapolation.
+//! They are not part of a job's identity ([`job_seed`], the store's job key),
+//! so resubmitting a sweep with other analysis settings reuses every stored
+//! run and only re-analyses.
+//!
 //! A scan may override `seeds` and `tau`. Instead of a fixed `seeds`, a scan
 //! (or the whole file) may give a precision target (see [`crate::target`]):
 //!
@@ -50,6 +65,8 @@
 
 use std::collections::BTreeSet;
 
+use granflux_analysis::fit::FitWindow;
+use granflux_analysis::pipeline::{Estimator, Modes};
 use granflux_engine::dsmc::CollisionScheme;
 use granflux_format::{DsmcParams, EngineKind, RunSpec};
 use serde::Deserialize;
@@ -80,7 +97,95 @@ struct SweepFile {
     seed: u64,
     #[serde(default)]
     allow_unstable: bool,
+    modes: Option<String>,
+    estimator: Option<String>,
+    fit_window: Option<String>,
+    fit_lags: Option<String>,
     scan: Vec<ScanFile>,
+}
+
+/// How a sweep's points are analysed (issue 14). Not part of any job's
+/// identity: changing it re-analyses stored runs, never re-simulates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnalysisSettings {
+    /// Modes pooled.
+    pub modes: Modes,
+    /// Route to c_inf (all routes are computed and stored).
+    pub estimator: Estimator,
+    /// Fit window.
+    pub window: FitWindow,
+}
+
+impl Default for AnalysisSettings {
+    /// Both modes, the paper's fitted-C(0) estimator, window 0.8:0.2.
+    fn default() -> Self {
+        AnalysisSettings { modes: Modes::default(), estimator: Estimator::default(), window: FitWindow::default() }
+    }
+}
+
+impl AnalysisSettings {
+    /// What points stored before the settings existed were analysed with:
+    /// the x mode only, the fitted C(0), window 0.8:0.2.
+    pub fn legacy() -> Self {
+        AnalysisSettings { modes: Modes::X, ..AnalysisSettings::default() }
+    }
+
+    /// JSON as stored with a point: `{"modes", "estimator", "fit_window"}`
+    /// or `"fit_lags"` (the sweep file's spelling).
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut v = serde_json::json!({ "modes": self.modes.name(), "estimator": self.estimator.name() });
+        match self.window {
+            FitWindow::Fractions { upper, lower } => v["fit_window"] = format!("{upper}:{lower}").into(),
+            FitWindow::Lags { start, end } => v["fit_lags"] = format!("{start}:{end}").into(),
+        }
+        v
+    }
+
+    /// Inverse of [`AnalysisSettings::to_json`]; `source` names the origin in errors.
+    pub fn from_json(v: &serde_json::Value, source: &str) -> Result<Self, CoordinatorError> {
+        let s = |k: &str| v.get(k).and_then(serde_json::Value::as_str).map(str::to_string);
+        settings(source, s("modes"), s("estimator"), s("fit_window"), s("fit_lags"))
+    }
+}
+
+fn pair(text: &str) -> Option<(f64, f64)> {
+    let (a, b) = text.split_once(':')?;
+    Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
+}
+
+/// Validated settings from the sweep file's (or the store's) strings.
+fn settings(
+    source: &str,
+    modes: Option<String>,
+    estimator: Option<String>,
+    fit_window: Option<String>,
+    fit_lags: Option<String>,
+) -> Result<AnalysisSettings, CoordinatorError> {
+    let mut out = AnalysisSettings::default();
+    if let Some(m) = modes {
+        out.modes = Modes::parse(&m).ok_or_else(|| bad(source, "modes", format!("{m:?}"), &format!("must be {}", Modes::NAMES)))?;
+    }
+    if let Some(e) = estimator {
+        out.estimator = Estimator::parse(&e)
+            .ok_or_else(|| bad(source, "estimator", format!("{e:?}"), &format!("must be {}", Estimator::NAMES)))?;
+    }
+    match (fit_window, fit_lags) {
+        (Some(_), Some(_)) => {
+            return Err(bad(source, "fit_lags", "(given with fit_window)", "give fit_window or fit_lags, not both"));
+        }
+        (Some(w), None) => {
+            let allowed = "must be \"UPPER:LOWER\" fractions of C(0) with 0 < LOWER < UPPER <= 1 (e.g. \"0.8:0.2\")";
+            let (u, l) = pair(&w).ok_or_else(|| bad(source, "fit_window", format!("{w:?}"), allowed))?;
+            out.window = FitWindow::fractions(u, l).map_err(|_| bad(source, "fit_window", format!("{w:?}"), allowed))?;
+        }
+        (None, Some(w)) => {
+            let allowed = "must be \"START:END\" lags in t* with 0 <= START < END (e.g. \"1.0:5.0\")";
+            let (a, b) = pair(&w).ok_or_else(|| bad(source, "fit_lags", format!("{w:?}"), allowed))?;
+            out.window = FitWindow::lags(a, b).map_err(|_| bad(source, "fit_lags", format!("{w:?}"), allowed))?;
+        }
+        (None, None) => {}
+    }
+    Ok(out)
 }
 
 fn default_density() -> f64 {
@@ -226,6 +331,8 @@ pub struct Point {
     pub target: Option<Target>,
     /// Extrapolation group.
     pub group: GroupKey,
+    /// How its runs are analysed.
+    pub analysis: AnalysisSettings,
 }
 
 /// A parsed, validated sweep.
@@ -235,6 +342,8 @@ pub struct Sweep {
     pub name: String,
     /// Sweep seed.
     pub seed: u64,
+    /// How every point is analysed.
+    pub analysis: AnalysisSettings,
     /// Points, in file order.
     pub points: Vec<Point>,
 }
@@ -269,6 +378,13 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
         check_seeds(source, "seeds", s)?;
     }
     let file_target = file.target.as_ref().map(|t| check_target(source, "target", t)).transpose()?;
+    let analysis = settings(
+        source,
+        file.modes.clone(),
+        file.estimator.clone(),
+        file.fit_window.clone(),
+        file.fit_lags.clone(),
+    )?;
     if file.scan.is_empty() {
         return Err(bad(source, "scan", "[]", "needs at least one [[scan]] table"));
     }
@@ -457,12 +573,12 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
                     if !seen.insert(key.clone()) {
                         return Err(bad(source, &format!("scan[{si}]"), key, "this point appears twice in the sweep"));
                     }
-                    points.push(Point { spec, runs, target, group });
+                    points.push(Point { spec, runs, target, group, analysis });
                 }
             }
         }
     }
-    Ok(Sweep { name: file.name, seed: file.seed, points })
+    Ok(Sweep { name: file.name, seed: file.seed, analysis, points })
 }
 
 enum CellsChoice {
@@ -663,6 +779,45 @@ collisions = ["paper", "ntc"]
                 .contains("scan")
         );
         assert!(parse_sweep("tau = 1.0\nseeds = 1\n", "e.toml").unwrap_err().to_string().contains("name"));
+    }
+
+    #[test]
+    fn analysis_settings_default_to_both_modes_and_are_validated() {
+        let scan = "[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [100]\n";
+        let s = parse(scan).unwrap();
+        assert_eq!(s.analysis, AnalysisSettings::default());
+        assert_eq!(s.analysis.modes, Modes::Both);
+        assert_eq!(s.points[0].analysis, s.analysis);
+        let s = parse(&format!("modes = \"x\"\nestimator = \"integral\"\nfit_window = \"0.9:0.1\"\n{scan}")).unwrap();
+        assert_eq!(s.analysis.modes, Modes::X);
+        assert_eq!(s.analysis.estimator, Estimator::Integral);
+        assert_eq!(s.analysis.window, FitWindow::Fractions { upper: 0.9, lower: 0.1 });
+        let s = parse(&format!("fit_lags = \"1:5\"\n{scan}")).unwrap();
+        assert_eq!(s.analysis.window, FitWindow::Lags { start: 1.0, end: 5.0 });
+        // Round trip through the stored JSON.
+        for a in [s.analysis, AnalysisSettings::default(), AnalysisSettings::legacy()] {
+            assert_eq!(AnalysisSettings::from_json(&a.to_json(), "stored").unwrap(), a);
+        }
+        // Bad values name the key, the value and what is allowed.
+        for (line, needles) in [
+            ("modes = \"y\"", ["modes = \"y\"", "\"both\"", "\"x\""]),
+            ("estimator = \"median\"", ["estimator = \"median\"", "\"fit\"", "\"integral\""]),
+            ("fit_window = \"0.2:0.8\"", ["fit_window = \"0.2:0.8\"", "UPPER:LOWER", "0 < LOWER < UPPER"]),
+            ("fit_window = \"wide\"", ["fit_window = \"wide\"", "UPPER:LOWER", "e.g."]),
+            ("fit_lags = \"5:1\"", ["fit_lags = \"5:1\"", "START:END", "START < END"]),
+            ("fit_lags = \"1:5\"\nfit_window = \"0.8:0.2\"", ["fit_lags", "not both", "fit_window"]),
+            ("modes = 2", ["modes", "string", ""]),
+        ] {
+            let e = err(&format!("{line}\n{scan}"));
+            for n in needles {
+                assert!(e.contains(n), "expected `{n}` in: {e}");
+            }
+        }
+        // Settings do not enter a job's seed: the same runs serve any analysis.
+        let a = parse(scan).unwrap();
+        let b = parse(&format!("modes = \"x\"\nestimator = \"raw\"\n{scan}")).unwrap();
+        assert_eq!(job_seed(5, &a.points[0].spec, 3), job_seed(5, &b.points[0].spec, 3));
+        assert_eq!(canonical(&a.points[0].spec), canonical(&b.points[0].spec));
     }
 
     #[test]

@@ -115,7 +115,7 @@ fn num(v: &Value, k: &str) -> Option<f64> {
 }
 
 /// Fields of a point's analysis, in table order.
-pub const POINT_FIELDS: [&str; 20] = [
+pub const POINT_FIELDS: [&str; 45] = [
     "tau0",
     "tau0_err",
     "c0_fit",
@@ -136,6 +136,31 @@ pub const POINT_FIELDS: [&str; 20] = [
     "fit_first_lag_tau",
     "fit_last_lag_tau",
     "cov_nu_tilde_nu_tilde_prime",
+    "nu_tilde_prime_raw",
+    "nu_tilde_prime_raw_err",
+    "cov_nu_tilde_nu_tilde_prime_raw",
+    "tau_int",
+    "tau_int_err",
+    "nu_tilde_int",
+    "nu_tilde_int_err",
+    "c_int",
+    "c_int_err",
+    "nu_tilde_prime_int",
+    "nu_tilde_prime_int_err",
+    "cov_nu_tilde_nu_tilde_prime_int",
+    "nu_tilde_x_err",
+    "c_x",
+    "c_x_err",
+    "c_raw_x",
+    "c_raw_x_err",
+    "c_int_x",
+    "c_int_x_err",
+    "mode_correlation_nu_tilde",
+    "mode_correlation_c",
+    "mode_correlation_c_raw",
+    "mode_correlation_c_int",
+    "nu_tilde_x",
+    "nu_tilde_y",
 ];
 
 /// Builds one table of a sweep as Parquet bytes.
@@ -174,11 +199,18 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
             }
         }
         "extrapolations" => {
-            for (key, v) in store.extrapolations(sweep).await? {
-                t.s("group_key", Some(key));
+            let rows = store.extrapolations(sweep).await?;
+            for (key, v) in &rows {
+                // The elastic control of the same method: the group with
+                // alpha = 1 and every other setting equal, when the sweep has it.
+                let control = elastic_key(key).and_then(|k| rows.iter().find(|(other, _)| *other == k)).map(|(_, c)| c);
+                t.s("group_key", Some(key.clone()));
+                for k in ["estimator", "modes", "fit_window"] {
+                    t.s(k, v.get(k).and_then(Value::as_str).map(str::to_string));
+                }
                 t.s("engine", v.get("engine").and_then(Value::as_str).map(str::to_string));
                 for k in ["alpha", "f", "fictive_per_cell", "dt"] {
-                    t.f(k, num(&v, k));
+                    t.f(k, num(v, k));
                 }
                 t.u("cells", v.get("cells").and_then(Value::as_u64));
                 t.s("collisions_scheme", v.get("collisions_scheme").and_then(Value::as_str).map(str::to_string));
@@ -196,14 +228,29 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
                     "nu_tilde_prime_chi2_per_dof",
                     "c_inf",
                     "c_inf_err",
+                    "c_inf_paper",
+                    "c_inf_paper_err",
+                    "c_inf_fit",
+                    "c_inf_fit_err",
+                    "c_inf_raw",
+                    "c_inf_raw_err",
+                    "c_inf_integral",
+                    "c_inf_integral_err",
+                    "nu_tilde_inf_fit",
+                    "nu_tilde_inf_fit_err",
+                    "nu_tilde_inf_integral",
+                    "nu_tilde_inf_integral_err",
                     "max_n_over_n_critical",
-                    "c_inf_elastic_control",
-                    "c_inf_elastic_control_err",
                 ] {
-                    t.f(k, num(&v, k));
+                    t.f(k, num(v, k));
                 }
+                // Beside every c_inf, its elastic control (same route).
+                t.f("c_inf_elastic_control", control.and_then(|c| num(c, "c_inf")));
+                t.f("c_inf_elastic_control_err", control.and_then(|c| num(c, "c_inf_err")));
+                t.f("c_inf_paper_elastic_control", control.and_then(|c| num(c, "c_inf_paper")));
+                t.f("c_inf_paper_elastic_control_err", control.and_then(|c| num(c, "c_inf_paper_err")));
                 // The c theory curves at this alpha, next to c_inf.
-                let alpha = num(&v, "alpha");
+                let alpha = num(v, "alpha");
                 t.f("c_theory", alpha.map(granflux_analysis::theory::c_coloured_noise));
                 t.f("c_theory_white", alpha.map(granflux_analysis::theory::c_white_noise));
             }
@@ -236,6 +283,23 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
         }
     }
     t.into_parquet(table, sweep)
+}
+
+/// The group key of the elastic control of `key`: the same text with
+/// `alpha=1`; `None` for an elastic group itself.
+fn elastic_key(key: &str) -> Option<String> {
+    let mut found = false;
+    let parts: Vec<String> = key
+        .split(' ')
+        .map(|part| match part.strip_prefix("alpha=") {
+            Some(a) if a.parse::<f64>().is_ok_and(|a| a != 1.0) => {
+                found = true;
+                "alpha=1".to_string()
+            }
+            _ => part.to_string(),
+        })
+        .collect();
+    found.then(|| parts.join(" "))
 }
 
 fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec) {
@@ -274,6 +338,8 @@ fn point_row(t: &mut Table, p: &PointRow) {
     }
     let s = |k: &str| a.and_then(|a| a.get(k).and_then(Value::as_str).map(str::to_string));
     t.s("fit_window", s("fit_window"));
+    t.s("modes", s("modes"));
+    t.s("estimator", s("estimator"));
     t.s("normalization", s("normalization"));
     t.s("error_method", s("error_method"));
     t.s("analysis_error", p.analysis_error.clone());

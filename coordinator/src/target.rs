@@ -230,14 +230,18 @@ pub fn group_decision(
     let projected = |i: usize, total: u32| -> Option<f64> {
         let p = &points[i];
         let shrink = f64::from(p.runs) / f64::from(total);
+        // Every error of every route falls as 1/sqrt(runs), every
+        // covariance as 1/runs: whichever estimator the extrapolation uses.
         let mut scaled = p.analysis.clone();
-        for k in ["nu_tilde_err", "nu_tilde_prime_err"] {
-            if let Some(e) = scaled.get(k).and_then(Value::as_f64) {
-                scaled[k] = serde_json::json!(e * shrink.sqrt());
+        if let Some(map) = scaled.as_object_mut() {
+            for (k, v) in map.iter_mut() {
+                let Some(x) = v.as_f64() else { continue };
+                if k.ends_with("_err") {
+                    *v = serde_json::json!(x * shrink.sqrt());
+                } else if k.starts_with("cov_") {
+                    *v = serde_json::json!(x * shrink);
+                }
             }
-        }
-        if let Some(c) = scaled.get("cov_nu_tilde_nu_tilde_prime").and_then(Value::as_f64) {
-            scaled["cov_nu_tilde_nu_tilde_prime"] = serde_json::json!(c * shrink);
         }
         let trial: Vec<(usize, &Value)> =
             points.iter().enumerate().map(|(j, q)| (q.n, if j == i { &scaled } else { &q.analysis })).collect();

@@ -18,7 +18,8 @@ use arrow::datatypes::{DataType, Field, Schema};
 use granflux_analysis::AnalysisError;
 use granflux_analysis::fit::FitWindow;
 use granflux_analysis::pipeline::{
-    AnalysisConfig, DEFAULT_BLOCKS, ErrorMethod, MaxLag, Modes, Normalization, PointAnalysis, RunSeries, analyze_point,
+    AnalysisConfig, DEFAULT_BLOCKS, ErrorMethod, Estimator, MODE_CHECK_QUANTITIES, MaxLag, Modes, Normalization,
+    PointAnalysis, RunSeries, analyze_point,
 };
 use granflux_analysis::theory::{self, Sonine};
 use granflux_analysis::transport::PointParams;
@@ -77,6 +78,17 @@ pub(crate) enum ModesArg {
     Both,
 }
 
+/// The route from C to c that the summary puts first (all are reported).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum EstimatorArg {
+    /// The paper's: fitted tau0 and fitted C(0), eq. 2.11.
+    Fit,
+    /// Fitted tau0, raw C(0).
+    Raw,
+    /// Integrated correlation time with a fitted tail, raw C(0).
+    Integral,
+}
+
 /// Arguments of `granflux analyze`. Lags and times are in t*.
 #[derive(Debug, clap::Args)]
 pub(crate) struct AnalyzeArgs {
@@ -93,9 +105,13 @@ pub(crate) struct AnalyzeArgs {
     /// Normalisation of C: t0 (v_th(0), the paper's) or measured (v_th(T) of each run).
     #[arg(long, value_enum, default_value = "t0")]
     normalize: NormalizeArg,
-    /// Modes: x (the paper's single mode) or both (pool the equivalent y mode).
-    #[arg(long, value_enum, default_value = "x")]
+    /// Modes: both (every equivalent mode, the default) or x (the paper's single mode).
+    #[arg(long, value_enum, default_value = "both")]
     modes: ModesArg,
+    /// Estimator reported as `estimator`/`c_estimator`: fit (the paper's), raw or integral; every route is
+    /// reported in the JSON either way.
+    #[arg(long, value_enum, default_value = "fit")]
+    estimator: EstimatorArg,
     /// Largest lag computed, in t* (default: until C is well below the window's lower end).
     #[arg(long)]
     max_lag: Option<f64>,
@@ -275,6 +291,11 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
         ModesArg::X => Modes::X,
         ModesArg::Both => Modes::Both,
     };
+    cfg.estimator = match args.estimator {
+        EstimatorArg::Fit => Estimator::Fit,
+        EstimatorArg::Raw => Estimator::Raw,
+        EstimatorArg::Integral => Estimator::Integral,
+    };
     cfg.n_blocks = args.blocks;
     if let Some(max_lag) = args.max_lag {
         if !(max_lag.is_finite() && max_lag > 0.0) {
@@ -407,6 +428,31 @@ fn to_json(
     m.insert("fit_residual_rms".into(), json!(a.fit.residual_rms));
     m.insert("normalization".into(), json!(cfg.normalization.name()));
     m.insert("modes".into(), json!(cfg.modes.name()));
+    m.insert("estimator".into(), json!(cfg.estimator.name()));
+    let route = a.route(cfg.estimator);
+    m.insert("c_estimator".into(), json!(route.c.value));
+    m.insert("c_estimator_err".into(), json!(route.c.err));
+    m.insert("nu_tilde_estimator".into(), json!(route.nu_tilde.value));
+    m.insert("nu_tilde_estimator_err".into(), json!(route.nu_tilde.err));
+    for (name, e) in [
+        ("tau_int", &a.tau_int),
+        ("nu_tilde_int", &a.nu_tilde_int),
+        ("c_int", &a.c_int),
+        ("nu_tilde_prime_int", &a.nu_tilde_prime_int),
+    ] {
+        m.insert(name.into(), json!(e.value));
+        m.insert(format!("{name}_err"), json!(e.err));
+    }
+    m.insert("cov_nu_tilde_nu_tilde_prime_int".into(), json!(a.cov_nu_tilde_nu_tilde_prime_int));
+    if let Some(mc) = &a.mode_check {
+        for (q, name) in MODE_CHECK_QUANTITIES.iter().enumerate() {
+            m.insert(format!("{name}_x"), json!(mc.x[q].value));
+            m.insert(format!("{name}_x_err"), json!(mc.x[q].err));
+            m.insert(format!("{name}_y"), json!(mc.y[q].value));
+            m.insert(format!("{name}_y_err"), json!(mc.y[q].err));
+            m.insert(format!("mode_correlation_{name}"), json!(mc.correlation[q]));
+        }
+    }
     m.insert("error_method".into(), json!(a.error_method.name()));
     m.insert("n_groups".into(), json!(a.error_method.n_groups()));
     m.insert("block_length_tau".into(), json!(block_length_tau));
@@ -449,8 +495,20 @@ fn print_summary(v: &Value) {
     println!("  C(0) fitted         {}", pm("c0_fit"));
     println!("  C(0) raw            {}", pm("c0_raw"));
     println!("  nu~                 {}  (theory {:.5})", pm("nu_tilde"), f("nu_tilde_theory"));
-    println!("  c (fitted C(0))     {}", pm("c"));
+    println!("  c (fitted C(0))     {}  (the paper's estimator)", pm("c"));
     println!("  c (raw C(0))        {}", pm("c_raw"));
+    println!("  tau_int             {}  t*", pm("tau_int"));
+    println!("  nu~ (tau_int)       {}", pm("nu_tilde_int"));
+    println!("  c (integral)        {}", pm("c_int"));
+    println!("  estimator           {}: c {}", v["estimator"].as_str().unwrap_or("?"), pm("c_estimator"));
+    if v.get("mode_correlation_c").is_some() {
+        println!(
+            "  single mode x       c {}  (pooled / single error {:.3}; x-y correlation of c {:.3})",
+            pm("c_x"),
+            f("c_err") / f("c_x_err"),
+            f("mode_correlation_c")
+        );
+    }
     println!("  nu~' = c nu~        {}", pm("nu_tilde_prime"));
     println!("  nu~' (raw C(0))     {}", pm("nu_tilde_prime_raw"));
     println!("  T_g / T0            {:.5} +- {:.5}", f("temperature_mean"), f("temperature_err"));
@@ -482,9 +540,19 @@ fn write_correlation(out: &Path, a: &PointAnalysis, cfg: &AnalysisConfig, summar
         KeyValue::new("granflux.schema_version".into(), CORRELATION_SCHEMA_VERSION.to_string()),
         KeyValue::new("granflux.kind".into(), "correlation".to_string()),
     ];
-    for key in
-        ["engine", "alpha", "n", "density", "omega0", "normalization", "modes", "error_method", "n_runs", "fit_window"]
-    {
+    for key in [
+        "engine",
+        "alpha",
+        "n",
+        "density",
+        "omega0",
+        "normalization",
+        "modes",
+        "estimator",
+        "error_method",
+        "n_runs",
+        "fit_window",
+    ] {
         let v = &summary[key];
         let text = v.as_str().map_or_else(|| v.to_string(), str::to_string);
         kv.push(KeyValue::new(format!("granflux.{key}"), text));

@@ -666,11 +666,16 @@ fn print_results(points: &[serde_json::Map<String, Value>], extrapolations: &[se
     }
     for r in extrapolations {
         println!(
-            "  {:<60} nu~_inf {:>16}  nu~'_inf {:>16}  c_inf {:>16}",
+            "  {:<60} nu~_inf {:>16}  nu~'_inf {:>16}  c_inf ({}, modes {}) {:>16}  paper's (fitted C(0)) {:>16}  elastic control {:>16} / paper's {:>16}",
             s(r, "group_key"),
             pm(r, "nu_tilde_inf"),
             pm(r, "nu_tilde_prime_inf"),
-            pm(r, "c_inf")
+            s(r, "estimator"),
+            s(r, "modes"),
+            pm(r, "c_inf"),
+            pm(r, "c_inf_paper"),
+            pm(r, "c_inf_elastic_control"),
+            pm(r, "c_inf_paper_elastic_control")
         );
     }
 }

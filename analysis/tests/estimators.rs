@@ -1,0 +1,188 @@
+//! Mode pooling and the estimators (issue 14) on synthetic data with known
+//! answers. Seeds are fixed, so every run of these tests sees the same
+//! numbers; each tolerance is derived from the statistics in its test.
+
+mod common;
+
+use common::{complex_ou, mean_std};
+use granflux_analysis::fit::{FitWindow, fit_exponential, integrated_time};
+use granflux_analysis::pipeline::{
+    AnalysisConfig, Estimator, MODE_CHECK_QUANTITIES, Modes, PointAnalysis, RunSeries, analyze_point,
+};
+use granflux_analysis::transport::PointParams;
+
+const DT: f64 = 0.1;
+const TAU0: f64 = 1.0;
+const AMPLITUDE: f64 = 500.0;
+
+/// `n_runs` runs whose x mode is a complex OU process and whose y mode is
+/// rho times it plus sqrt(1 - rho^2) times an independent one: both modes
+/// are OU with the same C(l) = A exp(-l dt / tau0), and their equal-time
+/// cross-correlation is rho. Analysed with both modes pooled.
+fn analyze_pair(n_runs: usize, n: usize, rho: f64, seed: u64) -> PointAnalysis {
+    let runs: Vec<[Vec<f64>; 4]> = (0..n_runs)
+        .map(|r| {
+            let s = seed.wrapping_mul(1000).wrapping_add(2 * r as u64);
+            let (xr, xi) = complex_ou(n, DT, TAU0, AMPLITUDE, s);
+            let (zr, zi) = complex_ou(n, DT, TAU0, AMPLITUDE, s + 1);
+            let mix = |a: &[f64], b: &[f64]| -> Vec<f64> {
+                a.iter().zip(b).map(|(a, b)| rho * a + (1.0 - rho * rho).sqrt() * b).collect()
+            };
+            let (yr, yi) = (mix(&xr, &zr), mix(&xi, &zi));
+            [xr, xi, yr, yi]
+        })
+        .collect();
+    let ones = vec![1.0; n];
+    let series: Vec<RunSeries<'_>> = runs
+        .iter()
+        .map(|[xr, xi, yr, yi]| RunSeries { w_re: xr, w_im: xi, wy_re: yr, wy_im: yi, temperature: &ones })
+        .collect();
+    // N = 2 A makes c_raw = C(0) / A: 1 in expectation.
+    let params = PointParams::new((2.0 * AMPLITUDE) as usize, 0.01, 0.0).unwrap();
+    let cfg = AnalysisConfig::new(DT, params);
+    assert_eq!(cfg.modes, Modes::Both, "both modes are the default");
+    analyze_point(&series, &cfg).unwrap()
+}
+
+fn rms(xs: impl Iterator<Item = f64>) -> f64 {
+    let v: Vec<f64> = xs.collect();
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// Tolerance for rms(jackknife error) / spread with E experiments of G
+/// groups (as in synthetic.rs): sample spread relative error
+/// 1 / sqrt(2 (E - 1)), mean squared jackknife error 1 / sqrt(2 E (G - 1));
+/// three combined standard deviations (false-failure rate ~0.3 % per check
+/// for a random seed; the seeds are fixed, so the outcome is reproducible).
+fn calibration_tolerance(e: usize, g: usize) -> f64 {
+    let (e, g) = (e as f64, g as f64);
+    3.0 * (1.0 / (2.0 * (e - 1.0)) + 1.0 / (2.0 * e * (g - 1.0))).sqrt()
+}
+
+/// Checks, over E experiments of G runs with modes correlated by rho:
+/// (a) the jackknife over runs of the pooled estimate is calibrated against
+///     the spread of repeated experiments (so a correlation between the
+///     modes is accounted for: each group holds both modes of its run);
+/// (b) the mean jackknife correlation of the x-only and y-only estimates is
+///     rho^2 (for Gaussian modes, the estimates of any lag sum correlate as
+///     |E[W_x W_y*]|^2 / A^2 = rho^2, and smooth functions of them inherit it
+///     to first order);
+/// (c) the pooled error over the single-mode error is sqrt((1 + rho^2) / 2).
+fn check_pooling(rho: f64, seed: u64) {
+    let (e, g) = (40, 8);
+    let experiments: Vec<PointAnalysis> = (0..e).map(|k| analyze_pair(g, 20_000, rho, seed + k as u64)).collect();
+    let r_expected = rho * rho;
+    let ratio_expected = ((1.0 + r_expected) / 2.0).sqrt();
+    // (a) calibration of the pooled error, for each route.
+    let tol = calibration_tolerance(e, g);
+    for est in [Estimator::Fit, Estimator::Raw, Estimator::Integral] {
+        for (name, pick) in [
+            ("nu_tilde", (|a: &PointAnalysis, est| a.route(est).nu_tilde) as fn(&PointAnalysis, Estimator) -> _),
+            ("c", |a, est| a.route(est).c),
+        ] {
+            let values: Vec<f64> = experiments.iter().map(|a| pick(a, est).value).collect();
+            let (_, spread) = mean_std(&values);
+            let ratio = rms(experiments.iter().map(|a| pick(a, est).err)) / spread;
+            eprintln!("rho {rho} {} {name}: jackknife / spread {ratio:.3} (tol {tol:.3})", est.name());
+            // c is identically 1 for the raw route only in expectation; all
+            // three have a spread here (C(0) fluctuates).
+            assert!((ratio - 1.0).abs() < tol, "rho {rho}, {} {name}: jackknife / spread {ratio:.3}", est.name());
+        }
+    }
+    for (q, name) in MODE_CHECK_QUANTITIES.iter().enumerate() {
+        let checks: Vec<_> = experiments.iter().map(|a| a.mode_check.expect("both modes give a mode check")).collect();
+        // (b) The jackknife correlation of G groups scatters by about
+        // (1 - r^2) / sqrt(G - 1) per experiment, so its mean over E by
+        // (1 - r^2) / sqrt(E (G - 1)); a sample correlation is biased low by
+        // about r (1 - r^2) / (2 G). Bound: 3 standard deviations plus that
+        // bias.
+        let r_mean = checks.iter().map(|m| m.correlation[q]).sum::<f64>() / e as f64;
+        let one_minus = 1.0 - r_expected;
+        let tol_r = 3.0 * one_minus / ((e * (g - 1)) as f64).sqrt() + r_expected * one_minus / (2.0 * g as f64);
+        eprintln!("rho {rho} {name}: mode correlation {r_mean:.3} (expected {r_expected:.3} +- {tol_r:.3})");
+        assert!((r_mean - r_expected).abs() < tol_r, "rho {rho} {name}: mode correlation {r_mean:.3}");
+        // (c) The ratio of rms errors, pooled over x-only. Each rms error over
+        // E experiments of G groups has relative error 1 / sqrt(2 E (G - 1));
+        // treating the two as independent (they are positively correlated,
+        // which only narrows the ratio), the ratio's relative error is
+        // 1 / sqrt(E (G - 1)); bound: 3 of those.
+        let pooled = rms(experiments.iter().map(|a| {
+            let i = [
+                a.nu_tilde.err,
+                a.c.err,
+                a.c_raw.err,
+                a.c_int.err,
+            ];
+            i[q]
+        }));
+        let single = rms(checks.iter().map(|m| m.x[q].err));
+        let ratio = pooled / single;
+        let tol_ratio = 3.0 * ratio_expected / ((e * (g - 1)) as f64).sqrt();
+        eprintln!("rho {rho} {name}: pooled / single error {ratio:.3} (expected {ratio_expected:.3} +- {tol_ratio:.3})");
+        assert!((ratio - ratio_expected).abs() < tol_ratio, "rho {rho} {name}: pooled / single {ratio:.3}");
+    }
+}
+
+/// Independent modes: pooling halves the variance (error x 1/sqrt(2)).
+#[test]
+fn pooling_independent_modes_gains_sqrt_two() {
+    check_pooling(0.0, 31_000);
+}
+
+/// Strongly correlated modes (rho = 0.8, estimate correlation 0.64): the
+/// gain shrinks to sqrt(0.82) = 0.91 and the jackknife still says so.
+#[test]
+fn pooling_correlated_modes_keeps_the_error_calibrated() {
+    check_pooling(0.8, 47_000);
+}
+
+/// The integral route on an OU process (a pure exponential): tau_int is
+/// tau0 and nu~_int is nu~. The mean of tau_int over 40 experiments must lie
+/// within 4 standard errors of the mean (spread / sqrt(E)) plus the
+/// trapezoid bias (dt / tau0)^2 / 12 = 8e-4 of tau0 (two-sided normal tail
+/// beyond 4 sd: 6e-5).
+#[test]
+fn integral_route_recovers_tau0_of_an_exponential() {
+    let e = 40;
+    let experiments: Vec<PointAnalysis> = (0..e).map(|k| analyze_pair(4, 20_000, 0.0, 5_000 + k as u64)).collect();
+    let values: Vec<f64> = experiments.iter().map(|a| a.tau_int.value).collect();
+    let (mean, spread) = mean_std(&values);
+    let tol = 4.0 * spread / (e as f64).sqrt() + (DT / TAU0).powi(2) / 12.0 * TAU0;
+    eprintln!("tau_int mean {mean:.5} spread {spread:.5} tol {tol:.5}");
+    assert!((mean - TAU0).abs() < tol, "tau_int {mean} vs tau0 {TAU0} (tol {tol})");
+    // It is a different estimator from the fitted tau0 (sums of C, not a
+    // slope of ln C), with an error of the same order.
+    let fit_spread = mean_std(&experiments.iter().map(|a| a.tau0.value).collect::<Vec<_>>()).1;
+    eprintln!("spread tau_int {spread:.5} tau0 fit {fit_spread:.5}");
+    assert!(spread < 3.0 * fit_spread && fit_spread < 3.0 * spread);
+}
+
+/// A correlation with a flat start, as at finite k~ (the short-time decay is
+/// slower than exponential): C(t) = C0 (l1 e^{-l2 t} - l2 e^{-l1 t}) /
+/// (l1 - l2), the correlation of white noise through two low-pass filters of
+/// rates l1 > l2. Exactly: C'(0) = 0, the tail is C0 l1 / (l1 - l2) e^{-l2 t},
+/// so the fitted amplitude overestimates C(0) by l1 / (l1 - l2) (this is the
+/// paper's estimator's bias: +5.3 % with l1 = 20 l2), while
+/// int C / C(0) = 1 / l1 + 1 / l2 exactly, and the integral route recovers
+/// it. Tolerance 1e-3 relative: within the 0.8..0.2 window the fast term is
+/// below l2 / (l1 - l2) e^{-l1 t_first} = 3.5e-4 of C, which bounds the
+/// fit's error in the tail amplitude (the tail is ~1/5 of the integral), and
+/// the trapezoid error is O(dt^2) with C'(0) = 0 (dt = 0.01: below 1e-5).
+#[test]
+fn integral_route_is_exact_on_a_flat_start_where_the_fit_is_biased() {
+    let (l1, l2, c0, dt) = (20.0, 1.0, 500.0, 0.01);
+    let c: Vec<f64> = (0..2000)
+        .map(|k| {
+            let t = k as f64 * dt;
+            c0 * (l1 * (-l2 * t).exp() - l2 * (-l1 * t).exp()) / (l1 - l2)
+        })
+        .collect();
+    let fit = fit_exponential(&c, dt, &FitWindow::default()).unwrap();
+    let tau_int = integrated_time(&c, dt, &fit);
+    let exact = 1.0 / l1 + 1.0 / l2;
+    eprintln!("tau_int {tau_int:.6} exact {exact:.6}; tau0 fit {:.6}; C0 fit / C(0) {:.6}", fit.tau0, fit.c0_fit / c0);
+    assert!((tau_int / exact - 1.0).abs() < 1e-3, "tau_int {tau_int} vs {exact}");
+    assert!((fit.tau0 * l2 - 1.0).abs() < 1e-3, "the fit sees the slow tail: tau0 {}", fit.tau0);
+    let bias = l1 / (l1 - l2);
+    assert!((fit.c0_fit / c0 / bias - 1.0).abs() < 1e-3, "fitted C0 / C(0) {} vs {bias}", fit.c0_fit / c0);
+}
