@@ -202,8 +202,9 @@ fn analyze_recovers_synthetic_parameters_and_writes_the_correlation() {
     assert_eq!(col("lag_tau").value(0), 0.0);
     assert!((col("c").value(0) - f("c0_raw")).abs() < 1e-9 * f("c0_raw"));
     assert!(col("c_err").value(1) > 0.0);
-    assert_eq!(pairs.value(0), 4 * 30_000);
-    assert_eq!(pairs.value(3), 4 * (30_000 - 3));
+    // Both modes pooled: each lag counts the pairs of both.
+    assert_eq!(pairs.value(0), 2 * 4 * 30_000);
+    assert_eq!(pairs.value(3), 2 * 4 * (30_000 - 3));
     assert!((col("lag_tau").value(10) - 1.0).abs() < 1e-12);
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 5, "no temporary file left");
 }
