@@ -544,11 +544,7 @@ fn mode_check(groups: &[Group], n_runs: usize, cfg: &AnalysisConfig) -> Result<M
     let (x_all, x_loo) = run(Take::X)?;
     let (y_all, y_loo) = run(Take::Y)?;
     let col = |loo: &[[f64; N_VALUES]], k: usize| -> Vec<f64> { loo.iter().map(|v| v[k]).collect() };
-    let mut check = ModeCheck {
-        x: [Estimate::default(); 4],
-        y: [Estimate::default(); 4],
-        correlation: [f64::NAN; 4],
-    };
+    let mut check = ModeCheck { x: [Estimate::default(); 4], y: [Estimate::default(); 4], correlation: [f64::NAN; 4] };
     for (q, &k) in MODE_CHECK_INDEX.iter().enumerate() {
         let (xs, ys) = (col(&x_loo, k), col(&y_loo, k));
         let (ex, ey) = (jackknife_error(&xs)?, jackknife_error(&ys)?);

@@ -107,18 +107,15 @@ fn check_pooling(rho: f64, seed: u64) {
         // which only narrows the ratio), the ratio's relative error is
         // 1 / sqrt(E (G - 1)); bound: 3 of those.
         let pooled = rms(experiments.iter().map(|a| {
-            let i = [
-                a.nu_tilde.err,
-                a.c.err,
-                a.c_raw.err,
-                a.c_int.err,
-            ];
+            let i = [a.nu_tilde.err, a.c.err, a.c_raw.err, a.c_int.err];
             i[q]
         }));
         let single = rms(checks.iter().map(|m| m.x[q].err));
         let ratio = pooled / single;
         let tol_ratio = 3.0 * ratio_expected / ((e * (g - 1)) as f64).sqrt();
-        eprintln!("rho {rho} {name}: pooled / single error {ratio:.3} (expected {ratio_expected:.3} +- {tol_ratio:.3})");
+        eprintln!(
+            "rho {rho} {name}: pooled / single error {ratio:.3} (expected {ratio_expected:.3} +- {tol_ratio:.3})"
+        );
         assert!((ratio - ratio_expected).abs() < tol_ratio, "rho {rho} {name}: pooled / single {ratio:.3}");
     }
 }

@@ -13,7 +13,9 @@ use std::path::Path;
 
 use granflux_analysis::extrapolate::{SizePoint, extrapolate};
 use granflux_analysis::jackknife::Estimate;
-use granflux_analysis::pipeline::{AnalysisConfig, Estimator, MODE_CHECK_QUANTITIES, PointAnalysis, RunSeries, analyze_point};
+use granflux_analysis::pipeline::{
+    AnalysisConfig, Estimator, MODE_CHECK_QUANTITIES, PointAnalysis, RunSeries, analyze_point,
+};
 use granflux_analysis::theory::Theory;
 use granflux_analysis::transport::PointParams;
 use granflux_engine::Sample;

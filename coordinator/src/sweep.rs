@@ -163,7 +163,8 @@ fn settings(
 ) -> Result<AnalysisSettings, CoordinatorError> {
     let mut out = AnalysisSettings::default();
     if let Some(m) = modes {
-        out.modes = Modes::parse(&m).ok_or_else(|| bad(source, "modes", format!("{m:?}"), &format!("must be {}", Modes::NAMES)))?;
+        out.modes = Modes::parse(&m)
+            .ok_or_else(|| bad(source, "modes", format!("{m:?}"), &format!("must be {}", Modes::NAMES)))?;
     }
     if let Some(e) = estimator {
         out.estimator = Estimator::parse(&e)
@@ -176,7 +177,8 @@ fn settings(
         (Some(w), None) => {
             let allowed = "must be \"UPPER:LOWER\" fractions of C(0) with 0 < LOWER < UPPER <= 1 (e.g. \"0.8:0.2\")";
             let (u, l) = pair(&w).ok_or_else(|| bad(source, "fit_window", format!("{w:?}"), allowed))?;
-            out.window = FitWindow::fractions(u, l).map_err(|_| bad(source, "fit_window", format!("{w:?}"), allowed))?;
+            out.window =
+                FitWindow::fractions(u, l).map_err(|_| bad(source, "fit_window", format!("{w:?}"), allowed))?;
         }
         (None, Some(w)) => {
             let allowed = "must be \"START:END\" lags in t* with 0 <= START < END (e.g. \"1.0:5.0\")";
@@ -378,13 +380,8 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
         check_seeds(source, "seeds", s)?;
     }
     let file_target = file.target.as_ref().map(|t| check_target(source, "target", t)).transpose()?;
-    let analysis = settings(
-        source,
-        file.modes.clone(),
-        file.estimator.clone(),
-        file.fit_window.clone(),
-        file.fit_lags.clone(),
-    )?;
+    let analysis =
+        settings(source, file.modes.clone(), file.estimator.clone(), file.fit_window.clone(), file.fit_lags.clone())?;
     if file.scan.is_empty() {
         return Err(bad(source, "scan", "[]", "needs at least one [[scan]] table"));
     }

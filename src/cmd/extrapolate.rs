@@ -38,6 +38,9 @@ pub(crate) enum AmplitudeArg {
     Fit,
     /// c from the raw C(0) at lag 0.
     Raw,
+    /// The integral route: nu~ and c from the integrated correlation time
+    /// and the raw C(0) (`nu_tilde_int`, `nu_tilde_prime_int`).
+    Integral,
 }
 
 /// Arguments of `granflux extrapolate`.
@@ -46,7 +49,8 @@ pub(crate) struct ExtrapolateArgs {
     /// Points: JSON (`analyze --json` lines, or an array) or Parquet tables of fits.
     #[arg(required = true)]
     files: Vec<PathBuf>,
-    /// Which nu~' to extrapolate: fit (c from the fitted C(0)) or raw (from the raw C(0)).
+    /// Which route to extrapolate: fit (c from the fitted C(0), the paper's), raw (from the raw C(0)) or
+    /// integral (nu~ and c from the integrated correlation time).
     #[arg(long, value_enum, default_value = "fit")]
     amplitude: AmplitudeArg,
     /// Print one JSON object instead of a table.
@@ -103,9 +107,10 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
     if n < 2.0 {
         return Err(usage(format!("{source}: field `n` = {n}: must be at least 2")));
     }
-    let (nup_key, cov_key) = match amplitude {
-        AmplitudeArg::Fit => ("nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime"),
-        AmplitudeArg::Raw => ("nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw"),
+    let (nu_key, nup_key, cov_key) = match amplitude {
+        AmplitudeArg::Fit => ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime"),
+        AmplitudeArg::Raw => ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw"),
+        AmplitudeArg::Integral => ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int"),
     };
     let estimate = |key: &str| -> anyhow::Result<Estimate> {
         let err_key = format!("{key}_err");
@@ -117,7 +122,7 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
     };
     let size = SizePoint {
         n_particles: n,
-        nu_tilde: estimate("nu_tilde")?,
+        nu_tilde: estimate(nu_key)?,
         nu_tilde_prime: estimate(nup_key)?,
         cov: optional(cov_key),
     };
@@ -351,6 +356,7 @@ pub(crate) fn run(args: ExtrapolateArgs) -> anyhow::Result<()> {
     let amplitude = match args.amplitude {
         AmplitudeArg::Fit => "fit",
         AmplitudeArg::Raw => "raw",
+        AmplitudeArg::Integral => "integral",
     };
     for v in &values {
         for w in v["warnings"].as_array().into_iter().flatten() {
