@@ -172,7 +172,8 @@ fn analyze_recovers_synthetic_parameters_and_writes_the_correlation() {
     // is an independent OU process of the same law, so the answers below
     // hold for the pooled C as well.
     assert_eq!(v["modes"], "both");
-    assert_eq!(v["estimator"], "fit");
+    assert_eq!(v["estimator"], "raw");
+    assert_eq!(v["c_estimator"], v["c_raw"]);
     assert_eq!(v["fit_window"], "0.8:0.2");
     let f = |k: &str| v[k].as_f64().unwrap();
     let k2 = (2.0 * std::f64::consts::PI / 10f64.sqrt()).powi(2);

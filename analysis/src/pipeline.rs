@@ -88,13 +88,25 @@ impl Modes {
 /// Every analysis computes all three; the estimator only says which one a
 /// sweep extrapolates and reports as its c_inf (the paper's is always
 /// reported beside it).
+///
+/// Why `Raw` is the default (measured on the same stored MD runs, BENCHMARKS.md
+/// "Answer cost (issue 14)"): the rule is the smallest error per CPU-second
+/// among the routes whose N -> infinity limits pass the elastic checks. The
+/// paper's `Fit` fails the elastic control (c_inf(alpha = 1) = 1.029 +- 0.016
+/// at N <= 4000, 1.078 +- 0.030 at N <= 2000: the fitted C0 overestimates the
+/// flat-started C(0)). `Integral` has the smallest error but its nu~_inf(alpha = 1)
+/// lies 3.5 sigma below the first-Sonine value (nu~_int(N) is not linear in
+/// 1/N up to N = 4000), a bias the c control cannot see (at omega0 = 0 its c is
+/// the raw C(0)'s). `Raw` passes the control (1.003 +- 0.012), keeps the fitted
+/// tau0 (nu~_inf on theory) and needs ~4x less CPU than `Fit` to the same
+/// c_inf error at alpha = 0.8.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Estimator {
     /// The paper's: tau0 and C0 from the exponential fit, c from the fitted
     /// C0 (eq. 2.11).
-    #[default]
     Fit,
-    /// tau0 from the fit, c from the raw C(0) (lag 0).
+    /// tau0 from the fit, c from the raw C(0) (lag 0). The default.
+    #[default]
     Raw,
     /// The integrated correlation time tau_int = int_0^inf C / C(0), the
     /// measured C integrated up to the end of the fit window plus the
@@ -171,8 +183,8 @@ pub struct AnalysisConfig {
 
 impl AnalysisConfig {
     /// The defaults: window 0.8:0.2, v_th(0) normalisation, both modes, the
-    /// paper's fitted-C(0) estimator, automatic max lag, [`DEFAULT_BLOCKS`]
-    /// blocks.
+    /// raw-C(0) estimator (the paper's is computed beside it), automatic max
+    /// lag, [`DEFAULT_BLOCKS`] blocks.
     pub fn new(sample_interval: f64, params: PointParams) -> Self {
         AnalysisConfig {
             sample_interval,

@@ -102,6 +102,16 @@ fn elastic_md_obeys_equipartition() {
         report(&format!("alpha 1, {}", normalization.name()), &a);
         assert!(a.c_raw.err < 0.05, "c_raw error {} too large to test", a.c_raw.err);
         assert!((a.c_raw.value - 1.0).abs() < 3.0 * a.c_raw.err, "c_raw {} +- {}", a.c_raw.value, a.c_raw.err);
+        // The integral route's c is 2 C(0) / (N (1 + omega0 tau_int)): with
+        // omega0 = 0 it is the raw C(0)'s, so it obeys equipartition too
+        // (the same numbers, delete-one values included).
+        assert_eq!((a.c_int.value, a.c_int.err), (a.c_raw.value, a.c_raw.err));
+        // Each mode alone obeys it as well (both are pooled by default);
+        // 3 jackknife errors each, ~0.3 % false-failure rate per check.
+        let m = a.mode_check.expect("both modes give a mode check");
+        for (label, e) in [("x", m.x[2]), ("y", m.y[2])] {
+            assert!((e.value - 1.0).abs() < 3.0 * e.err, "c_raw of mode {label}: {} +- {}", e.value, e.err);
+        }
     }
 }
 

@@ -313,3 +313,42 @@ pub fn extrapolate_group(points: &[(usize, &Value)]) -> Result<Value, Coordinato
     }
     Ok(v)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A point whose routes lie on exact lines in 1/N: the fit route's
+    /// nu~' / nu~ -> 1.2 and the integral route's -> 1.0 at N -> infinity.
+    fn point(n: usize, estimator: &str) -> Value {
+        let x = 1.0 / n as f64;
+        json!({
+            "estimator": estimator, "modes": "both", "fit_window": "0.8:0.2",
+            "nu_tilde": 0.2 - 10.0 * x, "nu_tilde_err": 0.001,
+            "nu_tilde_prime": 0.24 + 20.0 * x, "nu_tilde_prime_err": 0.001,
+            "nu_tilde_int": 0.18 - 30.0 * x, "nu_tilde_int_err": 0.001,
+            "nu_tilde_prime_int": 0.18 + 5.0 * x, "nu_tilde_prime_int_err": 0.001,
+        })
+    }
+
+    #[test]
+    fn extrapolation_follows_the_points_estimator_and_keeps_the_papers_beside_it() {
+        let pts = [point(1000, "integral"), point(2000, "integral"), point(3000, "integral")];
+        let pairs: Vec<(usize, &Value)> = [1000, 2000, 3000].into_iter().zip(&pts).collect();
+        let v = extrapolate_group(&pairs).unwrap();
+        let f = |k: &str| v[k].as_f64().unwrap();
+        assert_eq!(v["estimator"], "integral");
+        assert_eq!(v["modes"], "both");
+        assert!((f("c_inf") - 1.0).abs() < 1e-9, "{v}");
+        assert!((f("c_inf_paper") - 1.2).abs() < 1e-9, "{v}");
+        assert_eq!(f("c_inf_integral"), f("c_inf"));
+        assert_eq!(f("c_inf_fit"), f("c_inf_paper"));
+        // The raw route needs nu_tilde_prime_raw, which these points lack.
+        assert!(v["c_inf_raw"].is_null());
+        // Points analysed with different estimators do not mix.
+        let mixed = [point(1000, "integral"), point(2000, "fit")];
+        let pairs: Vec<(usize, &Value)> = [1000, 2000].into_iter().zip(&mixed).collect();
+        let e = extrapolate_group(&pairs).unwrap_err().to_string();
+        assert!(e.contains("different estimators") && e.contains("integral") && e.contains("fit"), "{e}");
+    }
+}

@@ -31,7 +31,7 @@
 //!
 //! ```toml
 //! modes = "both"          # every equivalent mode (default), or "x": the paper's single mode
-//! estimator = "fit"       # route to c_inf: "fit" (the paper's fitted C(0), default), "raw", "integral"
+//! estimator = "raw"       # route to c_inf: "raw" (raw C(0), default), "fit" (the paper's fitted C(0)), "integral"
 //! fit_window = "0.8:0.2"  # UPPER:LOWER fractions of C(0) (default), or instead:
 //! # fit_lags = "1.0:5.0"  # START:END lags in t*
 //! ```
@@ -117,7 +117,7 @@ pub struct AnalysisSettings {
 }
 
 impl Default for AnalysisSettings {
-    /// Both modes, the paper's fitted-C(0) estimator, window 0.8:0.2.
+    /// Both modes, the raw-C(0) estimator, window 0.8:0.2.
     fn default() -> Self {
         AnalysisSettings { modes: Modes::default(), estimator: Estimator::default(), window: FitWindow::default() }
     }
@@ -127,7 +127,7 @@ impl AnalysisSettings {
     /// What points stored before the settings existed were analysed with:
     /// the x mode only, the fitted C(0), window 0.8:0.2.
     pub fn legacy() -> Self {
-        AnalysisSettings { modes: Modes::X, ..AnalysisSettings::default() }
+        AnalysisSettings { modes: Modes::X, estimator: Estimator::Fit, window: FitWindow::default() }
     }
 
     /// JSON as stored with a point: `{"modes", "estimator", "fit_window"}`

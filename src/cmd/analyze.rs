@@ -108,9 +108,9 @@ pub(crate) struct AnalyzeArgs {
     /// Modes: both (every equivalent mode, the default) or x (the paper's single mode).
     #[arg(long, value_enum, default_value = "both")]
     modes: ModesArg,
-    /// Estimator reported as `estimator`/`c_estimator`: fit (the paper's), raw or integral; every route is
-    /// reported in the JSON either way.
-    #[arg(long, value_enum, default_value = "fit")]
+    /// Estimator reported as `estimator`/`c_estimator`: raw (the default), fit (the paper's) or integral;
+    /// every route is reported in the JSON either way.
+    #[arg(long, value_enum, default_value = "raw")]
     estimator: EstimatorArg,
     /// Largest lag computed, in t* (default: until C is well below the window's lower end).
     #[arg(long)]
