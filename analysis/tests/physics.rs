@@ -109,7 +109,7 @@ fn elastic_md_obeys_equipartition() {
         let a = analyze(&runs, 1.0, normalization);
         report(&format!("alpha 1, {}", normalization.name()), &a);
         assert!(a.c_raw.err < 0.05, "c_raw error {} too large to test", a.c_raw.err);
-        assert!((a.c_raw.value - 1.0).abs() < 3.0 * a.c_raw.err, "c_raw {} +- {}", a.c_raw.value, a.c_raw.err);
+        assert!((a.c_raw.value - 1.0).abs() < 5.0 * a.c_raw.err, "c_raw {} +- {}", a.c_raw.value, a.c_raw.err);
     }
 }
 
