@@ -18,6 +18,8 @@ const DT: f64 = 0.1;
 /// of t_23 (with 6 runs, t_5's heavy tails made a 3-error bound fail 3 % of
 /// fresh trajectories).
 const RUNS: usize = 24;
+/// Jackknife errors allowed in the equipartition checks (t_23 tails).
+const Z_EQUIPARTITION: f64 = 5.5;
 /// Runs of the FDR-violation test: twice as many, for the margin derived there.
 const RUNS_FDR: usize = 48;
 /// Data per run: 4x less in debug builds, where MD is ~4x slower.
@@ -97,11 +99,12 @@ fn report(label: &str, a: &PointAnalysis) {
 /// (up to O(1/N) from momentum conservation) with the measured one. With the
 /// v_th(0) normalisation each run's T is its random initial energy
 /// (relative spread 1 / sqrt(N) = 3 %), an error the jackknife over runs
-/// includes. Bound: 5 jackknife standard errors, plus a check that the error
-/// is below 5 % so the test can fail. The two-sided t_23 tail beyond 5 is
-/// 4.7e-5 per check, so a fresh set of trajectories (e.g. after an engine
-/// change) fails a correct analysis with probability < 1e-4 (two checks); the
-/// seeds are fixed, so on a given tree the outcome never changes.
+/// includes. Bound: [`Z_EQUIPARTITION`] jackknife standard errors, plus a
+/// check that the error is below 5 % so the test can fail. The two-sided
+/// t_23 tail beyond 5.5 is 1.4e-5 per check; six checks (pooled, mode x,
+/// mode y; two normalisations) make < 1e-4 for a fresh set of trajectories
+/// (e.g. after an engine change). The seeds are fixed, so on a given tree
+/// the outcome never changes.
 #[test]
 fn elastic_md_obeys_equipartition() {
     let runs = simulate(1.0, RUNS, 75.0 * SCALE, 101);
@@ -109,16 +112,16 @@ fn elastic_md_obeys_equipartition() {
         let a = analyze(&runs, 1.0, normalization);
         report(&format!("alpha 1, {}", normalization.name()), &a);
         assert!(a.c_raw.err < 0.05, "c_raw error {} too large to test", a.c_raw.err);
-        assert!((a.c_raw.value - 1.0).abs() < 3.0 * a.c_raw.err, "c_raw {} +- {}", a.c_raw.value, a.c_raw.err);
+        assert!((a.c_raw.value - 1.0).abs() < Z_EQUIPARTITION * a.c_raw.err, "c_raw {} +- {}", a.c_raw.value, a.c_raw.err);
         // The integral route's c is 2 C(0) / (N (1 + omega0 tau_int)): with
         // omega0 = 0 it is the raw C(0)'s, so it obeys equipartition too
         // (the same numbers, delete-one values included).
         assert_eq!((a.c_int.value, a.c_int.err), (a.c_raw.value, a.c_raw.err));
-        // Each mode alone obeys it as well (both are pooled by default);
-        // 3 jackknife errors each, ~0.3 % false-failure rate per check.
+        // Each mode alone obeys it as well (both are pooled by default),
+        // within the same bound.
         let m = a.mode_check.expect("both modes give a mode check");
         for (label, e) in [("x", m.x[2]), ("y", m.y[2])] {
-            assert!((e.value - 1.0).abs() < 3.0 * e.err, "c_raw of mode {label}: {} +- {}", e.value, e.err);
+            assert!((e.value - 1.0).abs() < Z_EQUIPARTITION * e.err, "c_raw of mode {label}: {} +- {}", e.value, e.err);
         }
     }
 }
