@@ -40,7 +40,12 @@ fn f(v: &Value, k: &str) -> f64 {
 #[test]
 fn point_target_stops_below_its_goal_and_agrees_with_fixed_seeds() {
     let dir = tempfile::tempdir().unwrap();
-    let scan = "[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [200]\n";
+    // The paper's single mode, as when this test was written: its goal
+    // (1.6 x the 16-run error) leaves a 4-run jackknife error (which
+    // scatters by ~40 %) a sizeable chance to meet the goal at once for a
+    // fresh set of estimates, and pooling both modes (the default since
+    // issue 14) gives such a fresh set. The target logic is mode-blind.
+    let scan = "modes = \"x\"\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [200]\n";
     // Reference: 16 fixed seeds.
     let (_, _, fixed) = run_sweep(dir.path(), "fixed", &format!("seeds = 16\nseed = 7\n{scan}"));
     let p = &fixed["points"][0];
