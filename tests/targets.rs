@@ -40,33 +40,33 @@ fn f(v: &Value, k: &str) -> f64 {
 #[test]
 fn point_target_stops_below_its_goal_and_agrees_with_fixed_seeds() {
     let dir = tempfile::tempdir().unwrap();
-    // The paper's single mode, as when this test was written: its goal
-    // (1.6 x the 16-run error) leaves a 4-run jackknife error (which
-    // scatters by ~40 %) a sizeable chance to meet the goal at once for a
-    // fresh set of estimates, and pooling both modes (the default since
-    // issue 14) gives such a fresh set. The target logic is mode-blind.
-    let scan = "modes = \"x\"\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [200]\n";
+    let scan = "[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [200]\n";
     // Reference: 16 fixed seeds.
     let (_, _, fixed) = run_sweep(dir.path(), "fixed", &format!("seeds = 16\nseed = 7\n{scan}"));
     let p = &fixed["points"][0];
     let (v16, e16) = (f(p, "nu_tilde"), f(p, "nu_tilde_err"));
-    // Goal: 1.6 times the 16-run relative error, i.e. what about
-    // 16 / 1.6^2 = 6.25 runs reach on average. Starting from 4 runs the
-    // target must add runs, and it must stop well before 32 (its error at
-    // 32 runs would be 1.6 * sqrt(16/32) = 1.13 times smaller than the goal;
-    // the jackknife error itself scatters by ~20% at these run counts, so
-    // reaching 32 would take a 5-sigma fluke).
-    let rel = 1.6 * e16 / v16.abs();
+    // Goal: a third of the 16-run relative error, what about 16 * 9 = 144
+    // runs reach on average. The target starts at min_runs = 16 and must
+    // add runs: the 16-run jackknife error (15 degrees of freedom) meets a
+    // goal a third of another 16-run error with probability 9.5e-5 (Monte
+    // Carlo of the two chi-square variates, 2e5 draws), the false-failure
+    // rate of this test for a fresh set of trajectories. (Until 2026-12-16
+    // the goal was 1.6 x the 16-run error with min_runs = 4: a 4-run error,
+    // 3 degrees of freedom, met it at once for ~40 % of fresh trajectories,
+    // and pooling both modes drew such a set.) It must stop well before
+    // max_runs = 512, where its error would be sqrt(144 / 512) = 0.53 of the
+    // goal (the jackknife error scatters by ~4 % at 512 runs).
+    let rel = e16 / v16.abs() / 3.0;
     let body = format!(
-        "seed = 8\n{scan}target = {{ quantity = \"nu_tilde\", rel_error = {rel}, min_runs = 4, max_runs = 32 }}\n"
+        "seed = 8\n{scan}target = {{ quantity = \"nu_tilde\", rel_error = {rel}, min_runs = 16, max_runs = 512 }}\n"
     );
     let (first, status, last) = run_sweep(dir.path(), "target", &body);
-    assert_eq!(first["jobs"], 4, "a target starts with min_runs: {first}");
+    assert_eq!(first["jobs"], 16, "a target starts with min_runs: {first}");
     assert_eq!(last["state"], "done");
     let t = &status["targets"][0];
     assert_eq!(t["state"], "met", "{t}");
     let runs = t["runs"].as_u64().unwrap();
-    assert!(runs > 4 && runs < 32, "runs {runs}: more than min_runs (the goal needs ~6), fewer than max_runs");
+    assert!(runs > 16 && runs < 512, "runs {runs}: more than min_runs (the goal needs ~144), fewer than max_runs");
     assert!(f(t, "error") <= f(t, "goal_error"), "{t}");
     let p = &last["points"][0];
     assert_eq!(p["n_runs"].as_u64(), Some(runs));
@@ -80,19 +80,23 @@ fn point_target_stops_below_its_goal_and_agrees_with_fixed_seeds() {
     // Resubmitting the finished target sweep computes nothing: every run it
     // asks for, round after round, is an identical stored job.
     let (first, status, _) = run_sweep(dir.path(), "target", &body);
-    assert_eq!(first["reused"], 4, "{first}");
+    assert_eq!(first["reused"], 16, "{first}");
     assert_eq!(status["targets"][0]["runs"].as_u64(), Some(runs));
     assert_eq!(status["jobs_total"].as_u64(), Some(runs));
     assert_eq!(status["jobs_done"].as_u64(), Some(runs));
 
     // A tighter goal extends it: the stored runs are reused, only the
     // missing ones run (the reused count is what the first round took).
-    let tighter = body.replace(&format!("rel_error = {rel}"), &format!("rel_error = {}", rel / 1.5));
+    // Capped at 1.5 x the runs already stored, to bound the test's cost.
+    let cap = runs * 3 / 2;
+    let tighter = body
+        .replace(&format!("rel_error = {rel}"), &format!("rel_error = {}", rel / 1.5))
+        .replace("max_runs = 512", &format!("max_runs = {cap}"));
     let (first, status, _) = run_sweep(dir.path(), "tighter", &tighter);
-    assert_eq!(first["reused"], 4, "{first}");
+    assert_eq!(first["reused"], 16, "{first}");
     let t = &status["targets"][0];
     assert!(t["runs"].as_u64().unwrap() > runs, "a tighter goal needs more runs: {t}");
-    assert!(t["state"] == "met" || t["runs"] == 32, "{t}");
+    assert!(t["state"] == "met" || t["runs"] == cap, "{t}");
 }
 
 #[test]

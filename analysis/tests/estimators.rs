@@ -52,12 +52,22 @@ fn rms(xs: impl Iterator<Item = f64>) -> f64 {
 /// Tolerance for rms(jackknife error) / spread with E experiments of G
 /// groups (as in synthetic.rs): sample spread relative error
 /// 1 / sqrt(2 (E - 1)), mean squared jackknife error 1 / sqrt(2 E (G - 1));
-/// three combined standard deviations (false-failure rate ~0.3 % per check
-/// for a random seed; the seeds are fixed, so the outcome is reproducible).
+/// [`Z`] combined standard deviations.
 fn calibration_tolerance(e: usize, g: usize) -> f64 {
     let (e, g) = (e as f64, g as f64);
-    3.0 * (1.0 / (2.0 * (e - 1.0)) + 1.0 / (2.0 * e * (g - 1.0))).sqrt()
+    Z * (1.0 / (2.0 * (e - 1.0)) + 1.0 / (2.0 * e * (g - 1.0))).sqrt()
 }
+
+/// Standard deviations allowed in every pooling check. The two-sided normal
+/// tail beyond 4.8 is 1.6e-6; the two pooling tests make 28 checks, so a
+/// fresh draw of seeds fails correct code with probability < 5e-5 (union
+/// bound). The seeds are fixed: on a given tree the outcome is the same every
+/// run. 200 experiments keep the bounds tight enough to have teeth (the
+/// calibration tolerance is 0.26; each is printed).
+const Z: f64 = 4.8;
+
+/// Experiments of the pooling checks.
+const EXPERIMENTS: usize = 200;
 
 /// Checks, over E experiments of G runs with modes correlated by rho:
 /// (a) the jackknife over runs of the pooled estimate is calibrated against
@@ -69,7 +79,7 @@ fn calibration_tolerance(e: usize, g: usize) -> f64 {
 ///     to first order);
 /// (c) the pooled error over the single-mode error is sqrt((1 + rho^2) / 2).
 fn check_pooling(rho: f64, seed: u64) {
-    let (e, g) = (40, 8);
+    let (e, g) = (EXPERIMENTS, 8);
     let experiments: Vec<PointAnalysis> = (0..e).map(|k| analyze_pair(g, 20_000, rho, seed + k as u64)).collect();
     let r_expected = rho * rho;
     let ratio_expected = ((1.0 + r_expected) / 2.0).sqrt();
@@ -94,25 +104,25 @@ fn check_pooling(rho: f64, seed: u64) {
         // (b) The jackknife correlation of G groups scatters by about
         // (1 - r^2) / sqrt(G - 1) per experiment, so its mean over E by
         // (1 - r^2) / sqrt(E (G - 1)); a sample correlation is biased low by
-        // about r (1 - r^2) / (2 G). Bound: 3 standard deviations plus that
-        // bias.
+        // about r (1 - r^2) / (2 G). Bound: [`Z`] standard deviations plus
+        // that bias.
         let r_mean = checks.iter().map(|m| m.correlation[q]).sum::<f64>() / e as f64;
         let one_minus = 1.0 - r_expected;
-        let tol_r = 3.0 * one_minus / ((e * (g - 1)) as f64).sqrt() + r_expected * one_minus / (2.0 * g as f64);
+        let tol_r = Z * one_minus / ((e * (g - 1)) as f64).sqrt() + r_expected * one_minus / (2.0 * g as f64);
         eprintln!("rho {rho} {name}: mode correlation {r_mean:.3} (expected {r_expected:.3} +- {tol_r:.3})");
         assert!((r_mean - r_expected).abs() < tol_r, "rho {rho} {name}: mode correlation {r_mean:.3}");
         // (c) The ratio of rms errors, pooled over x-only. Each rms error over
         // E experiments of G groups has relative error 1 / sqrt(2 E (G - 1));
         // treating the two as independent (they are positively correlated,
         // which only narrows the ratio), the ratio's relative error is
-        // 1 / sqrt(E (G - 1)); bound: 3 of those.
+        // 1 / sqrt(E (G - 1)); bound: [`Z`] of those.
         let pooled = rms(experiments.iter().map(|a| {
             let i = [a.nu_tilde.err, a.c.err, a.c_raw.err, a.c_int.err];
             i[q]
         }));
         let single = rms(checks.iter().map(|m| m.x[q].err));
         let ratio = pooled / single;
-        let tol_ratio = 3.0 * ratio_expected / ((e * (g - 1)) as f64).sqrt();
+        let tol_ratio = Z * ratio_expected / ((e * (g - 1)) as f64).sqrt();
         eprintln!(
             "rho {rho} {name}: pooled / single error {ratio:.3} (expected {ratio_expected:.3} +- {tol_ratio:.3})"
         );
@@ -134,13 +144,14 @@ fn pooling_correlated_modes_keeps_the_error_calibrated() {
 }
 
 /// The integral route on an OU process (a pure exponential): tau_int is
-/// tau0 and nu~_int is nu~. The mean of tau_int over 40 experiments must lie
-/// within 4 standard errors of the mean (spread / sqrt(E)) plus the
-/// trapezoid bias (dt / tau0)^2 / 12 = 8e-4 of tau0 (two-sided normal tail
-/// beyond 4 sd: 6e-5).
+/// tau0 and nu~_int is nu~. The mean of tau_int over 200 experiments must
+/// lie within 4 standard errors of the mean (spread / sqrt(E)) plus the
+/// trapezoid bias (dt / tau0)^2 / 12 = 8e-4 of tau0 (two-sided t_199 tail
+/// beyond 4: 9e-5 for a fresh draw of seeds; with 40 experiments, t_39's
+/// was 3e-4).
 #[test]
 fn integral_route_recovers_tau0_of_an_exponential() {
-    let e = 40;
+    let e = EXPERIMENTS;
     let experiments: Vec<PointAnalysis> = (0..e).map(|k| analyze_pair(4, 20_000, 0.0, 5_000 + k as u64)).collect();
     let values: Vec<f64> = experiments.iter().map(|a| a.tau_int.value).collect();
     let (mean, spread) = mean_std(&values);
