@@ -42,6 +42,19 @@ pub struct CoordinatorConfig {
     pub tls: Option<(Vec<u8>, Vec<u8>)>,
 }
 
+impl CoordinatorConfig {
+    /// The interval workers are told to heartbeat at: the configured one,
+    /// but at most a third of the lease timeout, so that two heartbeats may
+    /// be lost or late before a live worker's lease expires. (Before
+    /// 2026-12-16 a `--lease-timeout 2` kept the 3 s default: leases then
+    /// lived only as long as chunks kept coming, and on a loaded machine a
+    /// live worker's job burnt its five attempts; seen in the flake census.)
+    pub fn heartbeat_interval_for_workers(&self) -> Duration {
+        let third = Duration::from_millis(self.sched.lease_timeout_ms / 3);
+        self.heartbeat_interval.min(third).max(Duration::from_millis(100))
+    }
+}
+
 impl Default for CoordinatorConfig {
     fn default() -> Self {
         CoordinatorConfig {
@@ -1160,7 +1173,7 @@ impl Coordinator {
         self.inner.state.lock().await.sched.worker_registered(id, r.slots, self.now_ms());
         Ok(Response::new(pb::RegisterWorkerReply {
             worker_id: id.0,
-            heartbeat_interval_ms: self.inner.cfg.heartbeat_interval.as_millis() as u64,
+            heartbeat_interval_ms: self.inner.cfg.heartbeat_interval_for_workers().as_millis() as u64,
             lease_timeout_ms: self.inner.cfg.sched.lease_timeout_ms,
         }))
     }
@@ -1336,6 +1349,25 @@ impl Coordinator {
         }
         self.inner.changed.notify_waiters();
         Ok(Response::new(pb::FailJobReply {}))
+    }
+}
+
+#[cfg(test)]
+mod heartbeat_tests {
+    use super::*;
+
+    #[test]
+    fn workers_heartbeat_at_most_a_third_of_the_lease() {
+        let with_lease = |ms| CoordinatorConfig {
+            sched: SchedConfig { lease_timeout_ms: ms, ..Default::default() },
+            ..Default::default()
+        };
+        // The default lease (15 s) keeps the configured 3 s.
+        assert_eq!(with_lease(15_000).heartbeat_interval_for_workers(), Duration::from_secs(3));
+        // A short lease shortens the heartbeat: 2 s -> 666 ms.
+        assert_eq!(with_lease(2_000).heartbeat_interval_for_workers(), Duration::from_millis(666));
+        // Never below the worker's own floor of 100 ms.
+        assert_eq!(with_lease(60).heartbeat_interval_for_workers(), Duration::from_millis(100));
     }
 }
 
