@@ -8,14 +8,9 @@ use granflux_engine::{
 };
 use std::time::Instant;
 
-/// CPU time of this thread in seconds (Linux schedstat, nanoseconds), or
-/// NaN where it is not available.
-fn thread_cpu_seconds() -> f64 {
-    std::fs::read_to_string("/proc/thread-self/schedstat")
-        .ok()
-        .and_then(|s| s.split_whitespace().next()?.parse::<f64>().ok())
-        .map_or(f64::NAN, |ns| ns * 1e-9)
-}
+#[path = "common/cpu.rs"]
+mod cpu;
+use cpu::thread_cpu_seconds;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

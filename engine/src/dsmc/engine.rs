@@ -264,14 +264,7 @@ impl DsmcEngine {
             *cell = c;
             self.cursor[c as usize * SORT_LANES + i % SORT_LANES] += 1;
         }
-        self.prefix_sums();
-        let (src, dst) = (&self.p, &mut self.spare);
-        for (i, (&c, particle)) in self.cell_of.iter().zip(src).enumerate() {
-            let slot = &mut self.cursor[c as usize * SORT_LANES + i % SORT_LANES];
-            dst[*slot as usize] = *particle;
-            *slot += 1;
-        }
-        std::mem::swap(&mut self.p, &mut self.spare);
+        self.scatter_by_cell();
         self.finish_stream(sx, sy, s2)
     }
 
@@ -283,6 +276,19 @@ impl DsmcEngine {
         self.drift = (mean_x, mean_y);
         // Internal units: T / T0 = <|v - v_mean|^2> / 2.
         0.5 * (s2 / nf - mean_x * mean_x - mean_y * mean_y)
+    }
+
+    /// With the per-lane counts in `cursor`: places every particle in its
+    /// cell's lane (stable within a lane) in `spare`, and swaps it in.
+    fn scatter_by_cell(&mut self) {
+        self.prefix_sums();
+        let (src, dst) = (&self.p, &mut self.spare);
+        for (i, (&c, particle)) in self.cell_of.iter().zip(src).enumerate() {
+            let slot = &mut self.cursor[c as usize * SORT_LANES + i % SORT_LANES];
+            dst[*slot as usize] = *particle;
+            *slot += 1;
+        }
+        std::mem::swap(&mut self.p, &mut self.spare);
     }
 
     /// Turns the per-lane counts in `cursor` into the first slot of each
@@ -308,14 +314,7 @@ impl DsmcEngine {
         for (i, &c) in self.cell_of.iter().enumerate() {
             self.cursor[c as usize * SORT_LANES + i % SORT_LANES] += 1;
         }
-        self.prefix_sums();
-        let (src, dst) = (&self.p, &mut self.spare);
-        for (i, (&c, particle)) in self.cell_of.iter().zip(src).enumerate() {
-            let slot = &mut self.cursor[c as usize * SORT_LANES + i % SORT_LANES];
-            dst[*slot as usize] = *particle;
-            *slot += 1;
-        }
-        std::mem::swap(&mut self.p, &mut self.spare);
+        self.scatter_by_cell();
     }
 
     /// Collision phase in every cell; returns the energy dissipated per
