@@ -112,7 +112,12 @@ fn elastic_md_obeys_equipartition() {
         let a = analyze(&runs, 1.0, normalization);
         report(&format!("alpha 1, {}", normalization.name()), &a);
         assert!(a.c_raw.err < 0.05, "c_raw error {} too large to test", a.c_raw.err);
-        assert!((a.c_raw.value - 1.0).abs() < Z_EQUIPARTITION * a.c_raw.err, "c_raw {} +- {}", a.c_raw.value, a.c_raw.err);
+        assert!(
+            (a.c_raw.value - 1.0).abs() < Z_EQUIPARTITION * a.c_raw.err,
+            "c_raw {} +- {}",
+            a.c_raw.value,
+            a.c_raw.err
+        );
         // The integral route's c is 2 C(0) / (N (1 + omega0 tau_int)): with
         // omega0 = 0 it is the raw C(0)'s, so it obeys equipartition too
         // (the same numbers, delete-one values included).

@@ -1,9 +1,9 @@
 //! Exact properties of the estimators (no statistics involved): the
 //! tolerances are rounding bounds, stated with each test.
 
+use granflux_analysis::AnalysisError;
 use granflux_analysis::correlation::{autocorrelation, lag_sums, lag_sums_direct};
 use granflux_analysis::extrapolate::weighted_line_fit;
-use granflux_analysis::AnalysisError;
 use granflux_analysis::fit::{FitWindow, MIN_WINDOW_LAGS, fit_exponential};
 use proptest::prelude::*;
 

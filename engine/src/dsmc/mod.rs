@@ -137,7 +137,7 @@
 //! their mean (as in MD); momentum is |sum v| / N~ in m v_th. The phases
 //! come from a table plus a short polynomial, accurate to ~5e-16 per term
 //! (see `crate::phase`; relative error of a whole W below 1e-12 is tested,
-//! observed ~1e-15), and cheaper than `f64::sin_cos` (BENCHMARKS-dsmc.md).
+//! observed ~1e-15), and cheaper than `f64::sin_cos` (BENCHMARKS.md, DSMC section).
 //!
 //! **Centre-of-mass drift (4b).** Collisions conserve momentum to rounding
 //! and the anti-drag amplifies the rounding as e^{omega0 tau}. Every
