@@ -24,4 +24,4 @@ pub mod target;
 
 pub use error::CoordinatorError;
 pub use server::serve;
-pub use service::{Coordinator, CoordinatorConfig, spec_from_pb};
+pub use service::{Coordinator, CoordinatorConfig};

@@ -15,9 +15,7 @@ use crate::CoordinatorError;
 use crate::service::{Coordinator, CoordinatorConfig};
 use crate::store::Store;
 
-/// Largest gRPC message accepted (a chunk of [`crate::service::MAX_CHUNK_SAMPLES`]
-/// samples is about 4.2 MB).
-pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+pub use granflux_proto::wire::MAX_MESSAGE_BYTES;
 
 /// Opens the data directory and serves until `shutdown` resolves.
 pub async fn serve(

@@ -7,10 +7,9 @@ use std::pin::Pin;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use granflux_engine::Sample;
-use granflux_engine::dsmc::CollisionScheme;
-use granflux_format::{DsmcParams, EngineKind, RunSpec};
+use granflux_format::RunSpec;
 use granflux_proto::v1 as pb;
+use granflux_proto::wire;
 use serde_json::{Value, json};
 use tokio::sync::{Mutex, Notify};
 use tokio_stream::{Stream, StreamExt};
@@ -23,9 +22,6 @@ use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler
 use crate::store::Store;
 use crate::sweep::{AnalysisSettings, job_seed, parse_sweep};
 use crate::target::{Decision, GroupPoint, Target, TargetState, estimate, group_decision, point_decision};
-
-/// Largest number of samples one chunk may carry.
-pub const MAX_CHUNK_SAMPLES: usize = 65_536;
 
 /// Coordinator settings.
 #[derive(Debug, Clone)]
@@ -823,101 +819,9 @@ impl Scheduler {
     }
 }
 
-fn spec_to_pb(job: JobId, info: &JobInfo) -> pb::JobSpec {
-    let s = &info.spec;
-    let d = s.dsmc.as_ref();
-    pb::JobSpec {
-        job_id: job.0,
-        engine: s.engine.as_str().into(),
-        alpha: s.alpha,
-        n: s.n as u64,
-        density: s.density,
-        tau: s.tau,
-        sample_interval: s.sample_interval,
-        relax: s.relax,
-        seed: s.seed,
-        f: d.map_or(0.0, |d| d.f),
-        cells: d.map_or(0, |d| d.cells as u64),
-        dt: d.map_or(0.0, |d| d.dt),
-        collisions_scheme: d.map_or(String::new(), |d| d.scheme.as_str().into()),
-        sweep_id: info.sweep.0,
-        point_id: info.point.0,
-        replica: info.replica,
-    }
-}
-
-/// A job specification from its protobuf form (the worker's side).
-pub fn spec_from_pb(j: &pb::JobSpec) -> Result<RunSpec, String> {
-    let engine: EngineKind = j.engine.parse().map_err(|e: granflux_engine::EngineError| e.to_string())?;
-    let dsmc = match engine {
-        EngineKind::Md => None,
-        EngineKind::Dsmc => {
-            let scheme: CollisionScheme =
-                j.collisions_scheme.parse().map_err(|_| format!("collisions_scheme {:?}", j.collisions_scheme))?;
-            Some(DsmcParams { f: j.f, cells: j.cells as usize, dt: j.dt, scheme, force: false })
-        }
-    };
-    Ok(RunSpec {
-        engine,
-        alpha: j.alpha,
-        n: j.n as usize,
-        density: j.density,
-        tau: j.tau,
-        sample_interval: j.sample_interval,
-        relax: j.relax,
-        seed: j.seed,
-        dsmc,
-    })
-}
-
-fn chunk_samples(c: &pb::Chunk) -> Result<Vec<Sample>, CoordinatorError> {
-    let n = c.tau.len();
-    if n == 0 {
-        return Err(CoordinatorError::InvalidData(format!("chunk {} of attempt {}: no samples", c.seq, c.attempt_id)));
-    }
-    if n > MAX_CHUNK_SAMPLES {
-        return Err(CoordinatorError::InvalidData(format!(
-            "chunk {} of attempt {}: {n} samples (at most {MAX_CHUNK_SAMPLES})",
-            c.seq, c.attempt_id
-        )));
-    }
-    for (name, len) in [
-        ("w_re", c.w_re.len()),
-        ("w_im", c.w_im.len()),
-        ("wy_re", c.wy_re.len()),
-        ("wy_im", c.wy_im.len()),
-        ("temperature", c.temperature.len()),
-        ("collisions", c.collisions.len()),
-        ("momentum", c.momentum.len()),
-    ] {
-        if len != n {
-            return Err(CoordinatorError::InvalidData(format!(
-                "chunk {} of attempt {}: column {name} has {len} values, tau has {n}",
-                c.seq, c.attempt_id
-            )));
-        }
-    }
-    let mut out = Vec::with_capacity(n);
-    for k in 0..n {
-        let s = Sample {
-            tau: c.tau[k],
-            w_re: c.w_re[k],
-            w_im: c.w_im[k],
-            wy_re: c.wy_re[k],
-            wy_im: c.wy_im[k],
-            temperature: c.temperature[k],
-            collisions: c.collisions[k],
-            momentum: c.momentum[k],
-        };
-        if ![s.tau, s.w_re, s.w_im, s.wy_re, s.wy_im, s.temperature, s.momentum].iter().all(|x| x.is_finite()) {
-            return Err(CoordinatorError::InvalidData(format!(
-                "chunk {} of attempt {}: sample {k} is not finite",
-                c.seq, c.attempt_id
-            )));
-        }
-        out.push(s);
-    }
-    Ok(out)
+fn job_spec_pb(job: JobId, info: &JobInfo) -> pb::JobSpec {
+    let place = wire::JobPlace { job: job.0, sweep: info.sweep.0, point: info.point.0, replica: info.replica };
+    wire::spec_to_pb(place, &info.spec)
 }
 
 /// Runs a call's body as a task of its own, so that a client vanishing
@@ -1083,7 +987,7 @@ impl Coordinator {
     /// duplicate of a chunk already stored.
     async fn store_chunk(&self, chunk: pb::Chunk) -> Result<Option<u64>, Status> {
         let attempt = AttemptId(chunk.attempt_id);
-        let rows = chunk_samples(&chunk)?;
+        let rows = wire::samples_from_chunk(&chunk).map_err(CoordinatorError::InvalidData)?;
         // A checkpoint must decode and resume exactly after this chunk.
         let checkpoint_ok = if chunk.checkpoint.is_empty() {
             false
@@ -1190,7 +1094,7 @@ impl Coordinator {
                     let attempts = entry.map(|e| e.attempts).unwrap_or(1);
                     let resume = entry.and_then(|e| e.resume);
                     let file = st.checkpoint_files.get(&job).cloned();
-                    Some((job, attempt, attempts, spec_to_pb(job, &st.jobs[&job]), resume.zip(file)))
+                    Some((job, attempt, attempts, job_spec_pb(job, &st.jobs[&job]), resume.zip(file)))
                 }
                 None => None,
             }
@@ -1368,55 +1272,5 @@ mod heartbeat_tests {
         assert_eq!(with_lease(2_000).heartbeat_interval_for_workers(), Duration::from_millis(666));
         // Never below the worker's own floor of 100 ms.
         assert_eq!(with_lease(60).heartbeat_interval_for_workers(), Duration::from_millis(100));
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    //! Property-based fuzzing of the chunk decoder: any chunk either decodes
-    //! to finite samples of consistent length or is refused, never a panic.
-    use super::*;
-    use proptest::prelude::*;
-
-    /// The fixed proptest seed of this block (granflux_testkit's policy).
-    const SEED: u64 = 0x6368_756e;
-
-    fn vec_f64() -> impl Strategy<Value = Vec<f64>> {
-        proptest::collection::vec(any::<f64>(), 0..8)
-    }
-
-    proptest! {
-        #![proptest_config(granflux_testkit::proptest_config(512, SEED))]
-        #[test]
-        fn chunk_decoder_never_panics(
-            tau in vec_f64(), w_re in vec_f64(), w_im in vec_f64(), wy_re in vec_f64(), wy_im in vec_f64(),
-            temperature in vec_f64(), momentum in vec_f64(),
-            collisions in proptest::collection::vec(any::<u64>(), 0..8),
-            seq in any::<u64>(), attempt in any::<u64>(),
-        ) {
-            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum, checkpoint: Vec::new() };
-            if let Ok(samples) = chunk_samples(&c) {
-                prop_assert_eq!(samples.len(), c.tau.len());
-                prop_assert!(!samples.is_empty());
-                prop_assert!(samples.iter().all(|s| s.tau.is_finite() && s.w_re.is_finite() && s.temperature.is_finite()));
-            }
-        }
-    }
-
-    #[test]
-    fn oversized_chunks_are_refused() {
-        let n = MAX_CHUNK_SAMPLES + 1;
-        let c = pb::Chunk {
-            tau: vec![0.0; n],
-            w_re: vec![0.0; n],
-            w_im: vec![0.0; n],
-            wy_re: vec![0.0; n],
-            wy_im: vec![0.0; n],
-            temperature: vec![1.0; n],
-            collisions: vec![0; n],
-            momentum: vec![0.0; n],
-            ..Default::default()
-        };
-        assert!(chunk_samples(&c).unwrap_err().to_string().contains("at most"));
     }
 }

@@ -27,9 +27,9 @@
 //! assert_eq!(ts.meta["engine"], "md");
 //! ```
 
-mod spec;
-
-pub use spec::{AnyEngine, AnyStats, DsmcParams, EngineKind, RunSpec};
+/// The run specification lives in `granflux-spec` (no Arrow, so the worker
+/// need not link it); re-exported here for the file readers' users.
+pub use granflux_spec::{AnyEngine, AnyStats, DsmcParams, EngineKind, RunSpec};
 
 use std::collections::BTreeMap;
 use std::fs::File;

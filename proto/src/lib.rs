@@ -6,6 +6,7 @@
 //! them into validated domain types.
 
 pub mod auth;
+pub mod wire;
 
 /// Generated code of package `granflux.v1`.
 #[allow(missing_docs, unreachable_pub, clippy::all)]

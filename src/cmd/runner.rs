@@ -210,7 +210,8 @@ type Client = SweepsClient<InterceptedService<Channel, BearerToken>>;
 async fn connect_with(url: &str, token: Option<&Token>, ca: Option<&[u8]>) -> anyhow::Result<Client> {
     let endpoint = granflux_proto::auth::endpoint(url, ca).map_err(|e| usage(format!("--coordinator {url}: {e}")))?;
     let channel = endpoint.connect().await.with_context(|| format!("cannot reach the coordinator at {url}"))?;
-    Ok(SweepsClient::with_interceptor(channel, BearerToken::new(token)).max_decoding_message_size(64 << 20))
+    Ok(SweepsClient::with_interceptor(channel, BearerToken::new(token))
+        .max_decoding_message_size(granflux_proto::wire::MAX_MESSAGE_BYTES))
 }
 
 async fn connect(conn: &Conn) -> anyhow::Result<Client> {
@@ -298,11 +299,11 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
     if slots == 0 {
         return Err(usage("--slots 0: must be at least 1"));
     }
-    if args.chunk_samples == 0 || args.chunk_samples > granflux_coordinator::service::MAX_CHUNK_SAMPLES {
+    if args.chunk_samples == 0 || args.chunk_samples > granflux_proto::wire::MAX_CHUNK_SAMPLES {
         return Err(usage(format!(
             "--chunk-samples {}: must be in [1, {}]",
             args.chunk_samples,
-            granflux_coordinator::service::MAX_CHUNK_SAMPLES
+            granflux_proto::wire::MAX_CHUNK_SAMPLES
         )));
     }
     if !(args.checkpoint_interval.is_finite() && args.checkpoint_interval >= 0.0) {

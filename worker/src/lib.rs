@@ -15,6 +15,7 @@ use granflux_engine::{Engine, EngineError, Sample};
 use granflux_proto::auth::BearerToken;
 use granflux_proto::v1 as pb;
 use granflux_proto::v1::workers_client::WorkersClient;
+use granflux_proto::wire;
 use thiserror::Error;
 use tokio::sync::{Mutex, watch};
 use tonic::service::interceptor::InterceptedService;
@@ -57,11 +58,6 @@ pub struct WorkerConfig {
     /// never). A re-leased job resumes from its last one.
     pub checkpoint_interval: Option<Duration>,
 }
-
-/// Largest checkpoint sent (bytes): a bigger one is skipped, and the job
-/// resumes from an earlier one or from zero (the coordinator's message limit
-/// is 64 MiB, which also holds the chunk's samples).
-pub const MAX_CHECKPOINT_BYTES: usize = 48 << 20;
 
 /// What a worker did before it stopped.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -174,8 +170,8 @@ type Client = WorkersClient<InterceptedService<Channel, BearerToken>>;
 
 fn client_of(channel: Channel, bearer: BearerToken) -> Client {
     WorkersClient::with_interceptor(channel, bearer)
-        .max_decoding_message_size(64 << 20)
-        .max_encoding_message_size(64 << 20)
+        .max_decoding_message_size(wire::MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(wire::MAX_MESSAGE_BYTES)
 }
 
 async fn wait_or_shutdown(shutdown: &mut watch::Receiver<bool>, d: Duration) -> bool {
@@ -362,28 +358,11 @@ impl granflux_engine::Observer for ChunkObserver {
             return;
         }
         let bytes = checkpoint.to_bytes();
-        if bytes.len() > MAX_CHECKPOINT_BYTES {
+        if bytes.len() > wire::MAX_CHECKPOINT_BYTES {
             return;
         }
         self.last_checkpoint = Instant::now();
         self.send(bytes);
-    }
-}
-
-fn to_chunk(attempt: u64, seq: u64, first: u64, s: &[Sample]) -> pb::Chunk {
-    pb::Chunk {
-        attempt_id: attempt,
-        seq,
-        first_sample: first,
-        tau: s.iter().map(|x| x.tau).collect(),
-        w_re: s.iter().map(|x| x.w_re).collect(),
-        w_im: s.iter().map(|x| x.w_im).collect(),
-        wy_re: s.iter().map(|x| x.wy_re).collect(),
-        wy_im: s.iter().map(|x| x.wy_im).collect(),
-        temperature: s.iter().map(|x| x.temperature).collect(),
-        collisions: s.iter().map(|x| x.collisions).collect(),
-        momentum: s.iter().map(|x| x.momentum).collect(),
-        checkpoint: Vec::new(),
     }
 }
 
@@ -395,11 +374,11 @@ async fn run_job(
     opts: JobOptions,
     resume: Option<Resume>,
 ) -> JobOutcome {
-    let spec = match granflux_coordinator::spec_from_pb(job) {
+    let spec = match wire::spec_from_pb(job) {
         Ok(s) => s,
         Err(e) => return fail(client, attempt, format!("bad job specification: {e}"), false).await,
     };
-    let chunk_samples = opts.chunk_samples.clamp(1, granflux_coordinator::service::MAX_CHUNK_SAMPLES);
+    let chunk_samples = opts.chunk_samples.clamp(1, wire::MAX_CHUNK_SAMPLES);
     // A checkpoint that does not decode, or does not resume where the
     // coordinator says, fails the attempt; the coordinator then drops it and
     // the next attempt starts from zero.
@@ -507,7 +486,7 @@ fn chunk_stream(
     use tokio_stream::StreamExt;
     let (mut seq, mut first) = (first_seq, first_sample);
     tokio_stream::wrappers::ReceiverStream::new(rx).map(move |batch| {
-        let mut c = to_chunk(attempt, seq, first, &batch.samples);
+        let mut c = wire::chunk_from_samples(attempt, seq, first, &batch.samples);
         c.checkpoint = batch.checkpoint;
         seq += 1;
         first += batch.samples.len() as u64;

@@ -1,0 +1,260 @@
+//! The edge between the protobuf messages and the domain types, shared by
+//! the coordinator and the worker: message limits, the job specification
+//! and the chunk of samples in both directions. Everything a peer sends is
+//! validated here before it becomes a domain value.
+
+use granflux_engine::Sample;
+use granflux_engine::dsmc::CollisionScheme;
+use granflux_spec::{DsmcParams, EngineKind, RunSpec};
+
+use crate::v1 as pb;
+
+/// Largest number of samples one chunk may carry.
+pub const MAX_CHUNK_SAMPLES: usize = 65_536;
+
+/// Largest gRPC message either side accepts: a chunk of
+/// [`MAX_CHUNK_SAMPLES`] samples (8 columns of 8 bytes, 4 MiB) plus a
+/// checkpoint (a few hundred kB at the sizes sweeps use), with room to spare.
+pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+
+/// Largest checkpoint a worker sends with a chunk (bytes): a bigger one is
+/// skipped, and the job resumes from an earlier one or from zero. With a
+/// full chunk's 4 MiB of samples it stays under [`MAX_MESSAGE_BYTES`].
+pub const MAX_CHECKPOINT_BYTES: usize = 48 << 20;
+
+/// Where a job sits in its sweep, carried with its specification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct JobPlace {
+    /// The job's id.
+    pub job: u64,
+    /// Its sweep.
+    pub sweep: u64,
+    /// Its point in the sweep.
+    pub point: u64,
+    /// Which independent-seed replica of the point it is.
+    pub replica: u32,
+}
+
+/// A job's specification in its protobuf form (the coordinator's side).
+pub fn spec_to_pb(place: JobPlace, s: &RunSpec) -> pb::JobSpec {
+    let d = s.dsmc.as_ref();
+    pb::JobSpec {
+        job_id: place.job,
+        engine: s.engine.as_str().into(),
+        alpha: s.alpha,
+        n: s.n as u64,
+        density: s.density,
+        tau: s.tau,
+        sample_interval: s.sample_interval,
+        relax: s.relax,
+        seed: s.seed,
+        f: d.map_or(0.0, |d| d.f),
+        cells: d.map_or(0, |d| d.cells as u64),
+        dt: d.map_or(0.0, |d| d.dt),
+        collisions_scheme: d.map_or(String::new(), |d| d.scheme.as_str().into()),
+        sweep_id: place.sweep,
+        point_id: place.point,
+        replica: place.replica,
+    }
+}
+
+/// A job specification from its protobuf form (the worker's side). The
+/// engine's own validation still runs when the engine is built.
+pub fn spec_from_pb(j: &pb::JobSpec) -> Result<RunSpec, String> {
+    let engine: EngineKind = j.engine.parse().map_err(|e: granflux_engine::EngineError| e.to_string())?;
+    let dsmc = match engine {
+        EngineKind::Md => None,
+        EngineKind::Dsmc => {
+            let scheme: CollisionScheme =
+                j.collisions_scheme.parse().map_err(|_| format!("collisions_scheme {:?}", j.collisions_scheme))?;
+            Some(DsmcParams { f: j.f, cells: j.cells as usize, dt: j.dt, scheme, force: false })
+        }
+    };
+    Ok(RunSpec {
+        engine,
+        alpha: j.alpha,
+        n: j.n as usize,
+        density: j.density,
+        tau: j.tau,
+        sample_interval: j.sample_interval,
+        relax: j.relax,
+        seed: j.seed,
+        dsmc,
+    })
+}
+
+/// One chunk of an attempt's samples, numbered `seq`, whose first sample is
+/// the run's sample number `first` (the worker's side).
+pub fn chunk_from_samples(attempt: u64, seq: u64, first: u64, s: &[Sample]) -> pb::Chunk {
+    pb::Chunk {
+        attempt_id: attempt,
+        seq,
+        first_sample: first,
+        tau: s.iter().map(|x| x.tau).collect(),
+        w_re: s.iter().map(|x| x.w_re).collect(),
+        w_im: s.iter().map(|x| x.w_im).collect(),
+        wy_re: s.iter().map(|x| x.wy_re).collect(),
+        wy_im: s.iter().map(|x| x.wy_im).collect(),
+        temperature: s.iter().map(|x| x.temperature).collect(),
+        collisions: s.iter().map(|x| x.collisions).collect(),
+        momentum: s.iter().map(|x| x.momentum).collect(),
+        checkpoint: Vec::new(),
+    }
+}
+
+/// The samples of a chunk (the coordinator's side): at least one and at most
+/// [`MAX_CHUNK_SAMPLES`], every column as long as `tau`, every value finite.
+/// The error names the chunk, the attempt and what is wrong.
+pub fn samples_from_chunk(c: &pb::Chunk) -> Result<Vec<Sample>, String> {
+    let n = c.tau.len();
+    if n == 0 {
+        return Err(format!("chunk {} of attempt {}: no samples", c.seq, c.attempt_id));
+    }
+    if n > MAX_CHUNK_SAMPLES {
+        return Err(format!("chunk {} of attempt {}: {n} samples (at most {MAX_CHUNK_SAMPLES})", c.seq, c.attempt_id));
+    }
+    for (name, len) in [
+        ("w_re", c.w_re.len()),
+        ("w_im", c.w_im.len()),
+        ("wy_re", c.wy_re.len()),
+        ("wy_im", c.wy_im.len()),
+        ("temperature", c.temperature.len()),
+        ("collisions", c.collisions.len()),
+        ("momentum", c.momentum.len()),
+    ] {
+        if len != n {
+            return Err(format!(
+                "chunk {} of attempt {}: column {name} has {len} values, tau has {n}",
+                c.seq, c.attempt_id
+            ));
+        }
+    }
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        let s = Sample {
+            tau: c.tau[k],
+            w_re: c.w_re[k],
+            w_im: c.w_im[k],
+            wy_re: c.wy_re[k],
+            wy_im: c.wy_im[k],
+            temperature: c.temperature[k],
+            collisions: c.collisions[k],
+            momentum: c.momentum[k],
+        };
+        if ![s.tau, s.w_re, s.w_im, s.wy_re, s.wy_im, s.temperature, s.momentum].iter().all(|x| x.is_finite()) {
+            return Err(format!("chunk {} of attempt {}: sample {k} is not finite", c.seq, c.attempt_id));
+        }
+        out.push(s);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn md_spec() -> RunSpec {
+        RunSpec {
+            engine: EngineKind::Md,
+            alpha: 0.8,
+            n: 1000,
+            density: 0.01,
+            tau: 40.0,
+            sample_interval: 0.1,
+            relax: 5.0,
+            seed: 7,
+            dsmc: None,
+        }
+    }
+
+    #[test]
+    fn a_spec_survives_the_wire_both_ways() {
+        let place = JobPlace { job: 3, sweep: 1, point: 2, replica: 4 };
+        let md = md_spec();
+        let pb = spec_to_pb(place, &md);
+        assert_eq!((pb.job_id, pb.sweep_id, pb.point_id, pb.replica), (3, 1, 2, 4));
+        assert_eq!(spec_from_pb(&pb).unwrap(), md);
+        let dsmc = RunSpec {
+            engine: EngineKind::Dsmc,
+            dsmc: Some(DsmcParams { f: 10.0, cells: 20, dt: 0.01, scheme: CollisionScheme::Paper, force: false }),
+            ..md
+        };
+        assert_eq!(spec_from_pb(&spec_to_pb(place, &dsmc)).unwrap(), dsmc);
+    }
+
+    #[test]
+    fn a_bad_engine_or_scheme_is_named() {
+        let mut pb = spec_to_pb(JobPlace { job: 1, sweep: 1, point: 1, replica: 0 }, &md_spec());
+        pb.engine = "lbm".into();
+        assert!(spec_from_pb(&pb).unwrap_err().contains("lbm"));
+        pb.engine = "dsmc".into();
+        pb.collisions_scheme = "nope".into();
+        assert!(spec_from_pb(&pb).unwrap_err().contains("collisions_scheme \"nope\""));
+    }
+
+    #[test]
+    fn chunks_round_trip_and_bad_ones_are_refused() {
+        let samples: Vec<Sample> =
+            (0..5).map(|k| Sample { tau: k as f64, temperature: 1.0, collisions: k, ..Default::default() }).collect();
+        let c = chunk_from_samples(9, 2, 100, &samples);
+        assert_eq!(samples_from_chunk(&c).unwrap(), samples);
+        let mut short = c.clone();
+        short.w_im.pop();
+        assert!(samples_from_chunk(&short).unwrap_err().contains("column w_im has 4 values, tau has 5"));
+        let mut nan = c.clone();
+        nan.momentum[3] = f64::NAN;
+        assert!(samples_from_chunk(&nan).unwrap_err().contains("sample 3 is not finite"));
+        let empty = chunk_from_samples(9, 2, 100, &[]);
+        assert!(samples_from_chunk(&empty).unwrap_err().contains("no samples"));
+    }
+}
+
+#[cfg(test)]
+mod fuzz {
+    //! Property-based fuzzing of the chunk decoder: any chunk either decodes
+    //! to finite samples of consistent length or is refused, never a panic.
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The fixed proptest seed of this block (granflux_testkit's policy).
+    const SEED: u64 = 0x6368_756e;
+
+    fn vec_f64() -> impl Strategy<Value = Vec<f64>> {
+        proptest::collection::vec(any::<f64>(), 0..8)
+    }
+
+    proptest! {
+        #![proptest_config(granflux_testkit::proptest_config(512, SEED))]
+        #[test]
+        fn chunk_decoder_never_panics(
+            tau in vec_f64(), w_re in vec_f64(), w_im in vec_f64(), wy_re in vec_f64(), wy_im in vec_f64(),
+            temperature in vec_f64(), momentum in vec_f64(),
+            collisions in proptest::collection::vec(any::<u64>(), 0..8),
+            seq in any::<u64>(), attempt in any::<u64>(),
+        ) {
+            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum, checkpoint: Vec::new() };
+            if let Ok(samples) = samples_from_chunk(&c) {
+                prop_assert_eq!(samples.len(), c.tau.len());
+                prop_assert!(!samples.is_empty());
+                prop_assert!(samples.iter().all(|s| s.tau.is_finite() && s.w_re.is_finite() && s.temperature.is_finite()));
+            }
+        }
+    }
+
+    #[test]
+    fn oversized_chunks_are_refused() {
+        let n = MAX_CHUNK_SAMPLES + 1;
+        let c = pb::Chunk {
+            tau: vec![0.0; n],
+            w_re: vec![0.0; n],
+            w_im: vec![0.0; n],
+            wy_re: vec![0.0; n],
+            wy_im: vec![0.0; n],
+            temperature: vec![1.0; n],
+            collisions: vec![0; n],
+            momentum: vec![0.0; n],
+            ..Default::default()
+        };
+        assert!(samples_from_chunk(&c).unwrap_err().contains("at most"));
+    }
+}
