@@ -1,0 +1,84 @@
+//! The crate boundaries of ARCHITECTURE.md ("What may depend on what"),
+//! checked against the manifests, so the table cannot drift from the code.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::process::Command;
+
+/// The workspace crates each crate's `[dependencies]` may name, as
+/// ARCHITECTURE.md's table states them. Dev- and build-dependencies are not
+/// boundaries (tests may use anything).
+const ALLOWED: &[(&str, &str, &[&str])] = &[
+    ("engine", "granflux-engine", &[]),
+    ("analysis", "granflux-analysis", &[]),
+    ("spec", "granflux-spec", &["granflux-engine", "granflux-analysis"]),
+    ("format", "granflux-format", &["granflux-engine", "granflux-spec"]),
+    ("proto", "granflux-proto", &["granflux-engine", "granflux-spec"]),
+    (
+        "coordinator",
+        "granflux-coordinator",
+        &["granflux-engine", "granflux-analysis", "granflux-spec", "granflux-format", "granflux-proto"],
+    ),
+    ("worker", "granflux-worker", &["granflux-engine", "granflux-spec", "granflux-proto"]),
+    ("testkit", "granflux-testkit", &[]),
+];
+
+/// The `granflux-*` names in the `[dependencies]` table of a manifest.
+fn workspace_dependencies(manifest: &str) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    let mut in_deps = false;
+    for line in manifest.lines() {
+        let line = line.trim();
+        if line.starts_with('[') {
+            in_deps = line == "[dependencies]";
+            continue;
+        }
+        if in_deps && line.starts_with("granflux-") {
+            let name: String = line.chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '-').collect();
+            out.insert(name);
+        }
+    }
+    out
+}
+
+#[test]
+fn every_crate_depends_only_on_what_architecture_md_allows() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let members = std::fs::read_to_string(root.join("Cargo.toml")).unwrap();
+    for (dir, name, allowed) in ALLOWED {
+        let manifest = std::fs::read_to_string(root.join(dir).join("Cargo.toml")).unwrap();
+        assert!(manifest.contains(&format!("name = \"{name}\"")), "{dir}/Cargo.toml is not {name}");
+        assert!(members.contains(&format!("\"{dir}\"")), "{dir} is not a workspace member");
+        let found = workspace_dependencies(&manifest);
+        let allowed: BTreeSet<String> = allowed.iter().map(|s| s.to_string()).collect();
+        let extra: Vec<_> = found.difference(&allowed).collect();
+        assert!(extra.is_empty(), "{name} depends on {extra:?}, which ARCHITECTURE.md does not allow");
+    }
+    // Every workspace member is in the table.
+    let listed: BTreeSet<&str> = ALLOWED.iter().map(|(d, _, _)| *d).collect();
+    let start = members.find("members = [").unwrap();
+    let end = start + members[start..].find(']').unwrap();
+    for m in members[start..end].split('"').skip(1).step_by(2) {
+        assert!(listed.contains(m), "workspace member {m} is not in the architecture table");
+    }
+}
+
+/// The worker runs on compute nodes: it must not link the coordinator's
+/// database or the Parquet stack (ARCHITECTURE.md, `worker/`).
+#[test]
+fn the_worker_links_no_database_and_no_parquet() {
+    let out = Command::new(env!("CARGO"))
+        .args(["tree", "-p", "granflux-worker", "-e", "normal", "--prefix", "none", "--offline"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cargo tree runs");
+    assert!(out.status.success(), "cargo tree failed: {}", String::from_utf8_lossy(&out.stderr));
+    let tree = String::from_utf8(out.stdout).unwrap();
+    assert!(tree.contains("granflux-engine"), "cargo tree output looks wrong:\n{tree}");
+    for banned in ["granflux-coordinator", "sqlx", "arrow", "parquet", "granflux-format"] {
+        assert!(
+            !tree.lines().any(|l| l.split_whitespace().next().is_some_and(|c| c.starts_with(banned))),
+            "granflux-worker links {banned}"
+        );
+    }
+}
