@@ -14,6 +14,7 @@
 pub mod data;
 mod error;
 pub mod ids;
+pub mod lifecycle;
 pub mod sched;
 pub mod server;
 pub mod service;

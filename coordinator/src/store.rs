@@ -14,6 +14,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePo
 
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
+use crate::lifecycle::{AttemptState, JobStatus, SweepState};
 use crate::sched::Resume;
 use crate::sweep::{AnalysisSettings, Sweep, job_seed};
 use crate::target::{Target, TargetState};
@@ -40,8 +41,8 @@ pub struct JobRow {
     pub replica: u32,
     /// Seed.
     pub seed: u64,
-    /// State name.
-    pub state: String,
+    /// State.
+    pub state: JobStatus,
     /// Attempts so far.
     pub attempts: u32,
     /// Completion summary (JSON) when done.
@@ -85,8 +86,8 @@ pub struct SweepRow {
     pub id: SweepId,
     /// Name.
     pub name: String,
-    /// State name.
-    pub state: String,
+    /// State.
+    pub state: SweepState,
     /// Unix seconds.
     pub created_at: i64,
     /// Sweep seed (job seeds derive from it).
@@ -131,8 +132,8 @@ async fn insert_job(
     };
     let reused = stored.is_some();
     let (state, run_path, summary) = match stored {
-        Some((path, summary)) => ("done", Some(path), summary),
-        None => ("queued", None, None),
+        Some((path, summary)) => (JobStatus::Done, Some(path), summary),
+        None => (JobStatus::Queued, None, None),
     };
     let job_id: i64 = sqlx::query(
         "INSERT INTO jobs (sweep_id, point_id, replica, seed, state, job_key, run_path, summary) VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
@@ -141,7 +142,7 @@ async fn insert_job(
     .bind(point_id)
     .bind(i64::from(replica))
     .bind(seed as i64)
-    .bind(state)
+    .bind(state.as_str())
     .bind(&key)
     .bind(run_path)
     .bind(summary)
@@ -386,21 +387,21 @@ impl Store {
     pub async fn end_attempt(
         &self,
         attempt: AttemptId,
-        attempt_state: &str,
+        attempt_state: AttemptState,
         job: JobId,
-        job_state: &str,
+        job_state: JobStatus,
         error: Option<&str>,
         now: i64,
     ) -> Result<(), CoordinatorError> {
         let mut tx = self.write_tx().await?;
         sqlx::query("UPDATE attempts SET state = ?, ended_at = ? WHERE id = ?")
-            .bind(attempt_state)
+            .bind(attempt_state.as_str())
             .bind(now)
             .bind(attempt.0 as i64)
             .execute(&mut *tx)
             .await?;
         sqlx::query("UPDATE jobs SET state = ?, error = COALESCE(?, error) WHERE id = ?")
-            .bind(job_state)
+            .bind(job_state.as_str())
             .bind(error)
             .bind(job.0 as i64)
             .execute(&mut *tx)
@@ -539,11 +540,11 @@ impl Store {
     }
 
     /// Sets the state of jobs (e.g. cancelled).
-    pub async fn set_jobs_state(&self, jobs: &[JobId], state: &str) -> Result<(), CoordinatorError> {
+    pub async fn set_jobs_state(&self, jobs: &[JobId], state: JobStatus) -> Result<(), CoordinatorError> {
         let mut tx = self.write_tx().await?;
         for j in jobs {
             sqlx::query("UPDATE jobs SET state = ? WHERE id = ?")
-                .bind(state)
+                .bind(state.as_str())
                 .bind(j.0 as i64)
                 .execute(&mut *tx)
                 .await?;
@@ -553,9 +554,9 @@ impl Store {
     }
 
     /// Sets a sweep's state.
-    pub async fn set_sweep_state(&self, sweep: SweepId, state: &str) -> Result<(), CoordinatorError> {
+    pub async fn set_sweep_state(&self, sweep: SweepId, state: SweepState) -> Result<(), CoordinatorError> {
         sqlx::query("UPDATE sweeps SET state = ? WHERE id = ?")
-            .bind(state)
+            .bind(state.as_str())
             .bind(sweep.0 as i64)
             .execute(&self.pool)
             .await?;
@@ -631,17 +632,18 @@ impl Store {
         let rows = sqlx::query("SELECT id, name, state, created_at, seed, force FROM sweeps ORDER BY id DESC")
             .fetch_all(&self.pool)
             .await?;
-        Ok(rows
-            .iter()
-            .map(|r| SweepRow {
-                id: SweepId(r.get::<i64, _>(0) as u64),
-                name: r.get(1),
-                state: r.get(2),
-                created_at: r.get(3),
-                seed: r.get::<i64, _>(4) as u64,
-                force: r.get(5),
+        rows.iter()
+            .map(|r| {
+                Ok(SweepRow {
+                    id: SweepId(r.get::<i64, _>(0) as u64),
+                    name: r.get(1),
+                    state: r.get::<String, _>(2).parse()?,
+                    created_at: r.get(3),
+                    seed: r.get::<i64, _>(4) as u64,
+                    force: r.get(5),
+                })
             })
-            .collect())
+            .collect()
     }
 
     /// Points of a sweep (all sweeps with `None`), in order.
@@ -695,17 +697,16 @@ impl Store {
                 .fetch_all(&self.pool)
                 .await?,
         };
-        Ok(rows
-            .iter()
+        rows.iter()
             .map(|r| {
                 let summary: Option<String> = r.get(7);
-                JobRow {
+                Ok(JobRow {
                     id: JobId(r.get::<i64, _>(0) as u64),
                     sweep: SweepId(r.get::<i64, _>(1) as u64),
                     point: PointId(r.get::<i64, _>(2) as u64),
                     replica: r.get::<i64, _>(3) as u32,
                     seed: r.get::<i64, _>(4) as u64,
-                    state: r.get(5),
+                    state: r.get::<String, _>(5).parse()?,
                     attempts: r.get::<i64, _>(6) as u32,
                     summary: summary.and_then(|s| serde_json::from_str(&s).ok()),
                     error: r.get(8),
@@ -722,9 +723,9 @@ impl Store {
                         )),
                         _ => None,
                     },
-                }
+                })
             })
-            .collect())
+            .collect()
     }
 
     /// Stores a point's analysis (or why it failed).

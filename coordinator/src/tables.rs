@@ -308,7 +308,7 @@ fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec) {
     t.u("point_id", Some(j.point.0));
     t.u("replica", Some(j.replica as u64));
     t.u("seed", Some(j.seed));
-    t.s("state", Some(j.state.clone()));
+    t.s("state", Some(j.state.as_str().to_string()));
     t.u("attempts", Some(j.attempts as u64));
     params(t, spec);
     let s = j.summary.as_ref();

@@ -17,6 +17,7 @@ use std::sync::OnceLock;
 
 use anyhow::Context;
 use granflux_analysis::theory::{Sonine, c_coloured_noise, c_white_noise, nu_tilde};
+use granflux_coordinator::lifecycle::JobStatus;
 use granflux_coordinator::store::{PointRow, Store, SweepRow};
 use granflux_coordinator::tables::schema_versions;
 use granflux_format::{EngineKind, RunSpec, read_timeseries};
@@ -182,7 +183,7 @@ fn load(dir: &Path, choice: Option<&str>) -> anyhow::Result<Stored> {
                 }
                 let runs = jobs
                     .iter()
-                    .filter(|j| j.point == p.id && j.state == "done")
+                    .filter(|j| j.point == p.id && j.state == JobStatus::Done)
                     .filter_map(|j| j.run_path.as_ref().map(|r| dir.join(r)))
                     .collect();
                 points.push(Point {

@@ -1,0 +1,284 @@
+//! Point analysis, target decisions and the end of a sweep: the lifecycle's
+//! side effects (the rules are pure, in `crate::lifecycle` and `crate::target`).
+
+use super::*;
+
+impl Coordinator {
+    /// Counts a pending analysis and runs it in the background. Returns a
+    /// boxed `Send` future: analyses can schedule analyses (a target's reused
+    /// runs), and the named type breaks the cycle in the futures' types.
+    pub(super) fn schedule_analysis(
+        &self,
+        point: PointId,
+    ) -> Pin<Box<dyn std::future::Future<Output = ()> + Send + '_>> {
+        Box::pin(self.schedule_analysis_inner(point))
+    }
+
+    pub(super) async fn schedule_analysis_inner(&self, point: PointId) {
+        {
+            let mut st = self.inner.state.lock().await;
+            let Some(p) = st.points.get(&point) else { return };
+            let sweep = p.sweep;
+            if let Some(s) = st.sweeps.get_mut(&sweep) {
+                s.pending_analyses += 1;
+            }
+        }
+        let this = self.clone();
+        let task = Box::pin(async move {
+            if let Err(e) = this.analyze(point).await {
+                tracing::warn!("analysis of point {point} failed: {e}");
+            }
+            // The analysed flag must be set before the group decision looks.
+            {
+                let mut st = this.inner.state.lock().await;
+                if let Some(p) = st.points.get_mut(&point) {
+                    p.analyzed = true;
+                }
+            }
+            if let Err(e) = this.decide_group(point).await {
+                tracing::warn!("target decision for point {point} failed: {e}");
+            }
+            let mut st = this.inner.state.lock().await;
+            if let Some(p) = st.points.get_mut(&point) {
+                p.analyzed = true;
+                let sweep = p.sweep;
+                if let Some(s) = st.sweeps.get_mut(&sweep) {
+                    s.pending_analyses = s.pending_analyses.saturating_sub(1);
+                }
+            }
+            drop(st);
+            this.finish_sweep_if_done(point).await;
+            this.inner.changed.notify_waiters();
+        });
+        tokio::spawn(task);
+    }
+
+    pub(super) async fn analyze(&self, point: PointId) -> Result<(), CoordinatorError> {
+        let store = &self.inner.store;
+        let (sweep, spec, group_key, settings) = {
+            let st = self.inner.state.lock().await;
+            let p = &st.points[&point];
+            (p.sweep, p.spec.clone(), p.group_key.clone(), p.settings)
+        };
+        let paths: Vec<String> = store
+            .jobs(Some(sweep))
+            .await?
+            .into_iter()
+            .filter(|j| j.point == point)
+            .filter_map(|j| j.run_path)
+            .collect();
+        let dir = store.dir().to_path_buf();
+        let spec2 = spec.clone();
+        let n_paths = paths.len() as u32;
+        let result = tokio::task::spawn_blocking(move || data::analyze_runs(&dir, &spec2, &settings, &paths))
+            .await
+            .map_err(|e| CoordinatorError::Storage(format!("analysis task: {e}")))?;
+        match &result {
+            Ok(v) => store.set_point_analysis(point, Ok(v)).await?,
+            Err(e) => {
+                store.set_point_analysis(point, Err(&e.to_string())).await?;
+                let mut st = self.inner.state.lock().await;
+                if let Some(s) = st.sweeps.get_mut(&sweep) {
+                    push_error(s, format!("point {point}: {e}"));
+                }
+            }
+        }
+        let target = {
+            let mut st = self.inner.state.lock().await;
+            let p = st.points.get_mut(&point).expect("analysed points exist");
+            p.analyzed_runs = n_paths;
+            p.target
+        };
+        if let Some(t) = target.filter(|t| !t.quantity.is_group()) {
+            let (value, err) = result.as_ref().map(|a| estimate(a, t.quantity)).unwrap_or((f64::NAN, f64::NAN));
+            let runs = {
+                let mut st = self.inner.state.lock().await;
+                let p = st.points.get_mut(&point).expect("analysed points exist");
+                p.progress = Some((value, err));
+                p.jobs.len() as u32
+            };
+            self.enact(point, point_decision(&t, runs, value, err)).await?;
+        }
+        // The group's extrapolation, once every point of it is analysed.
+        let group: Vec<_> = store.points(Some(sweep)).await?.into_iter().filter(|p| p.group_key == group_key).collect();
+        let analysed: Vec<(usize, &Value)> =
+            group.iter().filter_map(|p| p.analysis.as_ref().map(|a| (p.spec.n, a))).collect();
+        let mut distinct: Vec<usize> = analysed.iter().map(|(n, _)| *n).collect();
+        distinct.dedup();
+        if analysed.len() == group.len() && distinct.len() >= 2 {
+            match data::extrapolate_group(&analysed) {
+                Ok(mut v) => {
+                    v["engine"] = json!(spec.engine.as_str());
+                    v["alpha"] = json!(spec.alpha);
+                    if let Some(d) = &spec.dsmc {
+                        v["f"] = json!(d.f);
+                        v["dt"] = json!(d.dt);
+                        v["collisions_scheme"] = json!(d.scheme.as_str());
+                        if group_key.contains(" cells=") {
+                            v["cells"] = json!(d.cells);
+                        }
+                        if let Some(t) = group_key.split(" fictive_per_cell=").nth(1) {
+                            v["fictive_per_cell"] = json!(t.split(' ').next().and_then(|x| x.parse::<f64>().ok()));
+                        }
+                    }
+                    let max_ratio = analysed
+                        .iter()
+                        .filter_map(|(_, a)| a.get("n_over_n_critical").and_then(Value::as_f64))
+                        .fold(0.0f64, f64::max);
+                    v["max_n_over_n_critical"] = json!(max_ratio);
+                    store.set_extrapolation(sweep, &group_key, &v).await?;
+                }
+                Err(e) => {
+                    let mut st = self.inner.state.lock().await;
+                    if let Some(s) = st.sweeps.get_mut(&sweep) {
+                        push_error(s, format!("extrapolation of {group_key}: {e}"));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Takes the `c_inf` decision of `point`'s group once every point of
+    /// the group is done and analysed with all its runs, once per round.
+    pub(super) async fn decide_group(&self, point: PointId) -> Result<(), CoordinatorError> {
+        let (sweep, group_key, target, members) = {
+            let mut st = self.inner.state.lock().await;
+            let p = &st.points[&point];
+            let Some(t) = p.target.filter(|t| t.quantity.is_group()) else { return Ok(()) };
+            let (sweep, group_key) = (p.sweep, p.group_key.clone());
+            let members: Vec<(PointId, usize, u32)> = st
+                .points
+                .iter()
+                .filter(|(_, q)| q.sweep == sweep && q.group_key == group_key)
+                .map(|(id, q)| (*id, q.spec.n, q.jobs.len() as u32))
+                .collect();
+            let settled = members.iter().all(|(id, _, runs)| {
+                let q = &st.points[id];
+                st.sched.point_done_all(q) && q.analyzed_runs == *runs
+            });
+            let total: u64 = members.iter().map(|(_, _, r)| u64::from(*r)).sum();
+            let key = (sweep, group_key.clone());
+            if !settled || st.group_decided.get(&key) == Some(&total) {
+                return Ok(());
+            }
+            st.group_decided.insert(key, total);
+            (sweep, group_key, t, members)
+        };
+        let rows = self.inner.store.points(Some(sweep)).await?;
+        let group: Vec<GroupPoint> = members
+            .iter()
+            .map(|(id, n, runs)| GroupPoint {
+                n: *n,
+                runs: *runs,
+                analysis: rows.iter().find(|r| r.id == *id).and_then(|r| r.analysis.clone()).unwrap_or(Value::Null),
+            })
+            .collect();
+        let fit = |pts: &[(usize, &Value)]| {
+            let mut distinct: Vec<usize> = pts.iter().map(|(n, _)| *n).collect();
+            distinct.sort_unstable();
+            distinct.dedup();
+            if distinct.len() < 2 || pts.iter().any(|(_, a)| a.is_null()) {
+                return None;
+            }
+            let x = data::extrapolate_group(pts).ok()?;
+            let get = |k: &str| x.get(k).and_then(Value::as_f64);
+            Some((get("c_inf")?, get("c_inf_err")?)).filter(|(v, e)| v.is_finite() && e.is_finite())
+        };
+        let progress = fit(&group.iter().map(|g| (g.n, &g.analysis)).collect::<Vec<_>>());
+        let decision = group_decision(&target, &group, fit);
+        {
+            let mut st = self.inner.state.lock().await;
+            for (id, _, _) in &members {
+                if let Some(q) = st.points.get_mut(id) {
+                    q.progress = Some(progress.unwrap_or((f64::NAN, f64::NAN)));
+                }
+            }
+        }
+        match decision {
+            Decision::More { index, total } => self.enact(members[index].0, Decision::More { index: 0, total }).await,
+            stop => {
+                tracing::info!("target {} of {group_key}: {stop:?}", target.describe());
+                for (id, _, _) in &members {
+                    self.enact(*id, stop).await?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Applies a target decision to one point: records a stop, or queues the
+    /// runs `total` asks for (reusing identical stored jobs unless the sweep
+    /// was forced). Nothing is added to a cancelled sweep.
+    pub(super) async fn enact(&self, point: PointId, decision: Decision) -> Result<(), CoordinatorError> {
+        let state = match decision {
+            Decision::Met => TargetState::Met,
+            Decision::MaxRuns => TargetState::MaxRuns,
+            Decision::More { total, .. } => {
+                let (sweep, seed, force, spec, have) = {
+                    let st = self.inner.state.lock().await;
+                    let p = &st.points[&point];
+                    let s = &st.sweeps[&p.sweep];
+                    if s.cancelled {
+                        return Ok(());
+                    }
+                    (p.sweep, s.seed, s.force, p.spec.clone(), p.jobs.len() as u32)
+                };
+                if total <= have {
+                    return Ok(());
+                }
+                let jobs = self.inner.store.add_jobs(sweep, seed, point, &spec, have..total, force).await?;
+                let all_reused = jobs.iter().all(|j| j.reused);
+                {
+                    let mut st = self.inner.state.lock().await;
+                    for j in &jobs {
+                        let mut spec = spec.clone();
+                        spec.seed = j.seed;
+                        let n_samples = spec.plan().n_samples();
+                        if let Some(s) = st.sweeps.get_mut(&sweep) {
+                            s.expected_samples += n_samples;
+                            if j.reused {
+                                s.samples_received += n_samples;
+                            }
+                        }
+                        let js = if j.reused { JobState::Done } else { JobState::Queued };
+                        st.sched.add_job(j.id, sweep, point, js, 0);
+                        st.jobs.insert(j.id, JobInfo { sweep, point, replica: j.replica, spec });
+                        if let Some(p) = st.points.get_mut(&point) {
+                            p.jobs.push(j.id);
+                        }
+                    }
+                }
+                tracing::info!("point {point}: target asks for {total} runs (had {have})");
+                if all_reused {
+                    self.schedule_analysis(point).await;
+                }
+                self.inner.changed.notify_waiters();
+                return Ok(());
+            }
+        };
+        self.inner.store.set_target_state(point, state).await?;
+        if let Some(p) = self.inner.state.lock().await.points.get_mut(&point) {
+            p.target_state = Some(state);
+        }
+        Ok(())
+    }
+
+    /// Stores a sweep's final state once the lifecycle says it is finished
+    /// (the same rule `status` reports by). A database that refuses is
+    /// logged: the stored state is then re-derived at the next restart,
+    /// where an unfinished sweep's done points are analysed again.
+    pub(super) async fn finish_sweep_if_done(&self, point: PointId) {
+        let finished = {
+            let st = self.inner.state.lock().await;
+            let Some(sweep) = st.points.get(&point).map(|p| p.sweep) else { return };
+            let state = sweep_state(&st, sweep);
+            (state.is_terminal() && state != SweepState::Cancelled).then_some((sweep, state))
+        };
+        if let Some((sweep, state)) = finished
+            && let Err(e) = self.inner.store.set_sweep_state(sweep, state).await
+        {
+            tracing::error!("sweep {sweep}: storing its final state {state} failed: {e}");
+        }
+    }
+}

@@ -1,0 +1,441 @@
+//! The gRPC services (`Sweeps`, `Workers`) around the scheduler and the
+//! store. Protobuf types are converted here (through `granflux_proto::wire`)
+//! and only here; errors become `tonic::Status` here and only here.
+//!
+//! - this file: the configuration, the in-memory state, its rebuild from
+//!   the store at start-up, submit, cancel, lease expiry;
+//! - `analysis.rs`: point analysis, target decisions, the end of a sweep (the
+//!   rules are pure: `crate::lifecycle`, `crate::target`, `crate::sched`);
+//! - `status.rs`: what users see of a sweep;
+//! - `sweeps_api.rs`, `workers_api.rs`: the two tonic services.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use granflux_format::RunSpec;
+use granflux_proto::v1 as pb;
+use granflux_proto::wire;
+use serde_json::{Value, json};
+use tokio::sync::{Mutex, Notify};
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::CoordinatorError;
+use crate::data;
+use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
+use crate::lifecycle::{self, AttemptState, JobStatus, SweepFacts, SweepState};
+use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler};
+use crate::store::Store;
+use crate::sweep::{AnalysisSettings, job_seed, parse_sweep};
+mod analysis;
+mod status;
+mod sweeps_api;
+mod workers_api;
+
+use crate::target::{Decision, GroupPoint, Target, TargetState, estimate, group_decision, point_decision};
+use status::{status_of, sweep_state};
+
+/// Coordinator settings.
+#[derive(Debug, Clone)]
+pub struct CoordinatorConfig {
+    /// Lease timeout and retries.
+    pub sched: SchedConfig,
+    /// Interval workers are asked to heartbeat at.
+    pub heartbeat_interval: Duration,
+    /// Git revision recorded in the run files.
+    pub git_revision: String,
+    /// Shared secret every call must carry (none: no check).
+    pub token: Option<granflux_proto::auth::Token>,
+    /// PEM certificate chain and private key for TLS (none: plain HTTP/2).
+    pub tls: Option<(Vec<u8>, Vec<u8>)>,
+}
+
+impl CoordinatorConfig {
+    /// The interval workers are told to heartbeat at: the configured one,
+    /// but at most a third of the lease timeout, so that two heartbeats may
+    /// be lost or late before a live worker's lease expires. (Before
+    /// 2026-12-16 a `--lease-timeout 2` kept the 3 s default: leases then
+    /// lived only as long as chunks kept coming, and on a loaded machine a
+    /// live worker's job burnt its five attempts; seen in the flake census.)
+    pub fn heartbeat_interval_for_workers(&self) -> Duration {
+        let third = Duration::from_millis(self.sched.lease_timeout_ms / 3);
+        self.heartbeat_interval.min(third).max(Duration::from_millis(100))
+    }
+}
+
+impl Default for CoordinatorConfig {
+    fn default() -> Self {
+        CoordinatorConfig {
+            sched: SchedConfig::default(),
+            heartbeat_interval: Duration::from_secs(3),
+            git_revision: "unknown".into(),
+            token: None,
+            tls: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+struct JobInfo {
+    sweep: SweepId,
+    point: PointId,
+    replica: u32,
+    spec: RunSpec,
+}
+
+#[derive(Debug, Clone)]
+struct PointInfo {
+    sweep: SweepId,
+    spec: RunSpec,
+    settings: AnalysisSettings,
+    group_key: String,
+    jobs: Vec<JobId>,
+    analyzed: bool,
+    /// Runs in the last stored analysis.
+    analyzed_runs: u32,
+    target: Option<Target>,
+    target_state: Option<TargetState>,
+    /// The target quantity's (value, err) at the last analysis.
+    progress: Option<(f64, f64)>,
+}
+
+#[derive(Debug, Clone)]
+struct SweepInfo {
+    name: String,
+    seed: u64,
+    force: bool,
+    created_at: i64,
+    cancelled: bool,
+    expected_samples: u64,
+    samples_received: u64,
+    pending_analyses: u64,
+    /// (ms, cumulative collisions, cumulative samples) for rates.
+    history: VecDeque<(u64, u64, u64)>,
+    collisions_received: u64,
+    recent_errors: VecDeque<String>,
+}
+
+#[derive(Debug, Default)]
+struct State {
+    sched: Scheduler,
+    jobs: HashMap<JobId, JobInfo>,
+    points: BTreeMap<PointId, PointInfo>,
+    sweeps: BTreeMap<SweepId, SweepInfo>,
+    /// Last cumulative collision count seen per attempt.
+    attempt_collisions: HashMap<AttemptId, u64>,
+    /// Per (sweep, group) with a c_inf target: the group's run count at its
+    /// last decision (a decision is taken once per round).
+    group_decided: HashMap<(SweepId, String), u64>,
+    /// The newest checkpoint file (relative path) of each unfinished job.
+    checkpoint_files: HashMap<JobId, String>,
+    /// Completions whose job row is still being stored, per point.
+    completing: HashMap<PointId, u32>,
+}
+
+struct Inner {
+    store: Store,
+    state: Mutex<State>,
+    cfg: CoordinatorConfig,
+    started: Instant,
+    changed: Notify,
+}
+
+/// The coordinator: cheap to clone, shared by both services.
+#[derive(Clone)]
+pub struct Coordinator {
+    inner: Arc<Inner>,
+}
+
+fn unix_now() -> i64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs() as i64).unwrap_or(0)
+}
+
+impl Coordinator {
+    /// Opens the store and rebuilds the in-memory state from it: unfinished
+    /// jobs are queued again, finished points not yet analysed are analysed.
+    pub async fn open(store: Store, cfg: CoordinatorConfig) -> Result<Self, CoordinatorError> {
+        // No attempt survives a restart: their chunks are superseded.
+        store.abandon_running_attempts(unix_now()).await?;
+        // Their chunks are superseded, except those before an unfinished
+        // job's checkpoint: its next attempt resumes after them.
+        store.delete_unresumable_chunks().await?;
+        let keep = store.referenced_files().await?;
+        for sub in ["chunks", "checkpoints"] {
+            data::remove_unreferenced(store.dir(), sub, &keep);
+        }
+        let mut state = State { sched: Scheduler::new(cfg.sched, store.max_attempt_id().await?), ..Default::default() };
+        for s in store.sweeps().await? {
+            state.sweeps.insert(
+                s.id,
+                SweepInfo {
+                    name: s.name,
+                    seed: s.seed,
+                    force: s.force,
+                    created_at: s.created_at,
+                    cancelled: s.state == SweepState::Cancelled,
+                    expected_samples: 0,
+                    samples_received: 0,
+                    pending_analyses: 0,
+                    history: VecDeque::new(),
+                    collisions_received: 0,
+                    recent_errors: VecDeque::new(),
+                },
+            );
+        }
+        for p in store.points(None).await? {
+            state.points.insert(
+                p.id,
+                PointInfo {
+                    sweep: p.sweep,
+                    spec: p.spec,
+                    settings: p.settings,
+                    group_key: p.group_key,
+                    jobs: Vec::new(),
+                    // A target still running is re-decided from a fresh
+                    // analysis (the process may have died between storing
+                    // the analysis and queueing the runs it asked for).
+                    analyzed: (p.analysis.is_some() || p.analysis_error.is_some())
+                        && p.target_state != Some(TargetState::Running),
+                    analyzed_runs: p
+                        .analysis
+                        .as_ref()
+                        .and_then(|a| a.get("n_runs"))
+                        .and_then(Value::as_u64)
+                        .unwrap_or(0) as u32,
+                    target: p.target,
+                    target_state: p.target_state,
+                    progress: match (p.target, &p.analysis) {
+                        (Some(t), Some(a)) if !t.quantity.is_group() => Some(estimate(a, t.quantity)),
+                        _ => None,
+                    },
+                },
+            );
+        }
+        for j in store.jobs(None).await? {
+            let Some(point) = state.points.get_mut(&j.point) else { continue };
+            point.jobs.push(j.id);
+            let mut spec = point.spec.clone();
+            spec.seed = j.seed;
+            let n_samples = spec.plan().n_samples();
+            let js = lifecycle::job_state_on_restart(j.state);
+            if let Some(s) = state.sweeps.get_mut(&j.sweep) {
+                s.expected_samples += n_samples;
+                if js == JobState::Done {
+                    s.samples_received += n_samples;
+                }
+            }
+            state.sched.add_job(j.id, j.sweep, j.point, js, j.attempts);
+            if js == JobState::Queued
+                && let Some((resume, path)) = j.checkpoint.clone()
+            {
+                state.sched.set_resume(j.id, Some(resume));
+                state.checkpoint_files.insert(j.id, path);
+            }
+            state.jobs.insert(j.id, JobInfo { sweep: j.sweep, point: j.point, replica: j.replica, spec });
+        }
+        let coordinator = Coordinator {
+            inner: Arc::new(Inner {
+                store,
+                state: Mutex::new(state),
+                cfg,
+                started: Instant::now(),
+                changed: Notify::new(),
+            }),
+        };
+        let to_analyze: Vec<PointId> = {
+            let st = coordinator.inner.state.lock().await;
+            st.points
+                .iter()
+                .filter(|(id, p)| !p.analyzed && st.sched.point_done(**id) && !p.jobs.is_empty())
+                .map(|(id, _)| *id)
+                .collect()
+        };
+        for p in to_analyze {
+            coordinator.schedule_analysis(p).await;
+        }
+        Ok(coordinator)
+    }
+
+    fn now_ms(&self) -> u64 {
+        self.inner.started.elapsed().as_millis() as u64
+    }
+
+    /// Expires overdue leases (called periodically).
+    pub async fn tick(&self) -> Result<(), CoordinatorError> {
+        let now = self.now_ms();
+        let expired = {
+            let mut st = self.inner.state.lock().await;
+            let expired = st.sched.expire(now);
+            for (a, j, _) in &expired {
+                st.attempt_collisions.remove(a);
+                let sweep = st.jobs[j].sweep;
+                if let Some(s) = st.sweeps.get_mut(&sweep) {
+                    push_error(s, format!("job {j}: lease of attempt {a} expired (no heartbeat)"));
+                }
+            }
+            expired
+        };
+        for (a, j, retry) in expired {
+            let job_state = lifecycle::job_status_after(retry);
+            self.inner
+                .store
+                .end_attempt(a, AttemptState::Expired, j, job_state, Some("lease expired"), unix_now())
+                .await?;
+        }
+        self.inner.changed.notify_waiters();
+        Ok(())
+    }
+
+    /// Submits a sweep; returns (id, jobs, points, name).
+    pub async fn submit(
+        &self,
+        toml: &str,
+        source: &str,
+        force: bool,
+    ) -> Result<(SweepId, u64, u64, String, u64), CoordinatorError> {
+        let sweep = parse_sweep(toml, source)?;
+        let seeds: Vec<Vec<u64>> =
+            sweep.points.iter().map(|p| (0..p.runs).map(|r| job_seed(sweep.seed, &p.spec, r)).collect()).collect();
+        let (sweep_id, ids) = self.inner.store.insert_sweep(&sweep, toml, &seeds, force, unix_now()).await?;
+        let mut st = self.inner.state.lock().await;
+        let (mut expected, mut received, mut reused) = (0, 0, 0);
+        let mut complete_points = Vec::new();
+        for (point, (point_id, jobs)) in sweep.points.iter().zip(&ids) {
+            let mut info = PointInfo {
+                sweep: sweep_id,
+                spec: point.spec.clone(),
+                settings: point.analysis,
+                group_key: point.group.text(),
+                jobs: Vec::new(),
+                analyzed: false,
+                analyzed_runs: 0,
+                target: point.target,
+                target_state: point.target.map(|_| TargetState::Running),
+                progress: None,
+            };
+            for j in jobs {
+                let mut spec = point.spec.clone();
+                spec.seed = j.seed;
+                let n_samples = spec.plan().n_samples();
+                expected += n_samples;
+                if j.reused {
+                    reused += 1;
+                    received += n_samples;
+                }
+                let state = if j.reused { JobState::Done } else { JobState::Queued };
+                st.sched.add_job(j.id, sweep_id, *point_id, state, 0);
+                st.jobs.insert(j.id, JobInfo { sweep: sweep_id, point: *point_id, replica: j.replica, spec });
+                info.jobs.push(j.id);
+            }
+            if jobs.iter().all(|j| j.reused) {
+                complete_points.push(*point_id);
+            }
+            st.points.insert(*point_id, info);
+        }
+        st.sweeps.insert(
+            sweep_id,
+            SweepInfo {
+                name: sweep.name.clone(),
+                seed: sweep.seed,
+                force,
+                created_at: unix_now(),
+                cancelled: false,
+                expected_samples: expected,
+                samples_received: received,
+                pending_analyses: 0,
+                history: VecDeque::new(),
+                collisions_received: 0,
+                recent_errors: VecDeque::new(),
+            },
+        );
+        drop(st);
+        // Points made entirely of reused jobs are analysed at once.
+        for p in complete_points {
+            self.schedule_analysis(p).await;
+        }
+        self.inner.changed.notify_waiters();
+        Ok((sweep_id, sweep.n_jobs(), sweep.points.len() as u64, sweep.name, reused))
+    }
+
+    /// A sweep's status.
+    pub async fn status(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
+        let st = self.inner.state.lock().await;
+        status_of(&st, sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })
+    }
+
+    async fn list(&self) -> Vec<pb::SweepStatus> {
+        let st = self.inner.state.lock().await;
+        st.sweeps.keys().rev().filter_map(|id| status_of(&st, *id)).collect()
+    }
+
+    /// Cancels a sweep's unfinished jobs.
+    pub async fn cancel(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
+        let cancelled = {
+            let mut st = self.inner.state.lock().await;
+            let info = st.sweeps.get_mut(&sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })?;
+            info.cancelled = true;
+            st.sched.cancel_sweep(sweep)
+        };
+        self.inner.store.set_jobs_state(&cancelled, JobStatus::Cancelled).await?;
+        self.inner.store.set_sweep_state(sweep, SweepState::Cancelled).await?;
+        self.inner.changed.notify_waiters();
+        self.status(sweep).await
+    }
+
+    /// The data directory's store.
+    pub fn store(&self) -> &Store {
+        &self.inner.store
+    }
+}
+
+fn push_error(s: &mut SweepInfo, msg: String) {
+    s.recent_errors.push_front(msg);
+    s.recent_errors.truncate(5);
+}
+
+impl Scheduler {
+    fn point_done_all(&self, p: &PointInfo) -> bool {
+        p.jobs.iter().all(|j| self.job(*j).map(|e| e.state == JobState::Done).unwrap_or(false))
+    }
+}
+
+fn job_spec_pb(job: JobId, info: &JobInfo) -> pb::JobSpec {
+    let place = wire::JobPlace { job: job.0, sweep: info.sweep.0, point: info.point.0, replica: info.replica };
+    wire::spec_to_pb(place, &info.spec)
+}
+
+/// Runs a call's body as a task of its own, so that a client vanishing
+/// mid-call cannot cancel it half-way. hyper drops the future of a stream
+/// whose client resets it (a worker killed with SIGKILL); dropped between
+/// writing a chunk file and recording it, or between the scheduler's and the
+/// database's view of a completion, the future would leave the data
+/// directory inconsistent (an unrecorded file that nothing removes). A task
+/// runs to the end whatever happens to the caller.
+async fn detached<T: Send + 'static>(
+    body: impl std::future::Future<Output = Result<T, Status>> + Send + 'static,
+) -> Result<T, Status> {
+    tokio::spawn(body).await.map_err(|e| Status::internal(format!("call task: {e}")))?
+}
+
+type BoxStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send + 'static>>;
+
+#[cfg(test)]
+mod heartbeat_tests {
+    use super::*;
+
+    #[test]
+    fn workers_heartbeat_at_most_a_third_of_the_lease() {
+        let with_lease = |ms| CoordinatorConfig {
+            sched: SchedConfig { lease_timeout_ms: ms, ..Default::default() },
+            ..Default::default()
+        };
+        // The default lease (15 s) keeps the configured 3 s.
+        assert_eq!(with_lease(15_000).heartbeat_interval_for_workers(), Duration::from_secs(3));
+        // A short lease shortens the heartbeat: 2 s -> 666 ms.
+        assert_eq!(with_lease(2_000).heartbeat_interval_for_workers(), Duration::from_millis(666));
+        // Never below the worker's own floor of 100 ms.
+        assert_eq!(with_lease(60).heartbeat_interval_for_workers(), Duration::from_millis(100));
+    }
+}

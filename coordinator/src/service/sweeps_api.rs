@@ -1,0 +1,99 @@
+//! The `Sweeps` service: what users call.
+
+use super::*;
+
+#[tonic::async_trait]
+impl pb::sweeps_server::Sweeps for Coordinator {
+    async fn submit_sweep(
+        &self,
+        req: Request<pb::SubmitSweepRequest>,
+    ) -> Result<Response<pb::SubmitSweepReply>, Status> {
+        let this = self.clone();
+        detached(async move { this.submit_sweep_body(req).await }).await
+    }
+
+    async fn get_sweep(&self, req: Request<pb::GetSweepRequest>) -> Result<Response<pb::SweepStatus>, Status> {
+        Ok(Response::new(self.status(SweepId(req.into_inner().sweep_id)).await?))
+    }
+
+    async fn list_sweeps(&self, _req: Request<pb::ListSweepsRequest>) -> Result<Response<pb::ListSweepsReply>, Status> {
+        Ok(Response::new(pb::ListSweepsReply { sweeps: self.list().await }))
+    }
+
+    type WatchSweepStream = BoxStream<pb::SweepStatus>;
+
+    async fn watch_sweep(
+        &self,
+        req: Request<pb::WatchSweepRequest>,
+    ) -> Result<Response<Self::WatchSweepStream>, Status> {
+        let sweep = SweepId(req.into_inner().sweep_id);
+        self.status(sweep).await?;
+        let this = self.clone();
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        tokio::spawn(async move {
+            loop {
+                let notified = this.inner.changed.notified();
+                let status = match this.status(sweep).await {
+                    Ok(s) => s,
+                    Err(e) => {
+                        let _ = tx.send(Err(Status::from(e))).await;
+                        return;
+                    }
+                };
+                let terminal = status.state != SweepState::Running.as_str();
+                if tx.send(Ok(status)).await.is_err() || terminal {
+                    return;
+                }
+                let _ = tokio::time::timeout(Duration::from_millis(500), notified).await;
+            }
+        });
+        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+    }
+
+    async fn cancel_sweep(&self, req: Request<pb::CancelSweepRequest>) -> Result<Response<pb::SweepStatus>, Status> {
+        let this = self.clone();
+        detached(async move { this.cancel_sweep_body(req).await }).await
+    }
+
+    type PullTableStream = BoxStream<pb::TablePiece>;
+
+    async fn pull_table(&self, req: Request<pb::PullTableRequest>) -> Result<Response<Self::PullTableStream>, Status> {
+        let r = req.into_inner();
+        let sweep = SweepId(r.sweep_id);
+        self.status(sweep).await?;
+        let bytes = crate::tables::build_table(&self.inner.store, sweep, &r.table).await?;
+        let pieces: Vec<Result<pb::TablePiece, Status>> =
+            bytes.chunks(1 << 20).map(|c| Ok(pb::TablePiece { data: c.to_vec() })).collect();
+        Ok(Response::new(Box::pin(tokio_stream::iter(pieces))))
+    }
+
+    async fn get_cluster(&self, _req: Request<pb::GetClusterRequest>) -> Result<Response<pb::ClusterStatus>, Status> {
+        let c = self.inner.state.lock().await.sched.cluster(self.now_ms());
+        Ok(Response::new(pb::ClusterStatus {
+            jobs_queued: c.jobs_queued,
+            jobs_running: c.jobs_running,
+            workers_live: c.workers_live,
+            slots_live: c.slots_live,
+            slots_free: c.slots_free,
+        }))
+    }
+}
+
+impl Coordinator {
+    pub(super) async fn submit_sweep_body(
+        &self,
+        req: Request<pb::SubmitSweepRequest>,
+    ) -> Result<Response<pb::SubmitSweepReply>, Status> {
+        let r = req.into_inner();
+        let source = if r.source_name.is_empty() { "sweep" } else { r.source_name.as_str() };
+        let (id, jobs, points, name, reused) = self.submit(&r.toml, source, r.force).await?;
+        Ok(Response::new(pb::SubmitSweepReply { sweep_id: id.0, jobs, points, name, reused }))
+    }
+
+    pub(super) async fn cancel_sweep_body(
+        &self,
+        req: Request<pb::CancelSweepRequest>,
+    ) -> Result<Response<pb::SweepStatus>, Status> {
+        Ok(Response::new(self.cancel(SweepId(req.into_inner().sweep_id)).await?))
+    }
+}

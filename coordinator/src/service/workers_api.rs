@@ -1,0 +1,395 @@
+//! The `Workers` service: register, lease, heartbeat, upload, complete, fail;
+//! and the checkpoints that come with the chunks.
+
+use super::*;
+
+#[tonic::async_trait]
+impl pb::workers_server::Workers for Coordinator {
+    async fn register_worker(
+        &self,
+        req: Request<pb::RegisterWorkerRequest>,
+    ) -> Result<Response<pb::RegisterWorkerReply>, Status> {
+        let this = self.clone();
+        detached(async move { this.register_worker_body(req).await }).await
+    }
+
+    async fn lease_job(&self, req: Request<pb::LeaseJobRequest>) -> Result<Response<pb::LeaseJobReply>, Status> {
+        let this = self.clone();
+        detached(async move { this.lease_job_body(req).await }).await
+    }
+
+    async fn heartbeat(&self, req: Request<pb::HeartbeatRequest>) -> Result<Response<pb::HeartbeatReply>, Status> {
+        let r = req.into_inner();
+        let attempts: Vec<AttemptId> = r.attempt_ids.iter().map(|a| AttemptId(*a)).collect();
+        let now = self.now_ms();
+        let abandon = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.worker_seen(WorkerId(r.worker_id), now);
+            st.sched.heartbeat(WorkerId(r.worker_id), &attempts, now)
+        };
+        Ok(Response::new(pb::HeartbeatReply { abandon_attempt_ids: abandon.iter().map(|a| a.0).collect() }))
+    }
+
+    async fn upload_chunks(&self, req: Request<Streaming<pb::Chunk>>) -> Result<Response<pb::UploadReply>, Status> {
+        let mut stream = req.into_inner();
+        let (mut chunks, mut samples) = (0u64, 0u64);
+        while let Some(chunk) = stream.next().await {
+            let chunk = chunk?;
+            let this = self.clone();
+            if let Some(rows) = detached(async move { this.store_chunk(chunk).await }).await? {
+                chunks += 1;
+                samples += rows;
+            }
+        }
+        Ok(Response::new(pb::UploadReply { chunks_accepted: chunks, samples_accepted: samples }))
+    }
+
+    async fn complete_job(
+        &self,
+        req: Request<pb::CompleteJobRequest>,
+    ) -> Result<Response<pb::CompleteJobReply>, Status> {
+        let this = self.clone();
+        detached(async move { this.complete_job_body(req).await }).await
+    }
+
+    async fn unregister_worker(
+        &self,
+        req: Request<pb::UnregisterWorkerRequest>,
+    ) -> Result<Response<pb::UnregisterWorkerReply>, Status> {
+        let worker = WorkerId(req.into_inner().worker_id);
+        self.inner.state.lock().await.sched.worker_gone(worker);
+        Ok(Response::new(pb::UnregisterWorkerReply {}))
+    }
+
+    async fn fail_job(&self, req: Request<pb::FailJobRequest>) -> Result<Response<pb::FailJobReply>, Status> {
+        let this = self.clone();
+        detached(async move { this.fail_job_body(req).await }).await
+    }
+}
+
+/// The bodies of the calls that change state, run by [`detached`].
+impl Coordinator {
+    /// Stores one chunk (and its checkpoint): reserves its sequence number,
+    /// writes the file, records it. Returns its rows, or None for a
+    /// duplicate of a chunk already stored.
+    pub(super) async fn store_chunk(&self, chunk: pb::Chunk) -> Result<Option<u64>, Status> {
+        let attempt = AttemptId(chunk.attempt_id);
+        let rows = wire::samples_from_chunk(&chunk).map_err(CoordinatorError::InvalidData)?;
+        // A checkpoint must decode and resume exactly after this chunk.
+        let checkpoint_ok = if chunk.checkpoint.is_empty() {
+            false
+        } else {
+            let ckpt = granflux_engine::Checkpoint::from_bytes(&chunk.checkpoint)
+                .map_err(|e| Status::invalid_argument(format!("chunk {}: checkpoint: {e}", chunk.seq)))?;
+            let after = chunk.first_sample + rows.len() as u64;
+            if ckpt.samples_emitted() != after {
+                return Err(Status::invalid_argument(format!(
+                    "chunk {}: checkpoint resumes at sample {} but the chunk ends at {after}",
+                    chunk.seq,
+                    ckpt.samples_emitted()
+                )));
+            }
+            true
+        };
+        // Check and reserve the sequence number in one step, so two
+        // streams replaying the same attempt cannot both store a chunk.
+        // If storing then fails, the attempt has a hole and its
+        // completion is refused (the job is retried).
+        let verdict = {
+            let mut st = self.inner.state.lock().await;
+            let v = st.sched.check_chunk(attempt, chunk.seq, chunk.first_sample);
+            if v == Ok(ChunkVerdict::Accept) {
+                st.sched.chunk_stored(attempt, rows.len() as u64, self.now_ms());
+            }
+            v
+        };
+        match verdict {
+            Err(refusal) => return Err(Status::failed_precondition(refusal.to_string())),
+            Ok(ChunkVerdict::Duplicate) => return Ok(None),
+            Ok(ChunkVerdict::Accept) => {}
+        }
+        let seq = chunk.seq;
+        let dir = self.inner.store.dir().to_path_buf();
+        let rows_for_file = rows.clone();
+        let rel = tokio::task::spawn_blocking(move || data::write_chunk(&dir, attempt, seq, &rows_for_file))
+            .await
+            .map_err(|e| Status::internal(format!("chunk writer: {e}")))??;
+        self.inner.store.insert_chunk(attempt, seq, chunk.first_sample, rows.len() as u64, &rel).await?;
+        if checkpoint_ok {
+            self.store_checkpoint(attempt, seq, chunk.first_sample + rows.len() as u64, chunk.checkpoint).await?;
+        }
+        let now = self.now_ms();
+        let mut st = self.inner.state.lock().await;
+        let last_collisions = rows.last().map(|s| s.collisions).unwrap_or(0);
+        let prev = st.attempt_collisions.insert(attempt, last_collisions).unwrap_or(0);
+        let job = st.sched.lease_of(attempt).map(|l| l.job);
+        if let Some(sweep) = job.and_then(|j| st.jobs.get(&j)).map(|i| i.sweep)
+            && let Some(s) = st.sweeps.get_mut(&sweep)
+        {
+            s.samples_received += rows.len() as u64;
+            s.collisions_received += last_collisions.saturating_sub(prev);
+            s.history.push_back((now, s.collisions_received, s.samples_received));
+            while s.history.front().is_some_and(|h| now.saturating_sub(h.0) > 10_000) && s.history.len() > 2 {
+                s.history.pop_front();
+            }
+        }
+        drop(st);
+        self.inner.changed.notify_waiters();
+        Ok(Some(rows.len() as u64))
+    }
+
+    pub(super) async fn register_worker_body(
+        &self,
+        req: Request<pb::RegisterWorkerRequest>,
+    ) -> Result<Response<pb::RegisterWorkerReply>, Status> {
+        let r = req.into_inner();
+        let id = self.inner.store.insert_worker(&r.hostname, r.slots, &r.version, unix_now()).await?;
+        self.inner.state.lock().await.sched.worker_registered(id, r.slots, self.now_ms());
+        Ok(Response::new(pb::RegisterWorkerReply {
+            worker_id: id.0,
+            heartbeat_interval_ms: self.inner.cfg.heartbeat_interval_for_workers().as_millis() as u64,
+            lease_timeout_ms: self.inner.cfg.sched.lease_timeout_ms,
+        }))
+    }
+
+    pub(super) async fn lease_job_body(
+        &self,
+        req: Request<pb::LeaseJobRequest>,
+    ) -> Result<Response<pb::LeaseJobReply>, Status> {
+        let worker = WorkerId(req.into_inner().worker_id);
+        let now = self.now_ms();
+        let leased = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.worker_seen(worker, now);
+            match st.sched.lease(worker, now) {
+                Some((job, attempt)) => {
+                    let entry = st.sched.job(job);
+                    let attempts = entry.map(|e| e.attempts).unwrap_or(1);
+                    let resume = entry.and_then(|e| e.resume);
+                    let file = st.checkpoint_files.get(&job).cloned();
+                    Some((job, attempt, attempts, job_spec_pb(job, &st.jobs[&job]), resume.zip(file)))
+                }
+                None => None,
+            }
+        };
+        let Some((job, attempt, attempts, spec, resume)) = leased else {
+            let drained = self.inner.state.lock().await.sched.queue_empty();
+            return Ok(Response::new(pb::LeaseJobReply { drained, ..Default::default() }));
+        };
+        self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
+        let mut reply = pb::LeaseJobReply { job: Some(spec), attempt_id: attempt.0, ..Default::default() };
+        if let Some((r, file)) = resume {
+            // The chunks before the checkpoint become this attempt's; the
+            // dead attempt's later chunks are dropped.
+            let dropped = self.inner.store.hand_over_chunks(job, r, attempt).await?;
+            data::remove_files(self.inner.store.dir(), &dropped);
+            match std::fs::read(self.inner.store.dir().join(&file)) {
+                Ok(bytes) => {
+                    self.inner.state.lock().await.sched.set_resume(job, Some(Resume { attempt, ..r }));
+                    tracing::info!("job {job}: attempt {attempt} resumes at sample {}", r.samples);
+                    reply.checkpoint = bytes;
+                    reply.resume_seq = r.next_seq;
+                    reply.resume_sample = r.samples;
+                }
+                Err(e) => {
+                    tracing::warn!("job {job}: checkpoint {file} unreadable ({e}); attempt {attempt} starts from zero");
+                    self.drop_checkpoint(job).await?;
+                    self.inner.state.lock().await.sched.restart_from_zero(attempt);
+                    let moved = self.inner.store.delete_chunks_of(attempt).await?;
+                    data::remove_files(self.inner.store.dir(), &moved);
+                }
+            }
+        }
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(reply))
+    }
+
+    pub(super) async fn complete_job_body(
+        &self,
+        req: Request<pb::CompleteJobRequest>,
+    ) -> Result<Response<pb::CompleteJobReply>, Status> {
+        let r = req.into_inner();
+        let attempt = AttemptId(r.attempt_id);
+        let (job, info, stored) = {
+            let st = self.inner.state.lock().await;
+            let lease = st.sched.lease_of(attempt).ok_or_else(|| {
+                Status::failed_precondition(format!(
+                    "attempt {attempt} holds no lease (expired, cancelled or finished)"
+                ))
+            })?;
+            (lease.job, st.jobs[&lease.job].clone(), lease.samples)
+        };
+        let expected = info.spec.plan().n_samples();
+        if stored != expected || r.samples != expected {
+            return Err(Status::failed_precondition(format!(
+                "attempt {attempt}: {stored} samples stored, worker reports {}, the job needs {expected}",
+                r.samples
+            )));
+        }
+        let chunks = self.inner.store.chunks_of(attempt).await?;
+        let meta = {
+            let mut m = info.spec.metadata(&self.inner.cfg.git_revision);
+            m.insert("job_id".into(), job.to_string());
+            m.insert("sweep_id".into(), info.sweep.to_string());
+            m.insert("point_id".into(), info.point.to_string());
+            m.insert("replica".into(), info.replica.to_string());
+            m
+        };
+        let dir = self.inner.store.dir().to_path_buf();
+        let sweep = info.sweep;
+        let (rel, t_mean, rows) =
+            tokio::task::spawn_blocking(move || data::assemble_run(&dir, sweep, job, &chunks, &meta))
+                .await
+                .map_err(|e| Status::internal(format!("run assembler: {e}")))??;
+        let summary = json!({
+            "samples": rows,
+            "temperature_mean": t_mean,
+            "collisions": r.collisions,
+            "wall_seconds": r.wall_seconds,
+            "tau_relax": r.tau_relax,
+            "relax_collisions": r.relax_collisions,
+            "momentum_max": r.momentum_max,
+            "overlaps": r.overlaps,
+            "overhead_seconds": r.overhead_seconds,
+            "resumed_from_sample": r.resumed_from_sample,
+        });
+        let point = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.complete(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            st.attempt_collisions.remove(&attempt);
+            *st.completing.entry(info.point).or_default() += 1;
+            info.point
+        };
+        let stored = self.inner.store.finish_job(attempt, job, &summary, &rel, unix_now()).await;
+        // The point is analysed once its last job's row is stored: two jobs
+        // of a point completing together must not let the analysis read the
+        // database before the other's run file is recorded.
+        let (last_stored, reopened) = {
+            let mut st = self.inner.state.lock().await;
+            // The database did not take the completion: the job is not
+            // done after all. It goes back to the queue (from zero: its
+            // chunks stay with this attempt until a completion is stored).
+            let reopened = stored.is_err().then(|| st.sched.reopen(job));
+            let n = st.completing.entry(point).or_default();
+            *n = n.saturating_sub(1);
+            (*n == 0 && st.sched.point_done(point), reopened)
+        };
+        if let (Some(retry), Err(e)) = (reopened, &stored) {
+            let msg = format!("completion not stored: {e}");
+            tracing::warn!("job {job}: attempt {attempt}: {msg}");
+            // The database has just refused a write; these may fail too. The
+            // in-memory state already says queued (or failed), and a restart
+            // re-derives the rows (a job stored as running is queued again).
+            let ended = self
+                .inner
+                .store
+                .end_attempt(
+                    attempt,
+                    AttemptState::Failed,
+                    job,
+                    lifecycle::job_status_after(retry),
+                    Some(&msg),
+                    unix_now(),
+                )
+                .await;
+            if let Err(e2) = ended.and(self.drop_checkpoint(job).await) {
+                tracing::error!("job {job}: recording the refused completion failed too: {e2}");
+            }
+            if retry == Retry::GaveUp {
+                self.finish_sweep_if_done(point).await;
+            }
+            self.inner.changed.notify_waiters();
+        }
+        let attempts = stored?;
+        // The chunk directories of every attempt at the job: this one's, and
+        // the dead attempts' (chunks handed over to this attempt still live
+        // there, and so might a chunk a dying worker's stream stored after
+        // its lease had gone).
+        for a in attempts.iter().chain(std::iter::once(&attempt)) {
+            data::remove_chunks(self.inner.store.dir(), *a);
+        }
+        if let Some(f) = self.inner.state.lock().await.checkpoint_files.remove(&job) {
+            data::remove_files(self.inner.store.dir(), &[f]);
+        }
+        if last_stored {
+            self.schedule_analysis(point).await;
+        }
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(pb::CompleteJobReply {}))
+    }
+
+    pub(super) async fn fail_job_body(
+        &self,
+        req: Request<pb::FailJobRequest>,
+    ) -> Result<Response<pb::FailJobReply>, Status> {
+        let r = req.into_inner();
+        let attempt = AttemptId(r.attempt_id);
+        let (job, retry) = {
+            let mut st = self.inner.state.lock().await;
+            let (job, retry) =
+                st.sched.fail(attempt, r.retryable).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            st.attempt_collisions.remove(&attempt);
+            let sweep = st.jobs[&job].sweep;
+            if let Some(s) = st.sweeps.get_mut(&sweep) {
+                push_error(s, format!("job {job}: {}", r.message));
+            }
+            (job, retry)
+        };
+        let job_state = lifecycle::job_status_after(retry);
+        self.inner
+            .store
+            .end_attempt(attempt, AttemptState::Failed, job, job_state, Some(&r.message), unix_now())
+            .await?;
+        self.drop_checkpoint(job).await?;
+        if retry == Retry::GaveUp {
+            let point = self.inner.state.lock().await.jobs[&job].point;
+            self.finish_sweep_if_done(point).await;
+        }
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(pb::FailJobReply {}))
+    }
+    /// Stores a job's newest checkpoint (taken after chunk `seq`, resuming at
+    /// sample `samples`): the file first (its own name, written atomically),
+    /// then the database row, then the previous file is removed; a crash in
+    /// between leaves the older checkpoint in force, never a mismatch.
+    pub(super) async fn store_checkpoint(
+        &self,
+        attempt: AttemptId,
+        seq: u64,
+        samples: u64,
+        bytes: Vec<u8>,
+    ) -> Result<(), CoordinatorError> {
+        let Some(job) = self.inner.state.lock().await.sched.lease_of(attempt).map(|l| l.job) else { return Ok(()) };
+        let rel = format!("checkpoints/job-{job}-{samples}.ckpt");
+        let dir = self.inner.store.dir().to_path_buf();
+        let rel2 = rel.clone();
+        tokio::task::spawn_blocking(move || data::write_atomic(&dir, &rel2, &bytes))
+            .await
+            .map_err(|e| CoordinatorError::Storage(format!("checkpoint writer: {e}")))??;
+        let resume = Resume { attempt, next_seq: seq + 1, samples };
+        self.inner.store.set_checkpoint(job, resume, &rel).await?;
+        let old = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.set_resume(job, Some(resume));
+            st.checkpoint_files.insert(job, rel.clone())
+        };
+        if let Some(old) = old.filter(|o| *o != rel) {
+            data::remove_files(self.inner.store.dir(), &[old]);
+        }
+        Ok(())
+    }
+
+    /// Forgets a job's checkpoint (memory, database and file).
+    pub(super) async fn drop_checkpoint(&self, job: JobId) -> Result<(), CoordinatorError> {
+        let file = {
+            let mut st = self.inner.state.lock().await;
+            st.sched.set_resume(job, None);
+            st.checkpoint_files.remove(&job)
+        };
+        self.inner.store.clear_checkpoint(job).await?;
+        if let Some(f) = file {
+            data::remove_files(self.inner.store.dir(), &[f]);
+        }
+        Ok(())
+    }
+}
