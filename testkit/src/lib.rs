@@ -17,8 +17,9 @@
 //!   the failing case is already reproducible, so nothing is written: a
 //!   failure found by exploration is kept as a named, explicit regression test.
 //!
-//! ```
-//! use proptest::prelude::*;
+//! In a test file:
+//!
+//! ```text
 //! proptest! {
 //!     #![proptest_config(granflux_testkit::proptest_config(16, 7))]
 //!     #[test]
@@ -26,6 +27,12 @@
 //!         prop_assert_eq!(a + b, b + a);
 //!     }
 //! }
+//! ```
+//!
+//! ```
+//! let cfg = granflux_testkit::proptest_config(16, 7);
+//! assert_eq!(cfg.cases, 16);
+//! assert!(cfg.failure_persistence.is_none());
 //! ```
 
 use proptest::test_runner::{Config, RngSeed};
