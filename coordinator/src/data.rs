@@ -84,7 +84,7 @@ pub fn assemble_run(
     Ok((rel, if rows > 0 { t_sum / rows as f64 } else { f64::NAN }, rows))
 }
 
-/// Writes `bytes` to `dir/rel` through a temporary file and a rename, so a
+/// Writes `bytes` to `dir/rel` atomically (`granflux_format::atomic`), so a
 /// crash leaves the old file or the new one, never a torn one.
 pub fn write_atomic(dir: &Path, rel: &str, bytes: &[u8]) -> Result<(), CoordinatorError> {
     let path = dir.join(rel);
@@ -92,11 +92,7 @@ pub fn write_atomic(dir: &Path, rel: &str, bytes: &[u8]) -> Result<(), Coordinat
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(io)?;
     }
-    let tmp = path.with_extension("tmp");
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    std::io::Write::write_all(&mut f, bytes).map_err(io)?;
-    f.sync_all().map_err(io)?;
-    std::fs::rename(&tmp, &path).map_err(io)
+    granflux_format::atomic::write(&path, bytes).map_err(io)
 }
 
 /// Removes files given relative to `dir`, and their directories once empty.

@@ -16,9 +16,16 @@ pub struct SchedConfig {
     pub max_attempts: u32,
 }
 
+/// The default lease timeout (ms): with heartbeats every 3 s, four may be
+/// lost or late before a live worker's lease expires.
+pub const DEFAULT_LEASE_TIMEOUT_MS: u64 = 15_000;
+
+/// The default number of attempts before a job fails for good.
+pub const DEFAULT_MAX_ATTEMPTS: u32 = 5;
+
 impl Default for SchedConfig {
     fn default() -> Self {
-        SchedConfig { lease_timeout_ms: 15_000, max_attempts: 5 }
+        SchedConfig { lease_timeout_ms: DEFAULT_LEASE_TIMEOUT_MS, max_attempts: DEFAULT_MAX_ATTEMPTS }
     }
 }
 

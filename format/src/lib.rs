@@ -27,6 +27,8 @@
 //! assert_eq!(ts.meta["engine"], "md");
 //! ```
 
+pub mod atomic;
+
 /// The run specification lives in `granflux-spec` (no Arrow, so the worker
 /// need not link it); re-exported here for the file readers' users.
 pub use granflux_spec::{AnyEngine, AnyStats, DsmcParams, EngineKind, RunSpec};
@@ -126,11 +128,11 @@ impl TimeSeriesWriter {
     /// Creates `path`'s temporary sibling and writes the header. `meta` keys
     /// are stored with the `granflux.` prefix; the schema version is added.
     pub fn create(path: &Path, meta: &BTreeMap<String, String>) -> Result<Self, FormatError> {
-        let file_name = path.file_name().ok_or_else(|| FormatError::Io {
+        path.file_name().ok_or_else(|| FormatError::Io {
             path: path.to_path_buf(),
             source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path"),
         })?;
-        let tmp = path.with_file_name(format!(".{}.partial-{}", file_name.to_string_lossy(), std::process::id()));
+        let tmp = atomic::partial_path(path);
         let file = File::create(&tmp).map_err(|source| FormatError::Io { path: tmp.clone(), source })?;
         let mut kv: Vec<KeyValue> =
             meta.iter().map(|(k, v)| KeyValue::new(format!("{META_PREFIX}{k}"), v.clone())).collect();
@@ -178,8 +180,11 @@ impl TimeSeriesWriter {
         let writer = self.writer.take().expect("writer present until finish");
         let file =
             writer.into_inner().map_err(|e| FormatError::Parquet { path: self.tmp.clone(), message: e.to_string() })?;
-        file.sync_all().map_err(|source| FormatError::Io { path: self.tmp.clone(), source })?;
-        std::fs::rename(&self.tmp, &self.path).map_err(|source| FormatError::Io { path: self.path.clone(), source })?;
+        drop(file);
+        atomic::commit(&self.tmp, &self.path).map_err(|source| {
+            let _ = std::fs::remove_file(&self.tmp);
+            FormatError::Io { path: self.path.clone(), source }
+        })?;
         Ok(self.path.clone())
     }
 }

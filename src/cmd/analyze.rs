@@ -559,19 +559,11 @@ fn write_correlation(out: &Path, a: &PointAnalysis, cfg: &AnalysisConfig, summar
     }
     kv.push(KeyValue::new("granflux.summary".into(), summary.to_string()));
     let props = WriterProperties::builder().set_key_value_metadata(Some(kv)).build();
-    let file_name = out.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "correlation".into());
-    let tmp = out.with_file_name(format!(".{file_name}.partial-{}", std::process::id()));
-    let result = (|| -> anyhow::Result<()> {
-        let file = std::fs::File::create(&tmp)?;
+    granflux_format::atomic::write_with(out, |tmp| -> anyhow::Result<()> {
+        let file = std::fs::File::create(tmp)?;
         let mut writer = ArrowWriter::try_new(file, schema, Some(props))?;
         writer.write(&batch)?;
-        let file = writer.into_inner()?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, out)?;
+        writer.into_inner()?;
         Ok(())
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    })
 }

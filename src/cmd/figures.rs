@@ -1164,22 +1164,16 @@ fn render<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, plot: &Plot) -> anyh
 /// Writes one plot in one format under a temporary name, then renames it.
 fn write_plot(out: &Path, plot: &Plot, format: Format) -> anyhow::Result<PathBuf> {
     let path = out.join(format!("{}.{}", plot.file, format.ext()));
-    let tmp = out.join(format!(".{}.partial-{}.{}", plot.file, std::process::id(), format.ext()));
-    let result = match format {
-        Format::Png => render(BitMapBackend::new(&tmp, SIZE).into_drawing_area(), plot),
+    granflux_format::atomic::write_with(&path, |tmp| match format {
+        Format::Png => render(BitMapBackend::new(tmp, SIZE).into_drawing_area(), plot),
         Format::Svg => {
             let mut svg = String::new();
             render(SVGBackend::with_string(&mut svg, SIZE).into_drawing_area(), plot)
-                .and_then(|()| std::fs::write(&tmp, svg).with_context(|| format!("writing {}", tmp.display())))
+                .and_then(|()| std::fs::write(tmp, svg).with_context(|| format!("writing {}", tmp.display())))
         }
-    };
-    let result = result.and_then(|()| {
-        std::fs::rename(&tmp, &path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map(|()| path)
+    })
+    .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
 }
 
 pub(crate) fn run(args: FiguresArgs) -> anyhow::Result<()> {

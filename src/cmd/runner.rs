@@ -63,7 +63,7 @@ pub(crate) struct CoordinatorArgs {
     #[arg(long, default_value = "granflux-data")]
     data: PathBuf,
     /// Seconds without heartbeat before a lease expires.
-    #[arg(long, default_value_t = 15.0)]
+    #[arg(long, default_value_t = granflux_coordinator::sched::DEFAULT_LEASE_TIMEOUT_MS as f64 / 1000.0)]
     lease_timeout: f64,
     /// Write the listening address to this file once bound (for scripts).
     #[arg(long)]
@@ -95,11 +95,11 @@ pub(crate) struct WorkerArgs {
     #[arg(long)]
     idle_timeout: Option<f64>,
     /// Samples per streamed chunk.
-    #[arg(long, default_value_t = 4096)]
+    #[arg(long, default_value_t = granflux_worker::DEFAULT_CHUNK_SAMPLES)]
     chunk_samples: usize,
     /// Seconds between the engine checkpoints sent with chunks (a re-leased
     /// job resumes from its last one); 0 sends one with every chunk.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = granflux_worker::DEFAULT_CHECKPOINT_INTERVAL.as_secs_f64())]
     checkpoint_interval: f64,
 }
 
@@ -580,13 +580,9 @@ async fn pull_bytes(client: &mut Client, id: u64, table: &str) -> anyhow::Result
 }
 
 fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let name = path.file_name().ok_or_else(|| usage(format!("--out {}: not a file path", path.display())))?;
-    let tmp = path.with_file_name(format!(".{}.partial-{}", name.to_string_lossy(), std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|e| usage(format!("--out {}: cannot write there ({e})", path.display())))?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        usage(format!("--out {}: cannot write there ({e})", path.display()))
-    })
+    path.file_name().ok_or_else(|| usage(format!("--out {}: not a file path", path.display())))?;
+    granflux_format::atomic::write(path, bytes)
+        .map_err(|e| usage(format!("--out {}: cannot write there ({e})", path.display())))
 }
 
 pub(crate) fn pull(args: PullArgs) -> anyhow::Result<()> {
@@ -699,7 +695,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         let mut server_stop = stop_rx.clone();
         let data = args.data.clone();
         let server = tokio::spawn(async move {
-            serve_on(listener, &data, 15_000, None, None, async move {
+            serve_on(listener, &data, granflux_coordinator::sched::DEFAULT_LEASE_TIMEOUT_MS, None, None, async move {
                 let _ = server_stop.changed().await;
             })
             .await
@@ -709,12 +705,12 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
             let cfg = granflux_worker::WorkerConfig {
                 coordinator: url.clone(),
                 slots: 1,
-                chunk_samples: 4096,
+                chunk_samples: granflux_worker::DEFAULT_CHUNK_SAMPLES,
                 idle_timeout: None,
                 hostname: hostname(),
                 token: None,
                 ca_cert: None,
-                checkpoint_interval: Some(Duration::from_secs(60)),
+                checkpoint_interval: Some(granflux_worker::DEFAULT_CHECKPOINT_INTERVAL),
             };
             workers.push(tokio::spawn(granflux_worker::run_worker(cfg, stop_rx.clone())));
         }

@@ -59,6 +59,13 @@ pub struct WorkerConfig {
     pub checkpoint_interval: Option<Duration>,
 }
 
+/// The default number of samples per streamed chunk (8 columns of 8 bytes:
+/// 256 KiB a chunk).
+pub const DEFAULT_CHUNK_SAMPLES: usize = 4096;
+
+/// The default interval between the engine checkpoints sent with chunks.
+pub const DEFAULT_CHECKPOINT_INTERVAL: Duration = Duration::from_secs(60);
+
 /// What a worker did before it stopped.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct WorkerReport {
