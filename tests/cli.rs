@@ -70,7 +70,7 @@ fn simulate_writes_parquet_with_metadata_and_json_summary() {
         "wall_seconds",
         "collisions_per_second",
         "temperature_mean",
-        "temperature_err",
+        "temperature_mean_err",
         "momentum_max",
         "overlaps",
     ] {

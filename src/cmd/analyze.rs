@@ -418,7 +418,7 @@ fn to_json(
     m.insert("cov_nu_tilde_nu_tilde_prime".into(), json!(a.cov_nu_tilde_nu_tilde_prime));
     m.insert("cov_nu_tilde_nu_tilde_prime_raw".into(), json!(a.cov_nu_tilde_nu_tilde_prime_raw));
     m.insert("temperature_mean".into(), json!(t_mean));
-    m.insert("temperature_err".into(), json!(t_err));
+    m.insert("temperature_mean_err".into(), json!(t_err));
     m.insert("fit_window".into(), json!(cfg.window.describe()));
     m.insert("fit_window_kind".into(), json!(window_kind));
     m.insert("fit_window_bounds".into(), json!(window_bounds));
@@ -511,7 +511,7 @@ fn print_summary(v: &Value) {
     }
     println!("  nu~' = c nu~        {}", pm("nu_tilde_prime"));
     println!("  nu~' (raw C(0))     {}", pm("nu_tilde_prime_raw"));
-    println!("  T_g / T0            {:.5} +- {:.5}", f("temperature_mean"), f("temperature_err"));
+    println!("  T_g / T0            {:.5} +- {:.5}", f("temperature_mean"), f("temperature_mean_err"));
     println!(
         "  N / N_c             {:.3}{}",
         f("n_over_n_critical"),

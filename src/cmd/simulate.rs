@@ -248,7 +248,7 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
         "measure_wall_seconds": measure_wall,
         "collisions_per_second": summary.collisions as f64 / measure_wall,
         "temperature_mean": t_mean,
-        "temperature_err": t_err,
+        "temperature_mean_err": t_err,
         "momentum_max": summary.momentum_max,
         "overlaps": engine.overlaps(),
         "n_over_n_critical": args.n as f64 / theory.n_critical,
@@ -332,7 +332,7 @@ fn print_summary(v: &Value) {
     println!(
         "  T_g/T0 = {:.5} +- {:.5}   collisions = {} ({:.2} per particle)",
         g("temperature_mean").as_f64().unwrap_or(f64::NAN),
-        g("temperature_err").as_f64().unwrap_or(f64::NAN),
+        g("temperature_mean_err").as_f64().unwrap_or(f64::NAN),
         g("collisions"),
         g("collisions_per_particle").as_f64().unwrap_or(f64::NAN)
     );
