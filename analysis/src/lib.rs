@@ -38,6 +38,7 @@ pub mod extrapolate;
 pub mod fit;
 pub mod jackknife;
 pub mod pipeline;
+pub mod report;
 pub mod theory;
 pub mod transport;
 

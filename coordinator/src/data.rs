@@ -13,10 +13,8 @@ use std::path::Path;
 
 use granflux_analysis::extrapolate::{SizePoint, extrapolate};
 use granflux_analysis::jackknife::Estimate;
-use granflux_analysis::pipeline::{
-    AnalysisConfig, Estimator, MODE_CHECK_QUANTITIES, PointAnalysis, RunSeries, analyze_point,
-};
-use granflux_analysis::theory::Theory;
+use granflux_analysis::pipeline::{AnalysisConfig, Estimator, PointAnalysis, RunSeries, analyze_point};
+use granflux_analysis::report::PointReport;
 use granflux_analysis::transport::PointParams;
 use granflux_engine::Sample;
 use granflux_format::{RunSpec, TimeSeries, TimeSeriesWriter, read_timeseries};
@@ -133,10 +131,6 @@ pub fn remove_chunks(dir: &Path, attempt: AttemptId) {
     let _ = std::fs::remove_dir_all(dir.join(format!("chunks/a{attempt}")));
 }
 
-fn est(e: &Estimate) -> (Value, Value) {
-    (json!(e.value), json!(e.err))
-}
-
 /// Analyses one point from its run files; the JSON has the fields of
 /// `granflux analyze --json` plus the correlation (`lag_tau`, `c_lag`,
 /// `c_lag_err`, `n_pairs`) and the settings used (`modes`, `estimator`,
@@ -168,61 +162,15 @@ pub fn analyze_runs(
     Ok(point_json(&a, &cfg, spec))
 }
 
+/// The stored analysis of a point: its [`PointReport`] (the same record
+/// `granflux analyze --json` prints) and the correlation itself.
 fn point_json(a: &PointAnalysis, cfg: &AnalysisConfig, spec: &RunSpec) -> Value {
-    let mut v = json!({
-        "n_runs": a.n_runs,
-        "error_method": a.error_method.name(),
-        "fit_window": cfg.window.describe(),
-        "normalization": cfg.normalization.name(),
-        "modes": cfg.modes.name(),
-        "estimator": cfg.estimator.name(),
-        "fit_first_lag_tau": a.fit.first_lag as f64 * cfg.sample_interval,
-        "fit_last_lag_tau": a.fit.last_lag as f64 * cfg.sample_interval,
-        "cov_nu_tilde_nu_tilde_prime": a.cov_nu_tilde_nu_tilde_prime,
-        "cov_nu_tilde_nu_tilde_prime_raw": a.cov_nu_tilde_nu_tilde_prime_raw,
-        "cov_nu_tilde_nu_tilde_prime_int": a.cov_nu_tilde_nu_tilde_prime_int,
-        "n_over_n_critical": spec.n as f64 / Theory::new(spec.alpha, spec.n, spec.density).n_critical,
-        "warnings": a.warnings,
-        "lag_tau": (0..a.correlation.len()).map(|l| l as f64 * cfg.sample_interval).collect::<Vec<_>>(),
-        "c_lag": a.correlation,
-        "c_lag_err": a.correlation_err,
-        "n_pairs": a.n_pairs,
-    });
-    for (name, e) in [
-        ("tau0", &a.tau0),
-        ("c0_fit", &a.c0_fit),
-        ("c0_raw", &a.c0_raw),
-        ("nu_tilde", &a.nu_tilde),
-        ("c", &a.c),
-        ("c_raw", &a.c_raw),
-        ("nu_tilde_prime", &a.nu_tilde_prime),
-        ("nu_tilde_prime_raw", &a.nu_tilde_prime_raw),
-        ("temperature_mean", &a.temperature_mean),
-        ("tau_int", &a.tau_int),
-        ("nu_tilde_int", &a.nu_tilde_int),
-        ("c_int", &a.c_int),
-        ("nu_tilde_prime_int", &a.nu_tilde_prime_int),
-    ] {
-        let (val, err) = est(e);
-        v[name] = val;
-        v[format!("{name}_err")] = err;
-    }
-    mode_check_json(&mut v, a);
+    let mut v = serde_json::to_value(PointReport::new(a, cfg, spec.alpha)).expect("a report serialises");
+    v["lag_tau"] = json!((0..a.correlation.len()).map(|l| l as f64 * cfg.sample_interval).collect::<Vec<_>>());
+    v["c_lag"] = json!(a.correlation);
+    v["c_lag_err"] = json!(a.correlation_err);
+    v["n_pairs"] = json!(a.n_pairs);
     v
-}
-
-/// With both modes: each mode alone and their correlation, as
-/// `{quantity}_x`, `{quantity}_x_err`, `{quantity}_y`, `{quantity}_y_err`
-/// and `mode_correlation_{quantity}` (shared with `granflux analyze`).
-pub fn mode_check_json(v: &mut Value, a: &PointAnalysis) {
-    let Some(m) = &a.mode_check else { return };
-    for (q, name) in MODE_CHECK_QUANTITIES.iter().enumerate() {
-        v[format!("{name}_x")] = json!(m.x[q].value);
-        v[format!("{name}_x_err")] = json!(m.x[q].err);
-        v[format!("{name}_y")] = json!(m.y[q].value);
-        v[format!("{name}_y_err")] = json!(m.y[q].err);
-        v[format!("mode_correlation_{name}")] = json!(m.correlation[q]);
-    }
 }
 
 /// The analysis-JSON keys of one estimator's (nu~, nu~', their covariance).

@@ -351,7 +351,7 @@ fn point_row(t: &mut Table, p: &PointRow) {
     t.f("nu_tilde_theory_modified", Some(th.nu_tilde_theory_modified));
     t.f("c_theory", Some(th.c_theory));
     t.f("c_theory_white", Some(th.c_theory_white));
-    t.u("near_critical", Some((p.spec.n as f64 / th.n_critical >= 0.8) as u64));
+    t.u("near_critical", Some((p.spec.n as f64 / th.n_critical >= granflux_analysis::report::NEAR_CRITICAL) as u64));
 }
 
 /// The migration versions recorded in `dir`'s database and those this build

@@ -18,9 +18,9 @@ use arrow::datatypes::{DataType, Field, Schema};
 use granflux_analysis::AnalysisError;
 use granflux_analysis::fit::FitWindow;
 use granflux_analysis::pipeline::{
-    AnalysisConfig, DEFAULT_BLOCKS, ErrorMethod, Estimator, MODE_CHECK_QUANTITIES, MaxLag, Modes, Normalization,
-    PointAnalysis, RunSeries, analyze_point,
+    AnalysisConfig, DEFAULT_BLOCKS, Estimator, MaxLag, Modes, Normalization, PointAnalysis, RunSeries, analyze_point,
 };
+use granflux_analysis::report::PointReport;
 use granflux_analysis::theory::{self, Sonine};
 use granflux_analysis::transport::PointParams;
 use granflux_format::{TimeSeries, read_timeseries};
@@ -55,10 +55,6 @@ pub(crate) const PER_RUN_KEYS: [&str; 14] = [
 
 /// Version of the correlation table layout written by `--correlation-out`.
 pub(crate) const CORRELATION_SCHEMA_VERSION: &str = "1";
-
-/// N / N_c at or above which a point is flagged as close to the shear
-/// instability (slow, strongly enhanced mode; finite-N fits unreliable).
-pub(crate) const NEAR_CRITICAL: f64 = 0.8;
 
 /// Normalisation of C_perp.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -226,10 +222,6 @@ fn analysis_usage(err: AnalysisError) -> anyhow::Error {
     }
 }
 
-fn estimate_pair(e: granflux_analysis::jackknife::Estimate) -> (Value, Value) {
-    (json!(e.value), json!(e.err))
-}
-
 pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
     let window = match &args.fit_lags {
         Some(s) => {
@@ -315,23 +307,15 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
         .collect();
     let analysis = analyze_point(&series, &cfg).map_err(analysis_usage)?;
 
+    let report = PointReport::new(&analysis, &cfg, alpha);
     let nu_theory = theory::nu_tilde(alpha, Sonine::Standard);
-    let n_critical = theory::n_critical(alpha, density, nu_theory);
-    let n_over_nc = n_particles as f64 / n_critical;
-    let mut warnings = analysis.warnings.clone();
-    if n_over_nc >= NEAR_CRITICAL {
-        warnings.push(format!(
-            "N / N_c = {n_over_nc:.3}: close to the shear instability (N_c = {n_critical:.0}); the mode is slow and \
-             strongly enhanced, and finite-N fits are unreliable"
-        ));
-    }
-    let value = to_json(&args, &runs, &cfg, &analysis, alpha, nu_theory, n_over_nc, &warnings);
+    let value = to_json(&args, &runs, &cfg, &report, alpha, nu_theory);
 
     if let Some(out) = &args.correlation_out {
         write_correlation(out, &analysis, &cfg, &value)
             .with_context(|| format!("writing the correlation to {}", out.display()))?;
     }
-    for w in &warnings {
+    for w in &report.warnings {
         eprintln!("warning: {w}");
     }
     if args.json {
@@ -342,16 +326,17 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The `--json` record: the point's [`PointReport`] (the record the
+/// coordinator stores for a point) with what only the command line knows:
+/// the files and seeds read, the parameters from their metadata, the theory
+/// value and the units.
 fn to_json(
     args: &AnalyzeArgs,
     runs: &[TimeSeries],
     cfg: &AnalysisConfig,
-    a: &PointAnalysis,
+    report: &PointReport,
     alpha: f64,
     nu_theory: f64,
-    n_over_nc: f64,
-    warnings: &[String],
 ) -> Value {
     let meta = &runs[0].meta;
     let params: Map<String, Value> = meta
@@ -366,26 +351,13 @@ fn to_json(
             (k.clone(), parsed)
         })
         .collect();
-    let dt = cfg.sample_interval;
-    let (tau0, tau0_err) = estimate_pair(a.tau0);
-    let (c0_fit, c0_fit_err) = estimate_pair(a.c0_fit);
-    let (c0_raw, c0_raw_err) = estimate_pair(a.c0_raw);
-    let (nu, nu_err) = estimate_pair(a.nu_tilde);
-    let (c, c_err) = estimate_pair(a.c);
-    let (c_raw, c_raw_err) = estimate_pair(a.c_raw);
-    let (nup, nup_err) = estimate_pair(a.nu_tilde_prime);
-    let (nup_raw, nup_raw_err) = estimate_pair(a.nu_tilde_prime_raw);
-    let (t_mean, t_err) = estimate_pair(a.temperature_mean);
     let (window_kind, window_bounds) = match cfg.window {
         FitWindow::Fractions { upper, lower } => ("fractions", json!([upper, lower])),
         FitWindow::Lags { start, end } => ("lags", json!([start, end])),
     };
-    let block_length_tau = match a.error_method {
-        ErrorMethod::BlockJackknife { block_len, .. } => json!(block_len as f64 * dt),
-        ErrorMethod::JackknifeRuns { .. } => Value::Null,
+    let Value::Object(mut m) = serde_json::to_value(report).expect("a report serialises") else {
+        unreachable!("a struct serialises to an object")
     };
-    let mut m = Map::new();
-    m.insert("n_runs".into(), json!(a.n_runs));
     m.insert("files".into(), json!(args.files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>()));
     m.insert(
         "seeds".into(),
@@ -397,71 +369,12 @@ fn to_json(
     m.insert("density".into(), json!(cfg.params.density));
     m.insert("omega0".into(), json!(cfg.params.omega0));
     m.insert("k_tilde".into(), json!(cfg.params.k_tilde()));
-    m.insert("sample_interval".into(), json!(dt));
+    m.insert("sample_interval".into(), json!(cfg.sample_interval));
     m.insert("samples_per_run".into(), json!(runs.iter().map(|r| r.tau.len()).min().unwrap_or(0)));
-    m.insert("tau0".into(), json!(tau0));
-    m.insert("tau0_err".into(), json!(tau0_err));
-    m.insert("c0_fit".into(), json!(c0_fit));
-    m.insert("c0_fit_err".into(), json!(c0_fit_err));
-    m.insert("c0_raw".into(), json!(c0_raw));
-    m.insert("c0_raw_err".into(), json!(c0_raw_err));
-    m.insert("nu_tilde".into(), json!(nu));
-    m.insert("nu_tilde_err".into(), json!(nu_err));
-    m.insert("c".into(), json!(c));
-    m.insert("c_err".into(), json!(c_err));
-    m.insert("c_raw".into(), json!(c_raw));
-    m.insert("c_raw_err".into(), json!(c_raw_err));
-    m.insert("nu_tilde_prime".into(), json!(nup));
-    m.insert("nu_tilde_prime_err".into(), json!(nup_err));
-    m.insert("nu_tilde_prime_raw".into(), json!(nup_raw));
-    m.insert("nu_tilde_prime_raw_err".into(), json!(nup_raw_err));
-    m.insert("cov_nu_tilde_nu_tilde_prime".into(), json!(a.cov_nu_tilde_nu_tilde_prime));
-    m.insert("cov_nu_tilde_nu_tilde_prime_raw".into(), json!(a.cov_nu_tilde_nu_tilde_prime_raw));
-    m.insert("temperature_mean".into(), json!(t_mean));
-    m.insert("temperature_mean_err".into(), json!(t_err));
-    m.insert("fit_window".into(), json!(cfg.window.describe()));
     m.insert("fit_window_kind".into(), json!(window_kind));
     m.insert("fit_window_bounds".into(), json!(window_bounds));
-    m.insert("fit_first_lag_tau".into(), json!(a.fit.first_lag as f64 * dt));
-    m.insert("fit_last_lag_tau".into(), json!(a.fit.last_lag as f64 * dt));
-    m.insert("fit_points".into(), json!(a.fit.n_points()));
-    m.insert("fit_residual_rms".into(), json!(a.fit.residual_rms));
-    m.insert("normalization".into(), json!(cfg.normalization.name()));
-    m.insert("modes".into(), json!(cfg.modes.name()));
-    m.insert("estimator".into(), json!(cfg.estimator.name()));
-    let route = a.route(cfg.estimator);
-    m.insert("c_estimator".into(), json!(route.c.value));
-    m.insert("c_estimator_err".into(), json!(route.c.err));
-    m.insert("nu_tilde_estimator".into(), json!(route.nu_tilde.value));
-    m.insert("nu_tilde_estimator_err".into(), json!(route.nu_tilde.err));
-    for (name, e) in [
-        ("tau_int", &a.tau_int),
-        ("nu_tilde_int", &a.nu_tilde_int),
-        ("c_int", &a.c_int),
-        ("nu_tilde_prime_int", &a.nu_tilde_prime_int),
-    ] {
-        m.insert(name.into(), json!(e.value));
-        m.insert(format!("{name}_err"), json!(e.err));
-    }
-    m.insert("cov_nu_tilde_nu_tilde_prime_int".into(), json!(a.cov_nu_tilde_nu_tilde_prime_int));
-    if let Some(mc) = &a.mode_check {
-        for (q, name) in MODE_CHECK_QUANTITIES.iter().enumerate() {
-            m.insert(format!("{name}_x"), json!(mc.x[q].value));
-            m.insert(format!("{name}_x_err"), json!(mc.x[q].err));
-            m.insert(format!("{name}_y"), json!(mc.y[q].value));
-            m.insert(format!("{name}_y_err"), json!(mc.y[q].err));
-            m.insert(format!("mode_correlation_{name}"), json!(mc.correlation[q]));
-        }
-    }
-    m.insert("error_method".into(), json!(a.error_method.name()));
-    m.insert("n_groups".into(), json!(a.error_method.n_groups()));
-    m.insert("block_length_tau".into(), json!(block_length_tau));
-    m.insert("max_lag_tau".into(), json!((a.correlation.len() - 1) as f64 * dt));
     m.insert("nu_tilde_theory".into(), json!(nu_theory));
-    m.insert("n_over_n_critical".into(), json!(n_over_nc));
-    m.insert("near_critical".into(), json!(n_over_nc >= NEAR_CRITICAL));
     m.insert("params".into(), json!(params));
-    m.insert("warnings".into(), json!(warnings));
     m.insert(
         "units".into(),
         json!("times in t* = lambda0/v_th, rates in 1/t*, C in v_th(0)^2 (normalization t0) or v_th(T)^2 (measured)"),

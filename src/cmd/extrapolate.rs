@@ -28,8 +28,8 @@ use granflux_analysis::theory::{self, Sonine};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Map, Value, json};
 
-use crate::cmd::analyze::NEAR_CRITICAL;
 use crate::usage::usage;
+use granflux_analysis::report::NEAR_CRITICAL;
 
 /// Which c enters nu~' = c nu~.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use anyhow::Context;
+use granflux_analysis::report::NEAR_CRITICAL;
 use granflux_analysis::theory::{Sonine, c_coloured_noise, c_white_noise, nu_tilde};
 use granflux_coordinator::lifecycle::JobStatus;
 use granflux_coordinator::store::{PointRow, Store, SweepRow};
@@ -38,8 +39,6 @@ const PAPER_N: usize = 1000;
 const TEMPERATURE_BINS: usize = 100;
 /// Lowest C_perp(tau) / C_perp(0) shown on the log axis.
 const CORRELATION_FLOOR: f64 = 0.01;
-/// Points flagged as close to the shear instability (physics.md section 6).
-const NEAR_CRITICAL: f64 = 0.8;
 /// Image size in pixels (the SVG uses the same coordinates).
 const SIZE: (u32, u32) = (1400, 800);
 /// Share of the width given to the plot; the legend takes the rest.
