@@ -31,6 +31,10 @@ pub enum CoordinatorError {
     /// A data file could not be written or read.
     #[error("storage: {0}")]
     Storage(String),
+    /// The data directory belongs to another coordinator, or holds data this
+    /// one must not start on top of (the message says what and what to do).
+    #[error("{0}")]
+    InUse(String),
 }
 
 impl From<granflux_format::FormatError> for CoordinatorError {
@@ -47,6 +51,7 @@ impl From<CoordinatorError> for tonic::Status {
             }
             CoordinatorError::NotFound { .. } => tonic::Status::not_found(e.to_string()),
             CoordinatorError::Rejected(_) => tonic::Status::failed_precondition(e.to_string()),
+            CoordinatorError::InUse(_) => tonic::Status::failed_precondition(e.to_string()),
             CoordinatorError::Database(_) | CoordinatorError::Migration(_) | CoordinatorError::Storage(_) => {
                 tonic::Status::internal(e.to_string())
             }

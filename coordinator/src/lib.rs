@@ -15,6 +15,7 @@ pub mod data;
 mod error;
 pub mod ids;
 pub mod lifecycle;
+pub mod lock;
 pub mod sched;
 pub mod server;
 pub mod service;
@@ -24,5 +25,5 @@ pub mod tables;
 pub mod target;
 
 pub use error::CoordinatorError;
-pub use server::serve;
+pub use server::{serve, serve_locked};
 pub use service::{Coordinator, CoordinatorConfig};

@@ -12,18 +12,39 @@ use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Identity, ServerTlsConfig};
 
 use crate::CoordinatorError;
+use crate::lock::DataDirLock;
 use crate::service::{Coordinator, CoordinatorConfig};
 use crate::store::Store;
 
 pub use granflux_proto::wire::MAX_MESSAGE_BYTES;
 
-/// Opens the data directory and serves until `shutdown` resolves.
+/// Takes the data directory's lock ([`DataDirLock`]), opens it and serves
+/// until `shutdown` resolves.
 pub async fn serve(
     data_dir: &std::path::Path,
     cfg: CoordinatorConfig,
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), CoordinatorError> {
+    let address = listener
+        .local_addr()
+        .map(|a| format!("{}://{a}", if cfg.tls.is_some() { "https" } else { "http" }))
+        .unwrap_or_else(|_| "an unknown address".into());
+    let lock = DataDirLock::acquire(data_dir, &address)?;
+    serve_locked(lock, data_dir, cfg, listener, shutdown).await
+}
+
+/// [`serve`] with the data directory's lock already taken (by a caller that
+/// announces its address only once it owns the directory). The lock is held
+/// until serving ends.
+pub async fn serve_locked(
+    lock: DataDirLock,
+    data_dir: &std::path::Path,
+    cfg: CoordinatorConfig,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), CoordinatorError> {
+    let _lock = lock;
     let auth = RequireToken::new(cfg.token.clone());
     let tls = cfg.tls.clone();
     let store = Store::open(data_dir).await?;

@@ -221,15 +221,49 @@ pub fn job_key(spec: &RunSpec, seed: u64) -> String {
     format!("{} seed={seed} engine_version={}", crate::sweep::canonical(spec), granflux_engine::ENGINE_VERSION)
 }
 
+/// The database's file name inside the data directory.
+pub const DB_FILE: &str = "granflux.sqlite";
+
+/// Run files (`*.parquet`) under `dir`, at any depth.
+fn count_run_files(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    entries
+        .flatten()
+        .map(|e| {
+            let p = e.path();
+            if p.is_dir() { count_run_files(&p) } else { usize::from(p.extension().is_some_and(|x| x == "parquet")) }
+        })
+        .sum()
+}
+
+fn lost_database(dir: &Path, runs: usize, what: &str) -> CoordinatorError {
+    CoordinatorError::InUse(format!(
+        "data directory {}: {runs} run files are stored under runs/, but the database {DB_FILE} {what}; granflux \
+         will not start over on top of them (the next sweep would reuse stored sweep and job ids). Restore {DB_FILE} \
+         (with its -wal file) from a backup, or move runs/ away to start a new directory",
+        dir.display()
+    ))
+}
+
 impl Store {
     /// Opens (creating if needed) the data directory and its database, and
     /// applies the migrations.
+    ///
+    /// A directory that holds run files but no database, or an empty one, is
+    /// refused: its sweeps' records are lost, and starting over would hand
+    /// out sweep and job ids that name the stored files of other sweeps.
     pub async fn open(dir: &Path) -> Result<Self, CoordinatorError> {
+        let db = dir.join(DB_FILE);
+        let had_db = db.metadata().is_ok_and(|m| m.len() > 0);
+        let runs = count_run_files(&dir.join("runs"));
+        if !had_db && runs > 0 {
+            return Err(lost_database(dir, runs, "is missing or empty"));
+        }
         std::fs::create_dir_all(dir.join("chunks"))
             .and_then(|_| std::fs::create_dir_all(dir.join("runs")))
             .map_err(|e| CoordinatorError::Storage(format!("{}: {e}", dir.display())))?;
         let opts = SqliteConnectOptions::new()
-            .filename(dir.join("granflux.sqlite"))
+            .filename(&db)
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal)
@@ -237,6 +271,10 @@ impl Store {
             .busy_timeout(std::time::Duration::from_secs(10));
         let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
         MIGRATOR.run(&pool).await?;
+        let sweeps: i64 = sqlx::query("SELECT COUNT(*) FROM sweeps").fetch_one(&pool).await?.get(0);
+        if sweeps == 0 && runs > 0 {
+            return Err(lost_database(dir, runs, "holds no sweeps"));
+        }
         Ok(Store { pool, dir: dir.to_path_buf() })
     }
 

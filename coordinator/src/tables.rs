@@ -363,7 +363,7 @@ pub async fn schema_versions(dir: &std::path::Path) -> Result<(Vec<i64>, Vec<i64
     use sqlx::ConnectOptions;
     use sqlx::Connection;
     let mut conn = sqlx::sqlite::SqliteConnectOptions::new()
-        .filename(dir.join("granflux.sqlite"))
+        .filename(dir.join(crate::store::DB_FILE))
         .read_only(true)
         .busy_timeout(std::time::Duration::from_secs(10))
         .connect()

@@ -31,7 +31,7 @@ use serde_json::Value;
 use crate::usage::usage;
 
 /// The coordinator's database file inside a data directory.
-const DB_FILE: &str = "granflux.sqlite";
+use granflux_coordinator::store::DB_FILE;
 /// The paper's (alpha, N) for Figs. 1-3.
 const PAPER_ALPHA: f64 = 0.8;
 const PAPER_N: usize = 1000;

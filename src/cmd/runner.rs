@@ -232,6 +232,7 @@ fn status_err(s: tonic::Status) -> anyhow::Error {
 }
 
 async fn serve_on(
+    lock: granflux_coordinator::lock::DataDirLock,
     listener: TcpListener,
     data: &Path,
     lease_timeout_ms: u64,
@@ -246,7 +247,7 @@ async fn serve_on(
         tls,
         ..Default::default()
     };
-    granflux_coordinator::serve(data, cfg, listener, shutdown)
+    granflux_coordinator::serve_locked(lock, data, cfg, listener, shutdown)
         .await
         .with_context(|| format!("coordinator on data directory {}", data.display()))
 }
@@ -277,6 +278,9 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let listener = TcpListener::bind(addr).await.map_err(|e| usage(format!("--listen {addr}: {e}")))?;
         let local = listener.local_addr()?;
+        // Own the data directory before announcing anything: a second
+        // coordinator on it must not overwrite the first's address file.
+        let lock = granflux_coordinator::lock::DataDirLock::acquire(&args.data, &format!("{scheme}://{local}"))?;
         println!(
             "granflux coordinator listening on {scheme}://{local} (data: {}, token {})",
             args.data.display(),
@@ -289,7 +293,7 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        serve_on(listener, &args.data, (args.lease_timeout * 1000.0) as u64, token, tls, shutdown).await
+        serve_on(lock, listener, &args.data, (args.lease_timeout * 1000.0) as u64, token, tls, shutdown).await
     })
 }
 
@@ -691,11 +695,14 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let listener = TcpListener::bind("127.0.0.1:0").await?;
         let url = format!("http://{}", listener.local_addr()?);
+        // The embedded coordinator owns the data directory like any other:
+        // refused at once (naming the holder) next to a live coordinator.
+        let lock = granflux_coordinator::lock::DataDirLock::acquire(&args.data, &format!("{url} (granflux run)"))?;
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let mut server_stop = stop_rx.clone();
         let data = args.data.clone();
         let server = tokio::spawn(async move {
-            serve_on(listener, &data, granflux_coordinator::sched::DEFAULT_LEASE_TIMEOUT_MS, None, None, async move {
+            serve_on(lock, listener, &data, granflux_coordinator::sched::DEFAULT_LEASE_TIMEOUT_MS, None, None, async move {
                 let _ = server_stop.changed().await;
             })
             .await
