@@ -368,6 +368,44 @@ fn bad(source: &str, key: &str, value: impl std::fmt::Display, allowed: &str) ->
 
 /// Parses and validates a sweep file's text; `source` names it in errors.
 pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> {
+    parse_sweep_limited(text, source, &SweepLimits::default())
+}
+
+/// Bytes one stored sample takes (eight 8-byte columns: tau, both modes'
+/// real and imaginary parts, T_g, collisions, momentum).
+pub const SAMPLE_BYTES: u64 = 64;
+
+/// Fewest samples a run may have: the correlation goes to at most half the
+/// shortest run's lags, and the fit needs `MIN_WINDOW_LAGS` lags in its
+/// window after lag 0, so fewer than 2 (MIN_WINDOW_LAGS + 1) samples can
+/// never be analysed (a run that short would only fail after computing).
+pub const MIN_SAMPLES_PER_RUN: u64 = 2 * (granflux_analysis::fit::MIN_WINDOW_LAGS as u64 + 1);
+
+/// Most relaxation a run may ask for, in collisions per particle (the
+/// sweeps of the paper relax 50; 1e5 is already hours of CPU at N = 1e4).
+pub const MAX_RELAX: f64 = 1e5;
+
+/// Limits on what one sweep may ask a coordinator to compute and store,
+/// with errors at submission instead of a full disk later. The defaults
+/// hold every sweep in `examples/` with room to spare; a coordinator can
+/// raise them (`granflux coordinator --max-samples-per-run`,
+/// `--max-sweep-gib`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SweepLimits {
+    /// Samples per run (tau / sample_interval): 2e6 is a 128 MB run file.
+    pub max_samples_per_run: u64,
+    /// Bytes of samples the whole sweep may store (targets at max_runs).
+    pub max_sweep_bytes: u64,
+}
+
+impl Default for SweepLimits {
+    fn default() -> Self {
+        SweepLimits { max_samples_per_run: 2_000_000, max_sweep_bytes: 20 << 30 }
+    }
+}
+
+/// [`parse_sweep`] under explicit limits.
+pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Result<Sweep, CoordinatorError> {
     let file: SweepFile = toml::from_str(text)
         .map_err(|e| CoordinatorError::InvalidSweep(format!("{source}: {}", e.to_string().trim())))?;
     if file.name.trim().is_empty() || file.name.len() > 200 {
@@ -380,6 +418,10 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
         check_seeds(source, "seeds", s)?;
     }
     let file_target = file.target.as_ref().map(|t| check_target(source, "target", t)).transpose()?;
+    if file.relax > MAX_RELAX {
+        return Err(bad(source, "relax", file.relax, &format!("must be at most {MAX_RELAX} collisions per particle")));
+    }
+    let mut sweep_bytes: u64 = 0;
     let analysis =
         settings(source, file.modes.clone(), file.estimator.clone(), file.fit_window.clone(), file.fit_lags.clone())?;
     if file.scan.is_empty() {
@@ -566,6 +608,35 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
                 }
                 for (spec, group) in variants {
                     validate_point(source, si, &spec, file.allow_unstable)?;
+                    let samples = spec.plan().n_samples();
+                    if samples < MIN_SAMPLES_PER_RUN || samples > limits.max_samples_per_run {
+                        return Err(bad(
+                            source,
+                            "tau",
+                            spec.tau,
+                            &format!(
+                                "gives {samples} samples per run at sample_interval = {}; a run needs {MIN_SAMPLES_PER_RUN} \
+                                 to {} samples (the analysis needs {MIN_SAMPLES_PER_RUN}; the coordinator's \
+                                 --max-samples-per-run sets the most)",
+                                spec.sample_interval, limits.max_samples_per_run
+                            ),
+                        ));
+                    }
+                    let most_runs = target.map_or(runs, |t| t.max_runs);
+                    sweep_bytes = sweep_bytes.saturating_add(samples * SAMPLE_BYTES * u64::from(most_runs));
+                    if sweep_bytes > limits.max_sweep_bytes {
+                        return Err(bad(
+                            source,
+                            &format!("scan[{si}]"),
+                            format!("{:.1} GiB so far", sweep_bytes as f64 / f64::from(1u32 << 30)),
+                            &format!(
+                                "a sweep may store at most {:.1} GiB of samples ({SAMPLE_BYTES} bytes a sample, runs x \
+                                 tau / sample_interval, targets at max_runs); split it, or raise the coordinator's \
+                                 --max-sweep-gib",
+                                limits.max_sweep_bytes as f64 / f64::from(1u32 << 30)
+                            ),
+                        ));
+                    }
                     let key = canonical(&spec);
                     if !seen.insert(key.clone()) {
                         return Err(bad(source, &format!("scan[{si}]"), key, "this point appears twice in the sweep"));
@@ -741,6 +812,38 @@ collisions = ["paper", "ntc"]
         assert_ne!(a, job_seed(5, &s.points[0].spec, 1));
         assert_ne!(a, job_seed(6, &s.points[0].spec, 0));
         assert_ne!(a, job_seed(5, &s.points[1].spec, 0));
+    }
+
+    #[test]
+    fn runs_too_short_to_analyse_or_too_big_to_store_are_refused_at_submission() {
+        let md = "[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n";
+        let sweep = |head: &str| format!("name = \"b\"\nseeds = 2\n{head}\n{md}");
+        let err = |head: &str| parse_sweep(&sweep(head), "b.toml").unwrap_err().to_string();
+        // tau = 0.5 at 0.1: 5 samples, fewer than the analysis can ever use.
+        let e = err("tau = 0.5");
+        assert!(e.contains("tau = 0.5: gives 5 samples per run") && e.contains("needs 8"), "{e}");
+        // The smallest analysable run is accepted.
+        assert!(parse_sweep(&sweep("tau = 0.8"), "b.toml").is_ok());
+        // tau = 1e12 and sample_interval = 1e-9 ask for far too many samples.
+        assert!(err("tau = 1e12").contains("--max-samples-per-run"));
+        assert!(
+            err("tau = 10.0\nsample_interval = 1e-9").contains("1e10 samples per run")
+                || err("tau = 10.0\nsample_interval = 1e-9").contains("10000000000 samples per run")
+        );
+        // relax = 1e15 collisions per particle.
+        let e = err("tau = 10.0\nrelax = 1e15");
+        assert!(e.contains("relax = 1000000000000000: must be at most 100000"), "{e}");
+        // 2 runs x 1.5e6 samples x 64 B = 0.18 GiB: over a 0.1 GiB limit, under the default.
+        let big = sweep("tau = 150000.0");
+        assert!(parse_sweep(&big, "b.toml").is_ok());
+        let small = SweepLimits { max_sweep_bytes: 100 << 20, ..SweepLimits::default() };
+        let e = parse_sweep_limited(&big, "b.toml", &small).unwrap_err().to_string();
+        assert!(e.contains("scan[0] = 0.2 GiB so far") && e.contains("--max-sweep-gib"), "{e}");
+        // A coordinator can raise the per-run limit for a user who needs it.
+        let long = sweep("tau = 300000.0");
+        assert!(parse_sweep(&long, "b.toml").is_err());
+        let raised = SweepLimits { max_samples_per_run: 4_000_000, ..SweepLimits::default() };
+        assert!(parse_sweep_limited(&long, "b.toml", &raised).is_ok());
     }
 
     #[test]

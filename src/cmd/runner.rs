@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::Context;
 use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
 use granflux_coordinator::CoordinatorConfig;
+use granflux_coordinator::sweep::SweepLimits;
 use granflux_proto::auth::{BearerToken, Token};
 use granflux_proto::v1 as pb;
 use granflux_proto::v1::sweeps_client::SweepsClient;
@@ -81,6 +82,13 @@ pub(crate) struct CoordinatorArgs {
     /// TLS private key (PEM).
     #[arg(long, requires = "tls_cert")]
     tls_key: Option<PathBuf>,
+    /// Most samples (tau / sample_interval) one run of a submitted sweep may have.
+    #[arg(long, default_value_t = SweepLimits::default().max_samples_per_run)]
+    max_samples_per_run: u64,
+    /// Most samples one submitted sweep may store, in GiB (64 bytes a sample;
+    /// targets counted at max_runs).
+    #[arg(long, default_value_t = (SweepLimits::default().max_sweep_bytes >> 30) as f64)]
+    max_sweep_gib: f64,
 }
 
 /// Arguments of `granflux worker`.
@@ -231,22 +239,30 @@ fn status_err(s: tonic::Status) -> anyhow::Error {
     }
 }
 
-async fn serve_on(
-    lock: granflux_coordinator::lock::DataDirLock,
-    listener: TcpListener,
-    data: &Path,
+/// The coordinator's configuration: what the flags set, the rest default.
+fn coordinator_config(
     lease_timeout_ms: u64,
+    limits: SweepLimits,
     token: Option<Token>,
     tls: Option<(Vec<u8>, Vec<u8>)>,
-    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<()> {
-    let cfg = CoordinatorConfig {
+) -> CoordinatorConfig {
+    CoordinatorConfig {
         sched: granflux_coordinator::sched::SchedConfig { lease_timeout_ms, ..Default::default() },
+        limits,
         git_revision: GIT_REVISION.to_string(),
         token,
         tls,
         ..Default::default()
-    };
+    }
+}
+
+async fn serve_on(
+    lock: granflux_coordinator::lock::DataDirLock,
+    listener: TcpListener,
+    data: &Path,
+    cfg: CoordinatorConfig,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
     granflux_coordinator::serve_locked(lock, data, cfg, listener, shutdown)
         .await
         .with_context(|| format!("coordinator on data directory {}", data.display()))
@@ -261,6 +277,16 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
     if !(args.lease_timeout.is_finite() && args.lease_timeout > 0.0) {
         return Err(usage(format!("--lease-timeout {}: must be > 0 seconds", args.lease_timeout)));
     }
+    if args.max_samples_per_run == 0 {
+        return Err(usage("--max-samples-per-run 0: must be at least 1"));
+    }
+    if !(args.max_sweep_gib.is_finite() && args.max_sweep_gib > 0.0) {
+        return Err(usage(format!("--max-sweep-gib {}: must be a number of GiB > 0", args.max_sweep_gib)));
+    }
+    let limits = SweepLimits {
+        max_samples_per_run: args.max_samples_per_run,
+        max_sweep_bytes: (args.max_sweep_gib * f64::from(1u32 << 30)).min(u64::MAX as f64) as u64,
+    };
     let token = Token::from_file_or_env(args.token_file.as_deref()).map_err(|e| usage(e.to_string()))?;
     if token.is_none() && !addr.ip().is_loopback() && !args.allow_no_token {
         return Err(usage(format!(
@@ -293,7 +319,8 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        serve_on(lock, listener, &args.data, (args.lease_timeout * 1000.0) as u64, token, tls, shutdown).await
+        let cfg = coordinator_config((args.lease_timeout * 1000.0) as u64, limits, token, tls);
+        serve_on(lock, listener, &args.data, cfg, shutdown).await
     })
 }
 
@@ -702,7 +729,12 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         let mut server_stop = stop_rx.clone();
         let data = args.data.clone();
         let server = tokio::spawn(async move {
-            serve_on(lock, listener, &data, granflux_coordinator::sched::DEFAULT_LEASE_TIMEOUT_MS, None, None, async move {
+            serve_on(
+                lock,
+                listener,
+                &data,
+                coordinator_config(granflux_coordinator::sched::DEFAULT_LEASE_TIMEOUT_MS, SweepLimits::default(), None, None),
+                async move {
                 let _ = server_stop.changed().await;
             })
             .await

@@ -28,7 +28,7 @@ use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::lifecycle::{self, AttemptState, JobStatus, SweepFacts, SweepState};
 use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler};
 use crate::store::Store;
-use crate::sweep::{AnalysisSettings, job_seed, parse_sweep};
+use crate::sweep::{AnalysisSettings, SweepLimits, job_seed, parse_sweep_limited};
 mod analysis;
 mod status;
 mod sweeps_api;
@@ -50,6 +50,8 @@ pub struct CoordinatorConfig {
     pub token: Option<granflux_proto::auth::Token>,
     /// PEM certificate chain and private key for TLS (none: plain HTTP/2).
     pub tls: Option<(Vec<u8>, Vec<u8>)>,
+    /// What one sweep may ask to compute and store.
+    pub limits: SweepLimits,
 }
 
 impl CoordinatorConfig {
@@ -73,6 +75,7 @@ impl Default for CoordinatorConfig {
             git_revision: "unknown".into(),
             token: None,
             tls: None,
+            limits: SweepLimits::default(),
         }
     }
 }
@@ -295,7 +298,7 @@ impl Coordinator {
         source: &str,
         force: bool,
     ) -> Result<(SweepId, u64, u64, String, u64), CoordinatorError> {
-        let sweep = parse_sweep(toml, source)?;
+        let sweep = parse_sweep_limited(toml, source, &self.inner.cfg.limits)?;
         let seeds: Vec<Vec<u64>> =
             sweep.points.iter().map(|p| (0..p.runs).map(|r| job_seed(sweep.seed, &p.spec, r)).collect()).collect();
         let (sweep_id, ids) = self.inner.store.insert_sweep(&sweep, toml, &seeds, force, unix_now()).await?;
