@@ -61,6 +61,7 @@ async fn main() {
                 .worker_id;
             let lease = client.lease_job(pb::LeaseJobRequest { worker_id: id }).await.unwrap().into_inner();
             let attempt = lease.attempt_id;
+            let secret = lease.attempt_secret.clone();
             let n_chunks = samples_per_job.div_ceil(chunk);
             let stream = tokio_stream::iter((0..n_chunks).map(move |seq| {
                 let first = seq * chunk;
@@ -68,6 +69,7 @@ async fn main() {
                 let x: Vec<f64> = (0..len).map(|k| ((first as usize + k) as f64 * 0.37).sin()).collect();
                 pb::Chunk {
                     attempt_id: attempt,
+                    attempt_secret: secret.clone(),
                     seq,
                     first_sample: first,
                     tau: (0..len).map(|k| (first as usize + k) as f64 * 0.1).collect(),
@@ -85,6 +87,7 @@ async fn main() {
             client
                 .complete_job(pb::CompleteJobRequest {
                     attempt_id: attempt,
+                    attempt_secret: lease.attempt_secret.clone(),
                     samples: samples_per_job,
                     ..Default::default()
                 })

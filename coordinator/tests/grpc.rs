@@ -1,7 +1,8 @@
 //! The coordinator's gRPC contract against misbehaving clients, in process
 //! over loopback: replayed, out-of-order, malformed and foreign chunks get
-//! the right status and store nothing; completion needs every sample; the
-//! health service answers SERVING.
+//! the right status and store nothing; completion needs every sample; a
+//! caller without an attempt's secret changes nothing of it; the health
+//! service answers SERVING.
 
 use std::time::Duration;
 
@@ -45,10 +46,22 @@ async fn start() -> Server {
 const SWEEP: &str =
     "name = \"g\"\ntau = 1.0\nseeds = 2\nrelax = 0.0\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n";
 
+thread_local! {
+    /// The secret of each attempt this test leased (a worker shows it with
+    /// every call for the attempt), so the helpers below carry it. Per test
+    /// thread: every test has its own server, whose attempt ids start at 1.
+    static SECRETS: std::cell::RefCell<std::collections::HashMap<u64, Vec<u8>>> = Default::default();
+}
+
+fn secret(attempt: u64) -> Vec<u8> {
+    SECRETS.with(|s| s.borrow().get(&attempt).cloned().unwrap_or_default())
+}
+
 fn chunk(attempt: u64, seq: u64, first: u64, len: usize) -> pb::Chunk {
     let x: Vec<f64> = (0..len).map(|k| (k as f64).sin()).collect();
     pb::Chunk {
         attempt_id: attempt,
+        attempt_secret: secret(attempt),
         seq,
         first_sample: first,
         tau: (0..len).map(|k| (first as usize + k) as f64 * 0.1).collect(),
@@ -88,6 +101,7 @@ async fn submit_and_lease(
         .into_inner()
         .worker_id;
     let lease = workers.lease_job(pb::LeaseJobRequest { worker_id: w }).await.unwrap().into_inner();
+    SECRETS.with(|s| s.borrow_mut().insert(lease.attempt_id, lease.attempt_secret.clone()));
     (sweeps, workers, sweep_id, lease)
 }
 
@@ -132,11 +146,24 @@ async fn chunks_are_checked_and_idempotent() {
 
     // Completion must report every sample the job needs.
     let e = workers
-        .complete_job(pb::CompleteJobRequest { attempt_id: a, samples: 9, ..Default::default() })
+        .complete_job(pb::CompleteJobRequest {
+            attempt_id: a,
+            attempt_secret: secret(a),
+            samples: 9,
+            ..Default::default()
+        })
         .await
         .unwrap_err();
     assert_eq!(e.code(), Code::FailedPrecondition);
-    workers.complete_job(pb::CompleteJobRequest { attempt_id: a, samples: 10, ..Default::default() }).await.unwrap();
+    workers
+        .complete_job(pb::CompleteJobRequest {
+            attempt_id: a,
+            attempt_secret: secret(a),
+            samples: 10,
+            ..Default::default()
+        })
+        .await
+        .unwrap();
     // Chunks after completion belong to no lease.
     assert_eq!(upload(&mut workers, vec![chunk(a, 2, 10, 1)]).await.unwrap_err().code(), Code::FailedPrecondition);
     let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
@@ -218,7 +245,12 @@ async fn a_chunk_whose_client_vanishes_mid_write_is_stored_whole() {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     workers
-        .complete_job(pb::CompleteJobRequest { attempt_id: a, samples: ROWS as u64, ..Default::default() })
+        .complete_job(pb::CompleteJobRequest {
+            attempt_id: a,
+            attempt_secret: secret(a),
+            samples: ROWS as u64,
+            ..Default::default()
+        })
         .await
         .unwrap();
     let runs: Vec<_> = std::fs::read_dir(data.join(format!("runs/sweep-{sweep_id}"))).unwrap().flatten().collect();
@@ -230,4 +262,65 @@ async fn a_chunk_whose_client_vanishes_mid_write_is_stored_whole() {
 
     let _ = server.stop.send(true);
     server.handle.await.unwrap();
+}
+
+/// Attempts are capabilities: a caller that has the token but not the
+/// attempt's secret (guessing sequential attempt ids) can neither upload,
+/// complete, fail nor keep alive someone else's attempt; the holder then
+/// finishes the job as if nothing happened.
+#[tokio::test]
+async fn a_caller_without_the_attempt_secret_changes_nothing() {
+    let server = start().await;
+    let (mut sweeps, mut workers, sweep_id, lease) = submit_and_lease(&server, SWEEP).await;
+    let a = lease.attempt_id;
+    assert_eq!(lease.attempt_secret.len(), 16, "a 128-bit secret");
+    let forged = |mut c: pb::Chunk| {
+        c.attempt_secret = vec![0; 16];
+        c
+    };
+    let e = upload(&mut workers, vec![forged(chunk(a, 0, 0, 10))]).await.unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
+    assert!(e.message().contains("does not hold the attempt"), "{e:?}");
+    let mut missing = chunk(a, 0, 0, 10);
+    missing.attempt_secret.clear();
+    assert_eq!(upload(&mut workers, vec![missing]).await.unwrap_err().code(), Code::FailedPrecondition);
+    let e = workers
+        .fail_job(pb::FailJobRequest {
+            attempt_id: a,
+            message: "forged".into(),
+            retryable: false,
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    let e = workers
+        .complete_job(pb::CompleteJobRequest { attempt_id: a, samples: 10, ..Default::default() })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    // A heartbeat for the attempt without its secret is told to abandon it.
+    let hb = workers
+        .heartbeat(pb::HeartbeatRequest { worker_id: 999, attempt_ids: vec![a], attempt_secrets: vec![vec![1; 16]] })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(hb.abandon_attempt_ids, vec![a]);
+    // Nothing changed: no sample stored, the job still running, nothing failed.
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!((st.samples_received, st.jobs_running, st.jobs_failed), (0, 1, 0));
+    // The holder uploads and completes.
+    let r = upload(&mut workers, vec![chunk(a, 0, 0, 10)]).await.unwrap();
+    assert_eq!(r.samples_accepted, 10);
+    workers
+        .complete_job(pb::CompleteJobRequest {
+            attempt_id: a,
+            attempt_secret: secret(a),
+            samples: 10,
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!(st.jobs_done, 1);
 }

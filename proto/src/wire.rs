@@ -84,10 +84,12 @@ pub fn spec_from_pb(j: &pb::JobSpec) -> Result<RunSpec, String> {
 }
 
 /// One chunk of an attempt's samples, numbered `seq`, whose first sample is
-/// the run's sample number `first` (the worker's side).
-pub fn chunk_from_samples(attempt: u64, seq: u64, first: u64, s: &[Sample]) -> pb::Chunk {
+/// the run's sample number `first`, carrying the attempt's secret (the
+/// worker's side).
+pub fn chunk_from_samples(attempt: u64, secret: &[u8], seq: u64, first: u64, s: &[Sample]) -> pb::Chunk {
     pb::Chunk {
         attempt_id: attempt,
+        attempt_secret: secret.to_vec(),
         seq,
         first_sample: first,
         tau: s.iter().map(|x| x.tau).collect(),
@@ -196,15 +198,16 @@ mod tests {
     fn chunks_round_trip_and_bad_ones_are_refused() {
         let samples: Vec<Sample> =
             (0..5).map(|k| Sample { tau: k as f64, temperature: 1.0, collisions: k, ..Default::default() }).collect();
-        let c = chunk_from_samples(9, 2, 100, &samples);
+        let c = chunk_from_samples(9, b"secret", 2, 100, &samples);
         assert_eq!(samples_from_chunk(&c).unwrap(), samples);
+        assert_eq!(c.attempt_secret, b"secret");
         let mut short = c.clone();
         short.w_im.pop();
         assert!(samples_from_chunk(&short).unwrap_err().contains("column w_im has 4 values, tau has 5"));
         let mut nan = c.clone();
         nan.momentum[3] = f64::NAN;
         assert!(samples_from_chunk(&nan).unwrap_err().contains("sample 3 is not finite"));
-        let empty = chunk_from_samples(9, 2, 100, &[]);
+        let empty = chunk_from_samples(9, b"secret", 2, 100, &[]);
         assert!(samples_from_chunk(&empty).unwrap_err().contains("no samples"));
     }
 }
@@ -232,7 +235,7 @@ mod fuzz {
             collisions in proptest::collection::vec(any::<u64>(), 0..8),
             seq in any::<u64>(), attempt in any::<u64>(),
         ) {
-            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum, checkpoint: Vec::new() };
+            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum, checkpoint: Vec::new(), attempt_secret: Vec::new() };
             if let Ok(samples) = samples_from_chunk(&c) {
                 prop_assert_eq!(samples.len(), c.tau.len());
                 prop_assert!(!samples.is_empty());

@@ -80,7 +80,22 @@ pub struct WorkerReport {
     pub busy_seconds: f64,
 }
 
-type Active = Arc<Mutex<HashMap<u64, Arc<AtomicBool>>>>;
+/// The attempts this worker runs: (id) -> (abandon flag, the attempt's secret).
+type Active = Arc<Mutex<HashMap<u64, (Arc<AtomicBool>, Vec<u8>)>>>;
+
+/// A leased attempt: its id and the secret that proves this worker holds it
+/// (sent with every chunk, heartbeat, completion and failure).
+#[derive(Clone)]
+struct Attempt {
+    id: u64,
+    secret: Vec<u8>,
+}
+
+impl std::fmt::Display for Attempt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.id)
+    }
+}
 
 /// Runs until `shutdown` turns true (or the idle timeout passes).
 pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) -> Result<WorkerReport, WorkerError> {
@@ -199,15 +214,16 @@ async fn heartbeat_loop(mut client: Client, worker_id: u64, every: Duration, act
     let mut interval = tokio::time::interval(every);
     loop {
         interval.tick().await;
-        let ids: Vec<u64> = active.lock().await.keys().copied().collect();
+        let (ids, secrets): (Vec<u64>, Vec<Vec<u8>>) =
+            active.lock().await.iter().map(|(a, (_, secret))| (*a, secret.clone())).unzip();
         if ids.is_empty() {
             continue;
         }
-        match client.heartbeat(pb::HeartbeatRequest { worker_id, attempt_ids: ids }).await {
+        match client.heartbeat(pb::HeartbeatRequest { worker_id, attempt_ids: ids, attempt_secrets: secrets }).await {
             Ok(r) => {
                 let map = active.lock().await;
                 for a in r.into_inner().abandon_attempt_ids {
-                    if let Some(flag) = map.get(&a) {
+                    if let Some((flag, _)) = map.get(&a) {
                         tracing::info!("abandoning attempt {a} (lease lost or sweep cancelled)");
                         flag.store(true, Ordering::Relaxed);
                     }
@@ -258,17 +274,17 @@ async fn slot_loop(
             continue;
         };
         idle_wait = Duration::from_millis(50);
-        let attempt = reply.attempt_id;
+        let attempt = Attempt { id: reply.attempt_id, secret: reply.attempt_secret };
         let abandon = Arc::new(AtomicBool::new(false));
-        active.lock().await.insert(attempt, abandon.clone());
+        active.lock().await.insert(attempt.id, (abandon.clone(), attempt.secret.clone()));
         let resume = (!reply.checkpoint.is_empty()).then_some(Resume {
             checkpoint: reply.checkpoint,
             seq: reply.resume_seq,
             sample: reply.resume_sample,
         });
         let opts = JobOptions { chunk_samples: cfg.chunk_samples, checkpoint_interval: cfg.checkpoint_interval };
-        let outcome = run_job(&mut client, attempt, &job, abandon, opts, resume).await;
-        active.lock().await.remove(&attempt);
+        let outcome = run_job(&mut client, &attempt, &job, abandon, opts, resume).await;
+        active.lock().await.remove(&attempt.id);
         *last_work.lock().await = Instant::now();
         let mut r = report.lock().await;
         match outcome {
@@ -375,7 +391,7 @@ impl granflux_engine::Observer for ChunkObserver {
 
 async fn run_job(
     client: &mut Client,
-    attempt: u64,
+    attempt: &Attempt,
     job: &pb::JobSpec,
     abandon: Arc<AtomicBool>,
     opts: JobOptions,
@@ -438,7 +454,7 @@ async fn run_job(
         })
     });
     let mut upload_client = client.clone();
-    let upload = upload_client.upload_chunks(chunk_stream(attempt, first_seq, first_sample, rx));
+    let upload = upload_client.upload_chunks(chunk_stream(attempt.clone(), first_seq, first_sample, rx));
     let (upload, engine) = tokio::join!(upload, engine_task);
     if abandon.load(Ordering::Relaxed) {
         return JobOutcome::Abandoned;
@@ -460,7 +476,8 @@ async fn run_job(
         Err(status) => return fail(client, attempt, format!("upload refused: {}", status.message()), true).await,
     };
     let req = pb::CompleteJobRequest {
-        attempt_id: attempt,
+        attempt_id: attempt.id,
+        attempt_secret: attempt.secret.clone(),
         samples: result.summary.samples,
         chunks: upload.chunks_accepted,
         wall_seconds: result.wall,
@@ -485,7 +502,7 @@ async fn run_job(
 /// The chunks of one attempt as a request stream, numbered from `first_seq`
 /// (0, or the resume point's) and starting at sample `first_sample`.
 fn chunk_stream(
-    attempt: u64,
+    attempt: Attempt,
     first_seq: u64,
     first_sample: u64,
     rx: tokio::sync::mpsc::Receiver<Batch>,
@@ -493,7 +510,7 @@ fn chunk_stream(
     use tokio_stream::StreamExt;
     let (mut seq, mut first) = (first_seq, first_sample);
     tokio_stream::wrappers::ReceiverStream::new(rx).map(move |batch| {
-        let mut c = wire::chunk_from_samples(attempt, seq, first, &batch.samples);
+        let mut c = wire::chunk_from_samples(attempt.id, &attempt.secret, seq, first, &batch.samples);
         c.checkpoint = batch.checkpoint;
         seq += 1;
         first += batch.samples.len() as u64;
@@ -505,9 +522,10 @@ fn is_transport(status: &tonic::Status) -> bool {
     matches!(status.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled)
 }
 
-async fn fail(client: &mut Client, attempt: u64, message: String, retryable: bool) -> JobOutcome {
+async fn fail(client: &mut Client, attempt: &Attempt, message: String, retryable: bool) -> JobOutcome {
     tracing::warn!("attempt {attempt} failed: {message}");
-    match client.fail_job(pb::FailJobRequest { attempt_id: attempt, message, retryable }).await {
+    let req = pb::FailJobRequest { attempt_id: attempt.id, attempt_secret: attempt.secret.clone(), message, retryable };
+    match client.fail_job(req).await {
         Ok(_) => JobOutcome::Failed,
         Err(status) if is_transport(&status) => JobOutcome::Disconnected,
         Err(_) => JobOutcome::Failed,

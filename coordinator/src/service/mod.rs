@@ -135,6 +135,29 @@ struct State {
     checkpoint_files: HashMap<JobId, String>,
     /// Completions whose job row is still being stored, per point.
     completing: HashMap<PointId, u32>,
+    /// The secret handed out with each live lease: the capability a worker
+    /// shows with every call for that attempt (the token only admits a
+    /// caller; it does not say which attempts it holds). In memory only: no
+    /// lease survives a restart.
+    attempt_secrets: HashMap<AttemptId, [u8; ATTEMPT_SECRET_BYTES]>,
+}
+
+/// Bytes of an attempt secret (128 bits from the thread's CSPRNG, seeded
+/// by the operating system).
+pub const ATTEMPT_SECRET_BYTES: usize = 16;
+
+impl State {
+    /// Refuses a call for a live attempt that does not carry its secret. An
+    /// attempt without a live lease passes here and is refused by the
+    /// scheduler's own checks, as before.
+    fn check_holder(&self, attempt: AttemptId, secret: &[u8]) -> Result<(), Status> {
+        match self.attempt_secrets.get(&attempt) {
+            Some(s) if s.as_slice() != secret => Err(Status::failed_precondition(format!(
+                "attempt {attempt}: missing or wrong attempt secret; this caller does not hold the attempt"
+            ))),
+            _ => Ok(()),
+        }
+    }
 }
 
 struct Inner {
@@ -273,6 +296,7 @@ impl Coordinator {
             let expired = st.sched.expire(now);
             for (a, j, _) in &expired {
                 st.attempt_collisions.remove(a);
+                st.attempt_secrets.remove(a);
                 let sweep = st.jobs[j].sweep;
                 if let Some(s) = st.sweeps.get_mut(&sweep) {
                     push_error(s, format!("job {j}: lease of attempt {a} expired (no heartbeat)"));

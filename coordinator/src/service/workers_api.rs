@@ -20,12 +20,21 @@ impl pb::workers_server::Workers for Coordinator {
 
     async fn heartbeat(&self, req: Request<pb::HeartbeatRequest>) -> Result<Response<pb::HeartbeatReply>, Status> {
         let r = req.into_inner();
-        let attempts: Vec<AttemptId> = r.attempt_ids.iter().map(|a| AttemptId(*a)).collect();
         let now = self.now_ms();
         let abandon = {
             let mut st = self.inner.state.lock().await;
+            // Only attempts shown with their secret are kept alive; the
+            // others are the caller's to abandon (it does not hold them).
+            let (mut held, mut foreign) = (Vec::new(), Vec::new());
+            for (i, a) in r.attempt_ids.iter().enumerate() {
+                let a = AttemptId(*a);
+                let secret = r.attempt_secrets.get(i).map_or(&[][..], Vec::as_slice);
+                if st.check_holder(a, secret).is_ok() { held.push(a) } else { foreign.push(a) }
+            }
             st.sched.worker_seen(WorkerId(r.worker_id), now);
-            st.sched.heartbeat(WorkerId(r.worker_id), &attempts, now)
+            let mut abandon = st.sched.heartbeat(WorkerId(r.worker_id), &held, now);
+            abandon.extend(foreign);
+            abandon
         };
         Ok(Response::new(pb::HeartbeatReply { abandon_attempt_ids: abandon.iter().map(|a| a.0).collect() }))
     }
@@ -74,6 +83,7 @@ impl Coordinator {
     /// duplicate of a chunk already stored.
     pub(super) async fn store_chunk(&self, chunk: pb::Chunk) -> Result<Option<u64>, Status> {
         let attempt = AttemptId(chunk.attempt_id);
+        self.inner.state.lock().await.check_holder(attempt, &chunk.attempt_secret)?;
         let rows = wire::samples_from_chunk(&chunk).map_err(CoordinatorError::InvalidData)?;
         // A checkpoint must decode and resume exactly after this chunk.
         let checkpoint_ok = if chunk.checkpoint.is_empty() {
@@ -177,7 +187,14 @@ impl Coordinator {
             return Ok(Response::new(pb::LeaseJobReply { drained, ..Default::default() }));
         };
         self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
-        let mut reply = pb::LeaseJobReply { job: Some(spec), attempt_id: attempt.0, ..Default::default() };
+        let secret: [u8; ATTEMPT_SECRET_BYTES] = rand::random();
+        self.inner.state.lock().await.attempt_secrets.insert(attempt, secret);
+        let mut reply = pb::LeaseJobReply {
+            job: Some(spec),
+            attempt_id: attempt.0,
+            attempt_secret: secret.to_vec(),
+            ..Default::default()
+        };
         if let Some((r, file)) = resume {
             // The chunks before the checkpoint become this attempt's; the
             // dead attempt's later chunks are dropped.
@@ -212,6 +229,7 @@ impl Coordinator {
         let attempt = AttemptId(r.attempt_id);
         let (job, info, stored) = {
             let st = self.inner.state.lock().await;
+            st.check_holder(attempt, &r.attempt_secret)?;
             let lease = st.sched.lease_of(attempt).ok_or_else(|| {
                 Status::failed_precondition(format!(
                     "attempt {attempt} holds no lease (expired, cancelled or finished)"
@@ -257,6 +275,7 @@ impl Coordinator {
             let mut st = self.inner.state.lock().await;
             st.sched.complete(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
             st.attempt_collisions.remove(&attempt);
+            st.attempt_secrets.remove(&attempt);
             *st.completing.entry(info.point).or_default() += 1;
             info.point
         };
@@ -326,9 +345,11 @@ impl Coordinator {
         let attempt = AttemptId(r.attempt_id);
         let (job, retry) = {
             let mut st = self.inner.state.lock().await;
+            st.check_holder(attempt, &r.attempt_secret)?;
             let (job, retry) =
                 st.sched.fail(attempt, r.retryable).map_err(|e| Status::failed_precondition(e.to_string()))?;
             st.attempt_collisions.remove(&attempt);
+            st.attempt_secrets.remove(&attempt);
             let sweep = st.jobs[&job].sweep;
             if let Some(s) = st.sweeps.get_mut(&sweep) {
                 push_error(s, format!("job {job}: {}", r.message));
