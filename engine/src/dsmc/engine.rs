@@ -12,11 +12,13 @@ use crate::phase::{BATCH, Phase};
 use crate::units::{Units, V_TH};
 
 mod snapshot;
+mod stream;
 
 pub(crate) use snapshot::DsmcState;
+use stream::{CellCounts, FlowSums, Mover, floor_index};
 
 /// Independent counters per cell in the sort (see `DsmcEngine::sort`).
-const SORT_LANES: usize = 4;
+const SORT_LANES: usize = stream::LANES;
 
 /// Cells whose `paper` collision counts are computed together before their
 /// collisions (see `DsmcEngine::collide`).
@@ -37,36 +39,6 @@ impl Flight {
         } else {
             Flight { displacement: (omega * h).exp_m1() / omega, growth: (omega * h).exp() }
         }
-    }
-}
-
-/// The streaming of one particle over a step, with everything it needs in
-/// registers: drift removal, move, wrap, velocity growth, new cell.
-#[derive(Debug, Clone, Copy)]
-struct Mover {
-    drift: (f64, f64),
-    displacement: f64,
-    growth: f64,
-    side: f64,
-    inv_cell: f64,
-    /// M - 1 and M.
-    last: usize,
-    m: usize,
-}
-
-impl Mover {
-    /// The particle after the flight, and its cell.
-    #[inline(always)]
-    fn advance(&self, p: &Particle) -> (Particle, u32) {
-        let (mx, my) = self.drift;
-        let (d, g, side) = (self.displacement, self.growth, self.side);
-        let vx = p.vx - mx;
-        let vy = p.vy - my;
-        let x = wrap(p.x + vx * d, side);
-        let y = wrap(p.y + vy * d, side);
-        let cx = floor_index(x * self.inv_cell).min(self.last);
-        let cy = floor_index(y * self.inv_cell).min(self.last);
-        (Particle { x, y, vx: vx * g, vy: vy * g }, (cy * self.m + cx) as u32)
     }
 }
 
@@ -225,20 +197,13 @@ impl DsmcEngine {
             last: self.m - 1,
             m: self.m,
         };
-        let (mut sx, mut sy, mut s2) = (0.0, 0.0, 0.0);
         if self.m == 1 {
             // One cell: no cells to find or count. The sort's permutation is
             // then fixed (lane l = the particles i = l, l + 4, ... in order),
             // so it is applied as a plain strided copy: the same order as
             // the counting sort, without its chain of increments of the
             // same four counters.
-            for p in &mut self.p {
-                let q = mover.advance(p).0;
-                *p = q;
-                sx += q.vx;
-                sy += q.vy;
-                s2 += q.vx * q.vx + q.vy * q.vy;
-            }
+            let sums = mover.stream(&mut self.p, None);
             let n = self.n_fictive;
             let mut start = [0; SORT_LANES];
             let mut next = 0;
@@ -252,25 +217,18 @@ impl DsmcEngine {
                 }
             }
             std::mem::swap(&mut self.p, &mut self.spare);
-            return self.finish_stream(sx, sy, s2);
+            return self.finish_stream(sums);
         }
         self.cursor.fill(0);
-        for (i, (p, cell)) in self.p.iter_mut().zip(self.cell_of.iter_mut()).enumerate() {
-            let (q, c) = mover.advance(p);
-            *p = q;
-            sx += q.vx;
-            sy += q.vy;
-            s2 += q.vx * q.vx + q.vy * q.vy;
-            *cell = c;
-            self.cursor[c as usize * SORT_LANES + i % SORT_LANES] += 1;
-        }
+        let cells = CellCounts { cell_of: &mut self.cell_of, cursor: &mut self.cursor };
+        let sums = mover.stream(&mut self.p, Some(cells));
         self.scatter_by_cell();
-        self.finish_stream(sx, sy, s2)
+        self.finish_stream(sums)
     }
 
     /// Keeps the drift of a streaming pass for the next one and returns
     /// T_g / T0 from the pass's sums of u_x, u_y and |u|^2.
-    fn finish_stream(&mut self, sx: f64, sy: f64, s2: f64) -> f64 {
+    fn finish_stream(&mut self, FlowSums { sx, sy, s2 }: FlowSums) -> f64 {
         let nf = self.n_fictive as f64;
         let (mean_x, mean_y) = (sx / nf, sy / nf);
         self.drift = (mean_x, mean_y);
@@ -448,40 +406,6 @@ impl DsmcEngine {
         let sum: f64 = self.p.iter().map(|p| p.vx * p.vx + p.vy * p.vy).sum();
         0.5 * sum * g * g / self.n_fictive as f64
     }
-}
-
-/// floor(t) for 0 <= t < 2^51 without a float-to-int conversion (Rust's
-/// saturating `as usize` costs about ten instructions on x86-64): adding
-/// 1.5 * 2^52 rounds t to the nearest integer, which sits in the low
-/// mantissa bits, and one comparison turns rounding into floor.
-#[inline(always)]
-fn floor_index(t: f64) -> usize {
-    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
-    let shifted = t + MAGIC;
-    let rounded = shifted - MAGIC;
-    let index = (shifted.to_bits() & ((1u64 << 51) - 1)) as usize;
-    index - usize::from(rounded > t)
-}
-
-/// Periodic wrap into [0, side) for a coordinate at most a few boxes out.
-#[inline(always)]
-fn wrap(x: f64, side: f64) -> f64 {
-    if x >= side {
-        let w = x - side;
-        if w < side { w } else { wrap_far(x, side) }
-    } else if x < 0.0 {
-        let w = x + side;
-        // x + side can round to side for x = -tiny.
-        if (0.0..side).contains(&w) { w } else { wrap_far(x, side) }
-    } else {
-        x
-    }
-}
-
-#[cold]
-fn wrap_far(x: f64, side: f64) -> f64 {
-    let w = x.rem_euclid(side);
-    if w < side { w } else { 0.0 }
 }
 
 impl Engine for DsmcEngine {
