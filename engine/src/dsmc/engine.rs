@@ -408,34 +408,17 @@ impl DsmcEngine {
     }
 }
 
-impl Engine for DsmcEngine {
-    fn n_particles(&self) -> usize {
-        self.cfg.n_particles
+impl DsmcEngine {
+    /// [`Engine::sample`] compiled for AVX2 (the phases of a block in
+    /// 4-wide registers; the same bits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn sample_avx2(&self) -> StateSample {
+        self.sample_portable()
     }
 
-    fn tau(&self) -> f64 {
-        self.stats.steps as f64 * self.cfg.dt
-    }
-
-    /// Runs whole steps up to the last one not after `tau` (within
-    /// [`STEP_TOLERANCE`] of a step, so rounding in tau / dt does not lose
-    /// a step).
-    fn advance_to(&mut self, tau: f64) -> Result<(), EngineError> {
-        let target = (tau / self.cfg.dt + STEP_TOLERANCE).floor();
-        if !(target.is_finite() && target >= self.stats.steps as f64) {
-            return Err(EngineError::Numerical {
-                tau: self.tau(),
-                what: format!("advance_to({tau}) goes back in time"),
-            });
-        }
-        let target = target as u64;
-        while self.stats.steps < target {
-            self.step();
-        }
-        Ok(())
-    }
-
-    fn sample(&self) -> StateSample {
+    #[inline(always)]
+    fn sample_portable(&self) -> StateSample {
         let Flight { displacement: d, growth } = self.pending();
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
@@ -474,6 +457,44 @@ impl Engine for DsmcEngine {
             temperature,
             momentum: (px * px + py * py).sqrt(),
         }
+    }
+}
+
+impl Engine for DsmcEngine {
+    fn n_particles(&self) -> usize {
+        self.cfg.n_particles
+    }
+
+    fn tau(&self) -> f64 {
+        self.stats.steps as f64 * self.cfg.dt
+    }
+
+    /// Runs whole steps up to the last one not after `tau` (within
+    /// [`STEP_TOLERANCE`] of a step, so rounding in tau / dt does not lose
+    /// a step).
+    fn advance_to(&mut self, tau: f64) -> Result<(), EngineError> {
+        let target = (tau / self.cfg.dt + STEP_TOLERANCE).floor();
+        if !(target.is_finite() && target >= self.stats.steps as f64) {
+            return Err(EngineError::Numerical {
+                tau: self.tau(),
+                what: format!("advance_to({tau}) goes back in time"),
+            });
+        }
+        let target = target as u64;
+        while self.stats.steps < target {
+            self.step();
+        }
+        Ok(())
+    }
+
+    fn sample(&self) -> StateSample {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            #[allow(unsafe_code)]
+            return unsafe { self.sample_avx2() };
+        }
+        self.sample_portable()
     }
 
     fn collisions(&self) -> u64 {
