@@ -102,7 +102,7 @@ use queue::CalendarQueue;
 pub(crate) use snapshot::MdState;
 
 use crate::driver::{Engine, StateSample};
-use crate::phase::Phase;
+use crate::phase::{BATCH, Phase};
 use crate::units::{Units, V_TH};
 use crate::{Density, EngineError, Restitution};
 
@@ -1212,6 +1212,70 @@ fn axis_exit(x: f64, u: f64, lo: f64, hi: f64) -> f64 {
     }
 }
 
+impl MdEngine {
+    /// [`Engine::sample`] one disk at a time.
+    fn sample_scalar(&self) -> StateSample {
+        // e^{i k_m x} by the table-and-polynomial phases shared with DSMC
+        // (within ~5e-16 of sin_cos per term, no data-dependent branch):
+        // sampling with the library sin_cos was about a quarter of the time
+        // of a run sampling every 0.1 t* (BENCHMARKS.md).
+        let g = (1.0 + self.omega * self.s_now) / V_TH;
+        let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
+        let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
+        for d in &self.flights {
+            let (x, y) = d.at(self.s_now);
+            let (cx, sx) = self.phase.cis(x);
+            let (cy, sy) = self.phase.cis(y);
+            let (vx, vy) = (d.ux * g, d.uy * g);
+            wr += vy * cx;
+            wi += vy * sx;
+            wyr += vx * cy;
+            wyi += vx * sy;
+            px += vx;
+            py += vy;
+            v2 += vx * vx + vy * vy;
+        }
+        let n = self.disks.len() as f64;
+        // T = m <|v - v_mean|^2> / 2 in 2D; v is in v_th = sqrt(2 T0), so
+        // T / T0 = <|v - v_mean|^2>_{v_th units}.
+        let temperature = v2 / n - (px * px + py * py) / (n * n);
+        StateSample { w: (wr, wi), wy: (wyr, wyi), temperature, momentum: (px * px + py * py).sqrt() / n }
+    }
+
+    /// [`Engine::sample`] with the phases of [`BATCH`] disks at a time,
+    /// compiled for AVX2: the same values and sums in the same order as
+    /// [`MdEngine::sample_scalar`], bit for bit.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn sample_avx2(&self) -> StateSample {
+        let g = (1.0 + self.omega * self.s_now) / V_TH;
+        let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
+        let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
+        let (mut xs, mut ys) = ([0.0; BATCH], [0.0; BATCH]);
+        let (mut cxs, mut sxs, mut cys, mut sys) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
+        for block in self.flights.chunks(BATCH) {
+            for (k, d) in block.iter().enumerate() {
+                (xs[k], ys[k]) = d.at(self.s_now);
+            }
+            self.phase.cis_batch(&xs, &mut cxs, &mut sxs);
+            self.phase.cis_batch(&ys, &mut cys, &mut sys);
+            for (k, d) in block.iter().enumerate() {
+                let (vx, vy) = (d.ux * g, d.uy * g);
+                wr += vy * cxs[k];
+                wi += vy * sxs[k];
+                wyr += vx * cys[k];
+                wyi += vx * sys[k];
+                px += vx;
+                py += vy;
+                v2 += vx * vx + vy * vy;
+            }
+        }
+        let n = self.disks.len() as f64;
+        let temperature = v2 / n - (px * px + py * py) / (n * n);
+        StateSample { w: (wr, wi), wy: (wyr, wyi), temperature, momentum: (px * px + py * py).sqrt() / n }
+    }
+}
+
 impl Engine for MdEngine {
     fn n_particles(&self) -> usize {
         self.disks.len()
@@ -1254,31 +1318,16 @@ impl Engine for MdEngine {
     }
 
     fn sample(&self) -> StateSample {
-        // e^{i k_m x} by the table-and-polynomial phases shared with DSMC
-        // (within ~5e-16 of sin_cos per term, no data-dependent branch):
-        // sampling with the library sin_cos was about a quarter of the time
-        // of a run sampling every 0.1 t* (BENCHMARKS.md).
-        let g = (1.0 + self.omega * self.s_now) / V_TH;
-        let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
-        let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
-        for d in &self.flights {
-            let (x, y) = d.at(self.s_now);
-            let (cx, sx) = self.phase.cis(x);
-            let (cy, sy) = self.phase.cis(y);
-            let (vx, vy) = (d.ux * g, d.uy * g);
-            wr += vy * cx;
-            wi += vy * sx;
-            wyr += vx * cy;
-            wyi += vx * sy;
-            px += vx;
-            py += vy;
-            v2 += vx * vx + vy * vy;
+        // With AVX2 the phases of a block of disks at a time, in 4-wide
+        // registers (the same bits; with baseline x86-64's 2-wide ones the
+        // blocks did not pay, BENCHMARKS.md).
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            #[allow(unsafe_code)]
+            return unsafe { self.sample_avx2() };
         }
-        let n = self.disks.len() as f64;
-        // T = m <|v - v_mean|^2> / 2 in 2D; v is in v_th = sqrt(2 T0), so
-        // T / T0 = <|v - v_mean|^2>_{v_th units}.
-        let temperature = v2 / n - (px * px + py * py) / (n * n);
-        StateSample { w: (wr, wi), wy: (wyr, wyi), temperature, momentum: (px * px + py * py).sqrt() / n }
+        self.sample_scalar()
     }
 
     fn collisions(&self) -> u64 {
