@@ -216,20 +216,22 @@ mod avx2 {
         let inv_cell = _mm256_set1_pd(mover.inv_cell);
         let last = _mm256_set1_pd(mover.last as f64);
         let row = _mm256_setr_pd(1.0, mover.m as f64, 1.0, mover.m as f64);
-        let lane_of = _mm_setr_epi32(0, 1, 2, 3);
         // [sx, sy] as one pair of lanes (the same additions, in the same
         // order, as the two scalar sums) and s2.
         let mut sxy = _mm_setzero_pd();
         let mut s2 = 0.0;
         let mut cells = cells;
         for (k, group) in head.chunks_exact_mut(4).enumerate() {
-            let (p0, p1, p2, p3) = (load(&group[0]), load(&group[1]), load(&group[2]), load(&group[3]));
-            // (x0, y0, x1, y1), (vx0, vy0, vx1, vy1) and the same for 2, 3.
+            // (x0, y0, x1, y1), (vx0, vy0, vx1, vy1) and the same for 2, 3
+            // (a pair at a time: the rare out-of-line wrap then has fewer
+            // registers to save).
+            let (p0, p1) = (load(&group[0]), load(&group[1]));
             let pos_a = _mm256_permute2f128_pd::<0x20>(p0, p1);
             let vel_a = _mm256_sub_pd(_mm256_permute2f128_pd::<0x31>(p0, p1), drift);
+            let pos_a = wrap2(_mm256_add_pd(pos_a, _mm256_mul_pd(vel_a, d)), side, mover.side);
+            let (p2, p3) = (load(&group[2]), load(&group[3]));
             let pos_b = _mm256_permute2f128_pd::<0x20>(p2, p3);
             let vel_b = _mm256_sub_pd(_mm256_permute2f128_pd::<0x31>(p2, p3), drift);
-            let pos_a = wrap2(_mm256_add_pd(pos_a, _mm256_mul_pd(vel_a, d)), side, mover.side);
             let pos_b = wrap2(_mm256_add_pd(pos_b, _mm256_mul_pd(vel_b, d)), side, mover.side);
             let vel_a = _mm256_mul_pd(vel_a, g);
             let vel_b = _mm256_mul_pd(vel_b, g);
@@ -257,16 +259,15 @@ mod avx2 {
                 let fb = _mm256_min_pd(_mm256_floor_pd(_mm256_mul_pd(pos_b, inv_cell)), last);
                 let c = _mm256_cvttpd_epi32(_mm256_hadd_pd(_mm256_mul_pd(fa, row), _mm256_mul_pd(fb, row)));
                 let c = _mm_shuffle_epi32::<0b11_01_10_00>(c);
-                let slot = _mm_add_epi32(_mm_slli_epi32::<2>(c), lane_of);
-                let out = &mut cell_of[4 * k..4 * k + 4];
-                out[0] = _mm_extract_epi32::<0>(c) as u32;
-                out[1] = _mm_extract_epi32::<1>(c) as u32;
-                out[2] = _mm_extract_epi32::<2>(c) as u32;
-                out[3] = _mm_extract_epi32::<3>(c) as u32;
-                cursor[_mm_extract_epi32::<0>(slot) as usize] += 1;
-                cursor[_mm_extract_epi32::<1>(slot) as usize] += 1;
-                cursor[_mm_extract_epi32::<2>(slot) as usize] += 1;
-                cursor[_mm_extract_epi32::<3>(slot) as usize] += 1;
+                // One 16-byte store of the four cells, read back as
+                // integers (forwarded from the store) for the counts:
+                // cheaper than extracting each lane twice.
+                let out: &mut [u32; 4] = (&mut cell_of[4 * k..4 * k + 4]).try_into().expect("four cells");
+                // SAFETY: `out` is 16 writable bytes; the store is unaligned.
+                unsafe { _mm_storeu_si128(out.as_mut_ptr().cast::<__m128i>(), c) };
+                for (lane, &cell) in out.iter().enumerate() {
+                    cursor[cell as usize * LANES + lane] += 1;
+                }
             }
         }
         let mut pair = [0.0; 2];
