@@ -22,6 +22,16 @@
 //! assert!(samples.samples.iter().all(|s: &Sample| s.temperature > 0.0));
 //! ```
 //!
+//! Module layout: one convention across the crate, the one the Rust
+//! reference recommends: a module with submodules is a file `foo.rs` next to
+//! a directory `foo/` holding its submodules (`md.rs` and `md/`, `dsmc.rs`
+//! and `dsmc/`, `dsmc/engine.rs` and `dsmc/engine/`); there is no `mod.rs`
+//! (clippy's `mod_module_files` lint, set in the crate's Cargo.toml, keeps it
+//! so). `md.rs` holds the MD engine and its event loop, `md/` the parts a
+//! change usually touches alone: configuration, cells and crossings, pair
+//! tests and the collision rule, the collapse guard, sampling, the calendar
+//! queue and checkpoint snapshots.
+//!
 //! Exact checkpoints ([`Checkpoint`], issue 6): an observer that keeps
 //! them, bytes that survive anywhere, and a resumed run that continues
 //! bit-identically (see `checkpoint`'s module docs for where they are
