@@ -16,7 +16,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 const ALPHA: f64 = 0.8;
-/// omega0(0.8) from physics.md section 2.
+/// omega0(0.8) from docs/physics.md section 2.
 const OMEGA0: f64 = 0.22467;
 const DT: f64 = 0.02;
 const INTERVAL: f64 = 0.1;

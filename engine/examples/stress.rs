@@ -57,7 +57,7 @@ fn parse() -> Result<Args, String> {
     Ok(a)
 }
 
-/// omega0 = zeta_H(0) / 2 in 1/t* (physics.md (2.12), (2.13)).
+/// omega0 = zeta_H(0) / 2 in 1/t* (docs/physics.md (2.12), (2.13)).
 fn omega0(alpha: f64) -> f64 {
     let a2 = 16.0 * (1.0 - alpha) * (1.0 - 2.0 * alpha * alpha)
         / (57.0 - 25.0 * alpha + 30.0 * alpha * alpha - 30.0 * alpha.powi(3));

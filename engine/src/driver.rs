@@ -9,8 +9,8 @@ use crate::checkpoint::{Checkpoint, EngineState, RunState};
 ///
 /// Velocities are in units of v_th(0) = sqrt(2 T0 / m), so that
 /// C_perp(tau) = Re <W(0) W*(tau)> needs no further normalisation
-/// (physics.md section 5). For DSMC the sums carry the f^{-1/2} factor of
-/// physics.md section 4, so `w` has the scale of an N-particle system.
+/// (docs/physics.md section 5). For DSMC the sums carry the f^{-1/2} factor of
+/// docs/physics.md section 4, so `w` has the scale of an N-particle system.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Sample {
     /// Time since the start of the measurement, in t*.

@@ -1,5 +1,5 @@
 //! Direct simulation Monte Carlo of inelastic hard disks in the stationary
-//! representation of the HCS (physics.md sections 2, 4, 4b), after section
+//! representation of the HCS (docs/physics.md sections 2, 4, 4b), after section
 //! 2.1 of Costantini and Puglisi.
 //!
 //! ```
@@ -21,16 +21,16 @@
 //! N~ = f N fictive particles of mass m, each standing for 1/f of a real
 //! disk, move in the periodic L x L box of the N real disks
 //! (L = sqrt(N / n)), cut into m_c = M x M square cells of side
-//! l_c = L / M. One time step of dt is, as in physics.md section 4:
+//! l_c = L / M. One time step of dt is, as in docs/physics.md section 4:
 //! exact streaming with the anti-drag (r += v (e^{omega0 dt} - 1) / omega0,
 //! v *= e^{omega0 dt}), periodic wrap, a counting sort into cells, then
 //! collisions inside each cell between fictive particles chosen at random,
 //! whatever their distance.
 //!
-//! # Decisions where physics.md leaves room
+//! # Decisions where docs/physics.md leaves room
 //!
 //! **Where a step boundary sits.** The dynamics alternates streaming and
-//! instantaneous collision phases; physics.md fixes the alternation but not
+//! instantaneous collision phases; docs/physics.md fixes the alternation but not
 //! the instant at which the state is reported. This engine puts the
 //! collision phases at the half-integer times (k + 1/2) dt and reports
 //! (samples, [`DsmcEngine::positions_now`]) the gas in mid-flight at the
@@ -55,7 +55,7 @@
 //! bias of `paper`, -omega0 dt, is the scheme's own and is measured in
 //! `tests/dsmc.rs` (dt halving).
 //!
-//! **The collision kernel.** physics.md: pick a pair uniformly among the
+//! **The collision kernel.** docs/physics.md: pick a pair uniformly among the
 //! cell's particles and a uniform angle for s, accept with probability
 //! max(0, -s . v_ij) / g_max. Averaged over s the acceptance is
 //! |v_ij| / (pi g_max), and the law of s given acceptance has density
@@ -69,7 +69,7 @@
 //! `collide.rs` check both the kernel moments and the dissipated energy).
 //! A "candidate" in [`DsmcStats`] is a pair tested in the first stage.
 //!
-//! **`paper`: how many collisions.** Read literally, as physics.md asks:
+//! **`paper`: how many collisions.** Read literally, as docs/physics.md asks:
 //! n_k = N~_k / (f l_c^2), T_k = sum |v - v_mean,k|^2 / (2 N~_k) (the plain
 //! variance of the cell's velocities, divided by N~_k, not N~_k - 1),
 //! omega_k = sigma n_k sqrt(4 pi T_k / m), and N~_k omega_k dt / 2
@@ -131,7 +131,7 @@
 //!
 //! **Observables.** W_perp = f_eff^{-1/2} sum over fictive particles of
 //! v_y e^{i k_m x} (and the y mode), velocities in v_th, so that
-//! <|W_perp|^2> has the scale of an N-particle system (physics.md section
+//! <|W_perp|^2> has the scale of an N-particle system (docs/physics.md section
 //! 4; `tests/dsmc.rs` checks <|W|^2> = N / 2 at equilibrium for f = 1 and
 //! 10). T_g / T0 is the velocity variance of all fictive particles about
 //! their mean (as in MD); momentum is |sum v| / N~ in m v_th. The phases
@@ -245,7 +245,7 @@ pub struct DsmcConfig {
     /// Accept a time step with more than [`MAX_COLLISIONS_PER_STEP`]
     /// expected collisions per particle (then only a warning).
     pub force: bool,
-    /// Remove the centre-of-mass velocity every step (physics.md 4b);
+    /// Remove the centre-of-mass velocity every step (docs/physics.md 4b);
     /// true unless a test wants to see the drift.
     pub remove_drift: bool,
 }

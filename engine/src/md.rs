@@ -1,5 +1,5 @@
 //! Event-driven molecular dynamics of inelastic hard disks in the stationary
-//! representation of the homogeneous cooling state (physics.md sections 2, 3).
+//! representation of the homogeneous cooling state (docs/physics.md sections 2, 3).
 //!
 //! # Integration
 //!
@@ -12,7 +12,7 @@
 //! folds the factor (1 + omega0 s) into u, resets s to 0 and accumulates tau,
 //! which keeps event times and velocities O(1). A rebase also removes the
 //! centre-of-mass velocity (rounding noise would otherwise grow as
-//! e^{omega0 tau}, physics.md 4b) and re-predicts every event, since all
+//! e^{omega0 tau}, docs/physics.md 4b) and re-predicts every event, since all
 //! trajectories changed.
 //!
 //! # Events

@@ -4,7 +4,7 @@
 //! temperature T0 = 1 (so a velocity component of a Maxwellian at T0 has unit
 //! variance), and time in sigma / sqrt(T0 / m).
 //!
-//! Derived scales (physics.md section 1): v_th = sqrt(2 T0 / m) = sqrt(2),
+//! Derived scales (docs/physics.md section 1): v_th = sqrt(2 T0 / m) = sqrt(2),
 //! lambda0 = 1 / (n sigma), t* = lambda0 / v_th. Public times are in t*.
 
 /// Thermal velocity v_th = sqrt(2 T0 / m) in internal units.

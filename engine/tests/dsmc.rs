@@ -14,14 +14,14 @@ use granflux_engine::{Engine, EngineError, RunPlan, SampleBuffer, run};
 
 const DENSITY: f64 = 0.01;
 
-/// First Sonine coefficient a2 (physics.md (2.13)); duplicated from
+/// First Sonine coefficient a2 (docs/physics.md (2.13)); duplicated from
 /// granflux-analysis so the engine's tests do not depend on it.
 fn a2(alpha: f64) -> f64 {
     16.0 * (1.0 - alpha) * (1.0 - 2.0 * alpha * alpha)
         / (57.0 - 25.0 * alpha + 30.0 * alpha * alpha - 30.0 * alpha.powi(3))
 }
 
-/// omega0 = zeta_H(0) / 2 in 1/t* (physics.md (2.12)).
+/// omega0 = zeta_H(0) / 2 in 1/t* (docs/physics.md (2.12)).
 fn omega0(alpha: f64) -> f64 {
     0.5 * (1.0 - alpha * alpha) * (PI / 2.0).sqrt() * (1.0 + 3.0 * a2(alpha) / 16.0)
 }
@@ -306,7 +306,7 @@ fn same_seed_gives_bit_identical_samples() {
     }
 }
 
-/// physics.md 4b: the anti-drag amplifies momentum rounding noise as
+/// docs/physics.md 4b: the anti-drag amplifies momentum rounding noise as
 /// e^{omega0 tau} (e^{2247} over 10^4 t* at alpha = 0.8). With the drift
 /// removed every step the momentum per particle stays at rounding level
 /// (bound 1e-12 m v_th, observed ~1e-17) over 10^4 t*; without removal it

@@ -8,7 +8,7 @@ use granflux_engine::{Engine, RunPlan, Sample, SampleBuffer, run};
 
 const DENSITY: f64 = 0.01;
 
-/// omega0 = zeta_H(0) / 2 in 1/t* (physics.md (2.12), (2.13)); duplicated
+/// omega0 = zeta_H(0) / 2 in 1/t* (docs/physics.md (2.12), (2.13)); duplicated
 /// from granflux-analysis so the engine's tests do not depend on it.
 fn omega0(alpha: f64) -> f64 {
     let a2 = 16.0 * (1.0 - alpha) * (1.0 - 2.0 * alpha * alpha)
@@ -79,7 +79,7 @@ fn no_overlap_ever_inelastic() {
 /// Elastic collision frequency against Enskog kinetic theory.
 ///
 /// Boltzmann rate per particle for hard disks: sigma n sqrt(4 pi T / m)
-/// (physics.md 4), i.e. sqrt(2 pi) sqrt(T/T0) per t*. At finite density the
+/// (docs/physics.md 4), i.e. sqrt(2 pi) sqrt(T/T0) per t*. At finite density the
 /// rate is multiplied by the pair correlation at contact, chi = 1.0124 at
 /// n sigma^2 = 0.01 (Henderson's chi for disks), and the density seen by one
 /// disk is (N - 1) / L^2 (0.1% at N = 1000). The statistical error comes from

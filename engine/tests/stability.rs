@@ -17,12 +17,12 @@ fn a2(alpha: f64) -> f64 {
         / (57.0 - 25.0 * alpha + 30.0 * alpha * alpha - 30.0 * alpha.powi(3))
 }
 
-/// omega0 = zeta_H(0) / 2 in 1/t* (physics.md (2.12), (2.13)).
+/// omega0 = zeta_H(0) / 2 in 1/t* (docs/physics.md (2.12), (2.13)).
 fn omega0(alpha: f64) -> f64 {
     0.5 * (1.0 - alpha * alpha) * (std::f64::consts::PI / 2.0).sqrt() * (1.0 + 3.0 * a2(alpha) / 16.0)
 }
 
-/// Critical size N_c = (2 pi)^2 nu~ / (n sigma^2 omega0) (physics.md
+/// Critical size N_c = (2 pi)^2 nu~ / (n sigma^2 omega0) (docs/physics.md
 /// section 6: shear stability needs nu~ k~^2 > omega0 with
 /// k~ = 2 pi / sqrt(N n)), standard first Sonine eta*; duplicated from
 /// granflux-analysis so the engine's tests do not depend on it.

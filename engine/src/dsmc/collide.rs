@@ -54,7 +54,7 @@ pub(crate) fn paper_target(particles: &[Particle], rate_factor: f64, remainder: 
         s2 += p.vx * p.vx + p.vy * p.vy;
     }
     let nf = n as f64;
-    // T_k = <|v - v_mean|^2> / 2 over the cell (physics.md: "the
+    // T_k = <|v - v_mean|^2> / 2 over the cell (docs/physics.md: "the
     // velocity variance in the cell", the plain 1 / N~_k mean).
     let t_k = ((s2 - (sx * sx + sy * sy) / nf) / (2.0 * nf)).max(0.0);
     *remainder += rate_factor * nf * nf * t_k.sqrt();
@@ -191,7 +191,7 @@ mod tests {
     /// Each accepted pair conserves momentum to rounding and loses exactly
     /// (1 - alpha^2) / 4 (s . v_ij)^2 = (1 - alpha^2) / 4 |v_ij|^2 cos^2;
     /// over many collisions the mean of cos^2 must be E[1 - b^2] = 2/3, the
-    /// value for the kernel (-s . v_ij)_+ of physics.md (the density of
+    /// value for the kernel (-s . v_ij)_+ of docs/physics.md (the density of
     /// the angle is cos / 2, so E[cos^2] = (1/2) int cos^3 = 2/3).
     #[test]
     fn collision_rule_conserves_momentum_and_dissipates_the_right_energy() {
@@ -230,7 +230,7 @@ mod tests {
     }
 
     /// The two-stage draw (accept on |v_ij| / g_max, then b uniform) has the
-    /// same law of accepted (pair, s) as physics.md's uniform angle accepted
+    /// same law of accepted (pair, s) as docs/physics.md's uniform angle accepted
     /// with (-s . v_ij)_+ / g_max: compare the accepted fraction of
     /// (-s . v_ij)_+ moments by brute force on the literal scheme.
     #[test]

@@ -446,7 +446,7 @@ impl DsmcEngine {
             }
         }
         let nf = self.n_fictive as f64;
-        // Velocities to v_th, and the f^{-1/2} weight of physics.md 4.
+        // Velocities to v_th, and the f^{-1/2} weight of docs/physics.md 4.
         let g = growth / V_TH;
         let w_scale = g / self.f_eff.sqrt();
         let (px, py) = (px * g / nf, py * g / nf);

@@ -18,7 +18,7 @@ pub struct DsmcStats {
     pub collisions: u64,
     /// Candidate pairs tested against the acceptance bound. A candidate is
     /// accepted with probability |v_ij| / g_max (see the module docs for
-    /// why this is physics.md's uniform-angle rule with pi times fewer
+    /// why this is docs/physics.md's uniform-angle rule with pi times fewer
     /// draws).
     pub candidates: u64,
     /// Times a candidate's |v_ij| exceeded its cell's bound g_max, which

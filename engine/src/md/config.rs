@@ -26,7 +26,7 @@ pub struct MdConfig {
     pub cell_occupancy: f64,
     /// Interval between clock rebases (and centre-of-mass removals), in t*.
     pub rebase_interval: f64,
-    /// Remove the centre-of-mass velocity at every rebase (physics.md 4b).
+    /// Remove the centre-of-mass velocity at every rebase (docs/physics.md 4b).
     /// Only conservation tests turn this off.
     pub remove_drift: bool,
 }

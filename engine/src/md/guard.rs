@@ -75,7 +75,7 @@ impl MdEngine {
         let density = self.cfg.density.get();
         // Temperature of u at the last rebase: T = <|u|^2> / 2 (m = 1, the
         // mean is removed); the Enskog frequency per disk is
-        // chi n sigma sqrt(4 pi T / m) (physics.md section 4, times chi).
+        // chi n sigma sqrt(4 pi T / m) (docs/physics.md section 4, times chi).
         let t_u = (self.rate_u2 / (2.0 * n)).max(0.0);
         let per_disk = enskog_chi(density) * density * (4.0 * std::f64::consts::PI * t_u).sqrt();
         let expected_collisions = 0.5 * n * per_disk * ds.max(0.0);
