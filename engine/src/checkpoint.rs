@@ -1,4 +1,4 @@
-//! Exact checkpoints of a run (issue 6): the engine state and the run loop's
+//! Exact checkpoints of a run: the engine state and the run loop's
 //! position, as opaque bytes the caller stores or sends anywhere.
 //!
 //! # What "exact" means
@@ -77,21 +77,17 @@
 //! sample interval; the duration may differ, samples are placed by index)
 //! are those of the run being resumed, and says which differs.
 //!
-//! # Cost (measured with `examples/checkpoint_cost.rs`)
+//! # Cost
 //!
-//! MD, N = 1000 (31 x 31 cells): 60 071 bytes (56 bytes a disk, 4 a
-//! cell). DSMC, f N = 10^4 (N = 1000, f = 10, 20 x 20 cells): 326 681
-//! bytes (32 bytes a fictive particle, 16 a cell). On the shared 2-core
-//! machine of 14 Dec 2026 (load average ~9, so every figure is inflated
-//! and noisy): `save_state` 0.01 ms; `to_bytes` 0.5 to 1.6 ms (MD) and 1.3
-//! to 2.7 ms (DSMC); `from_bytes` 0.2 to 1.6 and 1.9 to 4.1 ms;
-//! `restore_state` (MD: with the rebuild of every prediction) 0.2 to 1.4
-//! ms and 0.02 ms. Against the 36 ms (MD) and 100 ms (DSMC) that 5 t* of
-//! run with samples every 0.1 t* took in the same conditions, one
-//! checkpoint every 5 t* (the most often MD can take them) costs 1 to 4 %;
-//! at the worker's natural cadence (one per uploaded chunk of hundreds of
-//! samples) it is well under 1 %. The uninterrupted run pays no rebuild
-//! for a checkpoint: the rebuild is the rebase's, which happens anyway.
+//! Size: MD, N = 1000 (31 x 31 cells): 60 071 bytes (56 bytes a disk, 4 a
+//! cell). DSMC, f N = 10^4 (N = 1000, f = 10, 20 x 20 cells): 326 681 bytes (32
+//! bytes a fictive particle, 16 a cell). Encoding, decoding and restoring take
+//! milliseconds, a few percent of a run at the most frequent cadence (one
+//! checkpoint every 5 t*, the most often MD can take them) and far less at a
+//! worker's; `examples/checkpoint_cost.rs` measures them, and its figures are
+//! in BENCHMARKS.md, "Notes moved from the engine's code comments". The
+//! uninterrupted run pays no rebuild for a checkpoint: the rebuild is the
+//! rebase's, which happens anyway.
 
 use crate::EngineError;
 

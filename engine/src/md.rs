@@ -35,23 +35,35 @@
 //! The gas is dilute (n sigma^2 = 0.01: about 0.01 disks in a sigma x sigma
 //! cell), so the cell side is chosen for cost, not for contact: by default
 //! about [`DEFAULT_CELL_OCCUPANCY`] disks per cell on average (see
-//! BENCHMARKS.md for the measurement behind that default). Cells are
-//! fixed-stride arrays (count, then members), not linked lists; a scan
+//! BENCHMARKS.md, MD engine, for the measurement behind that default). Cells
+//! are fixed-stride arrays (count, then members), not linked lists; a scan
 //! copies the members of all its cells into one list first, so its pair loop
 //! has a single, mispredicted, exit, and a branch-free first pass picks the
-//! pairs that approach and meet instead of branching on the coin-toss sign
-//! of the approach speed. With about 9
-//! crossings per collision the cost is dominated by crossings, mispredicted
-//! branches and cache misses, not by instructions or the queue
-//! (BENCHMARKS.md).
+//! pairs that approach and meet instead of branching on the coin-toss sign of
+//! the approach speed. Crossings are most of the events, so the cost is in
+//! crossings, mispredicted branches and cache misses rather than in
+//! instructions or the queue (profiles: BENCHMARKS.md, "Notes moved from the
+//! engine's code comments").
 //!
 //! # Sampling
 //!
-//! `sample` needs sin and cos of k x and k y for every disk; the library
-//! sin_cos branches on its argument's range and quadrant, so the calls are
-//! made in order of the phase (128 disks at a time) and summed in disk
-//! order: the same values and the same sums, with far fewer mispredicted
-//! branches (BENCHMARKS.md).
+//! `sample` needs e^{i k x} and e^{i k y} for every disk. They come from the
+//! table-and-polynomial phases shared with DSMC (`crate::phase`: within
+//! ~5e-16 of `sin_cos` per term, no data-dependent branch); on CPUs with
+//! AVX2 the phases of a block of disks are computed together in 4-wide
+//! registers, with the same values and the sums in disk order, so both
+//! paths give the same bits.
+//!
+//! # Layout
+//!
+//! This file holds the engine's state, its construction, the event loop
+//! (`step`, `advance_to`) and the rebase. Each part a performance change
+//! usually touches alone has a file of its own under `md/`: `config.rs`
+//! (the parameters and their validation), `cells.rs` (the cell grid, the
+//! cell lists, crossings), `pairs.rs` (the per-disk records, pair
+//! prediction, the scans and the collision rule), `guard.rs` (the collapse
+//! guard and the diagnostics it reports), `sample.rs` (the sample),
+//! `queue.rs` (the calendar queue) and `snapshot.rs` (checkpoints).
 //!
 //! # Robustness
 //!
@@ -134,7 +146,7 @@ pub struct MdStats {
 }
 
 /// Bucket width of the calendar queue in units of the mean time between
-/// events (measured: see BENCHMARKS.md).
+/// events (widths of 1 to 4 cost about the same: BENCHMARKS.md, MD engine).
 const QUEUE_BUCKET_EVENTS: f64 = 2.0;
 
 /// Calendar buckets per disk (the ring then spans about this many times the
@@ -331,7 +343,7 @@ impl MdEngine {
             self.queue.set(i, self.crossings[i].next());
         }
         // Each pair is predicted from both sides; a rebase happens every few
-        // t*, so the doubled work is a small share (see BENCHMARKS.md).
+        // t*, so the doubled work is a small share of a run.
         for i in 0..self.disks.len() {
             let mut p = self.probe(i);
             let cells = self.block(i);
@@ -484,8 +496,9 @@ impl Engine for MdEngine {
 
     fn sample(&self) -> StateSample {
         // With AVX2 the phases of a block of disks at a time, in 4-wide
-        // registers (the same bits; with baseline x86-64's 2-wide ones the
-        // blocks did not pay, BENCHMARKS.md).
+        // registers (the same bits). Baseline x86-64 takes the scalar path: its
+        // 2-wide registers do not make blocks pay (BENCHMARKS.md, "Notes moved
+        // from the engine's code comments").
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked on the line above).

@@ -42,11 +42,11 @@ impl Flight {
     }
 }
 
-/// One fictive particle: position (sigma) and velocity (internal units).
-/// Array of structures on purpose: the per-step sort moves whole particles,
-/// one 32-byte record per move instead of four scattered array writes
-/// (about 10 % faster per step than four arrays, measured with the
-/// criterion bench), and a collision touches one record per partner.
+/// One fictive particle: position (sigma) and velocity (internal units). Array
+/// of structures on purpose: the per-step sort moves whole particles, one
+/// 32-byte record per move instead of four scattered array writes (faster per
+/// step than four arrays: BENCHMARKS.md, "Notes moved from the engine's code
+/// comments"), and a collision touches one record per partner.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[repr(C, align(32))]
 pub(crate) struct Particle {
@@ -80,7 +80,7 @@ pub struct DsmcEngine {
     spare: Vec<Particle>,
     /// Cell of each particle of `p` after streaming (before the sort).
     cell_of: Vec<u32>,
-    /// Particles of cell k are p[cell_start[k]..cell_start[k + 1]].
+    /// Particles of cell k are `p[cell_start[k]..cell_start[k + 1]]`.
     cell_start: Vec<u32>,
     /// Scratch for the sort: [`SORT_LANES`] counters per cell.
     cursor: Vec<u32>,
@@ -171,11 +171,10 @@ impl DsmcEngine {
     /// after streaming.
     ///
     /// Two passes, the counting sort fused into the streaming: the first
-    /// streams each particle in place, records its cell and counts it;
-    /// the second copies the particles into their sorted slots. (A separate
-    /// counting pass over the cell indices cost more; so did storing
-    /// nothing in the first pass and streaming again, bit for bit, in the
-    /// scatter: BENCHMARKS.md.)
+    /// streams each particle in place, records its cell and counts it; the
+    /// second copies the particles into their sorted slots (the alternatives
+    /// that cost more are listed in BENCHMARKS.md, "Notes moved from the
+    /// engine's code comments").
     ///
     /// The particles arrive nearly sorted (most stay in their cell), so a
     /// plain counting sort increments the same counter for long runs of

@@ -13,9 +13,10 @@ pub(super) const OVERLAP_TOLERANCE: f64 = 1e-9;
 
 /// A disk's free flight, all that a pair test reads: the position is
 /// (x0 + ux s, y0 + uy s) at internal time s. 32 bytes, two to a cache line:
-/// the flights of N = 1000 disks fit in 32 KB, half of what whole disk
-/// records took, and the first touch of a partner's line was the largest
-/// single stall of the pair loop (BENCHMARKS.md).
+/// the flights of N = 1000 disks fit in 32 KB, and a pair test loads half
+/// the bytes a whole disk record would cost it (the first touch of a
+/// partner's line was the pair loop's largest stall: BENCHMARKS.md, "Notes
+/// moved from the engine's code comments").
 #[derive(Debug, Clone, Copy)]
 #[repr(align(32))]
 pub(super) struct Flight {
@@ -47,8 +48,8 @@ pub(super) struct Disk {
     pub(super) partner_count: u32,
     /// Collisions this disk took part in (stale-event detection).
     pub(super) count: u32,
-    /// Cell coordinates (kept apart: an integer division per event to
-    /// split a flat index showed up in profiles).
+    /// Cell coordinates (kept apart: splitting a flat index would cost an
+    /// integer division per event).
     pub(super) cx: u16,
     pub(super) cy: u16,
 }
@@ -170,11 +171,11 @@ impl MdEngine {
             shifts[c] = (p.x - sx, p.y - sy);
         }
         let shifts = &self.shifts;
-        // Pass 1, branch-free: which pairs approach and meet (few do). It
-        // keeps only their list positions; pass 2 recomputes the same
-        // numbers from the same inputs for those few. Slices and masked
-        // indices keep bounds checks out of this loop, whose instruction
-        // count is most of a scan's cost (measured, BENCHMARKS.md).
+        // Pass 1, branch-free: which pairs approach and meet (few do). It keeps
+        // only their list positions; pass 2 recomputes the same numbers from
+        // the same inputs for those few. Slices and masked indices keep bounds
+        // checks out of this loop, whose instructions are most of a scan's cost
+        // (BENCHMARKS.md, "Notes moved from the engine's code comments").
         let members = &self.gather_disk[..n];
         let in_cell = &self.gather_cell[..n];
         let flights = &self.flights;
@@ -269,11 +270,11 @@ impl MdEngine {
 /// the pair overlaps beyond rounding. The probe's own disk is rejected as
 /// receding (r = v = 0).
 ///
-/// Selects, not branches: the sign of nbb is a coin toss, so a branch on it
-/// is mispredicted for about half the pairs; computing the square root and
-/// division for every pair costs more instructions but less time once the
-/// scans are gathered (measured, BENCHMARKS.md). Only the rare "this beats a
-/// best" tests branch.
+/// Selects, not branches: the sign of nbb is a coin toss, so a branch on it is
+/// mispredicted for about half the pairs; computing the square root and
+/// division for every pair costs more instructions but less time once the scans
+/// are gathered (BENCHMARKS.md, "Notes moved from the engine's code comments").
+/// Only the rare "this beats a best" tests branch.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn offer(

@@ -7,12 +7,12 @@ use crate::phase::BATCH;
 use crate::units::V_TH;
 
 impl MdEngine {
-    /// [`Engine::sample`] one disk at a time.
+    /// [`crate::Engine::sample`] one disk at a time.
     pub(super) fn sample_scalar(&self) -> StateSample {
         // e^{i k_m x} by the table-and-polynomial phases shared with DSMC
-        // (within ~5e-16 of sin_cos per term, no data-dependent branch):
-        // sampling with the library sin_cos was about a quarter of the time
-        // of a run sampling every 0.1 t* (BENCHMARKS.md).
+        // (within ~5e-16 of sin_cos per term, no data-dependent branch), much
+        // cheaper than the library sin_cos (BENCHMARKS.md, "Notes moved from
+        // the engine's code comments").
         let g = (1.0 + self.omega * self.s_now) / V_TH;
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
@@ -36,7 +36,7 @@ impl MdEngine {
         StateSample { w: (wr, wi), wy: (wyr, wyi), temperature, momentum: (px * px + py * py).sqrt() / n }
     }
 
-    /// [`Engine::sample`] with the phases of [`BATCH`] disks at a time,
+    /// [`crate::Engine::sample`] with the phases of [`BATCH`] disks at a time,
     /// compiled for AVX2: the same values and sums in the same order as
     /// [`MdEngine::sample_scalar`], bit for bit.
     #[cfg(target_arch = "x86_64")]
