@@ -1,7 +1,7 @@
 //! DSMC throughput in particle-steps per second (criterion reports
 //! "elements/s" = fictive particles x steps / s).
 //!
-//! Issue 3 setup: N = 1000, n sigma^2 = 0.01, alpha = 0.8, 20 x 20 cells,
+//! Setup: N = 1000, n sigma^2 = 0.01, alpha = 0.8, 20 x 20 cells,
 //! dt = 0.02 t*, f = 10 (f N = 1e4) and f = 100 (f N = 1e5). One iteration
 //! advances 0.1 t* (5 steps) and, in `with_sampling`, takes the W_perp
 //! sample the run driver takes every 0.1 t*. `sample_only` isolates the

@@ -1,5 +1,5 @@
 //! Criterion benchmark of the MD engine: collisions per second on one core
-//! at n sigma^2 = 0.01, alpha = 0.8, N = 1000 and 10000 (issue 2).
+//! at n sigma^2 = 0.01, alpha = 0.8, N = 1000 and 10000.
 //!
 //! `cargo bench -p granflux-engine --bench md`. Each iteration advances a
 //! relaxed system by 0.5 t* (about 625 collisions per 1000 disks) and takes

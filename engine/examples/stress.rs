@@ -1,5 +1,4 @@
-//! Long MD stress run (issue 7, "Numerical stability"; results in
-//! STABILITY.md):
+//! Long MD stress run (numerical stability; results in STABILITY.md):
 //!
 //! ```text
 //! cargo run --release -p granflux-engine --example stress -- \

@@ -252,7 +252,7 @@ pub struct DsmcConfig {
 
 impl DsmcConfig {
     /// Validated configuration (`force` = false, `remove_drift` = true).
-    #[allow(clippy::too_many_arguments)] // the parameters of the CLI contract, in its order
+    #[allow(clippy::too_many_arguments)] // one argument per run parameter
     pub fn new(
         n_particles: usize,
         density: f64,

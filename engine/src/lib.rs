@@ -32,7 +32,7 @@
 //! tests and the collision rule, the collapse guard, sampling, the calendar
 //! queue and checkpoint snapshots.
 //!
-//! Exact checkpoints ([`Checkpoint`], issue 6): an observer that keeps
+//! Exact checkpoints ([`Checkpoint`]): an observer that keeps
 //! them, bytes that survive anywhere, and a resumed run that continues
 //! bit-identically (see `checkpoint`'s module docs for where they are
 //! taken and why resuming is exact):

@@ -1,4 +1,4 @@
-//! Exact checkpoint and resume (issue 6): a run resumed from a checkpoint
+//! Exact checkpoint and resume: a run resumed from a checkpoint
 //! emits the same samples, bit for bit, as the uninterrupted run; taking
 //! checkpoints does not change a run; checkpoints of another engine, point
 //! or plan, and corrupted bytes, are refused with an error naming

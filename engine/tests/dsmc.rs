@@ -145,7 +145,7 @@ fn homogeneous_gas_collides_at_the_boltzmann_rate_and_keeps_t0() {
             r.stats.acceptance_bound_raises
         );
         assert!((ratio - expected_ratio).abs() < ratio_tol, "{scheme}: ratio {ratio}");
-        // Both are "1 within statistics" in the sense of the issue:
+        // Both schemes also give a ratio of 1 within statistics:
         assert!((ratio - 1.0).abs() < ratio_tol + 0.003, "{scheme}: ratio {ratio}");
         let expected_t = match scheme {
             CollisionScheme::Ntc => 1.0,
@@ -251,7 +251,7 @@ fn w_perp_has_the_scale_of_n_real_particles() {
 /// The fast phases against `f64::sin_cos` on a whole sample: W, T_g and
 /// momentum recomputed from the public state. The per-term error of the
 /// table + polynomial is ~5e-16 (phase.rs), so the relative error on W is
-/// ~1e-15; bound 1e-12 as the issue asks.
+/// ~1e-15; bound 1e-12.
 #[test]
 fn sample_matches_a_direct_computation_with_std_sin_cos() {
     for f in [1.0, 3.7] {

@@ -1,4 +1,4 @@
-//! Numerical stability (issue 7): strongly inelastic MD, the collapse
+//! Numerical stability: strongly inelastic MD, the collapse
 //! guard, alpha = 1 exactly, sizes near the critical size, DSMC dt
 //! convergence. The long runs (10^9 collisions) are commands recorded in
 //! STABILITY.md; these are their fast siblings (each a few seconds in
