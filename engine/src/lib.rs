@@ -23,7 +23,7 @@
 //! ```
 //!
 //! Module layout: one convention across the crate, the one the Rust
-//! reference recommends: a module with submodules is a file `foo.rs` next to
+//! reference encourages: a module with submodules is a file `foo.rs` next to
 //! a directory `foo/` holding its submodules (`md.rs` and `md/`, `dsmc.rs`
 //! and `dsmc/`, `dsmc/engine.rs` and `dsmc/engine/`); there is no `mod.rs`
 //! (clippy's `mod_module_files` lint, set in the crate's Cargo.toml, keeps it
