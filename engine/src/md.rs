@@ -1,5 +1,5 @@
 //! Event-driven molecular dynamics of inelastic hard disks in the stationary
-//! representation of the homogeneous cooling state (physics.md sections 2, 3).
+//! representation of the homogeneous cooling state (docs/physics.md sections 2, 3).
 //!
 //! # Integration
 //!
@@ -12,7 +12,7 @@
 //! folds the factor (1 + omega0 s) into u, resets s to 0 and accumulates tau,
 //! which keeps event times and velocities O(1). A rebase also removes the
 //! centre-of-mass velocity (rounding noise would otherwise grow as
-//! e^{omega0 tau}, physics.md 4b) and re-predicts every event, since all
+//! e^{omega0 tau}, docs/physics.md 4b) and re-predicts every event, since all
 //! trajectories changed.
 //!
 //! # Events
@@ -35,23 +35,35 @@
 //! The gas is dilute (n sigma^2 = 0.01: about 0.01 disks in a sigma x sigma
 //! cell), so the cell side is chosen for cost, not for contact: by default
 //! about [`DEFAULT_CELL_OCCUPANCY`] disks per cell on average (see
-//! BENCHMARKS.md for the measurement behind that default). Cells are
-//! fixed-stride arrays (count, then members), not linked lists; a scan
+//! BENCHMARKS.md, MD engine, for the measurement behind that default). Cells
+//! are fixed-stride arrays (count, then members), not linked lists; a scan
 //! copies the members of all its cells into one list first, so its pair loop
 //! has a single, mispredicted, exit, and a branch-free first pass picks the
-//! pairs that approach and meet instead of branching on the coin-toss sign
-//! of the approach speed. With about 9
-//! crossings per collision the cost is dominated by crossings, mispredicted
-//! branches and cache misses, not by instructions or the queue
-//! (BENCHMARKS.md).
+//! pairs that approach and meet instead of branching on the coin-toss sign of
+//! the approach speed. Crossings are most of the events, so the cost is in
+//! crossings, mispredicted branches and cache misses rather than in
+//! instructions or the queue (profiles: BENCHMARKS.md, "Notes moved from the
+//! engine's code comments").
 //!
 //! # Sampling
 //!
-//! `sample` needs sin and cos of k x and k y for every disk; the library
-//! sin_cos branches on its argument's range and quadrant, so the calls are
-//! made in order of the phase (128 disks at a time) and summed in disk
-//! order: the same values and the same sums, with far fewer mispredicted
-//! branches (BENCHMARKS.md).
+//! `sample` needs e^{i k x} and e^{i k y} for every disk. They come from the
+//! table-and-polynomial phases shared with DSMC (`crate::phase`: within
+//! ~5e-16 of `sin_cos` per term, no data-dependent branch); on CPUs with
+//! AVX2 the phases of a block of disks are computed together in 4-wide
+//! registers, with the same values and the sums in disk order, so both
+//! paths give the same bits.
+//!
+//! # Layout
+//!
+//! This file holds the engine's state, its construction, the event loop
+//! (`step`, `advance_to`) and the rebase. Each part a performance change
+//! usually touches alone has a file of its own under `md/`: `config.rs`
+//! (the parameters and their validation), `cells.rs` (the cell grid, the
+//! cell lists, crossings), `pairs.rs` (the per-disk records, pair
+//! prediction, the scans and the collision rule), `guard.rs` (the collapse
+//! guard and the diagnostics it reports), `sample.rs` (the sample),
+//! `queue.rs` (the calendar queue) and `snapshot.rs` (checkpoints).
 //!
 //! # Robustness
 //!
@@ -89,173 +101,32 @@
 //! those back and runs the same full re-prediction as the rebase did. See
 //! `crate::checkpoint` for why this is exact and what it costs.
 
-use std::hint::select_unpredictable;
-
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
+mod cells;
+mod config;
+mod guard;
+mod pairs;
 mod queue;
+mod sample;
 mod snapshot;
 
+use cells::{CellLists, Crossings, GATHER_STRIDE, Line, cells_per_side, wrap};
+pub use config::{DEFAULT_CELL_OCCUPANCY, DEFAULT_REBASE_INTERVAL, MdConfig};
+use guard::GUARD_CHECK_EVENTS;
+pub use guard::{COLLAPSE_PREFIX, COLLAPSE_RATE_FACTOR, COLLAPSE_SLACK_PER_DISK, HOMOGENEOUS_TEMPERATURE_RANGE};
+use pairs::{CANDIDATE_CAPACITY, Disk, Flight, GATHER_CAPACITY, SHIFT_TABLE};
 use queue::CalendarQueue;
 pub(crate) use snapshot::MdState;
 
+use crate::EngineError;
 use crate::driver::{Engine, StateSample};
 use crate::phase::Phase;
 use crate::units::{Units, V_TH};
-use crate::{Density, EngineError, Restitution};
-
-/// Default mean number of disks per MD cell (cell side = sqrt(occupancy / n)).
-pub const DEFAULT_CELL_OCCUPANCY: f64 = 1.0;
-
-/// Default interval between rebases of the internal clock, in t*.
-pub const DEFAULT_REBASE_INTERVAL: f64 = 5.0;
-
-/// Relative overlap beyond which a pair counts as overlapping (rounding is
-/// about 1e-15 relative at O(1) coordinates; 1e-9 leaves a wide margin).
-const OVERLAP_TOLERANCE: f64 = 1e-9;
 
 const NO_PARTNER: u32 = u32::MAX;
-
-/// Collapse guard: an `advance_to` fails once the gas has done more than this
-/// many times the collisions (and events) that the Enskog rate at the
-/// current temperature predicts for the interval, plus
-/// [`COLLAPSE_SLACK_PER_DISK`] per disk.
-///
-/// Why 100: the Enskog rate per disk is chi(n) n sigma sqrt(4 pi T / m).
-/// A cluster raises it locally by its density (at most ~115 times
-/// n sigma^2 = 0.01, hexagonal packing) times its chi, but clustered
-/// regions are also colder (they dissipate more), and only part of the gas
-/// is in them; a whole-gas rate 100 times the dilute one at the global
-/// temperature is beyond any cluster at finite temperature. Inelastic
-/// collapse (infinitely many collisions in finite time, McNamara and Young)
-/// passes any finite bound, so it is caught after a bounded amount of work
-/// instead of hanging the event loop.
-pub const COLLAPSE_RATE_FACTOR: f64 = 100.0;
-
-/// Collisions (and events) per disk always allowed in one `advance_to`, so
-/// short intervals with few expected collisions cannot trip the guard.
-pub const COLLAPSE_SLACK_PER_DISK: f64 = 100.0;
-
-/// Start of the message of the collapse error (see
-/// [`crate::EngineError::is_collapse`]).
-pub const COLLAPSE_PREFIX: &str = "inelastic collapse or clustering";
-
-/// Range of T_g / T0 outside which a run with omega0 > 0 stops at a rebase
-/// (the second half of the collapse guard). In the stationary
-/// representation the anti-drag restores what the collisions take, so the
-/// steady T_g stays near T0 (0.8 to 1.05 in every stable case measured,
-/// STABILITY.md). Once clusters form, the disks outside them collide
-/// rarely while the anti-drag heats every disk as e^{2 omega0 tau}: T_g
-/// runs away (measured: 10^3 T0 within 20 t* at alpha = 0.3, N = 4000,
-/// above the critical size), and the samples no longer describe a
-/// homogeneous state. A factor 10 either way is far outside any
-/// fluctuation of a homogeneous gas of a few hundred disks or more.
-pub const HOMOGENEOUS_TEMPERATURE_RANGE: (f64, f64) = (0.1, 10.0);
-
-/// Events between two checks of the collapse guard.
-const GUARD_CHECK_EVENTS: u64 = 4096;
-
-/// Limits of one `advance_to` (see [`MdEngine::collapse_guard`]).
-#[derive(Debug, Clone, Copy)]
-struct CollapseGuard {
-    /// Internal-clock span of the advance.
-    ds: f64,
-    /// The same span in t*.
-    dtau: f64,
-    /// Expected collisions per disk per unit of s (Enskog).
-    per_disk: f64,
-    /// Largest number of collisions and of events allowed.
-    collisions: f64,
-    events: f64,
-}
-
-/// Cells per side of the grid for a validated configuration: about
-/// `cell_occupancy` disks per cell, cells at least sigma wide, at least 3.
-fn cells_per_side(cfg: &MdConfig) -> usize {
-    let density = cfg.density.get();
-    let side = Units::box_side(cfg.n_particles, density);
-    let target_side = (cfg.cell_occupancy / density).sqrt().max(1.0);
-    ((side / target_side).floor() as usize).clamp(3, u16::MAX as usize)
-}
-
-/// Enskog pair correlation at contact for hard disks (Henderson):
-/// chi = (1 - 7 phi / 16) / (1 - phi)^2 with phi = pi n sigma^2 / 4.
-fn enskog_chi(density: f64) -> f64 {
-    let phi = std::f64::consts::PI * density / 4.0;
-    (1.0 - 7.0 * phi / 16.0) / ((1.0 - phi) * (1.0 - phi))
-}
-
-/// Parameters of an MD run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MdConfig {
-    /// Number of disks N (>= 2).
-    pub n_particles: usize,
-    /// Area density n sigma^2.
-    pub density: Density,
-    /// Restitution coefficient alpha.
-    pub alpha: Restitution,
-    /// Anti-drag rate omega0, in 1 / t* (from kinetic theory; 0 when elastic).
-    pub omega0: f64,
-    /// Seed of the initial state.
-    pub seed: u64,
-    /// Mean disks per cell; the cell side follows from it and the density.
-    pub cell_occupancy: f64,
-    /// Interval between clock rebases (and centre-of-mass removals), in t*.
-    pub rebase_interval: f64,
-    /// Remove the centre-of-mass velocity at every rebase (physics.md 4b).
-    /// Only conservation tests turn this off.
-    pub remove_drift: bool,
-}
-
-impl MdConfig {
-    /// Validated configuration with default cell occupancy and rebase interval.
-    pub fn new(n_particles: usize, density: f64, alpha: f64, omega0: f64, seed: u64) -> Result<Self, EngineError> {
-        let cfg = MdConfig {
-            n_particles,
-            density: Density::new(density)?,
-            alpha: Restitution::new(alpha)?,
-            omega0,
-            seed,
-            cell_occupancy: DEFAULT_CELL_OCCUPANCY,
-            rebase_interval: DEFAULT_REBASE_INTERVAL,
-            remove_drift: true,
-        };
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
-    /// Checks the fields that the types do not.
-    pub fn validate(&self) -> Result<(), EngineError> {
-        if self.n_particles < 2 {
-            return Err(EngineError::invalid("n", self.n_particles, "must be at least 2"));
-        }
-        if self.n_particles > (u32::MAX / 2) as usize {
-            return Err(EngineError::invalid("n", self.n_particles, format!("must be at most {}", u32::MAX / 2)));
-        }
-        if !(self.omega0.is_finite() && self.omega0 >= 0.0) {
-            return Err(EngineError::invalid("omega0", self.omega0, "must be a finite number >= 0"));
-        }
-        if !(self.cell_occupancy.is_finite() && self.cell_occupancy > 0.0) {
-            return Err(EngineError::invalid("cell-occupancy", self.cell_occupancy, "must be > 0"));
-        }
-        if !(self.rebase_interval.is_finite() && self.rebase_interval > 0.0) {
-            return Err(EngineError::invalid("rebase-interval", self.rebase_interval, "must be > 0"));
-        }
-        let side = Units::box_side(self.n_particles, self.density.get());
-        if side < 3.0 {
-            return Err(EngineError::invalid(
-                "n",
-                self.n_particles,
-                format!(
-                    "box side L = sqrt(N / density) = {side:.3} sigma; at least 3 sigma is needed (raise n or lower density)"
-                ),
-            ));
-        }
-        Ok(())
-    }
-}
 
 /// Counters of what the engine did, for diagnostics and benchmarks.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -274,179 +145,8 @@ pub struct MdStats {
     pub overlaps: u64,
 }
 
-/// A disk's free flight, all that a pair test reads: the position is
-/// (x0 + ux s, y0 + uy s) at internal time s. 32 bytes, two to a cache line:
-/// the flights of N = 1000 disks fit in 32 KB, half of what whole disk
-/// records took, and the first touch of a partner's line was the largest
-/// single stall of the pair loop (BENCHMARKS.md).
-#[derive(Debug, Clone, Copy)]
-#[repr(align(32))]
-struct Flight {
-    /// Position extrapolated back to s = 0 along the current velocity (set
-    /// at each collision, shifted by the box side at a periodic wrap;
-    /// crossings do not move it).
-    x0: f64,
-    y0: f64,
-    /// Velocity in the internal clock (constant between collisions).
-    ux: f64,
-    uy: f64,
-}
-
-impl Flight {
-    /// Position at internal time s.
-    #[inline(always)]
-    fn at(&self, s: f64) -> (f64, f64) {
-        (self.x0 + self.ux * s, self.y0 + self.uy * s)
-    }
-}
-
-/// The rest of a disk: its best known collision, collision count and cell
-/// (read by offers, stale checks and crossings, not by pair tests).
-#[derive(Debug, Clone, Copy)]
-struct Disk {
-    /// Best known collision: time, partner, partner's count at prediction.
-    coll_t: f64,
-    partner: u32,
-    partner_count: u32,
-    /// Collisions this disk took part in (stale-event detection).
-    count: u32,
-    /// Cell coordinates (kept apart: an integer division per event to
-    /// split a flat index showed up in profiles).
-    cx: u16,
-    cy: u16,
-}
-
-/// Next cell crossings of a disk, stepped incrementally: after a crossing
-/// along x the next one along x is one cell time (cell side / |u_x|) later
-/// and the one along y is unchanged. (Storing the cell times as well saved
-/// the division but not time, and made the array twice as large.)
-#[derive(Debug, Clone, Copy)]
-struct Crossings {
-    tx: f64,
-    ty: f64,
-}
-
-impl Crossings {
-    #[inline(always)]
-    fn next(&self) -> f64 {
-        self.tx.min(self.ty)
-    }
-}
-
-/// The moving side of a scan: disk `i` at s_now and its best collision so
-/// far, kept in registers while cells are scanned.
-#[derive(Debug, Clone, Copy)]
-struct Probe {
-    i: usize,
-    x: f64,
-    y: f64,
-    ux: f64,
-    uy: f64,
-    count: u32,
-    best_t: f64,
-    best_k: u32,
-    best_count: u32,
-}
-
-/// A neighbour column or row: its index (rows premultiplied by the number of
-/// cells per side) and the periodic shift to add to coordinates in it.
-type Line = (u32, f64);
-
-/// Cell lists as fixed-stride arrays: cell c owns `slots[c * stride ..
-/// (c + 1) * stride]`, whose first entry is the number of disks and the rest
-/// their indices. A scan reads one contiguous run (no pointer chase); the
-/// stride doubles when a cell fills up, so any clustering is handled.
-#[derive(Debug, Clone)]
-struct CellLists {
-    stride: usize,
-    slots: Vec<u32>,
-    /// Position of each disk within its cell's run.
-    pos: Vec<u32>,
-}
-
-impl CellLists {
-    fn new(n_cells: usize, n_disks: usize) -> Self {
-        let stride = GATHER_STRIDE;
-        CellLists { stride, slots: vec![0; n_cells * stride], pos: vec![0; n_disks] }
-    }
-
-    #[inline(always)]
-    fn members(&self, cell: usize) -> &[u32] {
-        let base = cell * self.stride;
-        let len = self.slots[base] as usize;
-        &self.slots[base + 1..base + 1 + len]
-    }
-
-    #[inline]
-    fn insert(&mut self, cell: usize, i: usize) {
-        let mut base = cell * self.stride;
-        let mut len = self.slots[base] as usize;
-        if len + 1 == self.stride {
-            self.grow();
-            base = cell * self.stride;
-            len = self.slots[base] as usize;
-        }
-        self.slots[base + 1 + len] = i as u32;
-        self.slots[base] = len as u32 + 1;
-        self.pos[i] = len as u32;
-    }
-
-    /// Moves disk i from cell `from` to cell `to`.
-    #[inline(always)]
-    fn relink(&mut self, from: usize, to: usize, i: usize) {
-        let base = from * self.stride;
-        let last = self.slots[base] as usize;
-        let at = self.pos[i] as usize;
-        let moved = self.slots[base + last];
-        self.slots[base + 1 + at] = moved;
-        self.pos[moved as usize] = at as u32;
-        self.slots[base] = last as u32 - 1;
-        let base = to * self.stride;
-        let len = self.slots[base] as usize;
-        if len + 1 == self.stride {
-            self.insert(to, i);
-            return;
-        }
-        self.slots[base + 1 + len] = i as u32;
-        self.slots[base] = len as u32 + 1;
-        self.pos[i] = len as u32;
-    }
-
-    #[cold]
-    fn grow(&mut self) {
-        let (old, stride) = (self.stride, 2 * self.stride);
-        let n_cells = self.slots.len() / old;
-        let mut slots = vec![0; n_cells * stride];
-        for c in 0..n_cells {
-            slots[c * stride..c * stride + old].copy_from_slice(&self.slots[c * old..(c + 1) * old]);
-        }
-        self.slots = slots;
-        self.stride = stride;
-    }
-}
-
-/// Initial cell stride (count + 7 disks); a cell holding more makes every
-/// stride double.
-const GATHER_STRIDE: usize = 8;
-
-/// Largest cell stride for which scans gather with fixed-size copies (cells
-/// reach 8 or more disks within a few t* at occupancy 1, so 16 is the usual
-/// stride in a run).
-const MAX_GATHER_STRIDE: usize = 32;
-
-/// Capacity of the gather lists: 9 cells of up to 31 disks, plus one block
-/// of slack because every copy moves a whole block.
-const GATHER_CAPACITY: usize = 9 * (MAX_GATHER_STRIDE - 1) + MAX_GATHER_STRIDE;
-
-/// Capacity of a scan's list of meeting pairs: a power of two at least
-/// GATHER_CAPACITY, so that a masked index needs no bounds check.
-const CANDIDATE_CAPACITY: usize = GATHER_CAPACITY.next_power_of_two();
-
-/// Size of a scan's table of periodic shifts (9 cells), a power of two.
-const SHIFT_TABLE: usize = 16;
-
 /// Bucket width of the calendar queue in units of the mean time between
-/// events (measured: see BENCHMARKS.md).
+/// events (widths of 1 to 4 cost about the same: BENCHMARKS.md, MD engine).
 const QUEUE_BUCKET_EVENTS: f64 = 2.0;
 
 /// Calendar buckets per disk (the ring then spans about this many times the
@@ -625,163 +325,6 @@ impl MdEngine {
         }
     }
 
-    /// Next cell crossings of disk i from scratch: after a collision or a
-    /// rebase, when u changed.
-    #[inline]
-    fn predict_crossings(&mut self, i: usize) {
-        let (d, f) = (&self.disks[i], &self.flights[i]);
-        let (x, y) = f.at(self.s_now);
-        let (cx, cy) = (d.cx as f64, d.cy as f64);
-        let l = self.cell_side;
-        let tx = axis_exit(x, f.ux, cx * l, (cx + 1.0) * l);
-        let ty = axis_exit(y, f.uy, cy * l, (cy + 1.0) * l);
-        self.crossings[i] = Crossings { tx: self.s_now + tx, ty: self.s_now + ty };
-    }
-
-    #[inline(always)]
-    fn probe(&self, i: usize) -> Probe {
-        let (d, f) = (&self.disks[i], &self.flights[i]);
-        let (x, y) = f.at(self.s_now);
-        Probe {
-            i,
-            x,
-            y,
-            ux: f.ux,
-            uy: f.uy,
-            count: d.count,
-            best_t: d.coll_t,
-            best_k: d.partner,
-            best_count: d.partner_count,
-        }
-    }
-
-    /// Stores the probe's best collision into disk i and rekeys it.
-    #[inline(always)]
-    fn store_probe(&mut self, p: &Probe) {
-        let d = &mut self.disks[p.i];
-        d.coll_t = p.best_t;
-        d.partner = p.best_k;
-        d.partner_count = p.best_count;
-        let key = p.best_t.min(self.crossings[p.i].next());
-        self.queue.set(p.i, key);
-    }
-
-    /// Predicts collisions of the probe with every disk of `cells` (each with
-    /// the periodic shift to add to its disks' coordinates); each side keeps
-    /// a prediction that beats its own best. The probe's own disk may be
-    /// among them: it is rejected like any receding pair (r = v = 0).
-    ///
-    /// The members of all cells are first copied into one list (fixed-size
-    /// block copies for the strides up to `MAX_GATHER_STRIDE`), so the pair
-    /// loop has one exit instead of one per cell: cell occupancies are
-    /// random, and each loop exit was a mispredicted branch.
-    #[inline(always)]
-    fn scan(&mut self, p: &mut Probe, cells: &[(u32, f64, f64)]) {
-        match self.cells.stride {
-            8 => self.scan_gathered::<8>(p, cells),
-            16 => self.scan_gathered::<16>(p, cells),
-            32 => self.scan_gathered::<32>(p, cells),
-            _ => {
-                let s_now = self.s_now;
-                let mut overlaps = 0;
-                for &(cell, sx, sy) in cells {
-                    let members = self.cells.members(cell as usize);
-                    self.stats.predictions += members.len() as u64;
-                    for &k in members {
-                        overlaps += offer(p, k, &self.flights, &mut self.disks, &mut self.queue, sx, sy, s_now);
-                    }
-                }
-                self.stats.overlaps += overlaps;
-            }
-        }
-    }
-
-    /// `scan` for cell stride S: copies S - 1 slots per cell (whatever the
-    /// count) and advances by the count. Then two passes: a branch-free one
-    /// that keeps the pairs which approach and meet (a few in ten), and one
-    /// that computes their contact times (square root, division) and offers
-    /// them. The same tests and formula as `offer`, without a coin-toss
-    /// branch on the approach and without a square root for every pair.
-    #[inline(always)]
-    fn scan_gathered<const S: usize>(&mut self, p: &mut Probe, cells: &[(u32, f64, f64)]) {
-        debug_assert!(cells.len() <= 9 && S <= MAX_GATHER_STRIDE);
-        let s_now = self.s_now;
-        let mut n = 0;
-        for (c, &(cell, _, _)) in cells.iter().enumerate() {
-            let base = cell as usize * S;
-            let block: &[u32; S] = self.cells.slots[base..base + S].try_into().expect("fixed stride");
-            self.gather_disk[n..n + S - 1].copy_from_slice(&block[1..]);
-            self.gather_cell[n..n + S - 1].fill(c as u8);
-            n += block[0] as usize;
-        }
-        self.stats.predictions += n as u64;
-        // The probe's image next to each cell (its position less the cell's
-        // periodic shift), in a table the cell index is masked into (no
-        // bounds check in the pair loop; one subtraction fewer per pair).
-        let shifts = &mut self.shifts;
-        for (c, &(_, sx, sy)) in cells.iter().enumerate() {
-            shifts[c] = (p.x - sx, p.y - sy);
-        }
-        let shifts = &self.shifts;
-        // Pass 1, branch-free: which pairs approach and meet (few do). It
-        // keeps only their list positions; pass 2 recomputes the same
-        // numbers from the same inputs for those few. Slices and masked
-        // indices keep bounds checks out of this loop, whose instruction
-        // count is most of a scan's cost (measured, BENCHMARKS.md).
-        let members = &self.gather_disk[..n];
-        let in_cell = &self.gather_cell[..n];
-        let flights = &self.flights;
-        let hits = &mut *self.candidates;
-        let mut m = 0;
-        for (e, (&k, &c)) in members.iter().zip(in_cell).enumerate() {
-            let (nbb, _, disc) = pair_terms(p, &flights[k as usize], shifts[c as usize & (SHIFT_TABLE - 1)], s_now);
-            // Approaching (nbb > 0) and meeting (disc > 0): for an
-            // approaching pair an overlap or contact (c <= 0) has
-            // disc = nbb^2 - v^2 c >= nbb^2 > 0, so the test needs no c.
-            // min(nbb, disc) > 0 is one compare (a NaN fails it).
-            let meets = (if nbb < disc { nbb } else { disc }) > 0.0;
-            hits[m & (CANDIDATE_CAPACITY - 1)] = e as u16;
-            m += meets as usize;
-        }
-        // Pass 2: contact times and offers for the pairs that meet; an
-        // overlap always meets (c < 0 while approaching), so it is counted
-        // here.
-        let mut overlaps = 0;
-        for q in 0..m {
-            let e = self.candidates[q] as usize;
-            let k = self.gather_disk[e];
-            let shift = shifts[self.gather_cell[e] as usize & (SHIFT_TABLE - 1)];
-            let (nbb, c, disc) = pair_terms(p, &self.flights[k as usize], shift, s_now);
-            overlaps += (c < -OVERLAP_TOLERANCE) as u64;
-            let t = if c <= 0.0 { s_now } else { s_now + c / (disc.sqrt() + nbb) };
-            accept(p, k, t, &mut self.disks, &mut self.queue);
-        }
-        self.stats.overlaps += overlaps;
-    }
-
-    /// Forgets disk i's collision prediction and rescans its 3 x 3 cells.
-    fn rescan(&mut self, i: usize) {
-        let mut p = self.probe(i);
-        p.best_t = f64::INFINITY;
-        p.best_k = NO_PARTNER;
-        let cells = self.block(i);
-        self.scan(&mut p, &cells);
-        // The disk's own cell counted it once.
-        self.stats.predictions -= 1;
-        self.store_probe(&p);
-    }
-
-    /// The 3 x 3 cells around disk i with their periodic shifts.
-    #[inline(always)]
-    fn block(&self, i: usize) -> [(u32, f64, f64); 9] {
-        let d = &self.disks[i];
-        let (cols, rows) = (&self.cols[d.cx as usize], &self.rows[d.cy as usize]);
-        std::array::from_fn(|k| {
-            let ((col, sx), (row, sy)) = (cols[k % 3], rows[k / 3]);
-            (row + col, sx, sy)
-        })
-    }
-
     /// Re-predicts every event from scratch (after a rebase).
     fn predict_all(&mut self) {
         // Bucket width: the mean time between events, estimated from the
@@ -800,7 +343,7 @@ impl MdEngine {
             self.queue.set(i, self.crossings[i].next());
         }
         // Each pair is predicted from both sides; a rebase happens every few
-        // t*, so the doubled work is a small share (see BENCHMARKS.md).
+        // t*, so the doubled work is a small share of a run.
         for i in 0..self.disks.len() {
             let mut p = self.probe(i);
             let cells = self.block(i);
@@ -837,88 +380,6 @@ impl MdEngine {
         true
     }
 
-    fn collide(&mut self, i: usize, j: usize) {
-        let s = self.s_now;
-        let (a, b) = (self.flights[i], self.flights[j]);
-        let ((ax, ay), (bx, by)) = (a.at(s), b.at(s));
-        // Image of j nearest to i (they are in adjacent cells, so within
-        // half a box of each other whenever the box has >= 3 cells of >= 1).
-        let mut rx = ax - bx;
-        let mut ry = ay - by;
-        rx -= self.side * (rx * self.inv_side).round();
-        ry -= self.side * (ry * self.inv_side).round();
-        let r = (rx * rx + ry * ry).sqrt();
-        let (nx, ny) = (rx / r, ry / r);
-        let vn = (a.ux - b.ux) * nx + (a.uy - b.uy) * ny;
-        if vn < 0.0 {
-            let g = 1.0 + self.omega * self.s_now;
-            let loss = self.loss_factor * vn * vn;
-            self.u_energy_lost += loss;
-            self.energy_dissipated += loss * g * g;
-            let q = self.restitution_factor * vn;
-            // New velocities, and x0 re-anchored so that each disk is where
-            // it is now on its new flight.
-            let fi = &mut self.flights[i];
-            fi.ux -= q * nx;
-            fi.uy -= q * ny;
-            fi.x0 = ax - fi.ux * s;
-            fi.y0 = ay - fi.uy * s;
-            let fj = &mut self.flights[j];
-            fj.ux += q * nx;
-            fj.uy += q * ny;
-            fj.x0 = bx - fj.ux * s;
-            fj.y0 = by - fj.uy * s;
-            let di = &mut self.disks[i];
-            di.count = di.count.wrapping_add(1);
-            let dj = &mut self.disks[j];
-            dj.count = dj.count.wrapping_add(1);
-            self.stats.collisions += 1;
-        }
-        self.predict_crossings(i);
-        self.predict_crossings(j);
-        self.rescan(i);
-        self.rescan(j);
-    }
-
-    /// Disk i crosses into the next cell along x (`X`) or y; its flight is
-    /// unchanged, so only the wrap of its reference point, its cell and the
-    /// next crossing along that axis change.
-    fn cross<const X: bool>(&mut self, i: usize) {
-        self.stats.crossings += 1;
-        let m = self.m as u16;
-        let (d, f) = (&mut self.disks[i], &mut self.flights[i]);
-        let old_cell = d.cy as usize * self.m + d.cx as usize;
-        let (coord, u, cell) = if X { (&mut f.x0, f.ux, &mut d.cx) } else { (&mut f.y0, f.uy, &mut d.cy) };
-        // Arithmetic, not branches: the direction is a coin toss per crossing.
-        let up = (u > 0.0) as i32;
-        let mut next = *cell as i32 + 2 * up - 1;
-        let wrap = (next < 0) as i32 - (next == m as i32) as i32;
-        next += wrap * m as i32;
-        *coord += wrap as f64 * self.side;
-        *cell = next as u16;
-        let (cx, cy) = (d.cx as usize, d.cy as usize);
-        let c = &mut self.crossings[i];
-        if X {
-            c.tx += self.cell_side / u.abs();
-        } else {
-            c.ty += self.cell_side / u.abs();
-        }
-        self.cells.relink(old_cell, cy * self.m + cx, i);
-        // Only the row or column of cells that just became adjacent can hold
-        // partners not yet predicted; the disk itself is never in it.
-        let mut p = self.probe(i);
-        let lead = 2 * up as usize;
-        let cells: [(u32, f64, f64); 3] = if X {
-            let (col, sx) = self.cols[cx][lead];
-            self.rows[cy].map(|(row, sy)| (row + col, sx, sy))
-        } else {
-            let (row, sy) = self.rows[cy][lead];
-            self.cols[cx].map(|(col, sx)| (row + col, sx, sy))
-        };
-        self.scan(&mut p, &cells);
-        self.store_probe(&p);
-    }
-
     /// Brings every disk to s_now, folds (1 + omega s) into u, resets the
     /// clock, removes the mean velocity and re-predicts all events.
     fn rebase(&mut self) {
@@ -937,104 +398,6 @@ impl MdEngine {
         self.predict_all();
         self.stats.rebases += 1;
         self.synced = true;
-    }
-
-    /// Limits on the collisions and events of one `advance_to` over `ds` of
-    /// the internal clock, from the Enskog rate at the temperature of the
-    /// last rebase (see [`COLLAPSE_RATE_FACTOR`]).
-    fn collapse_guard(&self, ds: f64) -> CollapseGuard {
-        let n = self.disks.len() as f64;
-        let density = self.cfg.density.get();
-        // Temperature of u at the last rebase: T = <|u|^2> / 2 (m = 1, the
-        // mean is removed); the Enskog frequency per disk is
-        // chi n sigma sqrt(4 pi T / m) (physics.md section 4, times chi).
-        let t_u = (self.rate_u2 / (2.0 * n)).max(0.0);
-        let per_disk = enskog_chi(density) * density * (4.0 * std::f64::consts::PI * t_u).sqrt();
-        let expected_collisions = 0.5 * n * per_disk * ds.max(0.0);
-        let expected_crossings = self.rate_abs_u / self.cell_side * ds.max(0.0);
-        let slack = COLLAPSE_SLACK_PER_DISK * n;
-        CollapseGuard {
-            ds,
-            dtau: (self.tau_of(self.s_now + ds.max(0.0)) - self.tau_of(self.s_now)) / self.units.t_star,
-            per_disk,
-            collisions: COLLAPSE_RATE_FACTOR * expected_collisions + slack,
-            // Each collision is one event plus about one stale event.
-            events: COLLAPSE_RATE_FACTOR * (3.0 * expected_collisions + expected_crossings) + 3.0 * slack,
-        }
-    }
-
-    /// Fails with the collapse error when the collisions or events since
-    /// `start` exceed the guard's limits.
-    fn check_guard(&self, guard: &CollapseGuard, events: u64, start: u64) -> Result<(), EngineError> {
-        let collisions = self.stats.collisions - start;
-        if (collisions as f64) <= guard.collisions && (events as f64) <= guard.events {
-            return Ok(());
-        }
-        let n = self.disks.len() as f64;
-        // Both rates over the whole interval (the collisions seen so far
-        // give a lower bound on the rate).
-        let dtau = guard.dtau.max(f64::MIN_POSITIVE);
-        let expected = guard.per_disk * guard.ds / dtau;
-        let seen = 2.0 * collisions as f64 / n / dtau;
-        Err(EngineError::Numerical {
-            tau: self.tau(),
-            what: format!(
-                "{COLLAPSE_PREFIX}: {collisions} collisions and {events} events in an advance of {:.4} t*, \
-                 over {COLLAPSE_RATE_FACTOR} times the Enskog rate ({expected:.3} collisions per particle per t* \
-                 expected at the temperature of the last rebase, at least {seen:.1} seen); largest cell holds {} \
-                 disks, {:.1} times the mean; alpha = {}, density = {}, N = {} are beyond what this event-driven \
-                 dynamics can run (raise alpha, lower the density or N)",
-                guard.dtau,
-                self.max_cell_occupancy(),
-                self.clustering(),
-                self.cfg.alpha.get(),
-                self.cfg.density.get(),
-                self.disks.len(),
-            ),
-        })
-    }
-
-    /// Fails with the collapse error when, with omega0 > 0, the kinetic
-    /// temperature now (from the energy at the last rebase minus what the
-    /// collisions took since, times the clock's growth: O(1), no pass over
-    /// the disks) is outside [`HOMOGENEOUS_TEMPERATURE_RANGE`]. Checked at
-    /// the end of every `advance_to`, so no sample outside it is ever
-    /// taken.
-    fn check_homogeneous(&self) -> Result<(), EngineError> {
-        let g = 1.0 + self.omega * self.s_now;
-        let t = (0.5 * self.rate_u2 - self.u_energy_lost) * g * g / self.disks.len() as f64;
-        let (lo, hi) = HOMOGENEOUS_TEMPERATURE_RANGE;
-        if self.omega == 0.0 || (lo..=hi).contains(&t) {
-            return Ok(());
-        }
-        Err(EngineError::Numerical {
-            tau: self.tau(),
-            what: format!(
-                "{COLLAPSE_PREFIX}: T_g = {t:.4e} T0, outside [{lo}, {hi}] T0: the homogeneous state is lost \
-                 (the stationary representation keeps T_g near T0 only while the gas stays homogeneous); \
-                 largest cell holds {} disks, {:.1} times the mean; alpha = {}, density = {}, N = {} \
-                 (raise alpha, lower the density or N)",
-                self.max_cell_occupancy(),
-                self.clustering(),
-                self.cfg.alpha.get(),
-                self.cfg.density.get(),
-                self.disks.len(),
-            ),
-        })
-    }
-
-    /// Largest number of disks in one cell right now.
-    pub fn max_cell_occupancy(&self) -> usize {
-        (0..self.m * self.m).map(|c| self.cells.members(c).len()).max().unwrap_or(0)
-    }
-
-    /// Clustering indicator: the largest cell occupancy over the mean
-    /// (N / cells). For a homogeneous gas it is the maximum of about
-    /// N / occupancy Poisson counts, 5 to 7 at N = 1000 and the default
-    /// occupancy of 1; clusters raise it.
-    pub fn clustering(&self) -> f64 {
-        let mean = self.disks.len() as f64 / (self.m * self.m) as f64;
-        self.max_cell_occupancy() as f64 / mean
     }
 
     /// Kinetic energy lost in collisions since creation, in T0, summed over
@@ -1071,25 +434,6 @@ impl MdEngine {
         self.m
     }
 
-    /// Number of pairs closer than sigma (1 - 1e-9) right now, by an
-    /// O(N^2) check independent of the cell lists (for tests).
-    pub fn count_overlaps_brute_force(&self) -> usize {
-        let pos = self.positions_now();
-        let mut count = 0;
-        for i in 0..pos.len() {
-            for j in i + 1..pos.len() {
-                let mut dx = pos[i].0 - pos[j].0;
-                let mut dy = pos[i].1 - pos[j].1;
-                dx -= self.side * (dx / self.side).round();
-                dy -= self.side * (dy / self.side).round();
-                if dx * dx + dy * dy < 1.0 - OVERLAP_TOLERANCE {
-                    count += 1;
-                }
-            }
-        }
-        count
-    }
-
     /// Positions (sigma) at the current time.
     pub fn positions_now(&self) -> Vec<(f64, f64)> {
         self.flights.iter().map(|f| f.at(self.s_now)).collect()
@@ -1106,109 +450,6 @@ impl MdEngine {
         let g = 1.0 + self.omega * self.s_now;
         let sum: f64 = self.flights.iter().map(|d| d.ux * d.ux + d.uy * d.uy).sum();
         0.5 * sum * g * g / self.disks.len() as f64
-    }
-}
-
-/// Predicts the probe against disk k (coordinates shifted by (sx, sy)): an
-/// overlapping, approaching pair collides now; a receding pair (nbb <= 0) or
-/// one that misses (disc <= 0) never. Each side keeps the prediction if it
-/// beats its own best (k's event key is lowered when it does). Returns 1 if
-/// the pair overlaps beyond rounding. The probe's own disk is rejected as
-/// receding (r = v = 0).
-///
-/// Selects, not branches: the sign of nbb is a coin toss, so a branch on it
-/// is mispredicted for about half the pairs; computing the square root and
-/// division for every pair costs more instructions but less time once the
-/// scans are gathered (measured, BENCHMARKS.md). Only the rare "this beats a
-/// best" tests branch.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn offer(
-    p: &mut Probe,
-    k: u32,
-    flights: &[Flight],
-    disks: &mut [Disk],
-    queue: &mut CalendarQueue,
-    sx: f64,
-    sy: f64,
-    s_now: f64,
-) -> u64 {
-    let ku = k as usize;
-    // The same terms as the gathered scans compute (`pair_terms`).
-    let (nbb, c, disc) = pair_terms(p, &flights[ku], (p.x - sx, p.y - sy), s_now);
-    let flight = s_now + c / (disc.sqrt() + nbb);
-    let flight = select_unpredictable(disc > 0.0, flight, f64::INFINITY);
-    let t = select_unpredictable(c <= 0.0, s_now, flight);
-    let approaching = nbb > 0.0;
-    let t = select_unpredictable(approaching, t, f64::INFINITY);
-    let overlap = (approaching & (c < -OVERLAP_TOLERANCE)) as u64;
-    accept(p, k, t, disks, queue);
-    overlap
-}
-
-/// Each side of the pair (probe, k) keeps the contact time t if it beats its
-/// own best (k's event key is lowered when it does).
-#[inline(always)]
-fn accept(p: &mut Probe, k: u32, t: f64, disks: &mut [Disk], queue: &mut CalendarQueue) {
-    let ku = k as usize;
-    let b = &mut disks[ku];
-    if t < p.best_t {
-        p.best_t = t;
-        p.best_k = k;
-        p.best_count = b.count;
-    }
-    if t < b.coll_t {
-        b.coll_t = t;
-        b.partner = p.i as u32;
-        b.partner_count = p.count;
-        if t < queue.key(ku) {
-            queue.set(ku, t);
-        }
-    }
-}
-
-/// The terms of a pair prediction for probe p, whose image next to b's cell
-/// is at (qx, qy), and disk b: nbb = -r . v with r = r_p - r_b and
-/// v = u_p - u_b (positive when approaching), c = r^2 - 1 and the
-/// discriminant nbb^2 - v^2 c.
-/// The velocity difference is taken as u_b - u_p, which makes nbb the exact
-/// negation of r . v (negation commutes with rounding). One function for
-/// both passes of a scan, so that they agree to the bit.
-#[inline(always)]
-fn pair_terms(p: &Probe, b: &Flight, (qx, qy): (f64, f64), s_now: f64) -> (f64, f64, f64) {
-    let wx = b.ux - p.ux;
-    let wy = b.uy - p.uy;
-    let (bx, by) = b.at(s_now);
-    let rx = qx - bx;
-    let ry = qy - by;
-    let nbb = rx * wx + ry * wy;
-    let c = rx * rx + ry * ry - 1.0;
-    let disc = nbb * nbb - (wx * wx + wy * wy) * c;
-    (nbb, c, disc)
-}
-
-/// Wraps a cell coordinate and returns the shift to add to a coordinate of a
-/// disk in that cell to get its image next to the unwrapped cell.
-#[inline]
-fn wrap(c: isize, m: isize, side: f64) -> (isize, f64) {
-    if c < 0 {
-        (c + m, -side)
-    } else if c >= m {
-        (c - m, side)
-    } else {
-        (c, 0.0)
-    }
-}
-
-/// Time to leave [lo, hi) along one axis from x at speed u (+inf when u = 0).
-#[inline]
-fn axis_exit(x: f64, u: f64, lo: f64, hi: f64) -> f64 {
-    if u > 0.0 {
-        ((hi - x) / u).max(0.0)
-    } else if u < 0.0 {
-        ((lo - x) / u).max(0.0)
-    } else {
-        f64::INFINITY
     }
 }
 
@@ -1254,31 +495,17 @@ impl Engine for MdEngine {
     }
 
     fn sample(&self) -> StateSample {
-        // e^{i k_m x} by the table-and-polynomial phases shared with DSMC
-        // (within ~5e-16 of sin_cos per term, no data-dependent branch):
-        // sampling with the library sin_cos was about a quarter of the time
-        // of a run sampling every 0.1 t* (BENCHMARKS.md).
-        let g = (1.0 + self.omega * self.s_now) / V_TH;
-        let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
-        let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
-        for d in &self.flights {
-            let (x, y) = d.at(self.s_now);
-            let (cx, sx) = self.phase.cis(x);
-            let (cy, sy) = self.phase.cis(y);
-            let (vx, vy) = (d.ux * g, d.uy * g);
-            wr += vy * cx;
-            wi += vy * sx;
-            wyr += vx * cy;
-            wyi += vx * sy;
-            px += vx;
-            py += vy;
-            v2 += vx * vx + vy * vy;
+        // With AVX2 the phases of a block of disks at a time, in 4-wide
+        // registers (the same bits). Baseline x86-64 takes the scalar path: its
+        // 2-wide registers do not make blocks pay (BENCHMARKS.md, "Notes moved
+        // from the engine's code comments").
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            #[allow(unsafe_code)]
+            return unsafe { self.sample_avx2() };
         }
-        let n = self.disks.len() as f64;
-        // T = m <|v - v_mean|^2> / 2 in 2D; v is in v_th = sqrt(2 T0), so
-        // T / T0 = <|v - v_mean|^2>_{v_th units}.
-        let temperature = v2 / n - (px * px + py * py) / (n * n);
-        StateSample { w: (wr, wi), wy: (wyr, wyi), temperature, momentum: (px * px + py * py).sqrt() / n }
+        self.sample_scalar()
     }
 
     fn collisions(&self) -> u64 {
@@ -1299,46 +526,5 @@ impl Engine for MdEngine {
 
     fn restore_state(&mut self, state: &crate::EngineState) -> Result<(), EngineError> {
         self.restore(state)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::{CellLists, GATHER_STRIDE};
-    use rand::{RngExt, SeedableRng};
-    use rand_xoshiro::Xoshiro256PlusPlus;
-
-    #[test]
-    fn cell_lists_match_reference_under_random_moves() {
-        let (n_cells, n_disks) = (6, 40);
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
-        let mut cells = CellLists::new(n_cells, n_disks);
-        let mut reference = vec![Vec::new(); n_cells];
-        // Cell 0 gets 10 disks: more than a stride of 8 holds.
-        let mut cell_of: Vec<usize> =
-            (0..n_disks).map(|i| if i < 10 { 0 } else { rng.random_range(0..n_cells) }).collect();
-        for (i, &c) in cell_of.iter().enumerate() {
-            cells.insert(c, i);
-            reference[c].push(i as u32);
-        }
-        assert!(cells.stride > GATHER_STRIDE, "stride {} did not grow", cells.stride);
-        for step in 0..20_000 {
-            let i = rng.random_range(0..n_disks);
-            let to = rng.random_range(0..n_cells);
-            let from = cell_of[i];
-            cells.relink(from, to, i);
-            reference[from].retain(|&k| k != i as u32);
-            reference[to].push(i as u32);
-            cell_of[i] = to;
-            if step % 97 == 0 {
-                for (c, expected) in reference.iter().enumerate() {
-                    let mut got = cells.members(c).to_vec();
-                    let mut want = expected.clone();
-                    got.sort_unstable();
-                    want.sort_unstable();
-                    assert_eq!(got, want, "cell {c} at step {step}");
-                }
-            }
-        }
     }
 }

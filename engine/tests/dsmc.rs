@@ -14,14 +14,14 @@ use granflux_engine::{Engine, EngineError, RunPlan, SampleBuffer, run};
 
 const DENSITY: f64 = 0.01;
 
-/// First Sonine coefficient a2 (physics.md (2.13)); duplicated from
+/// First Sonine coefficient a2 (docs/physics.md (2.13)); duplicated from
 /// granflux-analysis so the engine's tests do not depend on it.
 fn a2(alpha: f64) -> f64 {
     16.0 * (1.0 - alpha) * (1.0 - 2.0 * alpha * alpha)
         / (57.0 - 25.0 * alpha + 30.0 * alpha * alpha - 30.0 * alpha.powi(3))
 }
 
-/// omega0 = zeta_H(0) / 2 in 1/t* (physics.md (2.12)).
+/// omega0 = zeta_H(0) / 2 in 1/t* (docs/physics.md (2.12)).
 fn omega0(alpha: f64) -> f64 {
     0.5 * (1.0 - alpha * alpha) * (PI / 2.0).sqrt() * (1.0 + 3.0 * a2(alpha) / 16.0)
 }
@@ -145,7 +145,7 @@ fn homogeneous_gas_collides_at_the_boltzmann_rate_and_keeps_t0() {
             r.stats.acceptance_bound_raises
         );
         assert!((ratio - expected_ratio).abs() < ratio_tol, "{scheme}: ratio {ratio}");
-        // Both are "1 within statistics" in the sense of the issue:
+        // Both schemes also give a ratio of 1 within statistics:
         assert!((ratio - 1.0).abs() < ratio_tol + 0.003, "{scheme}: ratio {ratio}");
         let expected_t = match scheme {
             CollisionScheme::Ntc => 1.0,
@@ -251,7 +251,7 @@ fn w_perp_has_the_scale_of_n_real_particles() {
 /// The fast phases against `f64::sin_cos` on a whole sample: W, T_g and
 /// momentum recomputed from the public state. The per-term error of the
 /// table + polynomial is ~5e-16 (phase.rs), so the relative error on W is
-/// ~1e-15; bound 1e-12 as the issue asks.
+/// ~1e-15; bound 1e-12.
 #[test]
 fn sample_matches_a_direct_computation_with_std_sin_cos() {
     for f in [1.0, 3.7] {
@@ -306,7 +306,7 @@ fn same_seed_gives_bit_identical_samples() {
     }
 }
 
-/// physics.md 4b: the anti-drag amplifies momentum rounding noise as
+/// docs/physics.md 4b: the anti-drag amplifies momentum rounding noise as
 /// e^{omega0 tau} (e^{2247} over 10^4 t* at alpha = 0.8). With the drift
 /// removed every step the momentum per particle stays at rounding level
 /// (bound 1e-12 m v_th, observed ~1e-17) over 10^4 t*; without removal it

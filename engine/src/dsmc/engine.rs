@@ -12,11 +12,13 @@ use crate::phase::{BATCH, Phase};
 use crate::units::{Units, V_TH};
 
 mod snapshot;
+mod stream;
 
 pub(crate) use snapshot::DsmcState;
+use stream::{CellCounts, FlowSums, Mover, floor_index};
 
 /// Independent counters per cell in the sort (see `DsmcEngine::sort`).
-const SORT_LANES: usize = 4;
+const SORT_LANES: usize = stream::LANES;
 
 /// Cells whose `paper` collision counts are computed together before their
 /// collisions (see `DsmcEngine::collide`).
@@ -40,41 +42,11 @@ impl Flight {
     }
 }
 
-/// The streaming of one particle over a step, with everything it needs in
-/// registers: drift removal, move, wrap, velocity growth, new cell.
-#[derive(Debug, Clone, Copy)]
-struct Mover {
-    drift: (f64, f64),
-    displacement: f64,
-    growth: f64,
-    side: f64,
-    inv_cell: f64,
-    /// M - 1 and M.
-    last: usize,
-    m: usize,
-}
-
-impl Mover {
-    /// The particle after the flight, and its cell.
-    #[inline(always)]
-    fn advance(&self, p: &Particle) -> (Particle, u32) {
-        let (mx, my) = self.drift;
-        let (d, g, side) = (self.displacement, self.growth, self.side);
-        let vx = p.vx - mx;
-        let vy = p.vy - my;
-        let x = wrap(p.x + vx * d, side);
-        let y = wrap(p.y + vy * d, side);
-        let cx = floor_index(x * self.inv_cell).min(self.last);
-        let cy = floor_index(y * self.inv_cell).min(self.last);
-        (Particle { x, y, vx: vx * g, vy: vy * g }, (cy * self.m + cx) as u32)
-    }
-}
-
-/// One fictive particle: position (sigma) and velocity (internal units).
-/// Array of structures on purpose: the per-step sort moves whole particles,
-/// one 32-byte record per move instead of four scattered array writes
-/// (about 10 % faster per step than four arrays, measured with the
-/// criterion bench), and a collision touches one record per partner.
+/// One fictive particle: position (sigma) and velocity (internal units). Array
+/// of structures on purpose: the per-step sort moves whole particles, one
+/// 32-byte record per move instead of four scattered array writes (faster per
+/// step than four arrays: BENCHMARKS.md, "Notes moved from the engine's code
+/// comments"), and a collision touches one record per partner.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[repr(C, align(32))]
 pub(crate) struct Particle {
@@ -108,7 +80,7 @@ pub struct DsmcEngine {
     spare: Vec<Particle>,
     /// Cell of each particle of `p` after streaming (before the sort).
     cell_of: Vec<u32>,
-    /// Particles of cell k are p[cell_start[k]..cell_start[k + 1]].
+    /// Particles of cell k are `p[cell_start[k]..cell_start[k + 1]]`.
     cell_start: Vec<u32>,
     /// Scratch for the sort: [`SORT_LANES`] counters per cell.
     cursor: Vec<u32>,
@@ -199,11 +171,10 @@ impl DsmcEngine {
     /// after streaming.
     ///
     /// Two passes, the counting sort fused into the streaming: the first
-    /// streams each particle in place, records its cell and counts it;
-    /// the second copies the particles into their sorted slots. (A separate
-    /// counting pass over the cell indices cost more; so did storing
-    /// nothing in the first pass and streaming again, bit for bit, in the
-    /// scatter: BENCHMARKS.md.)
+    /// streams each particle in place, records its cell and counts it; the
+    /// second copies the particles into their sorted slots (the alternatives
+    /// that cost more are listed in BENCHMARKS.md, "Notes moved from the
+    /// engine's code comments").
     ///
     /// The particles arrive nearly sorted (most stay in their cell), so a
     /// plain counting sort increments the same counter for long runs of
@@ -225,20 +196,13 @@ impl DsmcEngine {
             last: self.m - 1,
             m: self.m,
         };
-        let (mut sx, mut sy, mut s2) = (0.0, 0.0, 0.0);
         if self.m == 1 {
             // One cell: no cells to find or count. The sort's permutation is
             // then fixed (lane l = the particles i = l, l + 4, ... in order),
             // so it is applied as a plain strided copy: the same order as
             // the counting sort, without its chain of increments of the
             // same four counters.
-            for p in &mut self.p {
-                let q = mover.advance(p).0;
-                *p = q;
-                sx += q.vx;
-                sy += q.vy;
-                s2 += q.vx * q.vx + q.vy * q.vy;
-            }
+            let sums = mover.stream(&mut self.p, None);
             let n = self.n_fictive;
             let mut start = [0; SORT_LANES];
             let mut next = 0;
@@ -252,25 +216,18 @@ impl DsmcEngine {
                 }
             }
             std::mem::swap(&mut self.p, &mut self.spare);
-            return self.finish_stream(sx, sy, s2);
+            return self.finish_stream(sums);
         }
         self.cursor.fill(0);
-        for (i, (p, cell)) in self.p.iter_mut().zip(self.cell_of.iter_mut()).enumerate() {
-            let (q, c) = mover.advance(p);
-            *p = q;
-            sx += q.vx;
-            sy += q.vy;
-            s2 += q.vx * q.vx + q.vy * q.vy;
-            *cell = c;
-            self.cursor[c as usize * SORT_LANES + i % SORT_LANES] += 1;
-        }
+        let cells = CellCounts { cell_of: &mut self.cell_of, cursor: &mut self.cursor };
+        let sums = mover.stream(&mut self.p, Some(cells));
         self.scatter_by_cell();
-        self.finish_stream(sx, sy, s2)
+        self.finish_stream(sums)
     }
 
     /// Keeps the drift of a streaming pass for the next one and returns
     /// T_g / T0 from the pass's sums of u_x, u_y and |u|^2.
-    fn finish_stream(&mut self, sx: f64, sy: f64, s2: f64) -> f64 {
+    fn finish_stream(&mut self, FlowSums { sx, sy, s2 }: FlowSums) -> f64 {
         let nf = self.n_fictive as f64;
         let (mean_x, mean_y) = (sx / nf, sy / nf);
         self.drift = (mean_x, mean_y);
@@ -450,38 +407,56 @@ impl DsmcEngine {
     }
 }
 
-/// floor(t) for 0 <= t < 2^51 without a float-to-int conversion (Rust's
-/// saturating `as usize` costs about ten instructions on x86-64): adding
-/// 1.5 * 2^52 rounds t to the nearest integer, which sits in the low
-/// mantissa bits, and one comparison turns rounding into floor.
-#[inline(always)]
-fn floor_index(t: f64) -> usize {
-    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
-    let shifted = t + MAGIC;
-    let rounded = shifted - MAGIC;
-    let index = (shifted.to_bits() & ((1u64 << 51) - 1)) as usize;
-    index - usize::from(rounded > t)
-}
-
-/// Periodic wrap into [0, side) for a coordinate at most a few boxes out.
-#[inline(always)]
-fn wrap(x: f64, side: f64) -> f64 {
-    if x >= side {
-        let w = x - side;
-        if w < side { w } else { wrap_far(x, side) }
-    } else if x < 0.0 {
-        let w = x + side;
-        // x + side can round to side for x = -tiny.
-        if (0.0..side).contains(&w) { w } else { wrap_far(x, side) }
-    } else {
-        x
+impl DsmcEngine {
+    /// [`Engine::sample`] compiled for AVX2 (the phases of a block in
+    /// 4-wide registers; the same bits).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn sample_avx2(&self) -> StateSample {
+        self.sample_portable()
     }
-}
 
-#[cold]
-fn wrap_far(x: f64, side: f64) -> f64 {
-    let w = x.rem_euclid(side);
-    if w < side { w } else { 0.0 }
+    #[inline(always)]
+    fn sample_portable(&self) -> StateSample {
+        let Flight { displacement: d, growth } = self.pending();
+        let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
+        let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
+        // Phases a block at a time (vectorised, the same values as one at a
+        // time); the sums stay in particle order, so the samples are the
+        // same bits as with `Phase::cis` per particle.
+        let (mut xs, mut ys) = ([0.0; BATCH], [0.0; BATCH]);
+        let (mut cxs, mut sxs, mut cys, mut sys) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
+        for block in self.p.chunks(BATCH) {
+            for (k, p) in block.iter().enumerate() {
+                xs[k] = p.x + p.vx * d;
+                ys[k] = p.y + p.vy * d;
+            }
+            self.phase.cis_batch(&xs, &mut cxs, &mut sxs);
+            self.phase.cis_batch(&ys, &mut cys, &mut sys);
+            for (k, p) in block.iter().enumerate() {
+                let (vx, vy) = (p.vx, p.vy);
+                wr += vy * cxs[k];
+                wi += vy * sxs[k];
+                wyr += vx * cys[k];
+                wyi += vx * sys[k];
+                px += vx;
+                py += vy;
+                v2 += vx * vx + vy * vy;
+            }
+        }
+        let nf = self.n_fictive as f64;
+        // Velocities to v_th, and the f^{-1/2} weight of docs/physics.md 4.
+        let g = growth / V_TH;
+        let w_scale = g / self.f_eff.sqrt();
+        let (px, py) = (px * g / nf, py * g / nf);
+        let temperature = v2 * g * g / nf - (px * px + py * py);
+        StateSample {
+            w: (wr * w_scale, wi * w_scale),
+            wy: (wyr * w_scale, wyi * w_scale),
+            temperature,
+            momentum: (px * px + py * py).sqrt(),
+        }
+    }
 }
 
 impl Engine for DsmcEngine {
@@ -512,44 +487,13 @@ impl Engine for DsmcEngine {
     }
 
     fn sample(&self) -> StateSample {
-        let Flight { displacement: d, growth } = self.pending();
-        let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
-        let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
-        // Phases a block at a time (vectorised, the same values as one at a
-        // time); the sums stay in particle order, so the samples are the
-        // same bits as with `Phase::cis` per particle.
-        let (mut xs, mut ys) = ([0.0; BATCH], [0.0; BATCH]);
-        let (mut cxs, mut sxs, mut cys, mut sys) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
-        for block in self.p.chunks(BATCH) {
-            for (k, p) in block.iter().enumerate() {
-                xs[k] = p.x + p.vx * d;
-                ys[k] = p.y + p.vy * d;
-            }
-            self.phase.cis_batch(&xs, &mut cxs, &mut sxs);
-            self.phase.cis_batch(&ys, &mut cys, &mut sys);
-            for (k, p) in block.iter().enumerate() {
-                let (vx, vy) = (p.vx, p.vy);
-                wr += vy * cxs[k];
-                wi += vy * sxs[k];
-                wyr += vx * cys[k];
-                wyi += vx * sys[k];
-                px += vx;
-                py += vy;
-                v2 += vx * vx + vy * vy;
-            }
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked on the line above).
+            #[allow(unsafe_code)]
+            return unsafe { self.sample_avx2() };
         }
-        let nf = self.n_fictive as f64;
-        // Velocities to v_th, and the f^{-1/2} weight of physics.md 4.
-        let g = growth / V_TH;
-        let w_scale = g / self.f_eff.sqrt();
-        let (px, py) = (px * g / nf, py * g / nf);
-        let temperature = v2 * g * g / nf - (px * px + py * py);
-        StateSample {
-            w: (wr * w_scale, wi * w_scale),
-            wy: (wyr * w_scale, wyi * w_scale),
-            temperature,
-            momentum: (px * px + py * py).sqrt(),
-        }
+        self.sample_portable()
     }
 
     fn collisions(&self) -> u64 {
