@@ -36,7 +36,7 @@ fn theory_json_has_the_contract_fields_and_values() {
     ] {
         assert!(v.get(key).is_some(), "missing {key} in {v}");
     }
-    // physics.md check value and hand-computed numbers (see analysis::theory tests).
+    // docs/physics.md check value and hand-computed numbers (see analysis::theory tests).
     assert!((v["omega0"].as_f64().unwrap() - 0.22467).abs() < 1e-5);
     assert!((v["zeta_h"].as_f64().unwrap() - 2.0 * 0.22467).abs() < 2e-5);
     assert!((v["k_tilde"].as_f64().unwrap() - 2.0 * std::f64::consts::PI / 10f64.sqrt()).abs() < 1e-12);

@@ -1,5 +1,5 @@
 //! Time-origin averaged autocorrelation C(l) = Re <W(t) W*(t + l)> of a
-//! complex series, by FFT (physics.md section 5).
+//! complex series, by FFT (docs/physics.md section 5).
 //!
 //! The primitive is [`LagSums`]: for the time origins t of one stretch of a
 //! series, the sums S(l) = sum_t Re[W(t) W*(t + l)] and the pair counts

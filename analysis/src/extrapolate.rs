@@ -1,5 +1,5 @@
 //! N -> infinity: weighted least squares of nu~ and nu~' against 1/N and
-//! c_inf = nu~'_inf / nu~_inf (physics.md section 5, the paper's Figs. 4-6).
+//! c_inf = nu~'_inf / nu~_inf (docs/physics.md section 5, the paper's Figs. 4-6).
 //!
 //! Weights are 1 / err^2. The intercept of a weighted straight line is a
 //! linear combination sum_i u_i y_i of the data, so its variance is

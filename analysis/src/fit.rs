@@ -1,5 +1,5 @@
 //! Exponential fit C(tau) = C0 exp(-tau / tau0) by least squares on ln C
-//! over a window of lags (physics.md section 5).
+//! over a window of lags (docs/physics.md section 5).
 //!
 //! At small lags C is not a pure exponential (the paper's Figs. 2, 3), so the
 //! fit uses a window: by default the lags where C has fallen to between 0.8

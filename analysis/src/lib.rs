@@ -1,7 +1,7 @@
 //! Analysis for granflux: kinetic theory of the homogeneous cooling state,
 //! the transverse-mode autocorrelation C_perp, its exponential fit, the
 //! transport numbers nu~, c, nu~' with jackknife errors, and the N -> infinity
-//! extrapolation (physics.md sections 5 and 6).
+//! extrapolation (docs/physics.md sections 5 and 6).
 //!
 //! Pure functions over slices and numbers: no I/O, no clock, no global state,
 //! no serialization (reading Parquet and printing JSON live in the binary).

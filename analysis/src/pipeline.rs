@@ -1,5 +1,5 @@
 //! The whole analysis of one parameter point: runs -> pooled C_perp -> fit
-//! -> nu~, c, nu~' with jackknife errors (physics.md section 5).
+//! -> nu~, c, nu~' with jackknife errors (docs/physics.md section 5).
 //!
 //! The series are cut into independent groups: one per run when there are
 //! two or more runs ([`ErrorMethod::JackknifeRuns`]), else contiguous blocks
@@ -24,7 +24,7 @@ use crate::fit::{ExpFit, FitWindow, MIN_WINDOW_LAGS, fit_exponential, integrated
 use crate::jackknife::{Estimate, jackknife_covariance, jackknife_error};
 use crate::transport::{PointParams, transport};
 
-/// What C is divided by (physics.md section 5). Always reported with the
+/// What C is divided by (docs/physics.md section 5). Always reported with the
 /// result, since at finite density the two differ by a few percent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Normalization {

@@ -15,7 +15,7 @@ use crate::pipeline::{AnalysisConfig, ErrorMethod, ModeCheck, PointAnalysis};
 use crate::theory::Theory;
 
 /// A size at or above this fraction of the critical size N_c is flagged
-/// near the shear instability (physics.md section 6): its mode is slow and
+/// near the shear instability (docs/physics.md section 6): its mode is slow and
 /// strongly enhanced, and finite-N fits are unreliable there.
 pub const NEAR_CRITICAL: f64 = 0.8;
 

@@ -1,5 +1,5 @@
 //! Dilute-gas kinetic theory of inelastic hard disks (d = 2, first Sonine
-//! approximation), physics.md sections 2 and 6.
+//! approximation), docs/physics.md sections 2 and 6.
 //!
 //! Units: rates in v_th / lambda0 (= 1 / t*), lengths in lambda0, so that
 //! every number here is dimensionless and directly comparable with the
@@ -61,7 +61,7 @@ pub fn nu_tilde(alpha: f64, sonine: Sonine) -> f64 {
 /// approximation: c = (1 + a2) (nu_eta* - zeta*/2) / (nu_eta* - zeta*)
 /// (standard first Sonine; 1 at alpha = 1, growing as alpha falls).
 ///
-/// Derived here, not transcribed: the source of physics.md section 6 (Brey,
+/// Derived here, not transcribed: the source of docs/physics.md section 6 (Brey,
 /// Maynar, Garcia de Soria, PRE 79 051305, 2009) was not available in text,
 /// so this follows its construction with first-Sonine moments. In the
 /// scaled representation the noise of the transverse velocity is i k times
@@ -182,7 +182,7 @@ impl Theory {
 mod tests {
     use super::*;
 
-    /// omega0 check values of physics.md section 2 (given to 5 decimals).
+    /// omega0 check values of docs/physics.md section 2 (given to 5 decimals).
     #[test]
     fn omega0_matches_reference_table() {
         for (alpha, expected) in [(0.8, 0.22467), (0.85, 0.17300), (0.9, 0.11847), (0.95, 0.06089), (1.0, 0.0)] {
@@ -222,7 +222,7 @@ mod tests {
     /// nu - 3 zeta/2 = 0.766820, 1 + a2 = 0.978061; so c_white =
     /// 0.978061 * 0.946080 / 0.856450 = 1.080417 and c = 1.080417 * 0.856450
     /// / 0.766820 = 1.206702 (python, independently of this code). Elastic: 1
-    /// exactly (a2 = zeta* = 0). Both grow as alpha falls (physics.md 6).
+    /// exactly (a2 = zeta* = 0). Both grow as alpha falls (docs/physics.md 6).
     #[test]
     fn c_theory_values() {
         assert!((c_white_noise(0.8) - 1.080417).abs() < 2e-6, "{}", c_white_noise(0.8));

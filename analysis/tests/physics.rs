@@ -1,4 +1,4 @@
-//! Physics checks of the whole analysis on event-driven MD (physics.md
+//! Physics checks of the whole analysis on event-driven MD (docs/physics.md
 //! section 5): equipartition for elastic disks, and the FDR violation c > 1
 //! at alpha = 0.8. Meant for release builds (`cargo test --release`); a debug
 //! build runs the same checks on a quarter of the data, which they are

@@ -94,7 +94,7 @@ fn field_names_are_the_ones_the_tables_and_scripts_read() {
 
 #[test]
 fn a_size_near_the_critical_one_is_flagged_and_warned_about() {
-    // N_c at alpha = 0.8, n sigma^2 = 0.01 is about 3.7e3 (physics.md
+    // N_c at alpha = 0.8, n sigma^2 = 0.01 is about 3.7e3 (docs/physics.md
     // section 6): N = 1000 is well below 0.8 N_c, N = 3500 above it.
     let nc = Theory::new(0.8, 1000, 0.01).n_critical;
     assert!(1000.0 / nc < NEAR_CRITICAL && 3500.0 / nc >= NEAR_CRITICAL, "N_c = {nc}");

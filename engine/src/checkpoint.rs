@@ -84,7 +84,7 @@
 //! bytes a fictive particle, 16 a cell). Encoding, decoding and restoring take
 //! milliseconds, a few percent of a run at the most frequent cadence (one
 //! checkpoint every 5 t*, the most often MD can take them) and far less at a
-//! worker's; `examples/checkpoint_cost.rs` measures them, and its figures are
+//! worker's; `engine/examples/checkpoint_cost.rs` measures them, and its figures are
 //! in BENCHMARKS.md, "Notes moved from the engine's code comments". The
 //! uninterrupted run pays no rebuild for a checkpoint: the rebuild is the
 //! rebase's, which happens anyway.

@@ -53,7 +53,7 @@
 //! (-0.45 % at alpha = 0.8, dt = 0.02); reporting in mid-flight samples the
 //! time average of the saw-tooth to O(dt^2). The remaining first-order
 //! bias of `paper`, -omega0 dt, is the scheme's own and is measured in
-//! `tests/dsmc.rs` (dt halving).
+//! `engine/tests/dsmc.rs` (dt halving).
 //!
 //! **The collision kernel.** docs/physics.md: pick a pair uniformly among the
 //! cell's particles and a uniform angle for s, accept with probability
@@ -93,7 +93,7 @@
 //! the paper's "clearly wrong T_g" at f = 1, largely restored at f = 10.
 //! (With the N~_k - 1 variance R would be worse: 1.30 at N~_c = 2.5.)
 //! Velocity correlations between recent collision partners ("fake
-//! recollisions") come on top; `tests/dsmc.rs` measures the total. Measured
+//! recollisions") come on top; `engine/tests/dsmc.rs` measures the total. Measured
 //! at N = 1000, alpha = 0.8, 20 x 20 cells, dt = 0.02 (200 t*): T_g / T0 =
 //! 0.790 +- 0.003 at f = 1 and 0.964 +- 0.001 at f = 10, collision
 //! frequency ratio 1.1155 and 1.0173 (predicted R e^{omega0 dt / 2}:
@@ -132,7 +132,7 @@
 //! **Observables.** W_perp = f_eff^{-1/2} sum over fictive particles of
 //! v_y e^{i k_m x} (and the y mode), velocities in v_th, so that
 //! <|W_perp|^2> has the scale of an N-particle system (docs/physics.md section
-//! 4; `tests/dsmc.rs` checks <|W|^2> = N / 2 at equilibrium for f = 1 and
+//! 4; `engine/tests/dsmc.rs` checks <|W|^2> = N / 2 at equilibrium for f = 1 and
 //! 10). T_g / T0 is the velocity variance of all fictive particles about
 //! their mean (as in MD); momentum is |sum v| / N~ in m v_th. The phases
 //! come from a table plus a short polynomial, accurate to ~5e-16 per term

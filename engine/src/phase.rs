@@ -11,7 +11,7 @@
 //! 0.0123^8 / 8! < 1e-20. What remains is rounding:
 //! a few ulps per factor and about 1e-16 rad from forming x / L, so each
 //! term is within ~5e-16 of the exact value (tested against `sin_cos` in
-//! this module and on whole W sums in `tests/dsmc.rs`).
+//! this module and on whole W sums in `engine/tests/dsmc.rs`).
 
 use std::f64::consts::TAU;
 

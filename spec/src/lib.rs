@@ -67,6 +67,14 @@ pub struct DsmcParams {
     pub force: bool,
 }
 
+/// Performance settings of an engine that a run's specification does not
+/// carry (they change speed, not the physics; a job never sets them).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EngineTuning {
+    /// MD: mean disks per cell of the cell list (None: the engine's default).
+    pub md_cell_occupancy: Option<f64>,
+}
+
 /// One run, fully specified.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSpec {
@@ -232,9 +240,19 @@ impl RunSpec {
 
     /// Builds the engine (validating its parameters).
     pub fn build_engine(&self) -> Result<AnyEngine, EngineError> {
+        self.build_engine_tuned(&EngineTuning::default())
+    }
+
+    /// [`RunSpec::build_engine`] with performance settings that are not part
+    /// of the run's specification (`granflux simulate --cell-occupancy`).
+    pub fn build_engine_tuned(&self, tuning: &EngineTuning) -> Result<AnyEngine, EngineError> {
         match (self.engine, &self.dsmc) {
             (EngineKind::Md, None) => {
-                let cfg = MdConfig::new(self.n, self.density, self.alpha, self.omega0(), self.seed)?;
+                let mut cfg = MdConfig::new(self.n, self.density, self.alpha, self.omega0(), self.seed)?;
+                if let Some(occupancy) = tuning.md_cell_occupancy {
+                    cfg.cell_occupancy = occupancy;
+                    cfg.validate()?;
+                }
                 Ok(AnyEngine::Md(Box::new(MdEngine::new(&cfg)?)))
             }
             (EngineKind::Dsmc, Some(d)) => {

@@ -9,9 +9,8 @@ use std::time::Instant;
 use anyhow::Context;
 use granflux_analysis::theory::Theory;
 use granflux_engine::dsmc::CollisionScheme;
-use granflux_engine::md::{MdConfig, MdEngine};
 use granflux_engine::{Engine, EngineError, Sample};
-use granflux_format::{AnyEngine, AnyStats, DsmcParams, RunSpec, TimeSeriesWriter};
+use granflux_format::{AnyEngine, AnyStats, DsmcParams, EngineTuning, RunSpec, TimeSeriesWriter};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
 
@@ -155,16 +154,9 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let theory = Theory::new(args.alpha, args.n, args.density);
     let plan = spec.plan();
     let meta = spec.metadata(GIT_REVISION);
-    let mut engine = match spec.engine {
-        granflux_format::EngineKind::Md => {
-            let mut cfg =
-                MdConfig::new(args.n, args.density, args.alpha, theory.omega0, args.seed).map_err(engine_usage)?;
-            cfg.cell_occupancy = args.cell_occupancy;
-            cfg.validate().map_err(engine_usage)?;
-            AnyEngine::Md(Box::new(MdEngine::new(&cfg).map_err(engine_usage)?))
-        }
-        granflux_format::EngineKind::Dsmc => spec.build_engine().map_err(engine_usage)?,
-    };
+    // The same construction as a coordinator job's, plus the cost knob.
+    let tuning = EngineTuning { md_cell_occupancy: Some(args.cell_occupancy) };
+    let mut engine = spec.build_engine_tuned(&tuning).map_err(engine_usage)?;
     for w in spec.warnings() {
         eprintln!("warning: {w}");
     }

@@ -1,4 +1,4 @@
-//! `granflux theory`: the kinetic-theory numbers of physics.md section 6.
+//! `granflux theory`: the kinetic-theory numbers of docs/physics.md section 6.
 
 use granflux_analysis::theory::Theory;
 use serde_json::json;
