@@ -22,7 +22,9 @@ use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler};
 use crate::store::Store;
 use crate::sweep::{AnalysisSettings, job_seed, parse_sweep};
-use crate::target::{Decision, GroupPoint, Target, TargetState, estimate, group_decision, point_decision};
+use crate::target::{
+    Decision, Design, GroupPoint, Target, TargetState, design, estimate, group_decision, point_decision, run_cost,
+};
 
 /// Largest number of samples one chunk may carry.
 pub const MAX_CHUNK_SAMPLES: usize = 65_536;
@@ -518,17 +520,21 @@ impl Coordinator {
             let p = &st.points[&point];
             let Some(t) = p.target.filter(|t| t.quantity.is_group()) else { return Ok(()) };
             let (sweep, group_key) = (p.sweep, p.group_key.clone());
-            let members: Vec<(PointId, usize, u32)> = st
+            let members: Vec<(PointId, usize, u32, f64)> = st
                 .points
                 .iter()
                 .filter(|(_, q)| q.sweep == sweep && q.group_key == group_key)
-                .map(|(id, q)| (*id, q.spec.n, q.jobs.len() as u32))
+                .map(|(id, q)| {
+                    let s = &q.spec;
+                    let cost = run_cost(s.n, s.tau, s.relax, s.dsmc.as_ref().map_or(1.0, |d| d.f));
+                    (*id, s.n, q.jobs.len() as u32, cost)
+                })
                 .collect();
-            let settled = members.iter().all(|(id, _, runs)| {
+            let settled = members.iter().all(|(id, _, runs, _)| {
                 let q = &st.points[id];
                 st.sched.point_done_all(q) && q.analyzed_runs == *runs
             });
-            let total: u64 = members.iter().map(|(_, _, r)| u64::from(*r)).sum();
+            let total: u64 = members.iter().map(|(_, _, r, _)| u64::from(*r)).sum();
             let key = (sweep, group_key.clone());
             if !settled || st.group_decided.get(&key) == Some(&total) {
                 return Ok(());
@@ -539,9 +545,10 @@ impl Coordinator {
         let rows = self.inner.store.points(Some(sweep)).await?;
         let group: Vec<GroupPoint> = members
             .iter()
-            .map(|(id, n, runs)| GroupPoint {
+            .map(|(id, n, runs, cost)| GroupPoint {
                 n: *n,
                 runs: *runs,
+                run_cost: *cost,
                 analysis: rows.iter().find(|r| r.id == *id).and_then(|r| r.analysis.clone()).unwrap_or(Value::Null),
             })
             .collect();
@@ -557,10 +564,13 @@ impl Coordinator {
             Some((get("c_inf")?, get("c_inf_err")?)).filter(|(v, e)| v.is_finite() && e.is_finite())
         };
         let progress = fit(&group.iter().map(|g| (g.n, &g.analysis)).collect::<Vec<_>>());
+        if let Some(plan) = design(&target, &group, &fit) {
+            self.record_design(sweep, &group_key, &group, &plan).await?;
+        }
         let decision = group_decision(&target, &group, fit);
         {
             let mut st = self.inner.state.lock().await;
-            for (id, _, _) in &members {
+            for (id, _, _, _) in &members {
                 if let Some(q) = st.points.get_mut(id) {
                     q.progress = Some(progress.unwrap_or((f64::NAN, f64::NAN)));
                 }
@@ -570,12 +580,52 @@ impl Coordinator {
             Decision::More { index, total } => self.enact(members[index].0, Decision::More { index: 0, total }).await,
             stop => {
                 tracing::info!("target {} of {group_key}: {stop:?}", target.describe());
-                for (id, _, _) in &members {
+                for (id, _, _, _) in &members {
                     self.enact(*id, stop).await?;
                 }
                 Ok(())
             }
         }
+    }
+
+    /// Adds a group's design (which sizes grow, and how much information a
+    /// CPU-second buys at each) to its stored extrapolation, and logs the
+    /// sizes it flags.
+    async fn record_design(
+        &self,
+        sweep: SweepId,
+        group_key: &str,
+        group: &[GroupPoint],
+        plan: &Design,
+    ) -> Result<(), CoordinatorError> {
+        let rows = self.inner.store.extrapolations(sweep).await?;
+        let Some((_, mut v)) = rows.into_iter().find(|(k, _)| k == group_key) else { return Ok(()) };
+        let sizes: Vec<Value> = group
+            .iter()
+            .zip(&plan.sizes)
+            .map(|(g, s)| {
+                json!({
+                    "n": g.n,
+                    "runs": g.runs,
+                    "planned_runs": s.planned_runs,
+                    "run_cost": g.run_cost,
+                    "efficiency": if s.efficiency.is_finite() { json!(s.efficiency) } else { Value::Null },
+                    "role": s.role.as_str(),
+                })
+            })
+            .collect();
+        for (g, s) in group.iter().zip(&plan.sizes).filter(|(_, s)| s.role == crate::target::SizeRole::Costly) {
+            tracing::info!(
+                "{group_key}: N = {} flagged costly (a CPU-second there buys {:.3} of the best size's information)",
+                g.n,
+                s.efficiency
+            );
+        }
+        v["design"] = json!(sizes);
+        v["design_projected_err"] = json!(plan.projected_err);
+        v["design_meets_goal"] = json!(plan.meets_goal);
+        v["design_added_cost"] = json!(plan.added_cost);
+        self.inner.store.set_extrapolation(sweep, group_key, &v).await
     }
 
     /// Applies a target decision to one point: records a stop, or queues the

@@ -176,8 +176,15 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
             }
         }
         "points" => {
+            let extrapolations = store.extrapolations(sweep).await?;
             for p in &points {
-                point_row(&mut t, p);
+                // The c_inf design's entry for this point, when its group has a target.
+                let design = extrapolations
+                    .iter()
+                    .find(|(k, _)| *k == p.group_key)
+                    .and_then(|(_, v)| v.get("design").and_then(Value::as_array))
+                    .and_then(|d| d.iter().find(|e| e.get("n").and_then(Value::as_u64) == Some(p.spec.n as u64)));
+                point_row(&mut t, p, design);
             }
         }
         "correlations" => {
@@ -244,6 +251,22 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
                 ] {
                     t.f(k, num(v, k));
                 }
+                // The c_inf target's design: "N:runs->planned:role:efficiency" per size.
+                t.s(
+                    "design",
+                    v.get("design").and_then(Value::as_array).map(|d| {
+                        d.iter()
+                            .map(|e| {
+                                let u = |k: &str| e.get(k).and_then(Value::as_u64).unwrap_or(0);
+                                let role = e.get("role").and_then(Value::as_str).unwrap_or("?");
+                                let eff = num(e, "efficiency").unwrap_or(f64::NAN);
+                                format!("{}:{}->{}:{role}:{eff:.3}", u("n"), u("runs"), u("planned_runs"))
+                            })
+                            .collect::<Vec<_>>()
+                            .join(" ")
+                    }),
+                );
+                t.f("design_projected_err", num(v, "design_projected_err"));
                 // Beside every c_inf, its elastic control (same route).
                 t.f("c_inf_elastic_control", control.and_then(|c| num(c, "c_inf")));
                 t.f("c_inf_elastic_control_err", control.and_then(|c| num(c, "c_inf_err")));
@@ -326,7 +349,7 @@ fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec) {
     t.s("error", j.error.clone());
 }
 
-fn point_row(t: &mut Table, p: &PointRow) {
+fn point_row(t: &mut Table, p: &PointRow, design: Option<&Value>) {
     t.u("point_id", Some(p.id.0));
     t.u("sweep_id", Some(p.sweep.0));
     params(t, &p.spec);
@@ -352,6 +375,11 @@ fn point_row(t: &mut Table, p: &PointRow) {
     t.f("c_theory", Some(th.c_theory));
     t.f("c_theory_white", Some(th.c_theory_white));
     t.u("near_critical", Some((p.spec.n as f64 / th.n_critical >= 0.8) as u64));
+    // The c_inf target's design (coordinator/src/target.rs): runs planned,
+    // information per CPU relative to the group's best size, grow/hold/costly.
+    t.u("design_planned_runs", design.and_then(|d| d.get("planned_runs").and_then(Value::as_u64)));
+    t.f("design_efficiency", design.and_then(|d| num(d, "efficiency")));
+    t.s("design_role", design.and_then(|d| d.get("role").and_then(Value::as_str).map(str::to_string)));
 }
 
 /// The migration versions recorded in `dir`'s database and those this build
