@@ -564,7 +564,7 @@ impl Coordinator {
             Some((get("c_inf")?, get("c_inf_err")?)).filter(|(v, e)| v.is_finite() && e.is_finite())
         };
         let progress = fit(&group.iter().map(|g| (g.n, &g.analysis)).collect::<Vec<_>>());
-        if let Some(plan) = design(&target, &group, &fit) {
+        if let Some(plan) = design(&target, &group, fit) {
             self.record_design(sweep, &group_key, &group, &plan).await?;
         }
         let decision = group_decision(&target, &group, fit);

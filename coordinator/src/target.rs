@@ -395,7 +395,7 @@ pub fn design(
     let bases: Vec<Value> = points.iter().map(|p| scalars(&p.analysis)).collect();
     let pairs: Vec<(usize, &Value)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
     let (value, err0) = extrapolate(&pairs)?;
-    if !err0.is_finite() || points.iter().any(|p| p.runs == 0 || !(p.run_cost > 0.0)) {
+    if !err0.is_finite() || points.iter().any(|p| p.runs == 0 || p.run_cost.is_nan() || p.run_cost <= 0.0) {
         return None;
     }
     let goal = target.goal_error(value);
