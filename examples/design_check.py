@@ -70,7 +70,7 @@ def main():
             n_runs = p["n_runs"]
             var = (p[nup_k + "_err"] ** 2 - 2 * c * (p.get(cov_k) or 0.0) + c * c * p[nu_k + "_err"] ** 2) / (a * a)
             s = math.sqrt(max(var, 0.0) * n_runs)
-            cost = args.rate * p["n"] * p.get("f", 1.0) * (p["tau"] + p["relax"] / math.sqrt(2 * math.pi))
+            cost = args.rate * p["n"] * (p.get("f") or 1.0) * (p["tau"] + p["relax"] / math.sqrt(2 * math.pi))
             rows.append((p["n"], n_runs, s, cost))
             print(f"| {p['n']} | {n_runs} | {s:.4f} | {cost:.2f} | {s * s * cost:.3f} | {n_runs * cost:.0f} |")
         spent = sum(r[1] * r[3] for r in rows)
