@@ -34,7 +34,9 @@ mod status;
 mod sweeps_api;
 mod workers_api;
 
-use crate::target::{Decision, GroupPoint, Target, TargetState, estimate, group_decision, point_decision};
+use crate::target::{
+    Decision, Design, GroupPoint, Target, TargetState, design, estimate, group_decision, point_decision, run_cost,
+};
 use status::{status_of, sweep_state};
 
 /// Coordinator settings.
