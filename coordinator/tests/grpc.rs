@@ -76,6 +76,17 @@ fn chunk(attempt: u64, seq: u64, first: u64, len: usize) -> pb::Chunk {
     }
 }
 
+/// Completes `attempt` (with its secret), reporting `samples` samples.
+async fn complete(
+    client: &mut WorkersClient<Channel>,
+    attempt: u64,
+    samples: u64,
+) -> Result<tonic::Response<pb::CompleteJobReply>, tonic::Status> {
+    let req =
+        pb::CompleteJobRequest { attempt_id: attempt, attempt_secret: secret(attempt), samples, ..Default::default() };
+    client.complete_job(req).await
+}
+
 async fn upload(client: &mut WorkersClient<Channel>, chunks: Vec<pb::Chunk>) -> Result<pb::UploadReply, tonic::Status> {
     client.upload_chunks(tokio_stream::iter(chunks)).await.map(|r| r.into_inner())
 }
@@ -145,25 +156,9 @@ async fn chunks_are_checked_and_idempotent() {
     assert_eq!(st.samples_received, 10);
 
     // Completion must report every sample the job needs.
-    let e = workers
-        .complete_job(pb::CompleteJobRequest {
-            attempt_id: a,
-            attempt_secret: secret(a),
-            samples: 9,
-            ..Default::default()
-        })
-        .await
-        .unwrap_err();
+    let e = complete(&mut workers, a, 9).await.unwrap_err();
     assert_eq!(e.code(), Code::FailedPrecondition);
-    workers
-        .complete_job(pb::CompleteJobRequest {
-            attempt_id: a,
-            attempt_secret: secret(a),
-            samples: 10,
-            ..Default::default()
-        })
-        .await
-        .unwrap();
+    complete(&mut workers, a, 10).await.unwrap();
     // Chunks after completion belong to no lease.
     assert_eq!(upload(&mut workers, vec![chunk(a, 2, 10, 1)]).await.unwrap_err().code(), Code::FailedPrecondition);
     let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
@@ -244,15 +239,7 @@ async fn a_chunk_whose_client_vanishes_mid_write_is_stored_whole() {
         assert!(start.elapsed() < Duration::from_secs(30), "chunk not recorded: {} samples", st.samples_received);
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    workers
-        .complete_job(pb::CompleteJobRequest {
-            attempt_id: a,
-            attempt_secret: secret(a),
-            samples: ROWS as u64,
-            ..Default::default()
-        })
-        .await
-        .unwrap();
+    complete(&mut workers, a, ROWS as u64).await.unwrap();
     let runs: Vec<_> = std::fs::read_dir(data.join(format!("runs/sweep-{sweep_id}"))).unwrap().flatten().collect();
     assert_eq!(runs.len(), 1);
     let ts = granflux_format::read_timeseries(&runs[0].path()).unwrap();
@@ -312,15 +299,7 @@ async fn a_caller_without_the_attempt_secret_changes_nothing() {
     // The holder uploads and completes.
     let r = upload(&mut workers, vec![chunk(a, 0, 0, 10)]).await.unwrap();
     assert_eq!(r.samples_accepted, 10);
-    workers
-        .complete_job(pb::CompleteJobRequest {
-            attempt_id: a,
-            attempt_secret: secret(a),
-            samples: 10,
-            ..Default::default()
-        })
-        .await
-        .unwrap();
+    complete(&mut workers, a, 10).await.unwrap();
     let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
     assert_eq!(st.jobs_done, 1);
 }
