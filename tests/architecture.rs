@@ -82,3 +82,59 @@ fn the_worker_links_no_database_and_no_parquet() {
         );
     }
 }
+
+/// Every repository path a document or a comment names exists, so a clone
+/// can follow its own references (paths of the crates' and docs' folders
+/// ending in a file extension; resolved from the root or from the citing
+/// file's folder).
+#[test]
+fn every_path_the_code_and_docs_cite_exists() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new("git").args(["ls-files"]).current_dir(root).output().expect("git runs");
+    assert!(out.status.success(), "git ls-files failed");
+    let files = String::from_utf8(out.stdout).unwrap();
+    let roots = [
+        "engine/",
+        "analysis/",
+        "coordinator/",
+        "worker/",
+        "proto/",
+        "format/",
+        "spec/",
+        "src/",
+        "tests/",
+        "docs/",
+        "examples/",
+        "deploy/",
+        "testkit/",
+        "assets/",
+    ];
+    let exts = [".rs", ".md", ".toml", ".py", ".sh", ".sbatch", ".yaml", ".proto", ".sql", ".ttf", ".txt"];
+    let mut missing = Vec::new();
+    for file in files.lines().filter(|f| exts.iter().any(|e| f.ends_with(e))) {
+        let Ok(text) = std::fs::read_to_string(root.join(file)) else { continue };
+        let bytes = text.as_bytes();
+        for r in roots {
+            let mut from = 0;
+            while let Some(i) = text[from..].find(r).map(|i| i + from) {
+                from = i + r.len();
+                // A path starts here only if not inside a longer word or path.
+                if i > 0 && (bytes[i - 1].is_ascii_alphanumeric() || b"_./-".contains(&bytes[i - 1])) {
+                    continue;
+                }
+                let end = text[i..]
+                    .find(|c: char| !(c.is_ascii_alphanumeric() || "_./-".contains(c)))
+                    .map_or(text.len(), |e| i + e);
+                let path = text[i..end].trim_end_matches('.');
+                if !exts.iter().any(|e| path.ends_with(e)) || path.contains("..") {
+                    continue;
+                }
+                let beside = Path::new(file).parent().unwrap_or(Path::new("")).join(path);
+                if !root.join(path).exists() && !root.join(&beside).exists() {
+                    missing.push(format!("{file}: {path}"));
+                }
+            }
+        }
+    }
+    assert!(missing.is_empty(), "references to files that are not in the repository:\n{}", missing.join("\n"));
+}
