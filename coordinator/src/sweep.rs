@@ -321,6 +321,50 @@ impl GroupKey {
     }
 }
 
+impl std::str::FromStr for GroupKey {
+    type Err = CoordinatorError;
+
+    /// Reads the text [`GroupKey::text`] writes (from the store), so the
+    /// service works with the typed key and never picks the text apart.
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let bad = |what: &str| CoordinatorError::Storage(format!("group key {text:?}: {what}"));
+        let num = |k: &str, v: &str| v.parse::<f64>().map_err(|_| bad(&format!("{k} = {v:?} is not a number")));
+        let mut key = GroupKey {
+            engine: EngineKind::Md,
+            alpha: f64::NAN,
+            f: None,
+            cells: None,
+            fictive_per_cell: None,
+            dt: None,
+            scheme: None,
+        };
+        let (mut engine, mut alpha) = (false, false);
+        for field in text.split(' ') {
+            let (k, v) = field.split_once('=').ok_or_else(|| bad(&format!("{field:?} is not key=value")))?;
+            match k {
+                "engine" => {
+                    key.engine = v.parse().map_err(|_| bad(&format!("engine {v:?}")))?;
+                    engine = true;
+                }
+                "alpha" => {
+                    key.alpha = num(k, v)?;
+                    alpha = true;
+                }
+                "f" => key.f = Some(num(k, v)?),
+                "cells" => key.cells = Some(v.parse().map_err(|_| bad(&format!("cells = {v:?}")))?),
+                "fictive_per_cell" => key.fictive_per_cell = Some(num(k, v)?),
+                "dt" => key.dt = Some(num(k, v)?),
+                "collisions" => key.scheme = Some(v.parse().map_err(|_| bad(&format!("collisions = {v:?}")))?),
+                other => return Err(bad(&format!("unknown key {other:?}"))),
+            }
+        }
+        if !(engine && alpha) {
+            return Err(bad("needs engine and alpha"));
+        }
+        Ok(key)
+    }
+}
+
 /// One parameter point of a sweep: the run specification (its `seed` is
 /// set per job) and how many runs it gets.
 #[derive(Debug, Clone, PartialEq)]
@@ -812,6 +856,36 @@ collisions = ["paper", "ntc"]
         assert_ne!(a, job_seed(5, &s.points[0].spec, 1));
         assert_ne!(a, job_seed(6, &s.points[0].spec, 0));
         assert_ne!(a, job_seed(5, &s.points[1].spec, 0));
+    }
+
+    #[test]
+    fn a_group_key_reads_back_from_its_text() {
+        let sweep = parse_sweep(
+            &format!(
+                "{BASE}[[scan]]\nengine = \"dsmc\"\nalpha = [0.8]\nn = [500]\nf = [10.0]\nfictive_per_cell = [25.0]\ndt = [0.02]\n\
+                 [[scan]]\nengine = \"dsmc\"\nalpha = [0.9]\nn = [500]\nf = [1.5]\ncells = [4]\ndt = [0.01]\ncollisions = [\"ntc\"]\n"
+            ),
+            "g.toml",
+        )
+        .unwrap();
+        let md = GroupKey {
+            engine: EngineKind::Md,
+            alpha: 0.95,
+            f: None,
+            cells: None,
+            fictive_per_cell: None,
+            dt: None,
+            scheme: None,
+        };
+        for key in sweep.points.iter().map(|p| p.group.clone()).chain([md]) {
+            let back: GroupKey = key.text().parse().unwrap();
+            assert_eq!(back, key, "{}", key.text());
+        }
+        for bad in
+            ["", "alpha=0.8", "engine=md", "engine=md alpha=x", "engine=md alpha=0.8 spin=1", "engine=lbm alpha=1"]
+        {
+            assert!(bad.parse::<GroupKey>().is_err(), "{bad:?} parsed");
+        }
     }
 
     #[test]

@@ -55,10 +55,10 @@ impl Coordinator {
 
     pub(super) async fn analyze(&self, point: PointId) -> Result<(), CoordinatorError> {
         let store = &self.inner.store;
-        let (sweep, spec, group_key, settings) = {
+        let (sweep, spec, group_key, group_typed, settings) = {
             let st = self.inner.state.lock().await;
             let p = &st.points[&point];
-            (p.sweep, p.spec.clone(), p.group_key.clone(), p.settings)
+            (p.sweep, p.spec.clone(), p.group_key.clone(), p.group.clone(), p.settings)
         };
         let paths: Vec<String> = store
             .jobs(Some(sweep))
@@ -114,11 +114,11 @@ impl Coordinator {
                         v["f"] = json!(d.f);
                         v["dt"] = json!(d.dt);
                         v["collisions_scheme"] = json!(d.scheme.as_str());
-                        if group_key.contains(" cells=") {
+                        if group_typed.cells.is_some() {
                             v["cells"] = json!(d.cells);
                         }
-                        if let Some(t) = group_key.split(" fictive_per_cell=").nth(1) {
-                            v["fictive_per_cell"] = json!(t.split(' ').next().and_then(|x| x.parse::<f64>().ok()));
+                        if let Some(t) = group_typed.fictive_per_cell {
+                            v["fictive_per_cell"] = json!(t);
                         }
                     }
                     let max_ratio = analysed

@@ -28,7 +28,7 @@ use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::lifecycle::{self, AttemptState, JobStatus, SweepFacts, SweepState};
 use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler};
 use crate::store::Store;
-use crate::sweep::{AnalysisSettings, SweepLimits, job_seed, parse_sweep_limited};
+use crate::sweep::{AnalysisSettings, GroupKey, SweepLimits, job_seed, parse_sweep_limited};
 mod analysis;
 mod status;
 mod sweeps_api;
@@ -96,6 +96,8 @@ struct PointInfo {
     spec: RunSpec,
     settings: AnalysisSettings,
     group_key: String,
+    /// The same key, typed.
+    group: GroupKey,
     jobs: Vec<JobId>,
     analyzed: bool,
     /// Runs in the last stored analysis.
@@ -219,6 +221,7 @@ impl Coordinator {
                     sweep: p.sweep,
                     spec: p.spec,
                     settings: p.settings,
+                    group: p.group_key.parse()?,
                     group_key: p.group_key,
                     jobs: Vec::new(),
                     // A target still running is re-decided from a fresh
@@ -337,6 +340,7 @@ impl Coordinator {
                 spec: point.spec.clone(),
                 settings: point.analysis,
                 group_key: point.group.text(),
+                group: point.group.clone(),
                 jobs: Vec::new(),
                 analyzed: false,
                 analyzed_runs: 0,
