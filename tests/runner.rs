@@ -107,6 +107,8 @@ fn coordinator_and_two_workers_run_a_sweep_reproducibly() {
     assert_eq!(last["state"], "done", "{last}");
     assert_eq!(last["jobs_done"], 8);
     assert_eq!(last["points_analyzed"], 4);
+    // The status counts the stored extrapolations (it always said 0).
+    assert_eq!(last["extrapolations"], 2, "{last}");
 
     let pull = |table: &str| -> Table {
         let out_path = dir.path().join(format!("{table}.parquet"));

@@ -429,6 +429,7 @@ fn status_json(s: &pb::SweepStatus) -> Value {
         "eta_seconds": if s.eta_seconds >= 0.0 { json!(s.eta_seconds) } else { Value::Null },
         "points_total": s.points_total,
         "points_analyzed": s.points_analyzed,
+        "extrapolations": s.extrapolations,
         "recent_errors": s.recent_errors,
         "targets": s.targets.iter().map(|t| json!({
             "point_id": t.point_id,

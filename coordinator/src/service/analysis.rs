@@ -127,6 +127,9 @@ impl Coordinator {
                         .fold(0.0f64, f64::max);
                     v["max_n_over_n_critical"] = json!(max_ratio);
                     store.set_extrapolation(sweep, &group_key, &v).await?;
+                    if let Some(s) = self.inner.state.lock().await.sweeps.get_mut(&sweep) {
+                        s.extrapolated.insert(group_key.clone());
+                    }
                 }
                 Err(e) => {
                     let mut st = self.inner.state.lock().await;

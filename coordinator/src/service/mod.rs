@@ -122,6 +122,8 @@ struct SweepInfo {
     history: VecDeque<(u64, u64, u64)>,
     collisions_received: u64,
     recent_errors: VecDeque<String>,
+    /// Groups whose N -> infinity extrapolation is stored.
+    extrapolated: std::collections::BTreeSet<String>,
 }
 
 #[derive(Debug, Default)]
@@ -197,6 +199,7 @@ impl Coordinator {
         }
         let mut state = State { sched: Scheduler::new(cfg.sched, store.max_attempt_id().await?), ..Default::default() };
         for s in store.sweeps().await? {
+            let extrapolated = store.extrapolations(s.id).await?.into_iter().map(|(k, _)| k).collect();
             state.sweeps.insert(
                 s.id,
                 SweepInfo {
@@ -211,6 +214,7 @@ impl Coordinator {
                     history: VecDeque::new(),
                     collisions_received: 0,
                     recent_errors: VecDeque::new(),
+                    extrapolated,
                 },
             );
         }
@@ -381,6 +385,7 @@ impl Coordinator {
                 history: VecDeque::new(),
                 collisions_received: 0,
                 recent_errors: VecDeque::new(),
+                extrapolated: Default::default(),
             },
         );
         drop(st);

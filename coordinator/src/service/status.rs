@@ -41,7 +41,7 @@ pub(super) fn status_of(st: &State, sweep: SweepId) -> Option<pb::SweepStatus> {
         eta_seconds: eta,
         points_total: points.len() as u64,
         points_analyzed: analyzed,
-        extrapolations: 0,
+        extrapolations: s.extrapolated.len() as u64,
         created_at: s.created_at,
         recent_errors: s.recent_errors.iter().cloned().collect(),
         targets: target_progress(&with_ids),
