@@ -450,8 +450,19 @@ impl Default for SweepLimits {
 
 /// [`parse_sweep`] under explicit limits.
 pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Result<Sweep, CoordinatorError> {
-    let file: SweepFile = toml::from_str(text)
-        .map_err(|e| CoordinatorError::InvalidSweep(format!("{source}: {}", e.to_string().trim())))?;
+    let file: SweepFile = toml::from_str(text).map_err(|e| {
+        // One line: where, and what (toml's own text adds the source line
+        // and a caret over four more).
+        let at = e.span().map(|span| {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+            let column = before.len() - line_start + 1;
+            let source_line: String = text[line_start..].lines().next().unwrap_or("").trim().chars().take(80).collect();
+            format!("line {line}, column {column} ({source_line}): ")
+        });
+        CoordinatorError::InvalidSweep(format!("{source}: {}{}", at.unwrap_or_default(), e.message().trim()))
+    })?;
     if file.name.trim().is_empty() || file.name.len() > 200 {
         return Err(bad(source, "name", format!("{:?}", file.name), "must be 1 to 200 characters"));
     }
@@ -462,6 +473,9 @@ pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Re
         check_seeds(source, "seeds", s)?;
     }
     let file_target = file.target.as_ref().map(|t| check_target(source, "target", t)).transpose()?;
+    if file.seeds.is_some() && file_target.is_some() {
+        return Err(bad(source, "target", "(given with seeds)", "give seeds or a target at the top, not both"));
+    }
     if file.relax > MAX_RELAX {
         return Err(bad(source, "relax", file.relax, &format!("must be at most {MAX_RELAX} collisions per particle")));
     }
@@ -856,6 +870,20 @@ collisions = ["paper", "ntc"]
         assert_ne!(a, job_seed(5, &s.points[0].spec, 1));
         assert_ne!(a, job_seed(6, &s.points[0].spec, 0));
         assert_ne!(a, job_seed(5, &s.points[1].spec, 0));
+    }
+
+    #[test]
+    fn a_toml_error_is_one_line_with_its_place_and_seeds_with_a_target_are_refused() {
+        let e = parse_sweep("name = \"t\"\ntau = 10.0\nseeds = [2\n", "t.toml").unwrap_err().to_string();
+        assert!(!e.contains('\n'), "{e}");
+        assert!(e.starts_with("t.toml: line 3, column "), "{e}");
+        let e = parse_sweep("name = \"t\"\ntau = 10.0\nsedes = 2\n", "t.toml").unwrap_err().to_string();
+        assert!(!e.contains('\n') && e.contains("line 3, column 1") && e.contains("sedes"), "{e}");
+        let both = format!(
+            "{BASE}target = {{ quantity = \"c\", abs_error = 0.1, max_runs = 8 }}\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n"
+        );
+        let e = parse_sweep(&both, "t.toml").unwrap_err().to_string();
+        assert!(e.contains("give seeds or a target at the top, not both"), "{e}");
     }
 
     #[test]
