@@ -274,7 +274,8 @@ pub fn run_cost(n_particles: usize, tau: f64, relax_collisions: f64, fictive_per
 /// with: a jackknife error from n runs is uncertain by about
 /// 1/sqrt(2 (n - 1)), 41% at 4 runs and 27% at 8. The design's run counts
 /// go as s_i (the square root of the variance), and a misallocation by a
-/// factor q costs (q + 1/q + 2) / 4 - 1 in CPU: 2% for the 27% of 8 runs.
+/// factor q costs (q + 1/q + 2) / 4 - 1 in CPU: 1.4% for the 27% of 8
+/// runs (q = 1.27).
 pub const TRUSTED_RUNS: u32 = 8;
 
 /// A size whose CPU-second buys less than this fraction of the variance
