@@ -187,3 +187,21 @@ fn allow_unstable_overrides_the_stability_check() {
     let v = json_of(&out);
     assert!(v["n_over_n_critical"].as_f64().unwrap() > 1.0);
 }
+
+/// Bounds on what a worker and a coordinator are started with (issue 17):
+/// each refused with exit code 2 naming the flag, the value and the range,
+/// before anything connects or listens.
+#[test]
+fn worker_and_coordinator_bounds_are_refused_with_exit_code_2() {
+    for (args, needle) in [
+        (vec!["worker", "--coordinator", "http://127.0.0.1:9", "--slots", "5000"], "--slots 5000: must be 1 to 1024"),
+        (vec!["worker", "--coordinator", "http://127.0.0.1:9", "--slots", "0"], "--slots 0: must be 1 to 1024"),
+        (vec!["coordinator", "--listen", "127.0.0.1:0", "--max-attempts", "0"], "--max-attempts 0: must be 1 to 100"),
+        (vec!["coordinator", "--listen", "127.0.0.1:0", "--max-attempts", "1000"], "--max-attempts 1000"),
+    ] {
+        let out = granflux(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: expected {needle:?} in {stderr}");
+    }
+}

@@ -303,3 +303,24 @@ async fn a_caller_without_the_attempt_secret_changes_nothing() {
     let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
     assert_eq!(st.jobs_done, 1);
 }
+
+/// A registration beyond the bounds (0 or more than 1024 slots, a hostname
+/// of 10 MB or with control characters) is refused and registers nothing.
+#[tokio::test]
+async fn registrations_beyond_the_bounds_are_refused() {
+    let server = start().await;
+    let mut workers = WorkersClient::connect(server.url.clone()).await.unwrap();
+    let register = |hostname: String, slots: u32| pb::RegisterWorkerRequest { hostname, slots, version: "t".into() };
+    for (req, needle) in [
+        (register("h".into(), 0), "slots = 0"),
+        (register("h".into(), 4_000_000_000), "slots = 4000000000: must be 1 to 1024"),
+        (register("x".repeat(10 << 20), 1), "hostname: 10485760 bytes"),
+        (register("evil\u{1b}[2J".into(), 1), "without control characters"),
+    ] {
+        let e = workers.register_worker(req).await.unwrap_err();
+        assert_eq!(e.code(), Code::InvalidArgument, "{e:?}");
+        assert!(e.message().contains(needle), "{e:?}");
+    }
+    let ok = workers.register_worker(register("node-1".into(), 1024)).await.unwrap().into_inner();
+    assert_eq!(ok.worker_id, 1, "the refused registrations took no worker id");
+}

@@ -22,6 +22,14 @@ pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
 /// full chunk's 4 MiB of samples it stays under [`MAX_MESSAGE_BYTES`].
 pub const MAX_CHECKPOINT_BYTES: usize = 48 << 20;
 
+/// Most job slots one worker may register (a node with more cores runs
+/// several workers).
+pub const MAX_WORKER_SLOTS: u32 = 1024;
+
+/// Longest hostname and version a worker may register with, in bytes (a DNS
+/// name is at most 253).
+pub const MAX_WORKER_NAME_BYTES: usize = 255;
+
 /// Where a job sits in its sweep, carried with its specification.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct JobPlace {

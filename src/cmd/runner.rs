@@ -66,6 +66,10 @@ pub(crate) struct CoordinatorArgs {
     /// Seconds without heartbeat before a lease expires.
     #[arg(long, default_value_t = granflux_coordinator::sched::DEFAULT_LEASE_TIMEOUT_MS as f64 / 1000.0)]
     lease_timeout: f64,
+    /// Attempts a job gets before it fails for good (a lease that expired
+    /// because its worker died counts as one).
+    #[arg(long, default_value_t = granflux_coordinator::sched::DEFAULT_MAX_ATTEMPTS)]
+    max_attempts: u32,
     /// Write the listening address to this file once bound (for scripts).
     #[arg(long)]
     address_file: Option<PathBuf>,
@@ -241,19 +245,12 @@ fn status_err(s: tonic::Status) -> anyhow::Error {
 
 /// The coordinator's configuration: what the flags set, the rest default.
 fn coordinator_config(
-    lease_timeout_ms: u64,
+    sched: granflux_coordinator::sched::SchedConfig,
     limits: SweepLimits,
     token: Option<Token>,
     tls: Option<(Vec<u8>, Vec<u8>)>,
 ) -> CoordinatorConfig {
-    CoordinatorConfig {
-        sched: granflux_coordinator::sched::SchedConfig { lease_timeout_ms, ..Default::default() },
-        limits,
-        git_revision: GIT_REVISION.to_string(),
-        token,
-        tls,
-        ..Default::default()
-    }
+    CoordinatorConfig { sched, limits, git_revision: GIT_REVISION.to_string(), token, tls, ..Default::default() }
 }
 
 async fn serve_on(
@@ -276,6 +273,9 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         .map_err(|_| usage(format!("--listen {}: expected HOST:PORT, e.g. 127.0.0.1:7070", args.listen)))?;
     if !(args.lease_timeout.is_finite() && args.lease_timeout > 0.0) {
         return Err(usage(format!("--lease-timeout {}: must be > 0 seconds", args.lease_timeout)));
+    }
+    if !(1..=100).contains(&args.max_attempts) {
+        return Err(usage(format!("--max-attempts {}: must be 1 to 100", args.max_attempts)));
     }
     if args.max_samples_per_run == 0 {
         return Err(usage("--max-samples-per-run 0: must be at least 1"));
@@ -319,7 +319,11 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
         };
-        let cfg = coordinator_config((args.lease_timeout * 1000.0) as u64, limits, token, tls);
+        let sched = granflux_coordinator::sched::SchedConfig {
+            lease_timeout_ms: (args.lease_timeout * 1000.0) as u64,
+            max_attempts: args.max_attempts,
+        };
+        let cfg = coordinator_config(sched, limits, token, tls);
         serve_on(lock, listener, &args.data, cfg, shutdown).await
     })
 }
@@ -327,8 +331,11 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
 pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
     init_logging();
     let slots = args.slots.unwrap_or_else(cores);
-    if slots == 0 {
-        return Err(usage("--slots 0: must be at least 1"));
+    if slots == 0 || slots > granflux_proto::wire::MAX_WORKER_SLOTS as usize {
+        return Err(usage(format!(
+            "--slots {slots}: must be 1 to {} (run several workers on a bigger node)",
+            granflux_proto::wire::MAX_WORKER_SLOTS
+        )));
     }
     if args.chunk_samples == 0 || args.chunk_samples > granflux_proto::wire::MAX_CHUNK_SAMPLES {
         return Err(usage(format!(
@@ -716,8 +723,8 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
     granflux_coordinator::sweep::parse_sweep(&text, &args.sweep.display().to_string())
         .map_err(|e| usage(e.to_string()))?;
     let n_workers = args.workers.unwrap_or_else(cores);
-    if n_workers == 0 {
-        return Err(usage("--workers 0: must be at least 1"));
+    if n_workers == 0 || n_workers > granflux_proto::wire::MAX_WORKER_SLOTS as usize {
+        return Err(usage(format!("--workers {n_workers}: must be 1 to {}", granflux_proto::wire::MAX_WORKER_SLOTS)));
     }
     std::fs::create_dir_all(&args.data).map_err(|e| usage(format!("--data {}: {e}", args.data.display())))?;
     runtime()?.block_on(async move {
@@ -734,7 +741,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                 lock,
                 listener,
                 &data,
-                coordinator_config(granflux_coordinator::sched::DEFAULT_LEASE_TIMEOUT_MS, SweepLimits::default(), None, None),
+                coordinator_config(Default::default(), SweepLimits::default(), None, None),
                 async move {
                 let _ = server_stop.changed().await;
             })

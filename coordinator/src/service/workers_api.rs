@@ -153,6 +153,22 @@ impl Coordinator {
         req: Request<pb::RegisterWorkerRequest>,
     ) -> Result<Response<pb::RegisterWorkerReply>, Status> {
         let r = req.into_inner();
+        if r.slots == 0 || r.slots > wire::MAX_WORKER_SLOTS {
+            return Err(Status::invalid_argument(format!(
+                "slots = {}: must be 1 to {} (run several workers on a bigger node)",
+                r.slots,
+                wire::MAX_WORKER_SLOTS
+            )));
+        }
+        for (name, value) in [("hostname", &r.hostname), ("version", &r.version)] {
+            if value.len() > wire::MAX_WORKER_NAME_BYTES || value.chars().any(char::is_control) {
+                return Err(Status::invalid_argument(format!(
+                    "{name}: {} bytes; must be at most {} bytes without control characters",
+                    value.len(),
+                    wire::MAX_WORKER_NAME_BYTES
+                )));
+            }
+        }
         let id = self.inner.store.insert_worker(&r.hostname, r.slots, &r.version, unix_now()).await?;
         self.inner.state.lock().await.sched.worker_registered(id, r.slots, self.now_ms());
         Ok(Response::new(pb::RegisterWorkerReply {
