@@ -249,7 +249,8 @@ impl RunSpec {
         match (self.engine, &self.dsmc) {
             (EngineKind::Md, None) => {
                 let mut cfg = MdConfig::new(self.n, self.density, self.alpha, self.omega0(), self.seed)?;
-                if let Some(occupancy) = tuning.md_cell_occupancy {
+                let EngineTuning { md_cell_occupancy } = *tuning;
+                if let Some(occupancy) = md_cell_occupancy {
                     cfg.cell_occupancy = occupancy;
                     cfg.validate()?;
                 }
