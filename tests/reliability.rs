@@ -67,7 +67,7 @@ fn resumed_job_continues_from_its_checkpoint_and_is_exact() {
     for batch in reader {
         let batch = batch.unwrap();
         let col = batch.column_by_name("resumed_from_sample").expect("runs table has resumed_from_sample");
-        let col = col.as_any().downcast_ref::<arrow::array::UInt64Array>().unwrap();
+        let col = col.as_any().downcast_ref::<arrow::array::Int64Array>().unwrap();
         resumed.extend(col.iter().map(|v| v.unwrap_or(0)));
     }
     assert_eq!(resumed.len(), 1);

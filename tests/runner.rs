@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use common::{run, spawn, wait_for_file};
 
-use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
+use arrow::array::{Array, Float64Array, Int64Array, StringArray};
 use granflux_format::read_timeseries;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::Value;
@@ -126,15 +126,15 @@ fn coordinator_and_two_workers_run_a_sweep_reproducibly() {
     assert!(correlations.rows >= 4 * 10, "{} correlation rows", correlations.rows);
     assert_eq!(extrapolations.rows, 2, "one per (engine, alpha, ...) group");
     assert_eq!(timeseries.rows, 8 * 500);
-    let n_runs = col::<UInt64Array>(&points, "n_runs");
+    let n_runs = col::<Int64Array>(&points, "n_runs");
     assert!((0..4).all(|i| n_runs.value(i) == 2));
     let c_inf = col::<Float64Array>(&extrapolations, "c_inf");
     assert!((0..2).all(|i| c_inf.is_valid(i) && c_inf.value(i).is_finite()));
 
     // Every job reproduces with `granflux simulate` at its seed, bit for bit.
     let engines = col::<StringArray>(&runs, "engine");
-    let ns = col::<UInt64Array>(&runs, "n");
-    let seeds = col::<UInt64Array>(&runs, "seed");
+    let ns = col::<Int64Array>(&runs, "n");
+    let seeds = col::<StringArray>(&runs, "seed");
     let paths = col::<StringArray>(&runs, "run_path");
     let states = col::<StringArray>(&runs, "state");
     for i in 0..runs.rows {

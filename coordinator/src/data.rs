@@ -11,14 +11,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use granflux_analysis::extrapolate::{SizePoint, extrapolate};
-use granflux_analysis::jackknife::Estimate;
-use granflux_analysis::pipeline::{AnalysisConfig, Estimator, PointAnalysis, RunSeries, analyze_point};
-use granflux_analysis::report::PointReport;
+use granflux_analysis::pipeline::{AnalysisConfig, RunSeries, analyze_point};
+use granflux_analysis::report::{ExtrapolationReport, PointRecord, PointReport};
 use granflux_analysis::transport::PointParams;
 use granflux_engine::Sample;
 use granflux_format::{RunSpec, TimeSeries, TimeSeriesWriter, read_timeseries};
-use serde_json::{Value, json};
 
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, SweepId};
@@ -131,16 +128,15 @@ pub fn remove_chunks(dir: &Path, attempt: AttemptId) {
     let _ = std::fs::remove_dir_all(dir.join(format!("chunks/a{attempt}")));
 }
 
-/// Analyses one point from its run files; the JSON has the fields of
-/// `granflux analyze --json` plus the correlation (`lag_tau`, `c_lag`,
-/// `c_lag_err`, `n_pairs`) and the settings used (`modes`, `estimator`,
-/// `fit_window`).
+/// Analyses one point from its run files: the record `granflux analyze
+/// --json` prints plus the correlation, with the settings used (`modes`,
+/// `estimator`, `fit_window`).
 pub fn analyze_runs(
     dir: &Path,
     spec: &RunSpec,
     settings: &AnalysisSettings,
     run_paths: &[String],
-) -> Result<Value, CoordinatorError> {
+) -> Result<PointRecord, CoordinatorError> {
     let series: Vec<TimeSeries> = run_paths.iter().map(|p| read_timeseries(&dir.join(p))).collect::<Result<_, _>>()?;
     let runs: Vec<RunSeries<'_>> = series
         .iter()
@@ -159,140 +155,12 @@ pub fn analyze_runs(
     cfg.estimator = settings.estimator;
     cfg.window = settings.window;
     let a = analyze_point(&runs, &cfg).map_err(|e| CoordinatorError::InvalidData(format!("analysis: {e}")))?;
-    Ok(point_json(&a, &cfg, spec))
+    Ok(PointRecord::new(&a, &cfg, spec.alpha))
 }
 
-/// The stored analysis of a point: its [`PointReport`] (the same record
-/// `granflux analyze --json` prints) and the correlation itself.
-fn point_json(a: &PointAnalysis, cfg: &AnalysisConfig, spec: &RunSpec) -> Value {
-    let mut v = serde_json::to_value(PointReport::new(a, cfg, spec.alpha)).expect("a report serialises");
-    v["lag_tau"] = json!((0..a.correlation.len()).map(|l| l as f64 * cfg.sample_interval).collect::<Vec<_>>());
-    v["c_lag"] = json!(a.correlation);
-    v["c_lag_err"] = json!(a.correlation_err);
-    v["n_pairs"] = json!(a.n_pairs);
-    v
-}
-
-/// The analysis-JSON keys of one estimator's (nu~, nu~', their covariance).
-pub fn route_keys(estimator: Estimator) -> (&'static str, &'static str, &'static str) {
-    match estimator {
-        Estimator::Fit => ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime"),
-        Estimator::Raw => ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw"),
-        Estimator::Integral => ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int"),
-    }
-}
-
-/// The N -> infinity fit of one group from its points' (N, analysis), by
-/// the estimator the points were analysed with (they must agree), with the
-/// other routes beside it: `c_inf` is the chosen estimator's, `c_inf_paper`
-/// always the paper's (fitted C(0)), and `c_inf_{fit,raw,integral}` each
-/// route's (null where a point lacks that route, e.g. stored by an older
-/// granflux).
-pub fn extrapolate_group(points: &[(usize, &Value)]) -> Result<Value, CoordinatorError> {
-    let text = |a: &Value, k: &str| a.get(k).and_then(Value::as_str).map(str::to_string);
-    // Points stored before the settings were recorded used the fitted C(0).
-    let estimators: Vec<String> = points.iter().map(|(_, a)| text(a, "estimator").unwrap_or("fit".into())).collect();
-    if let Some(other) = estimators.iter().find(|e| **e != estimators[0]) {
-        return Err(CoordinatorError::InvalidData(format!(
-            "extrapolation: points analysed with different estimators ({} and {other})",
-            estimators[0]
-        )));
-    }
-    let estimator = Estimator::parse(&estimators[0]).ok_or_else(|| {
-        CoordinatorError::InvalidData(format!("extrapolation: unknown estimator {:?}", estimators[0]))
-    })?;
-    let route = |e: Estimator| -> Result<granflux_analysis::extrapolate::Extrapolation, CoordinatorError> {
-        let (nu, nup, cov) = route_keys(e);
-        let get = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
-        let sizes: Vec<SizePoint> = points
-            .iter()
-            .map(|(n, a)| SizePoint {
-                n_particles: *n as f64,
-                nu_tilde: Estimate { value: get(a, nu), err: get(a, &format!("{nu}_err")) },
-                nu_tilde_prime: Estimate { value: get(a, nup), err: get(a, &format!("{nup}_err")) },
-                cov: a.get(cov).and_then(Value::as_f64),
-            })
-            .collect();
-        extrapolate(&sizes).map_err(|e| CoordinatorError::InvalidData(format!("extrapolation: {e}")))
-    };
-    let x = route(estimator)?;
-    let mut v = json!({
-        "n_points": points.len(),
-        "n_values": points.iter().map(|(n, _)| *n as f64).collect::<Vec<_>>(),
-        "estimator": estimator.name(),
-        "modes": text(points[0].1, "modes"),
-        "fit_window": text(points[0].1, "fit_window"),
-        "nu_tilde_inf": x.nu_tilde.intercept.value,
-        "nu_tilde_inf_err": x.nu_tilde.intercept.err,
-        "nu_tilde_slope": x.nu_tilde.slope.value,
-        "nu_tilde_slope_err": x.nu_tilde.slope.err,
-        "nu_tilde_chi2_per_dof": x.nu_tilde.chi2_per_dof(),
-        "nu_tilde_prime_inf": x.nu_tilde_prime.intercept.value,
-        "nu_tilde_prime_inf_err": x.nu_tilde_prime.intercept.err,
-        "nu_tilde_prime_slope": x.nu_tilde_prime.slope.value,
-        "nu_tilde_prime_slope_err": x.nu_tilde_prime.slope.err,
-        "nu_tilde_prime_chi2_per_dof": x.nu_tilde_prime.chi2_per_dof(),
-        "c_inf": x.c_inf.value,
-        "c_inf_err": x.c_inf.err,
-        "cov_intercepts": x.cov_intercepts,
-    });
-    for e in [Estimator::Fit, Estimator::Raw, Estimator::Integral] {
-        let (c, err, nu, nu_err) = match route(e) {
-            Ok(r) => (
-                json!(r.c_inf.value),
-                json!(r.c_inf.err),
-                json!(r.nu_tilde.intercept.value),
-                json!(r.nu_tilde.intercept.err),
-            ),
-            Err(_) => (Value::Null, Value::Null, Value::Null, Value::Null),
-        };
-        if e == Estimator::Fit {
-            v["c_inf_paper"] = c.clone();
-            v["c_inf_paper_err"] = err.clone();
-        }
-        v[format!("c_inf_{}", e.name())] = c;
-        v[format!("c_inf_{}_err", e.name())] = err;
-        v[format!("nu_tilde_inf_{}", e.name())] = nu;
-        v[format!("nu_tilde_inf_{}_err", e.name())] = nu_err;
-    }
-    Ok(v)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A point whose routes lie on exact lines in 1/N: the fit route's
-    /// nu~' / nu~ -> 1.2 and the integral route's -> 1.0 at N -> infinity.
-    fn point(n: usize, estimator: &str) -> Value {
-        let x = 1.0 / n as f64;
-        json!({
-            "estimator": estimator, "modes": "both", "fit_window": "0.8:0.2",
-            "nu_tilde": 0.2 - 10.0 * x, "nu_tilde_err": 0.001,
-            "nu_tilde_prime": 0.24 + 20.0 * x, "nu_tilde_prime_err": 0.001,
-            "nu_tilde_int": 0.18 - 30.0 * x, "nu_tilde_int_err": 0.001,
-            "nu_tilde_prime_int": 0.18 + 5.0 * x, "nu_tilde_prime_int_err": 0.001,
-        })
-    }
-
-    #[test]
-    fn extrapolation_follows_the_points_estimator_and_keeps_the_papers_beside_it() {
-        let pts = [point(1000, "integral"), point(2000, "integral"), point(3000, "integral")];
-        let pairs: Vec<(usize, &Value)> = [1000, 2000, 3000].into_iter().zip(&pts).collect();
-        let v = extrapolate_group(&pairs).unwrap();
-        let f = |k: &str| v[k].as_f64().unwrap();
-        assert_eq!(v["estimator"], "integral");
-        assert_eq!(v["modes"], "both");
-        assert!((f("c_inf") - 1.0).abs() < 1e-9, "{v}");
-        assert!((f("c_inf_paper") - 1.2).abs() < 1e-9, "{v}");
-        assert_eq!(f("c_inf_integral"), f("c_inf"));
-        assert_eq!(f("c_inf_fit"), f("c_inf_paper"));
-        // The raw route needs nu_tilde_prime_raw, which these points lack.
-        assert!(v["c_inf_raw"].is_null());
-        // Points analysed with different estimators do not mix.
-        let mixed = [point(1000, "integral"), point(2000, "fit")];
-        let pairs: Vec<(usize, &Value)> = [1000, 2000].into_iter().zip(&mixed).collect();
-        let e = extrapolate_group(&pairs).unwrap_err().to_string();
-        assert!(e.contains("different estimators") && e.contains("integral") && e.contains("fit"), "{e}");
-    }
+/// The N -> infinity fit of one group from its points' `(N, analysis)`
+/// ([`ExtrapolationReport::from_points`]: by the points' estimator, with
+/// the paper's and every other route beside it).
+pub fn extrapolate_group(points: &[(usize, &PointReport)]) -> Result<ExtrapolationReport, CoordinatorError> {
+    ExtrapolationReport::from_points(points).map_err(|e| CoordinatorError::InvalidData(format!("extrapolation: {e}")))
 }

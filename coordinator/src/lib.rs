@@ -16,6 +16,7 @@ mod error;
 pub mod ids;
 pub mod lifecycle;
 pub mod lock;
+pub mod record;
 pub mod sched;
 pub mod server;
 pub mod service;

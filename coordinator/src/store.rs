@@ -3,23 +3,140 @@
 //! migrations in `coordinator/migrations/`. One data directory holds the
 //! database and the Parquet files (`chunks/`, `runs/`).
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
-use granflux_engine::dsmc::CollisionScheme;
-use granflux_format::{DsmcParams, EngineKind, RunSpec};
-use serde_json::{Value, json};
+use granflux_format::RunSpec;
 use sqlx::Row;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
 
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::lifecycle::{AttemptState, JobStatus, SweepState};
+use crate::record::{GroupRecord, JobSummary, SpecRecord};
 use crate::sched::Resume;
 use crate::sweep::{AnalysisSettings, Sweep, job_seed};
 use crate::target::{Target, TargetState};
+use granflux_analysis::report::PointRecord;
 
 static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
+
+/// The columns of [`PointSql`], as a literal (sqlx takes only static SQL).
+macro_rules! point_cols {
+    () => {
+        "id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state, analysis_settings"
+    };
+}
+
+/// The columns of [`JobSql`].
+macro_rules! job_cols {
+    () => {
+        "id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, \
+         checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path"
+    };
+}
+
+/// A `points` row as SQLite holds it.
+#[derive(sqlx::FromRow)]
+struct PointSql {
+    id: i64,
+    sweep_id: i64,
+    spec: String,
+    group_key: String,
+    analysis: Option<String>,
+    analysis_error: Option<String>,
+    target: Option<String>,
+    target_state: Option<String>,
+    analysis_settings: Option<String>,
+}
+
+impl TryFrom<PointSql> for PointRow {
+    type Error = CoordinatorError;
+    fn try_from(r: PointSql) -> Result<Self, CoordinatorError> {
+        let what = |k: &str| format!("stored {k} of point {}", r.id);
+        let settings = match &r.analysis_settings {
+            None => AnalysisSettings::legacy(),
+            Some(text) => AnalysisSettings::from_json(text, &what("analysis_settings"))?,
+        };
+        let target_state = match r.target_state.as_deref() {
+            None => None,
+            Some(t) => Some(
+                TargetState::parse(t)
+                    .ok_or_else(|| CoordinatorError::Storage(format!("{}: {t:?}", what("target_state"))))?,
+            ),
+        };
+        Ok(PointRow {
+            id: PointId(r.id as u64),
+            sweep: SweepId(r.sweep_id as u64),
+            spec: from_json::<SpecRecord>(&r.spec, &what("spec"))?.to_spec()?,
+            group_key: r.group_key,
+            analysis: r.analysis.as_deref().map(|a| from_json(a, &what("analysis"))).transpose()?,
+            analysis_error: r.analysis_error,
+            target: r.target.as_deref().map(|t| from_json(t, &what("target"))).transpose()?,
+            target_state,
+            settings,
+        })
+    }
+}
+
+/// A `jobs` row as SQLite holds it.
+#[derive(sqlx::FromRow)]
+struct JobSql {
+    id: i64,
+    sweep_id: i64,
+    point_id: i64,
+    replica: i64,
+    seed: i64,
+    state: String,
+    attempts: i64,
+    summary: Option<String>,
+    error: Option<String>,
+    run_path: Option<String>,
+    checkpoint_attempt: Option<i64>,
+    checkpoint_seq: Option<i64>,
+    checkpoint_samples: Option<i64>,
+    checkpoint_path: Option<String>,
+}
+
+impl TryFrom<JobSql> for JobRow {
+    type Error = CoordinatorError;
+    fn try_from(r: JobSql) -> Result<Self, CoordinatorError> {
+        let checkpoint = match (r.checkpoint_attempt, r.checkpoint_seq, r.checkpoint_samples, r.checkpoint_path) {
+            (Some(a), Some(seq), Some(samples), Some(path)) => {
+                Some((Resume { attempt: AttemptId(a as u64), next_seq: seq as u64 + 1, samples: samples as u64 }, path))
+            }
+            _ => None,
+        };
+        Ok(JobRow {
+            id: JobId(r.id as u64),
+            sweep: SweepId(r.sweep_id as u64),
+            point: PointId(r.point_id as u64),
+            replica: r.replica as u32,
+            seed: r.seed as u64,
+            state: r.state.parse()?,
+            attempts: r.attempts as u32,
+            summary: r
+                .summary
+                .as_deref()
+                .map(|s| from_json(s, &format!("stored summary of job {}", r.id)))
+                .transpose()?,
+            error: r.error,
+            run_path: r.run_path,
+            checkpoint,
+        })
+    }
+}
+
+/// A `sweeps` row as SQLite holds it.
+#[derive(sqlx::FromRow)]
+struct SweepSql {
+    id: i64,
+    name: String,
+    state: String,
+    created_at: i64,
+    seed: i64,
+    force: bool,
+}
 
 /// The database and the data directory.
 #[derive(Debug, Clone)]
@@ -45,14 +162,25 @@ pub struct JobRow {
     pub state: JobStatus,
     /// Attempts so far.
     pub attempts: u32,
-    /// Completion summary (JSON) when done.
-    pub summary: Option<Value>,
+    /// Completion summary when done.
+    pub summary: Option<JobSummary>,
     /// Last error.
     pub error: Option<String>,
     /// Stored time series, relative to the data directory.
     pub run_path: Option<String>,
     /// The checkpoint its next attempt resumes from, with its file.
     pub checkpoint: Option<(Resume, String)>,
+}
+
+/// Where and when a job's successful attempt ran.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JobHost {
+    /// The worker's host name.
+    pub hostname: Option<String>,
+    /// Unix seconds.
+    pub started_at: i64,
+    /// Unix seconds.
+    pub ended_at: Option<i64>,
 }
 
 /// A point row.
@@ -66,8 +194,8 @@ pub struct PointRow {
     pub spec: RunSpec,
     /// Extrapolation group text.
     pub group_key: String,
-    /// Analysis result (JSON), when computed.
-    pub analysis: Option<Value>,
+    /// Analysis result, when computed.
+    pub analysis: Option<PointRecord>,
     /// Why the analysis failed, when it did.
     pub analysis_error: Option<String>,
     /// Precision target, when the point has one.
@@ -153,50 +281,18 @@ async fn insert_job(
 }
 
 /// JSON form of a run specification (the seed is stored per job).
-pub fn spec_to_json(spec: &RunSpec) -> Value {
-    let mut v = json!({
-        "engine": spec.engine.as_str(),
-        "alpha": spec.alpha,
-        "n": spec.n,
-        "density": spec.density,
-        "tau": spec.tau,
-        "sample_interval": spec.sample_interval,
-        "relax": spec.relax,
-    });
-    if let Some(d) = &spec.dsmc {
-        v["f"] = json!(d.f);
-        v["cells"] = json!(d.cells);
-        v["dt"] = json!(d.dt);
-        v["collisions_scheme"] = json!(d.scheme.as_str());
-    }
-    v
+pub fn spec_to_json(spec: &RunSpec) -> String {
+    serde_json::to_string(&SpecRecord::from(spec)).expect("a spec serialises")
 }
 
 /// Inverse of [`spec_to_json`].
-pub fn spec_from_json(v: &Value) -> Result<RunSpec, CoordinatorError> {
-    let bad = |k: &str| CoordinatorError::Storage(format!("stored point lacks a valid `{k}`: {v}"));
-    let f = |k: &str| v.get(k).and_then(Value::as_f64).ok_or_else(|| bad(k));
-    let u = |k: &str| v.get(k).and_then(Value::as_u64).ok_or_else(|| bad(k));
-    let engine =
-        EngineKind::from_str(v.get("engine").and_then(Value::as_str).unwrap_or("")).map_err(|_| bad("engine"))?;
-    let dsmc = if engine == EngineKind::Dsmc {
-        let scheme = CollisionScheme::from_str(v.get("collisions_scheme").and_then(Value::as_str).unwrap_or(""))
-            .map_err(|_| bad("collisions_scheme"))?;
-        Some(DsmcParams { f: f("f")?, cells: u("cells")? as usize, dt: f("dt")?, scheme, force: false })
-    } else {
-        None
-    };
-    Ok(RunSpec {
-        engine,
-        alpha: f("alpha")?,
-        n: u("n")? as usize,
-        density: f("density")?,
-        tau: f("tau")?,
-        sample_interval: f("sample_interval")?,
-        relax: f("relax")?,
-        seed: 0,
-        dsmc,
-    })
+pub fn spec_from_json(text: &str) -> Result<RunSpec, CoordinatorError> {
+    from_json::<SpecRecord>(text, "stored point spec")?.to_spec()
+}
+
+/// Decodes a JSON column, naming what it holds when it cannot.
+fn from_json<T: serde::de::DeserializeOwned>(text: &str, what: &str) -> Result<T, CoordinatorError> {
+    serde_json::from_str(text).map_err(|e| CoordinatorError::Storage(format!("{what}: {e}")))
 }
 
 /// A job created with a new sweep.
@@ -321,12 +417,12 @@ impl Store {
             )
             .bind(sweep_id)
             .bind(idx as i64)
-            .bind(spec_to_json(&point.spec).to_string())
+            .bind(spec_to_json(&point.spec))
             .bind(point.group.text())
             .bind(point.spec.n as i64)
-            .bind(point.target.map(|t| json!(t).to_string()))
+            .bind(point.target.map(|t| serde_json::to_string(&t).expect("a target serialises")))
             .bind(point.target.map(|_| TargetState::Running.as_str()))
-            .bind(point.analysis.to_json().to_string())
+            .bind(point.analysis.to_json())
             .fetch_one(&mut *tx)
             .await?
             .get(0);
@@ -455,7 +551,7 @@ impl Store {
         &self,
         attempt: AttemptId,
         job: JobId,
-        summary: &Value,
+        summary: &JobSummary,
         run_path: &str,
         now: i64,
     ) -> Result<Vec<AttemptId>, CoordinatorError> {
@@ -473,7 +569,7 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         sqlx::query("UPDATE jobs SET state = 'done', summary = ?, run_path = ?, error = NULL WHERE id = ?")
-            .bind(summary.to_string())
+            .bind(serde_json::to_string(summary).expect("a summary serialises"))
             .bind(run_path)
             .bind(job.0 as i64)
             .execute(&mut *tx)
@@ -665,20 +761,48 @@ impl Store {
         Ok(v.unwrap_or(0) as u64)
     }
 
+    /// A sweep's name and the sweep file it was submitted as.
+    pub async fn sweep_source(&self, sweep: SweepId) -> Result<Option<(String, String)>, CoordinatorError> {
+        Ok(sqlx::query_as("SELECT name, toml FROM sweeps WHERE id = ?")
+            .bind(sweep.0 as i64)
+            .fetch_optional(&self.pool)
+            .await?)
+    }
+
+    /// Where and when each finished job of a sweep ran: its successful
+    /// attempt's worker host and times (jobs that reused a stored run have
+    /// none).
+    pub async fn job_hosts(&self, sweep: SweepId) -> Result<HashMap<JobId, JobHost>, CoordinatorError> {
+        let rows: Vec<(i64, Option<String>, i64, Option<i64>)> = sqlx::query_as(
+            "SELECT a.job_id, w.hostname, a.started_at, a.ended_at FROM attempts a JOIN jobs j ON j.id = a.job_id \
+             LEFT JOIN workers w ON w.id = a.worker_id WHERE j.sweep_id = ? AND a.state = 'done'",
+        )
+        .bind(sweep.0 as i64)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|(job, hostname, started_at, ended_at)| {
+                (JobId(job as u64), JobHost { hostname, started_at, ended_at })
+            })
+            .collect())
+    }
+
     /// Every sweep, newest first.
     pub async fn sweeps(&self) -> Result<Vec<SweepRow>, CoordinatorError> {
-        let rows = sqlx::query("SELECT id, name, state, created_at, seed, force FROM sweeps ORDER BY id DESC")
-            .fetch_all(&self.pool)
-            .await?;
-        rows.iter()
+        let rows: Vec<SweepSql> =
+            sqlx::query_as("SELECT id, name, state, created_at, seed, force FROM sweeps ORDER BY id DESC")
+                .fetch_all(&self.pool)
+                .await?;
+        rows.into_iter()
             .map(|r| {
                 Ok(SweepRow {
-                    id: SweepId(r.get::<i64, _>(0) as u64),
-                    name: r.get(1),
-                    state: r.get::<String, _>(2).parse()?,
-                    created_at: r.get(3),
-                    seed: r.get::<i64, _>(4) as u64,
-                    force: r.get(5),
+                    id: SweepId(r.id as u64),
+                    name: r.name,
+                    state: r.state.parse()?,
+                    created_at: r.created_at,
+                    seed: r.seed as u64,
+                    force: r.force,
                 })
             })
             .collect()
@@ -686,94 +810,46 @@ impl Store {
 
     /// Points of a sweep (all sweeps with `None`), in order.
     pub async fn points(&self, sweep: Option<SweepId>) -> Result<Vec<PointRow>, CoordinatorError> {
-        let rows = match sweep {
-            Some(s) => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state, analysis_settings FROM points WHERE sweep_id = ? ORDER BY idx")
-                .bind(s.0 as i64)
-                .fetch_all(&self.pool)
-                .await?,
-            None => sqlx::query("SELECT id, sweep_id, spec, group_key, analysis, analysis_error, target, target_state, analysis_settings FROM points ORDER BY id").fetch_all(&self.pool).await?,
+        let rows: Vec<PointSql> = match sweep {
+            Some(s) => {
+                sqlx::query_as(concat!("SELECT ", point_cols!(), " FROM points WHERE sweep_id = ? ORDER BY idx"))
+                    .bind(s.0 as i64)
+                    .fetch_all(&self.pool)
+                    .await?
+            }
+            None => {
+                sqlx::query_as(concat!("SELECT ", point_cols!(), " FROM points ORDER BY id"))
+                    .fetch_all(&self.pool)
+                    .await?
+            }
         };
-        rows.iter()
-            .map(|r| {
-                let spec: String = r.get(2);
-                let spec: Value = serde_json::from_str(&spec).map_err(|e| CoordinatorError::Storage(e.to_string()))?;
-                let analysis: Option<String> = r.get(4);
-                let target: Option<String> = r.get(6);
-                let target_state: Option<String> = r.get(7);
-                let settings: Option<String> = r.get(8);
-                let settings = match settings {
-                    None => AnalysisSettings::legacy(),
-                    Some(text) => {
-                        let v: Value =
-                            serde_json::from_str(&text).map_err(|e| CoordinatorError::Storage(e.to_string()))?;
-                        AnalysisSettings::from_json(&v, "stored analysis_settings")?
-                    }
-                };
-                Ok(PointRow {
-                    id: PointId(r.get::<i64, _>(0) as u64),
-                    sweep: SweepId(r.get::<i64, _>(1) as u64),
-                    spec: spec_from_json(&spec)?,
-                    group_key: r.get(3),
-                    analysis: analysis.and_then(|a| serde_json::from_str(&a).ok()),
-                    analysis_error: r.get(5),
-                    target: target.and_then(|t| serde_json::from_str(&t).ok()),
-                    target_state: target_state.as_deref().and_then(TargetState::parse),
-                    settings,
-                })
-            })
-            .collect()
+        rows.into_iter().map(PointRow::try_from).collect()
     }
 
     /// Jobs of a sweep (all with `None`), in id order.
     pub async fn jobs(&self, sweep: Option<SweepId>) -> Result<Vec<JobRow>, CoordinatorError> {
-        let rows = match sweep {
-            Some(s) => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path FROM jobs WHERE sweep_id = ? ORDER BY id")
-                .bind(s.0 as i64)
-                .fetch_all(&self.pool)
-                .await?,
-            None => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path FROM jobs ORDER BY id")
-                .fetch_all(&self.pool)
-                .await?,
+        let rows: Vec<JobSql> = match sweep {
+            Some(s) => {
+                sqlx::query_as(concat!("SELECT ", job_cols!(), " FROM jobs WHERE sweep_id = ? ORDER BY id"))
+                    .bind(s.0 as i64)
+                    .fetch_all(&self.pool)
+                    .await?
+            }
+            None => {
+                sqlx::query_as(concat!("SELECT ", job_cols!(), " FROM jobs ORDER BY id")).fetch_all(&self.pool).await?
+            }
         };
-        rows.iter()
-            .map(|r| {
-                let summary: Option<String> = r.get(7);
-                Ok(JobRow {
-                    id: JobId(r.get::<i64, _>(0) as u64),
-                    sweep: SweepId(r.get::<i64, _>(1) as u64),
-                    point: PointId(r.get::<i64, _>(2) as u64),
-                    replica: r.get::<i64, _>(3) as u32,
-                    seed: r.get::<i64, _>(4) as u64,
-                    state: r.get::<String, _>(5).parse()?,
-                    attempts: r.get::<i64, _>(6) as u32,
-                    summary: summary.and_then(|s| serde_json::from_str(&s).ok()),
-                    error: r.get(8),
-                    run_path: r.get(9),
-                    checkpoint: match (
-                        r.get::<Option<i64>, _>(10),
-                        r.get::<Option<i64>, _>(11),
-                        r.get::<Option<i64>, _>(12),
-                        r.get::<Option<String>, _>(13),
-                    ) {
-                        (Some(a), Some(seq), Some(samples), Some(path)) => Some((
-                            Resume { attempt: AttemptId(a as u64), next_seq: seq as u64 + 1, samples: samples as u64 },
-                            path,
-                        )),
-                        _ => None,
-                    },
-                })
-            })
-            .collect()
+        rows.into_iter().map(JobRow::try_from).collect()
     }
 
     /// Stores a point's analysis (or why it failed).
     pub async fn set_point_analysis(
         &self,
         point: PointId,
-        result: Result<&Value, &str>,
+        result: Result<&PointRecord, &str>,
     ) -> Result<(), CoordinatorError> {
         let (a, e) = match result {
-            Ok(v) => (Some(v.to_string()), None),
+            Ok(v) => (Some(serde_json::to_string(v).expect("a point record serialises")), None),
             Err(e) => (None, Some(e.to_string())),
         };
         sqlx::query("UPDATE points SET analysis = ?, analysis_error = ? WHERE id = ?")
@@ -790,31 +866,30 @@ impl Store {
         &self,
         sweep: SweepId,
         group_key: &str,
-        result: &Value,
+        result: &GroupRecord,
     ) -> Result<(), CoordinatorError> {
         sqlx::query("INSERT INTO extrapolations (sweep_id, group_key, result) VALUES (?, ?, ?) ON CONFLICT (sweep_id, group_key) DO UPDATE SET result = excluded.result")
             .bind(sweep.0 as i64)
             .bind(group_key)
-            .bind(result.to_string())
+            .bind(serde_json::to_string(result).expect("a group record serialises"))
             .execute(&self.pool)
             .await?;
         Ok(())
     }
 
     /// Extrapolations of a sweep: (group key, result).
-    pub async fn extrapolations(&self, sweep: SweepId) -> Result<Vec<(String, Value)>, CoordinatorError> {
-        let rows = sqlx::query("SELECT group_key, result FROM extrapolations WHERE sweep_id = ? ORDER BY id")
-            .bind(sweep.0 as i64)
-            .fetch_all(&self.pool)
-            .await?;
-        Ok(rows
-            .iter()
-            .filter_map(|r| {
-                let k: String = r.get(0);
-                let v: String = r.get(1);
-                serde_json::from_str(&v).ok().map(|v| (k, v))
+    pub async fn extrapolations(&self, sweep: SweepId) -> Result<Vec<(String, GroupRecord)>, CoordinatorError> {
+        let rows: Vec<(String, String)> =
+            sqlx::query_as("SELECT group_key, result FROM extrapolations WHERE sweep_id = ? ORDER BY id")
+                .bind(sweep.0 as i64)
+                .fetch_all(&self.pool)
+                .await?;
+        rows.into_iter()
+            .map(|(k, v)| {
+                let record = from_json(&v, &format!("stored extrapolation of sweep {sweep} group {k}"))?;
+                Ok((k, record))
             })
-            .collect())
+            .collect()
     }
 
     /// Attempts left running by a previous coordinator process (their

@@ -69,7 +69,7 @@ use granflux_analysis::fit::FitWindow;
 use granflux_analysis::pipeline::{Estimator, Modes};
 use granflux_engine::dsmc::CollisionScheme;
 use granflux_format::{DsmcParams, EngineKind, RunSpec};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::CoordinatorError;
 use crate::target::{Goal, Quantity, Target};
@@ -132,20 +132,39 @@ impl AnalysisSettings {
 
     /// JSON as stored with a point: `{"modes", "estimator", "fit_window"}`
     /// or `"fit_lags"` (the sweep file's spelling).
-    pub fn to_json(&self) -> serde_json::Value {
-        let mut v = serde_json::json!({ "modes": self.modes.name(), "estimator": self.estimator.name() });
-        match self.window {
-            FitWindow::Fractions { upper, lower } => v["fit_window"] = format!("{upper}:{lower}").into(),
-            FitWindow::Lags { start, end } => v["fit_lags"] = format!("{start}:{end}").into(),
-        }
-        v
+    pub fn to_json(&self) -> String {
+        let (fit_window, fit_lags) = match self.window {
+            FitWindow::Fractions { upper, lower } => (Some(format!("{upper}:{lower}")), None),
+            FitWindow::Lags { start, end } => (None, Some(format!("{start}:{end}"))),
+        };
+        let record = SettingsRecord {
+            modes: Some(self.modes.name().to_string()),
+            estimator: Some(self.estimator.name().to_string()),
+            fit_window,
+            fit_lags,
+        };
+        serde_json::to_string(&record).expect("settings serialise")
     }
 
     /// Inverse of [`AnalysisSettings::to_json`]; `source` names the origin in errors.
-    pub fn from_json(v: &serde_json::Value, source: &str) -> Result<Self, CoordinatorError> {
-        let s = |k: &str| v.get(k).and_then(serde_json::Value::as_str).map(str::to_string);
-        settings(source, s("modes"), s("estimator"), s("fit_window"), s("fit_lags"))
+    pub fn from_json(text: &str, source: &str) -> Result<Self, CoordinatorError> {
+        let r: SettingsRecord =
+            serde_json::from_str(text).map_err(|e| CoordinatorError::Storage(format!("{source}: {e}")))?;
+        settings(source, r.modes, r.estimator, r.fit_window, r.fit_lags)
     }
+}
+
+/// [`AnalysisSettings`] as stored: the sweep file's keys, as text.
+#[derive(Serialize, Deserialize)]
+struct SettingsRecord {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    modes: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    estimator: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fit_window: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    fit_lags: Option<String>,
 }
 
 fn pair(text: &str) -> Option<(f64, f64)> {

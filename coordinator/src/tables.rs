@@ -1,32 +1,68 @@
 //! The tables users pull, as Parquet bytes: `runs`, `points`,
-//! `correlations`, `extrapolations`, `timeseries`. Column names are
-//! snake_case; parameters that do not apply (DSMC fields of MD rows,
-//! results not yet computed) are null. Every file carries
-//! `granflux.schema_version`, `granflux.table` and `granflux.sweep_id`.
+//! `correlations`, `extrapolations`, `timeseries`, each built from the
+//! typed records of [`crate::record`] and [`PointRecord`]. Column names are
+//! snake_case; integers are signed (Int64), flags Boolean, seeds decimal
+//! text (they use all 64 bits); parameters that do not apply (DSMC fields
+//! of MD rows, results not yet computed) are null. Every column carries
+//! its unit and a description as field metadata (`unit`, `description`),
+//! and every table the same schema metadata (`granflux.schema_version`,
+//! `.table`, `.sweep_id`, `.sweep_name`, `.version`, `.git_revision`,
+//! `.analysis_settings`, `.sweep_file`), in the embedded Arrow schema that
+//! pyarrow, polars and DuckDB read as well as in the Parquet footer. A
+//! table with no rows still has every column.
 
+use std::collections::HashMap;
 use std::sync::Arc;
 
-use arrow::array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow::array::{ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray};
 use arrow::datatypes::{DataType, Field, Schema};
-use granflux_format::{RunSpec, SCHEMA_VERSION, read_timeseries};
+use granflux_analysis::report::{PointRecord, PointReport};
+use granflux_format::{RunSpec, read_timeseries};
 use parquet::arrow::ArrowWriter;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
-use serde_json::Value;
 
 use crate::CoordinatorError;
-use crate::ids::SweepId;
+use crate::ids::{JobId, PointId, SweepId};
+use crate::record::{DesignEntry, GroupRecord};
 use crate::store::{JobRow, PointRow, Store};
 
 /// Table names accepted by [`build_table`].
 pub const TABLES: [&str; 5] = ["runs", "points", "correlations", "extrapolations", "timeseries"];
 
+/// The version of the pulled tables' layout. 2: signed integers, Boolean
+/// flags, seeds as text, field units, schema metadata in the Arrow schema,
+/// parameter columns in `timeseries`, host and times in `runs`, typed empty
+/// tables. (1: unsigned integers, flags as 0/1, no field metadata.)
+pub const TABLE_SCHEMA_VERSION: &str = "2";
+
+/// What a table records about the code that built it.
+#[derive(Debug, Clone, Default)]
+pub struct TableContext {
+    /// The git revision of the build serving the table (`unknown` if not known).
+    pub git_revision: String,
+}
+
 enum Col {
     F(Vec<Option<f64>>),
-    U(Vec<Option<u64>>),
+    I(Vec<Option<i64>>),
+    B(Vec<Option<bool>>),
     S(Vec<Option<String>>),
 }
 
+impl Col {
+    fn clear(&mut self) {
+        match self {
+            Col::F(v) => v.clear(),
+            Col::I(v) => v.clear(),
+            Col::B(v) => v.clear(),
+            Col::S(v) => v.clear(),
+        }
+    }
+}
+
+/// Columns in the order of their first push; a row pushes every column,
+/// null or not, so the row functions define the schema.
 #[derive(Default)]
 struct Table {
     cols: Vec<(String, Col)>,
@@ -45,8 +81,17 @@ impl Table {
             c.push(v.filter(|x| !x.is_nan()));
         }
     }
-    fn u(&mut self, name: &str, v: Option<u64>) {
-        if let Col::U(c) = self.col(name, || Col::U(Vec::new())) {
+    fn i(&mut self, name: &str, v: Option<i64>) {
+        if let Col::I(c) = self.col(name, || Col::I(Vec::new())) {
+            c.push(v);
+        }
+    }
+    /// An unsigned count as Int64 (counts here are far below 2^63).
+    fn n(&mut self, name: &str, v: Option<u64>) {
+        self.i(name, v.map(|x| i64::try_from(x).unwrap_or(i64::MAX)));
+    }
+    fn b(&mut self, name: &str, v: Option<bool>) {
+        if let Col::B(c) = self.col(name, || Col::B(Vec::new())) {
             c.push(v);
         }
     }
@@ -55,125 +100,208 @@ impl Table {
             c.push(v);
         }
     }
+    fn rows(&self) -> usize {
+        self.cols.first().map_or(0, |(_, c)| match c {
+            Col::F(v) => v.len(),
+            Col::I(v) => v.len(),
+            Col::B(v) => v.len(),
+            Col::S(v) => v.len(),
+        })
+    }
 
-    fn into_parquet(self, table: &str, sweep: SweepId) -> Result<Vec<u8>, CoordinatorError> {
+    /// Gives an empty table the columns of `template` (one row of the
+    /// table's kind, removed again).
+    fn typed_if_empty(&mut self, template: impl FnOnce(&mut Table)) {
+        if self.rows() == 0 {
+            let mut t = Table::default();
+            template(&mut t);
+            for (_, c) in &mut t.cols {
+                c.clear();
+            }
+            *self = t;
+        }
+    }
+
+    fn into_parquet(self, table: &str, meta: &[(String, String)]) -> Result<Vec<u8>, CoordinatorError> {
         let mut fields = Vec::new();
         let mut arrays: Vec<ArrayRef> = Vec::new();
         for (name, col) in self.cols {
-            match col {
-                Col::F(v) => {
-                    fields.push(Field::new(name, DataType::Float64, true));
-                    arrays.push(Arc::new(Float64Array::from(v)));
-                }
-                Col::U(v) => {
-                    fields.push(Field::new(name, DataType::UInt64, true));
-                    arrays.push(Arc::new(UInt64Array::from(v)));
-                }
-                Col::S(v) => {
-                    fields.push(Field::new(name, DataType::Utf8, true));
-                    arrays.push(Arc::new(StringArray::from(v)));
-                }
-            }
+            let (unit, description) = column_doc(&name);
+            let (ty, array): (DataType, ArrayRef) = match col {
+                Col::F(v) => (DataType::Float64, Arc::new(Float64Array::from(v))),
+                Col::I(v) => (DataType::Int64, Arc::new(Int64Array::from(v))),
+                Col::B(v) => (DataType::Boolean, Arc::new(BooleanArray::from(v))),
+                Col::S(v) => (DataType::Utf8, Arc::new(StringArray::from(v))),
+            };
+            let field_meta =
+                HashMap::from([("unit".to_string(), unit.to_string()), ("description".to_string(), description)]);
+            fields.push(Field::new(name, ty, true).with_metadata(field_meta));
+            arrays.push(array);
         }
-        let schema = Arc::new(Schema::new(fields));
+        let schema_meta: HashMap<String, String> = meta.iter().cloned().collect();
+        let schema = Arc::new(Schema::new(fields).with_metadata(schema_meta));
         let props = WriterProperties::builder()
-            .set_key_value_metadata(Some(vec![
-                KeyValue::new("granflux.schema_version".into(), SCHEMA_VERSION.to_string()),
-                KeyValue::new("granflux.table".into(), table.to_string()),
-                KeyValue::new("granflux.sweep_id".into(), sweep.to_string()),
-            ]))
+            .set_key_value_metadata(Some(meta.iter().map(|(k, v)| KeyValue::new(k.clone(), v.clone())).collect()))
             .build();
         let perr = |e: &dyn std::fmt::Display| CoordinatorError::Storage(format!("table {table}: {e}"));
         let mut buf = Vec::new();
         let mut w = ArrowWriter::try_new(&mut buf, schema.clone(), Some(props)).map_err(|e| perr(&e))?;
-        if !arrays.is_empty() {
-            let batch = RecordBatch::try_new(schema, arrays).map_err(|e| perr(&e))?;
-            w.write(&batch).map_err(|e| perr(&e))?;
-        }
+        let batch = if arrays.is_empty() {
+            RecordBatch::new_empty(schema)
+        } else {
+            RecordBatch::try_new(schema, arrays).map_err(|e| perr(&e))?
+        };
+        w.write(&batch).map_err(|e| perr(&e))?;
         w.close().map_err(|e| perr(&e))?;
         Ok(buf)
     }
 }
 
+/// The unit and description of a column, by name (shared by every table).
+fn column_doc(name: &str) -> (&'static str, String) {
+    let stem = name.strip_suffix("_err").unwrap_or(name);
+    let err = stem.len() != name.len();
+    let (unit, what): (&str, &str) = match stem {
+        "job_id" | "sweep_id" | "point_id" => ("", "id in the coordinator's database"),
+        "replica" => ("", "replica index of the job within its point"),
+        "seed" => ("", "the job's 64-bit seed, decimal; granflux simulate --seed reproduces the run"),
+        "state" => ("", "job state: queued, running, done, failed or cancelled"),
+        "attempts" => ("", "attempts made at the job"),
+        "engine" => ("", "md (event-driven MD) or dsmc"),
+        "alpha" => ("", "coefficient of normal restitution"),
+        "n" => ("", "number of disks N"),
+        "density" => ("sigma^-2", "reduced density n sigma^2"),
+        "tau" => ("t*", "sampled duration of the run (timeseries: the sample's time since sampling began)"),
+        "tau_total" => ("t*", "sampled duration of the run"),
+        "sample_interval" => ("t*", "interval between samples"),
+        "relax" => ("collisions per particle", "relaxation before sampling"),
+        "f" => ("", "DSMC: fictive particles per real one"),
+        "cells" => ("", "DSMC: cells per side m_c"),
+        "dt" => ("t*", "DSMC: time step"),
+        "fictive_per_cell" => ("", "DSMC: fictive particles per cell f N / m_c^2"),
+        "collisions_scheme" => ("", "DSMC: collision count scheme (paper or ntc)"),
+        "samples" | "resumed_from_sample" => {
+            ("samples", "samples of the run (resumed: where the last attempt resumed)")
+        }
+        "collisions" => ("", "collisions (timeseries: collisions so far)"),
+        "temperature_mean" => ("T0", "mean granular temperature over the run(s)"),
+        "temperature" => ("T0", "granular temperature"),
+        "wall_seconds" | "overhead_seconds" => ("s", "wall-clock seconds (overhead: outside the engine)"),
+        "tau_relax" => ("t*", "duration of the relaxation"),
+        "momentum_max" | "momentum" => ("m v_th(0)", "total momentum (a conservation check)"),
+        "overlaps" => ("", "overlapping pairs found (MD; must be 0)"),
+        "run_path" => ("", "the run's Parquet file, relative to the data directory"),
+        "error" | "analysis_error" => ("", "why it failed"),
+        "host" => ("", "host name of the worker that ran the job"),
+        "started_at" | "ended_at" => ("unix seconds", "when the job's successful attempt started / ended"),
+        "group_key" => ("", "the extrapolation group: every setting but N"),
+        "n_runs" => ("", "independent runs analysed"),
+        "tau0" => ("t*", "decay time of C_perp"),
+        "c0_fit" | "c0_raw" => ("v_th^2", "C_perp(0): fitted (the paper's eq. 2.11) or measured at lag 0"),
+        "nu_tilde" | "nu_tilde_int" | "nu_tilde_estimator" => ("", "reduced viscosity nu~ (by route)"),
+        "c" | "c_raw" | "c_int" | "c_estimator" => ("", "FDR-violation coefficient c (by route)"),
+        "nu_tilde_prime" | "nu_tilde_prime_raw" | "nu_tilde_prime_int" => ("", "nu~' = c nu~ (by route)"),
+        "tau_int" => ("t*", "integrated correlation time"),
+        "n_over_n_critical" | "max_n_over_n_critical" => ("", "N / N_c, N_c the shear-instability size"),
+        "near_critical" => ("", "N / N_c >= 0.8: finite-N fits unreliable"),
+        "fit_first_lag_tau" | "fit_last_lag_tau" | "max_lag_tau" | "lag_tau" => ("t*", "lag"),
+        "omega0" => ("1/t*", "the stationary representation's omega0"),
+        "k_tilde" => ("", "k lambda0 of the transverse mode"),
+        "nu_tilde_theory" | "nu_tilde_theory_modified" => ("", "nu~ from kinetic theory (Sonine, modified Sonine)"),
+        "c_theory" | "c_theory_white" => ("", "c from theory (coloured noise, white noise)"),
+        "n_pairs" => ("", "sample pairs behind the lag"),
+        "normalization" => ("", "W_perp normalisation: t0 (v_th(0)^2) or measured (v_th(T)^2)"),
+        "c_inf" | "c_inf_paper" | "c_inf_fit" | "c_inf_raw" | "c_inf_integral" => {
+            ("", "c at N -> infinity (c_inf: the chosen estimator's; paper: the fitted C(0))")
+        }
+        "c_inf_elastic_control" | "c_inf_paper_elastic_control" => {
+            ("", "c_inf of the same method at alpha = 1 (must be 1: the bias check)")
+        }
+        "nu_tilde_inf" | "nu_tilde_prime_inf" | "nu_tilde_inf_fit" | "nu_tilde_inf_raw" | "nu_tilde_inf_integral" => {
+            ("", "intercept at N -> infinity")
+        }
+        "nu_tilde_slope" | "nu_tilde_prime_slope" => ("", "slope in 1/N"),
+        "design" => ("", "c_inf target design per size: N:runs->planned:role:efficiency"),
+        "design_planned_runs" => ("", "runs the c_inf design plans at this size"),
+        "design_efficiency" => ("", "information per CPU relative to the group's best size"),
+        "design_role" => ("", "grow, hold or costly"),
+        "design_projected_err" => ("", "projected c_inf error of the design"),
+        _ => ("", ""),
+    };
+    let what = if what.is_empty() { name.replace('_', " ") } else { what.to_string() };
+    (unit, if err { format!("one standard error of {stem} ({what})") } else { what })
+}
+
 fn params(t: &mut Table, spec: &RunSpec) {
+    params_named(t, spec, "tau");
+}
+
+/// The run's parameters, its length under `tau_name` (the `timeseries`
+/// table's `tau` is the sample's time, so the length is `tau_total` there).
+fn params_named(t: &mut Table, spec: &RunSpec, tau_name: &str) {
     t.s("engine", Some(spec.engine.as_str().into()));
     t.f("alpha", Some(spec.alpha));
-    t.u("n", Some(spec.n as u64));
+    t.n("n", Some(spec.n as u64));
     t.f("density", Some(spec.density));
-    t.f("tau", Some(spec.tau));
+    t.f(tau_name, Some(spec.tau));
     t.f("sample_interval", Some(spec.sample_interval));
     t.f("relax", Some(spec.relax));
     let d = spec.dsmc.as_ref();
     t.f("f", d.map(|d| d.f));
-    t.u("cells", d.map(|d| d.cells as u64));
+    t.n("cells", d.map(|d| d.cells as u64));
     t.f("dt", d.map(|d| d.dt));
     t.s("collisions_scheme", d.map(|d| d.scheme.as_str().to_string()));
 }
 
-fn num(v: &Value, k: &str) -> Option<f64> {
-    v.get(k).and_then(Value::as_f64)
+/// A spec for the columns of an empty table (any valid one: a row's
+/// columns do not depend on its values).
+fn template_spec() -> RunSpec {
+    RunSpec {
+        engine: granflux_format::EngineKind::Dsmc,
+        alpha: 1.0,
+        n: 1,
+        density: 0.01,
+        tau: 1.0,
+        sample_interval: 0.1,
+        relax: 0.0,
+        seed: 0,
+        dsmc: Some(granflux_format::DsmcParams {
+            f: 1.0,
+            cells: 1,
+            dt: 0.01,
+            scheme: granflux_engine::dsmc::CollisionScheme::Paper,
+            force: false,
+        }),
+    }
 }
 
-/// Fields of a point's analysis, in table order.
-pub const POINT_FIELDS: [&str; 45] = [
-    "tau0",
-    "tau0_err",
-    "c0_fit",
-    "c0_fit_err",
-    "c0_raw",
-    "c0_raw_err",
-    "nu_tilde",
-    "nu_tilde_err",
-    "c",
-    "c_err",
-    "c_raw",
-    "c_raw_err",
-    "nu_tilde_prime",
-    "nu_tilde_prime_err",
-    "temperature_mean",
-    "temperature_mean_err",
-    "n_over_n_critical",
-    "fit_first_lag_tau",
-    "fit_last_lag_tau",
-    "cov_nu_tilde_nu_tilde_prime",
-    "nu_tilde_prime_raw",
-    "nu_tilde_prime_raw_err",
-    "cov_nu_tilde_nu_tilde_prime_raw",
-    "tau_int",
-    "tau_int_err",
-    "nu_tilde_int",
-    "nu_tilde_int_err",
-    "c_int",
-    "c_int_err",
-    "nu_tilde_prime_int",
-    "nu_tilde_prime_int_err",
-    "cov_nu_tilde_nu_tilde_prime_int",
-    "nu_tilde_x_err",
-    "c_x",
-    "c_x_err",
-    "c_raw_x",
-    "c_raw_x_err",
-    "c_int_x",
-    "c_int_x_err",
-    "mode_correlation_nu_tilde",
-    "mode_correlation_c",
-    "mode_correlation_c_raw",
-    "mode_correlation_c_int",
-    "nu_tilde_x",
-    "nu_tilde_y",
-];
+/// Builds one table of a sweep as Parquet bytes, recording `unknown` as
+/// the git revision (see [`build_table_with`]).
+pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<Vec<u8>, CoordinatorError> {
+    build_table_with(store, sweep, table, &TableContext { git_revision: "unknown".into() }).await
+}
 
 /// Builds one table of a sweep as Parquet bytes.
-pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<Vec<u8>, CoordinatorError> {
+pub async fn build_table_with(
+    store: &Store,
+    sweep: SweepId,
+    table: &str,
+    ctx: &TableContext,
+) -> Result<Vec<u8>, CoordinatorError> {
+    if !TABLES.contains(&table) {
+        return Err(CoordinatorError::InvalidData(format!("table {table:?}: must be one of {}", TABLES.join(", "))));
+    }
     let points = store.points(Some(sweep)).await?;
-    let spec_of = |p: crate::ids::PointId| points.iter().find(|x| x.id == p).map(|x| x.spec.clone());
+    let spec_of = |p: PointId| points.iter().find(|x| x.id == p).map(|x| x.spec.clone());
     let mut t = Table::default();
     match table {
         "runs" => {
+            let hosts = store.job_hosts(sweep).await?;
             for j in store.jobs(Some(sweep)).await? {
                 let Some(spec) = spec_of(j.point) else { continue };
-                run_row(&mut t, &j, &spec);
+                run_row(&mut t, &j, &spec, hosts.get(&j.id));
             }
+            t.typed_if_empty(|t| run_row(t, &template_job(), &template_spec(), None));
         }
         "points" => {
             let extrapolations = store.extrapolations(sweep).await?;
@@ -182,28 +310,21 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
                 let design = extrapolations
                     .iter()
                     .find(|(k, _)| *k == p.group_key)
-                    .and_then(|(_, v)| v.get("design").and_then(Value::as_array))
-                    .and_then(|d| d.iter().find(|e| e.get("n").and_then(Value::as_u64) == Some(p.spec.n as u64)));
+                    .and_then(|(_, v)| v.design.as_ref())
+                    .and_then(|d| d.iter().find(|e| e.n == p.spec.n));
                 point_row(&mut t, p, design);
             }
+            t.typed_if_empty(|t| point_row(t, &template_point(), None));
         }
         "correlations" => {
             for p in &points {
                 let Some(a) = &p.analysis else { continue };
-                let lags = a.get("lag_tau").and_then(Value::as_array).cloned().unwrap_or_default();
-                let c = a.get("c_lag").and_then(Value::as_array).cloned().unwrap_or_default();
-                let ce = a.get("c_lag_err").and_then(Value::as_array).cloned().unwrap_or_default();
-                let np = a.get("n_pairs").and_then(Value::as_array).cloned().unwrap_or_default();
-                for (k, lag) in lags.iter().enumerate() {
-                    t.u("point_id", Some(p.id.0));
-                    params(&mut t, &p.spec);
-                    t.f("lag_tau", lag.as_f64());
-                    t.f("c", c.get(k).and_then(Value::as_f64));
-                    t.f("c_err", ce.get(k).and_then(Value::as_f64));
-                    t.u("n_pairs", np.get(k).and_then(Value::as_u64));
-                    t.s("normalization", a.get("normalization").and_then(Value::as_str).map(str::to_string));
-                }
+                correlation_rows(&mut t, p.id, &p.spec, a);
             }
+            t.typed_if_empty(|t| {
+                let record = PointRecord { lag_tau: vec![0.0], ..Default::default() };
+                correlation_rows(t, PointId(0), &template_spec(), &record)
+            });
         }
         "extrapolations" => {
             let rows = store.extrapolations(sweep).await?;
@@ -211,101 +332,79 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
                 // The elastic control of the same method: the group with
                 // alpha = 1 and every other setting equal, when the sweep has it.
                 let control = elastic_key(key).and_then(|k| rows.iter().find(|(other, _)| *other == k)).map(|(_, c)| c);
-                t.s("group_key", Some(key.clone()));
-                for k in ["estimator", "modes", "fit_window"] {
-                    t.s(k, v.get(k).and_then(Value::as_str).map(str::to_string));
-                }
-                t.s("engine", v.get("engine").and_then(Value::as_str).map(str::to_string));
-                for k in ["alpha", "f", "fictive_per_cell", "dt"] {
-                    t.f(k, num(v, k));
-                }
-                t.u("cells", v.get("cells").and_then(Value::as_u64));
-                t.s("collisions_scheme", v.get("collisions_scheme").and_then(Value::as_str).map(str::to_string));
-                t.u("n_points", v.get("n_points").and_then(Value::as_u64));
-                for k in [
-                    "nu_tilde_inf",
-                    "nu_tilde_inf_err",
-                    "nu_tilde_slope",
-                    "nu_tilde_slope_err",
-                    "nu_tilde_chi2_per_dof",
-                    "nu_tilde_prime_inf",
-                    "nu_tilde_prime_inf_err",
-                    "nu_tilde_prime_slope",
-                    "nu_tilde_prime_slope_err",
-                    "nu_tilde_prime_chi2_per_dof",
-                    "c_inf",
-                    "c_inf_err",
-                    "c_inf_paper",
-                    "c_inf_paper_err",
-                    "c_inf_fit",
-                    "c_inf_fit_err",
-                    "c_inf_raw",
-                    "c_inf_raw_err",
-                    "c_inf_integral",
-                    "c_inf_integral_err",
-                    "nu_tilde_inf_fit",
-                    "nu_tilde_inf_fit_err",
-                    "nu_tilde_inf_integral",
-                    "nu_tilde_inf_integral_err",
-                    "max_n_over_n_critical",
-                ] {
-                    t.f(k, num(v, k));
-                }
-                // The c_inf target's design: "N:runs->planned:role:efficiency" per size.
-                t.s(
-                    "design",
-                    v.get("design").and_then(Value::as_array).map(|d| {
-                        d.iter()
-                            .map(|e| {
-                                let u = |k: &str| e.get(k).and_then(Value::as_u64).unwrap_or(0);
-                                let role = e.get("role").and_then(Value::as_str).unwrap_or("?");
-                                let eff = num(e, "efficiency").unwrap_or(f64::NAN);
-                                format!("{}:{}->{}:{role}:{eff:.3}", u("n"), u("runs"), u("planned_runs"))
-                            })
-                            .collect::<Vec<_>>()
-                            .join(" ")
-                    }),
-                );
-                t.f("design_projected_err", num(v, "design_projected_err"));
-                // Beside every c_inf, its elastic control (same route).
-                t.f("c_inf_elastic_control", control.and_then(|c| num(c, "c_inf")));
-                t.f("c_inf_elastic_control_err", control.and_then(|c| num(c, "c_inf_err")));
-                t.f("c_inf_paper_elastic_control", control.and_then(|c| num(c, "c_inf_paper")));
-                t.f("c_inf_paper_elastic_control_err", control.and_then(|c| num(c, "c_inf_paper_err")));
-                // The c theory curves at this alpha, next to c_inf.
-                let alpha = num(v, "alpha");
-                t.f("c_theory", alpha.map(granflux_analysis::theory::c_coloured_noise));
-                t.f("c_theory_white", alpha.map(granflux_analysis::theory::c_white_noise));
+                extrapolation_row(&mut t, key, v, control);
             }
+            t.typed_if_empty(|t| {
+                let record: GroupRecord = serde_json::from_str("{}").expect("every field has a default");
+                extrapolation_row(t, "", &record, None)
+            });
         }
         "timeseries" => {
             let dir = store.dir().to_path_buf();
             for j in store.jobs(Some(sweep)).await? {
                 let Some(path) = &j.run_path else { continue };
+                let Some(spec) = spec_of(j.point) else { continue };
                 let ts = read_timeseries(&dir.join(path))?;
                 for k in 0..ts.tau.len() {
-                    t.u("job_id", Some(j.id.0));
-                    t.u("point_id", Some(j.point.0));
-                    t.u("seed", Some(j.seed));
+                    t.n("job_id", Some(j.id.0));
+                    t.n("point_id", Some(j.point.0));
+                    t.s("seed", Some(j.seed.to_string()));
+                    params_named(&mut t, &spec, "tau_total");
                     t.f("tau", Some(ts.tau[k]));
                     t.f("w_re", Some(ts.w_re[k]));
                     t.f("w_im", Some(ts.w_im[k]));
                     t.f("wy_re", Some(ts.wy_re[k]));
                     t.f("wy_im", Some(ts.wy_im[k]));
                     t.f("temperature", Some(ts.temperature[k]));
-                    t.u("collisions", Some(ts.collisions[k]));
+                    t.n("collisions", Some(ts.collisions[k]));
                     t.f("momentum", Some(ts.momentum[k]));
                 }
             }
+            t.typed_if_empty(|t| {
+                for (name, v) in [("job_id", 0u64), ("point_id", 0)] {
+                    t.n(name, Some(v));
+                }
+                t.s("seed", None);
+                params_named(t, &template_spec(), "tau_total");
+                for name in ["tau", "w_re", "w_im", "wy_re", "wy_im", "temperature"] {
+                    t.f(name, None);
+                }
+                t.n("collisions", None);
+                t.f("momentum", None);
+            });
         }
-        other => {
-            return Err(CoordinatorError::InvalidData(format!(
-                "table {other:?}: must be one of {}",
-                TABLES.join(", ")
-            )));
-        }
+        _ => unreachable!("checked against TABLES above"),
     }
-    t.into_parquet(table, sweep)
+    let meta = table_meta(store, sweep, table, &points, ctx).await?;
+    t.into_parquet(table, &meta)
+}
+
+/// The schema metadata of a table of `sweep`.
+async fn table_meta(
+    store: &Store,
+    sweep: SweepId,
+    table: &str,
+    points: &[PointRow],
+    ctx: &TableContext,
+) -> Result<Vec<(String, String)>, CoordinatorError> {
+    let (name, toml) = store.sweep_source(sweep).await?.unwrap_or_default();
+    let mut settings: Vec<String> = points.iter().map(|p| p.settings.to_json()).collect();
+    settings.sort();
+    settings.dedup();
+    let kv = |k: &str, v: String| (format!("granflux.{k}"), v);
+    Ok(vec![
+        kv("schema_version", TABLE_SCHEMA_VERSION.to_string()),
+        kv("table", table.to_string()),
+        kv("sweep_id", sweep.to_string()),
+        kv("sweep_name", name),
+        kv("version", env!("CARGO_PKG_VERSION").to_string()),
+        kv("git_revision", ctx.git_revision.clone()),
+        kv(
+            "analysis_settings",
+            if settings.len() == 1 { settings.remove(0) } else { format!("[{}]", settings.join(",")) },
+        ),
+        kv("sweep_file", toml),
+    ])
 }
 
 /// The group key of the elastic control of `key`: the same text with
@@ -325,46 +424,81 @@ fn elastic_key(key: &str) -> Option<String> {
     found.then(|| parts.join(" "))
 }
 
-fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec) {
-    t.u("job_id", Some(j.id.0));
-    t.u("sweep_id", Some(j.sweep.0));
-    t.u("point_id", Some(j.point.0));
-    t.u("replica", Some(j.replica as u64));
-    t.u("seed", Some(j.seed));
-    t.s("state", Some(j.state.as_str().to_string()));
-    t.u("attempts", Some(j.attempts as u64));
-    params(t, spec);
-    let s = j.summary.as_ref();
-    let g = |k: &str| s.and_then(|s| num(s, k));
-    t.u("samples", s.and_then(|s| s.get("samples").and_then(Value::as_u64)));
-    t.f("temperature_mean", g("temperature_mean"));
-    t.u("collisions", s.and_then(|s| s.get("collisions").and_then(Value::as_u64)));
-    t.f("wall_seconds", g("wall_seconds"));
-    t.f("overhead_seconds", g("overhead_seconds"));
-    t.f("tau_relax", g("tau_relax"));
-    t.f("momentum_max", g("momentum_max"));
-    t.u("overlaps", s.and_then(|s| s.get("overlaps").and_then(Value::as_u64)));
-    t.u("resumed_from_sample", s.and_then(|s| s.get("resumed_from_sample").and_then(Value::as_u64)));
-    t.s("run_path", j.run_path.clone());
-    t.s("error", j.error.clone());
+fn template_job() -> JobRow {
+    JobRow {
+        id: JobId(0),
+        sweep: SweepId(0),
+        point: PointId(0),
+        replica: 0,
+        seed: 0,
+        state: crate::lifecycle::JobStatus::Queued,
+        attempts: 0,
+        summary: None,
+        error: None,
+        run_path: None,
+        checkpoint: None,
+    }
 }
 
-fn point_row(t: &mut Table, p: &PointRow, design: Option<&Value>) {
-    t.u("point_id", Some(p.id.0));
-    t.u("sweep_id", Some(p.sweep.0));
+fn template_point() -> PointRow {
+    PointRow {
+        id: PointId(0),
+        sweep: SweepId(0),
+        spec: template_spec(),
+        group_key: String::new(),
+        analysis: None,
+        analysis_error: None,
+        target: None,
+        target_state: None,
+        settings: crate::sweep::AnalysisSettings::default(),
+    }
+}
+
+fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec, host: Option<&crate::store::JobHost>) {
+    t.n("job_id", Some(j.id.0));
+    t.n("sweep_id", Some(j.sweep.0));
+    t.n("point_id", Some(j.point.0));
+    t.n("replica", Some(u64::from(j.replica)));
+    t.s("seed", Some(j.seed.to_string()));
+    t.s("state", Some(j.state.as_str().to_string()));
+    t.n("attempts", Some(u64::from(j.attempts)));
+    params(t, spec);
+    let s = j.summary.as_ref();
+    t.n("samples", s.map(|s| s.samples));
+    t.f("temperature_mean", s.map(|s| s.temperature_mean));
+    t.n("collisions", s.map(|s| s.collisions));
+    t.f("wall_seconds", s.map(|s| s.wall_seconds));
+    t.f("overhead_seconds", s.map(|s| s.overhead_seconds));
+    t.f("tau_relax", s.map(|s| s.tau_relax));
+    t.f("momentum_max", s.map(|s| s.momentum_max));
+    t.n("overlaps", s.map(|s| s.overlaps));
+    t.n("resumed_from_sample", s.map(|s| s.resumed_from_sample));
+    t.s("run_path", j.run_path.clone());
+    t.s("error", j.error.clone());
+    t.s("host", host.and_then(|h| h.hostname.clone()));
+    t.i("started_at", host.map(|h| h.started_at));
+    t.i("ended_at", host.and_then(|h| h.ended_at));
+}
+
+fn point_row(t: &mut Table, p: &PointRow, design: Option<&DesignEntry>) {
+    t.n("point_id", Some(p.id.0));
+    t.n("sweep_id", Some(p.sweep.0));
     params(t, &p.spec);
     t.s("group_key", Some(p.group_key.clone()));
-    let a = p.analysis.as_ref();
-    t.u("n_runs", a.and_then(|a| a.get("n_runs").and_then(Value::as_u64)));
-    for k in POINT_FIELDS {
-        t.f(k, a.and_then(|a| num(a, k)));
+    let a = p.analysis.as_ref().map(|a| &a.report);
+    t.n("n_runs", a.map(|a| a.n_runs as u64));
+    // Every number of the analysis, the mode check's included (null where
+    // not computed or without both modes).
+    let numbers = a.map(PointReport::numbers).unwrap_or_default();
+    for name in PointReport::number_names() {
+        t.f(name, numbers.iter().find(|(k, _)| *k == name).map(|(_, v)| *v));
     }
-    let s = |k: &str| a.and_then(|a| a.get(k).and_then(Value::as_str).map(str::to_string));
-    t.s("fit_window", s("fit_window"));
-    t.s("modes", s("modes"));
-    t.s("estimator", s("estimator"));
-    t.s("normalization", s("normalization"));
-    t.s("error_method", s("error_method"));
+    let s = |f: fn(&PointReport) -> &String| a.map(|a| f(a).clone()).filter(|x| !x.is_empty());
+    t.s("fit_window", s(|a| &a.fit_window));
+    t.s("modes", s(|a| &a.modes));
+    t.s("estimator", s(|a| &a.estimator));
+    t.s("normalization", s(|a| &a.normalization));
+    t.s("error_method", s(|a| &a.error_method));
     t.s("analysis_error", p.analysis_error.clone());
     // Theory at the point, for plotting next to the measurement.
     let th = granflux_analysis::theory::Theory::new(p.spec.alpha, p.spec.n, p.spec.density);
@@ -374,12 +508,63 @@ fn point_row(t: &mut Table, p: &PointRow, design: Option<&Value>) {
     t.f("nu_tilde_theory_modified", Some(th.nu_tilde_theory_modified));
     t.f("c_theory", Some(th.c_theory));
     t.f("c_theory_white", Some(th.c_theory_white));
-    t.u("near_critical", Some((p.spec.n as f64 / th.n_critical >= granflux_analysis::report::NEAR_CRITICAL) as u64));
+    t.b("near_critical", Some(p.spec.n as f64 / th.n_critical >= granflux_analysis::report::NEAR_CRITICAL));
     // The c_inf target's design (coordinator/src/target.rs): runs planned,
     // information per CPU relative to the group's best size, grow/hold/costly.
-    t.u("design_planned_runs", design.and_then(|d| d.get("planned_runs").and_then(Value::as_u64)));
-    t.f("design_efficiency", design.and_then(|d| num(d, "efficiency")));
-    t.s("design_role", design.and_then(|d| d.get("role").and_then(Value::as_str).map(str::to_string)));
+    t.n("design_planned_runs", design.map(|d| u64::from(d.planned_runs)));
+    t.f("design_efficiency", design.map(|d| d.efficiency));
+    t.s("design_role", design.map(|d| d.role.clone()));
+}
+
+fn correlation_rows(t: &mut Table, point: PointId, spec: &RunSpec, a: &PointRecord) {
+    for (k, lag) in a.lag_tau.iter().enumerate() {
+        t.n("point_id", Some(point.0));
+        params(t, spec);
+        t.f("lag_tau", Some(*lag));
+        t.f("c", a.c_lag.get(k).copied());
+        t.f("c_err", a.c_lag_err.get(k).copied());
+        t.n("n_pairs", a.n_pairs.get(k).copied());
+        t.s("normalization", Some(a.report.normalization.clone()).filter(|x| !x.is_empty()));
+    }
+}
+
+fn extrapolation_row(t: &mut Table, key: &str, v: &GroupRecord, control: Option<&GroupRecord>) {
+    t.s("group_key", Some(key.to_string()));
+    t.s("estimator", Some(v.fit.estimator.clone()).filter(|x| !x.is_empty()));
+    t.s("modes", v.fit.modes.clone());
+    t.s("fit_window", v.fit.fit_window.clone());
+    t.s("engine", Some(v.engine.clone()).filter(|x| !x.is_empty()));
+    t.f("alpha", Some(v.alpha));
+    t.f("f", v.f);
+    t.f("fictive_per_cell", v.fictive_per_cell);
+    t.f("dt", v.dt);
+    t.n("cells", v.cells.map(|c| c as u64));
+    t.s("collisions_scheme", v.collisions_scheme.clone());
+    t.n("n_points", Some(v.fit.n_points as u64));
+    for (name, x) in v.fit.numbers() {
+        t.f(name, Some(x));
+    }
+    t.f("max_n_over_n_critical", Some(v.max_n_over_n_critical));
+    // The c_inf target's design: "N:runs->planned:role:efficiency" per size.
+    t.s(
+        "design",
+        v.design.as_ref().map(|d| {
+            d.iter()
+                .map(|e| format!("{}:{}->{}:{}:{:.3}", e.n, e.runs, e.planned_runs, e.role, e.efficiency))
+                .collect::<Vec<_>>()
+                .join(" ")
+        }),
+    );
+    t.f("design_projected_err", v.design_projected_err);
+    // Beside every c_inf, its elastic control (same route).
+    t.f("c_inf_elastic_control", control.map(|c| c.fit.c_inf));
+    t.f("c_inf_elastic_control_err", control.map(|c| c.fit.c_inf_err));
+    t.f("c_inf_paper_elastic_control", control.map(|c| c.fit.c_inf_paper));
+    t.f("c_inf_paper_elastic_control_err", control.map(|c| c.fit.c_inf_paper_err));
+    // The c theory curves at this alpha, next to c_inf.
+    let alpha = Some(v.alpha).filter(|a| !a.is_nan());
+    t.f("c_theory", alpha.map(granflux_analysis::theory::c_coloured_noise));
+    t.f("c_theory_white", alpha.map(granflux_analysis::theory::c_white_noise));
 }
 
 /// The migration versions recorded in `dir`'s database and those this build
@@ -402,4 +587,79 @@ pub async fn schema_versions(dir: &std::path::Path) -> Result<(Vec<i64>, Vec<i64
     conn.close().await?;
     let known = sqlx::migrate!("./migrations").iter().map(|m| m.version).collect();
     Ok((applied, known))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+    /// A sweep just submitted (nothing run yet): every table has all its
+    /// columns with no rows, no column is unsigned, flags are Boolean,
+    /// seeds text, every column has a unit and a description, and the
+    /// embedded Arrow schema (what pyarrow reads) carries the metadata.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn tables_are_typed_documented_and_complete_when_empty() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).await.unwrap();
+        let toml = "name = \"<b>t</b>\"\ntau = 10.0\nseeds = 2\nseed = 5\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100, 200]\n";
+        let sweep = crate::sweep::parse_sweep(toml, "t.toml").unwrap();
+        let seeds: Vec<Vec<u64>> = sweep
+            .points
+            .iter()
+            .map(|p| (0..p.runs).map(|r| crate::sweep::job_seed(sweep.seed, &p.spec, r)).collect())
+            .collect();
+        let (id, _) = store.insert_sweep(&sweep, toml, &seeds, false, 0).await.unwrap();
+        let ctx = TableContext { git_revision: "abc123".into() };
+        for table in TABLES {
+            let bytes = build_table_with(&store, id, table, &ctx).await.unwrap();
+            let path = dir.path().join(format!("{table}.parquet"));
+            std::fs::write(&path, bytes).unwrap();
+            let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).unwrap()).unwrap();
+            let schema = builder.schema().clone();
+            let meta = schema.metadata();
+            assert_eq!(meta["granflux.schema_version"], TABLE_SCHEMA_VERSION, "{table}");
+            assert_eq!(meta["granflux.git_revision"], "abc123");
+            assert_eq!(meta["granflux.sweep_name"], "<b>t</b>");
+            assert_eq!(meta["granflux.sweep_file"], toml);
+            assert!(meta["granflux.analysis_settings"].contains("estimator"), "{meta:?}");
+            assert!(schema.fields().len() > 5, "{table}: {} columns", schema.fields().len());
+            for f in schema.fields() {
+                assert!(
+                    !matches!(f.data_type(), DataType::UInt8 | DataType::UInt16 | DataType::UInt32 | DataType::UInt64),
+                    "{table}.{} is unsigned",
+                    f.name()
+                );
+                assert!(!f.metadata()["description"].is_empty(), "{table}.{} has no description", f.name());
+                assert!(f.metadata().contains_key("unit"), "{table}.{}", f.name());
+            }
+            let field = |name: &str| schema.field_with_name(name).map(|f| f.data_type().clone());
+            match table {
+                "runs" => {
+                    assert_eq!(field("seed").unwrap(), DataType::Utf8);
+                    assert_eq!(field("host").unwrap(), DataType::Utf8);
+                    assert_eq!(field("started_at").unwrap(), DataType::Int64);
+                    // Two points of two seeds, nothing run: four queued rows.
+                    let rows: usize = builder.build().unwrap().map(|b| b.unwrap().num_rows()).sum();
+                    assert_eq!(rows, 4);
+                }
+                "points" => {
+                    assert_eq!(field("near_critical").unwrap(), DataType::Boolean);
+                    assert_eq!(field("n").unwrap(), DataType::Int64);
+                    assert_eq!(field("c_raw_err").unwrap(), DataType::Float64);
+                    assert_eq!(schema.field_with_name("tau0").unwrap().metadata()["unit"], "t*");
+                }
+                "timeseries" => {
+                    assert_eq!(field("tau_total").unwrap(), DataType::Float64);
+                    assert_eq!(field("alpha").unwrap(), DataType::Float64);
+                }
+                "extrapolations" => {
+                    assert_eq!(field("c_inf_paper").unwrap(), DataType::Float64);
+                    assert_eq!(field("n_points").unwrap(), DataType::Int64);
+                }
+                _ => {}
+            }
+        }
+        assert!(build_table(&store, id, "nope").await.unwrap_err().to_string().contains("must be one of"));
+    }
 }

@@ -72,8 +72,8 @@
 //! line) and flagged: `costly` when a CPU-second there buys less than
 //! [`COSTLY_EFFICIENCY`] of what it buys at the best size.
 
+use granflux_analysis::report::PointReport;
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
 /// The quantity a target constrains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -218,12 +218,16 @@ pub enum Decision {
     },
 }
 
-/// The value and error of `quantity` in a point's analysis JSON (NaN when
-/// missing).
-pub fn estimate(analysis: &Value, quantity: Quantity) -> (f64, f64) {
-    let get = |k: &str| analysis.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
-    let name = quantity.as_str();
-    (get(name), get(&format!("{name}_err")))
+/// The value and error of a point-level `quantity` in a point's analysis
+/// (NaN for the group-level `c_inf`, or where not computed).
+pub fn estimate(analysis: &PointReport, quantity: Quantity) -> (f64, f64) {
+    match quantity {
+        Quantity::NuTilde => (analysis.nu_tilde, analysis.nu_tilde_err),
+        Quantity::C => (analysis.c, analysis.c_err),
+        Quantity::CRaw => (analysis.c_raw, analysis.c_raw_err),
+        Quantity::NuTildePrime => (analysis.nu_tilde_prime, analysis.nu_tilde_prime_err),
+        Quantity::CInf => (f64::NAN, f64::NAN),
+    }
 }
 
 /// The decision for a point-level target after an analysis of `runs` runs
@@ -256,8 +260,9 @@ pub struct GroupPoint {
     /// CPU cost of one more run, in any unit common to the group
     /// ([`run_cost`]).
     pub run_cost: f64,
-    /// Its analysis JSON (nu_tilde, nu_tilde_prime, their errors and covariance).
-    pub analysis: Value,
+    /// Its analysis (nu~, nu~', their errors and covariance on every
+    /// route), when it has one.
+    pub analysis: Option<PointReport>,
 }
 
 /// The cost of one run in particle-t* (times f for DSMC's f N fictive
@@ -331,50 +336,26 @@ pub struct Design {
     pub added_cost: f64,
 }
 
-/// A copy of an analysis with the arrays dropped (the extrapolation reads
-/// scalars and settings only; the correlation arrays are large).
-fn scalars(analysis: &Value) -> Value {
-    match analysis.as_object() {
-        Some(map) => Value::Object(
-            map.iter().filter(|(_, v)| !v.is_array() && !v.is_object()).map(|(k, v)| (k.clone(), v.clone())).collect(),
-        ),
-        None => analysis.clone(),
-    }
-}
-
-/// `analysis` as it would read with `runs_then` runs instead of `runs_now`:
-/// every error of every route falls as 1/sqrt(runs), every covariance as
-/// 1/runs, whichever estimator the extrapolation uses.
-fn scaled(analysis: &Value, runs_now: u32, runs_then: u32) -> Value {
-    let shrink = f64::from(runs_now) / f64::from(runs_then);
-    let mut out = analysis.clone();
-    if let Some(map) = out.as_object_mut() {
-        for (k, v) in map.iter_mut() {
-            let Some(x) = v.as_f64() else { continue };
-            if k.ends_with("_err") {
-                *v = serde_json::json!(x * shrink.sqrt());
-            } else if k.starts_with("cov_") {
-                *v = serde_json::json!(x * shrink);
-            }
-        }
-    }
-    out
+/// The points' analyses, or `None` while one of them has none (then no
+/// extrapolation is usable).
+fn bases(points: &[GroupPoint]) -> Option<Vec<PointReport>> {
+    points.iter().map(|p| p.analysis.clone()).collect()
 }
 
 /// The c_inf error projected with point i at `totals[i]` runs.
 fn projected_err(
     points: &[GroupPoint],
-    bases: &[Value],
+    bases: &[PointReport],
     totals: &[u32],
-    extrapolate: &impl Fn(&[(usize, &Value)]) -> Option<(f64, f64)>,
+    extrapolate: &impl Fn(&[(usize, &PointReport)]) -> Option<(f64, f64)>,
 ) -> Option<f64> {
-    let trials: Vec<Value> = points
+    let trials: Vec<PointReport> = points
         .iter()
         .zip(bases)
         .zip(totals)
-        .map(|((p, b), t)| if *t == p.runs { b.clone() } else { scaled(b, p.runs, *t) })
+        .map(|((p, b), t)| if *t == p.runs { b.clone() } else { b.scaled(p.runs, *t) })
         .collect();
-    let pairs: Vec<(usize, &Value)> = points.iter().zip(&trials).map(|(p, a)| (p.n, a)).collect();
+    let pairs: Vec<(usize, &PointReport)> = points.iter().zip(&trials).map(|(p, a)| (p.n, a)).collect();
     extrapolate(&pairs).map(|(_, e)| e).filter(|e| e.is_finite())
 }
 
@@ -391,10 +372,10 @@ fn step(runs: u32) -> u32 {
 pub fn design(
     target: &Target,
     points: &[GroupPoint],
-    extrapolate: impl Fn(&[(usize, &Value)]) -> Option<(f64, f64)>,
+    extrapolate: impl Fn(&[(usize, &PointReport)]) -> Option<(f64, f64)>,
 ) -> Option<Design> {
-    let bases: Vec<Value> = points.iter().map(|p| scalars(&p.analysis)).collect();
-    let pairs: Vec<(usize, &Value)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
+    let bases = bases(points)?;
+    let pairs: Vec<(usize, &PointReport)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
     let (value, err0) = extrapolate(&pairs)?;
     if !err0.is_finite() || points.iter().any(|p| p.runs == 0 || p.run_cost.is_nan() || p.run_cost <= 0.0) {
         return None;
@@ -460,11 +441,12 @@ pub fn design(
 pub fn group_decision(
     target: &Target,
     points: &[GroupPoint],
-    extrapolate: impl Fn(&[(usize, &Value)]) -> Option<(f64, f64)>,
+    extrapolate: impl Fn(&[(usize, &PointReport)]) -> Option<(f64, f64)>,
 ) -> Decision {
-    let bases: Vec<Value> = points.iter().map(|p| scalars(&p.analysis)).collect();
-    let pairs: Vec<(usize, &Value)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
-    let Some((value, err)) = extrapolate(&pairs) else {
+    let bases = bases(points).unwrap_or_default();
+    let pairs: Vec<(usize, &PointReport)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
+    let usable = if bases.len() == points.len() { extrapolate(&pairs) } else { None };
+    let Some((value, err)) = usable else {
         // No usable extrapolation: grow the smallest point that may grow.
         return match points.iter().enumerate().filter(|(_, p)| p.runs < target.max_runs).min_by_key(|(_, p)| p.runs) {
             Some((i, p)) => Decision::More { index: i, total: p.runs.saturating_mul(2).min(target.max_runs) },
@@ -538,7 +520,6 @@ pub fn group_decision(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use serde_json::json;
 
     fn target(q: Quantity, goal: Goal) -> Target {
         Target { quantity: q, goal, min_runs: 4, max_runs: 64 }
@@ -568,12 +549,12 @@ mod tests {
     /// A stand-in extrapolation: unweighted-by-N intercept of a straight
     /// line in 1/N through the nu~' values, with the exact error of a
     /// weighted least-squares intercept.
-    fn fake_extrapolate(points: &[(usize, &Value)]) -> Option<(f64, f64)> {
+    fn fake_extrapolate(points: &[(usize, &PointReport)]) -> Option<(f64, f64)> {
         let (mut sw, mut swx, mut swxx, mut swy, mut swxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (n, a) in points {
             let x = 1.0 / *n as f64;
-            let y = a["nu_tilde_prime"].as_f64()?;
-            let e = a["nu_tilde_prime_err"].as_f64()?;
+            let y = Some(a.nu_tilde_prime).filter(|y| !y.is_nan())?;
+            let e = Some(a.nu_tilde_prime_err).filter(|e| !e.is_nan())?;
             let w = 1.0 / (e * e);
             sw += w;
             swx += w * x;
@@ -594,7 +575,11 @@ mod tests {
             n,
             runs,
             run_cost: n as f64,
-            analysis: json!({"nu_tilde_prime": 1.0 + 100.0 / n as f64, "nu_tilde_prime_err": err}),
+            analysis: Some(PointReport {
+                nu_tilde_prime: 1.0 + 100.0 / n as f64,
+                nu_tilde_prime_err: err,
+                ..Default::default()
+            }),
         }
     }
 
@@ -604,7 +589,7 @@ mod tests {
         // the current error and the doubled one: the count is the smallest
         // whose projection meets it, checked against the projection itself.
         let pts = [point(1000, 16, 0.01), point(3000, 16, 0.01)];
-        let pairs: Vec<(usize, &Value)> = pts.iter().map(|p| (p.n, &p.analysis)).collect();
+        let pairs: Vec<(usize, &PointReport)> = pts.iter().map(|p| (p.n, p.analysis.as_ref().unwrap())).collect();
         let (_, e0) = fake_extrapolate(&pairs).unwrap();
         let t = Target { quantity: Quantity::CInf, goal: Goal::Abs(0.93 * e0), min_runs: 4, max_runs: 64 };
         let Decision::More { index, total } = group_decision(&t, &pts, fake_extrapolate) else { panic!() };
@@ -612,7 +597,7 @@ mod tests {
         let err_at = |runs: u32| {
             let mut trial = pts.to_vec();
             trial[index] = point(pts[index].n, runs, 0.01 * (16.0 / f64::from(runs)).sqrt());
-            fake_extrapolate(&trial.iter().map(|p| (p.n, &p.analysis)).collect::<Vec<_>>()).unwrap().1
+            fake_extrapolate(&trial.iter().map(|p| (p.n, p.analysis.as_ref().unwrap())).collect::<Vec<_>>()).unwrap().1
         };
         assert!(err_at(total) <= 0.93 * e0 && err_at(total - 1) > 0.93 * e0);
     }
@@ -644,12 +629,15 @@ mod tests {
         let pts = [point(1000, 4, 0.01), point(1500, 4, 0.01), point(3000, 4, 0.01)];
         let d = group_decision(&t, &pts, fake_extrapolate);
         // Check the choice against a brute-force evaluation of the score.
-        let (_, e0) = fake_extrapolate(&pts.iter().map(|p| (p.n, &p.analysis)).collect::<Vec<_>>()).unwrap();
+        let (_, e0) =
+            fake_extrapolate(&pts.iter().map(|p| (p.n, p.analysis.as_ref().unwrap())).collect::<Vec<_>>()).unwrap();
         let mut scores = Vec::new();
         for i in 0..pts.len() {
             let mut trial = pts.to_vec();
             trial[i] = point(pts[i].n, 8, 0.01 / 2f64.sqrt());
-            let (_, e) = fake_extrapolate(&trial.iter().map(|p| (p.n, &p.analysis)).collect::<Vec<_>>()).unwrap();
+            let (_, e) =
+                fake_extrapolate(&trial.iter().map(|p| (p.n, p.analysis.as_ref().unwrap())).collect::<Vec<_>>())
+                    .unwrap();
             scores.push((e0 * e0 - e * e) / (4.0 * pts[i].n as f64));
         }
         let best = (0..3).max_by(|a, b| scores[*a].total_cmp(&scores[*b])).unwrap();

@@ -28,17 +28,24 @@ pub enum EngineError {
         /// Attempts made before giving up.
         attempts: u64,
     },
-    /// The dynamics became numerically invalid (non-finite state), or the
-    /// MD event loop stopped making progress: inelastic collapse or runaway
-    /// clustering, whose message starts with
-    /// [`crate::md::COLLAPSE_PREFIX`] (see [`EngineError::is_collapse`] and
-    /// [`crate::md::COLLAPSE_RATE_FACTOR`] for the criterion). A collapse is
-    /// a property of the parameters: retrying the same run collapses again.
+    /// The dynamics became numerically invalid (non-finite state).
     #[error("numerical failure at tau = {tau}: {what}")]
     Numerical {
         /// Time (units of t*) at which it was detected.
         tau: f64,
         /// What went wrong.
+        what: String,
+    },
+    /// The MD event loop stopped making progress, or the gas left the
+    /// homogeneous state: inelastic collapse or runaway clustering (see
+    /// [`crate::md::COLLAPSE_RATE_FACTOR`] and
+    /// [`crate::md::HOMOGENEOUS_TEMPERATURE_RANGE`] for the criteria). A
+    /// property of the parameters: retrying the same run collapses again.
+    #[error("numerical failure at tau = {tau}: {}: {what}", crate::md::COLLAPSE_PREFIX)]
+    Collapse {
+        /// Time (units of t*) at which it was detected.
+        tau: f64,
+        /// What the guard saw.
         what: String,
     },
 }
@@ -48,7 +55,14 @@ impl EngineError {
     /// clustering): deterministic for the run's parameters and seed, so not
     /// worth retrying.
     pub fn is_collapse(&self) -> bool {
-        matches!(self, EngineError::Numerical { what, .. } if what.starts_with(crate::md::COLLAPSE_PREFIX))
+        matches!(self, EngineError::Collapse { .. })
+    }
+
+    /// Whether running the same job again may succeed: bad parameters, a
+    /// failed placement and a collapse repeat with the same seed; a
+    /// numerical failure (a non-finite state) may be a fault of the machine.
+    pub fn retryable(&self) -> bool {
+        matches!(self, EngineError::Numerical { .. })
     }
 
     pub(crate) fn invalid(name: &'static str, value: impl ToString, allowed: impl Into<String>) -> Self {

@@ -107,7 +107,7 @@ fn collapse(mut e: MdEngine, what: &str) -> String {
     let err = run(&mut e, &plan, &mut observer).expect_err(what);
     assert_sane(&seen, what);
     assert!(err.is_collapse(), "{what}: {err}");
-    let EngineError::Numerical { tau, what: msg } = err else { unreachable!() };
+    let EngineError::Collapse { tau, what: msg } = err else { unreachable!() };
     assert!(tau < 500.0 && msg.contains("largest cell holds"), "{msg}");
     msg
 }

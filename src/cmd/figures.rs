@@ -188,7 +188,7 @@ fn load(dir: &Path, choice: Option<&str>) -> anyhow::Result<Stored> {
                 points.push(Point {
                     spec: p.spec.clone(),
                     group_key: p.group_key.clone(),
-                    analysis: p.analysis.clone(),
+                    analysis: p.analysis.as_ref().map(|a| serde_json::to_value(a).expect("a record serialises")),
                     runs,
                 });
             }
@@ -197,6 +197,7 @@ fn load(dir: &Path, choice: Option<&str>) -> anyhow::Result<Stored> {
         for sweep in &selected {
             for (group_key, v) in store.extrapolations(sweep.id).await? {
                 if !extrapolations.iter().any(|e| e.group_key == group_key) {
+                    let v = serde_json::to_value(&v).expect("a record serialises");
                     extrapolations.push(Extrapolation { group_key, v });
                 }
             }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
-use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
+use arrow::array::{Array, BooleanArray, Float64Array, Int64Array, StringArray, UInt64Array};
 use granflux_coordinator::CoordinatorConfig;
 use granflux_coordinator::sweep::SweepLimits;
 use granflux_proto::auth::{BearerToken, Token};
@@ -647,7 +647,11 @@ fn table_rows(bytes: Vec<u8>) -> anyhow::Result<Vec<serde_json::Map<String, Valu
                     Value::Null
                 } else if let Some(a) = col.as_any().downcast_ref::<Float64Array>() {
                     json!(a.value(r))
+                } else if let Some(a) = col.as_any().downcast_ref::<Int64Array>() {
+                    json!(a.value(r))
                 } else if let Some(a) = col.as_any().downcast_ref::<UInt64Array>() {
+                    json!(a.value(r))
+                } else if let Some(a) = col.as_any().downcast_ref::<BooleanArray>() {
                     json!(a.value(r))
                 } else if let Some(a) = col.as_any().downcast_ref::<StringArray>() {
                     json!(a.value(r))

@@ -90,7 +90,7 @@ fn engine_usage(err: EngineError) -> anyhow::Error {
     match &err {
         EngineError::InvalidParameter { name, value, allowed } => usage(format!("--{name} {value}: {allowed}")),
         EngineError::PlacementFailed { .. } => usage(err.to_string()),
-        EngineError::Numerical { .. } => anyhow::Error::new(err),
+        EngineError::Numerical { .. } | EngineError::Collapse { .. } => anyhow::Error::new(err),
     }
 }
 

@@ -121,15 +121,15 @@ pub(crate) fn check_md_runs_reproduce(
     for batch in reader {
         let batch = batch.unwrap();
         let get_u = |name: &str| {
-            batch.column_by_name(name).unwrap().as_any().downcast_ref::<arrow::array::UInt64Array>().unwrap().clone()
+            batch.column_by_name(name).unwrap().as_any().downcast_ref::<arrow::array::Int64Array>().unwrap().clone()
         };
         let get_s = |name: &str| {
             batch.column_by_name(name).unwrap().as_any().downcast_ref::<arrow::array::StringArray>().unwrap().clone()
         };
-        let (seeds, paths, states, tries) = (get_u("seed"), get_s("run_path"), get_s("state"), get_u("attempts"));
+        let (seeds, paths, states, tries) = (get_s("seed"), get_s("run_path"), get_s("state"), get_u("attempts"));
         for i in 0..batch.num_rows() {
             assert_eq!(states.value(i), "done");
-            attempts.push(tries.value(i));
+            attempts.push(tries.value(i) as u64);
             let stored = granflux_format::read_timeseries(&data.join(paths.value(i))).unwrap();
             let fresh = dir.join(format!("fresh-{}.parquet", seeds.value(i)));
             let seed = seeds.value(i).to_string();

@@ -464,9 +464,7 @@ async fn run_job(
         Ok(Err(e)) => {
             // Bad parameters, a failed placement and an inelastic collapse or
             // lost homogeneity repeat with the same seed: not retried.
-            let retryable = !matches!(e, EngineError::InvalidParameter { .. } | EngineError::PlacementFailed { .. })
-                && !e.is_collapse();
-            return fail(client, attempt, e.to_string(), retryable).await;
+            return fail(client, attempt, e.to_string(), e.retryable()).await;
         }
         Err(e) => return fail(client, attempt, format!("engine thread panicked: {e}"), true).await,
     };

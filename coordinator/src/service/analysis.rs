@@ -2,6 +2,8 @@
 //! side effects (the rules are pure, in `crate::lifecycle` and `crate::target`).
 
 use super::*;
+use crate::record::{DesignEntry, GroupRecord};
+use granflux_analysis::report::PointReport;
 
 impl Coordinator {
     /// Counts a pending analysis and runs it in the background. Returns a
@@ -90,7 +92,7 @@ impl Coordinator {
             p.target
         };
         if let Some(t) = target.filter(|t| !t.quantity.is_group()) {
-            let (value, err) = result.as_ref().map(|a| estimate(a, t.quantity)).unwrap_or((f64::NAN, f64::NAN));
+            let (value, err) = result.as_ref().map(|a| estimate(&a.report, t.quantity)).unwrap_or((f64::NAN, f64::NAN));
             let runs = {
                 let mut st = self.inner.state.lock().await;
                 let p = st.points.get_mut(&point).expect("analysed points exist");
@@ -101,31 +103,21 @@ impl Coordinator {
         }
         // The group's extrapolation, once every point of it is analysed.
         let group: Vec<_> = store.points(Some(sweep)).await?.into_iter().filter(|p| p.group_key == group_key).collect();
-        let analysed: Vec<(usize, &Value)> =
-            group.iter().filter_map(|p| p.analysis.as_ref().map(|a| (p.spec.n, a))).collect();
+        let analysed: Vec<(usize, &PointReport)> =
+            group.iter().filter_map(|p| p.analysis.as_ref().map(|a| (p.spec.n, &a.report))).collect();
         let mut distinct: Vec<usize> = analysed.iter().map(|(n, _)| *n).collect();
         distinct.dedup();
         if analysed.len() == group.len() && distinct.len() >= 2 {
             match data::extrapolate_group(&analysed) {
-                Ok(mut v) => {
-                    v["engine"] = json!(spec.engine.as_str());
-                    v["alpha"] = json!(spec.alpha);
-                    if let Some(d) = &spec.dsmc {
-                        v["f"] = json!(d.f);
-                        v["dt"] = json!(d.dt);
-                        v["collisions_scheme"] = json!(d.scheme.as_str());
-                        if group_typed.cells.is_some() {
-                            v["cells"] = json!(d.cells);
-                        }
-                        if let Some(t) = group_typed.fictive_per_cell {
-                            v["fictive_per_cell"] = json!(t);
-                        }
-                    }
-                    let max_ratio = analysed
-                        .iter()
-                        .filter_map(|(_, a)| a.get("n_over_n_critical").and_then(Value::as_f64))
-                        .fold(0.0f64, f64::max);
-                    v["max_n_over_n_critical"] = json!(max_ratio);
+                Ok(fit) => {
+                    let max_ratio = analysed.iter().map(|(_, a)| a.n_over_n_critical).fold(0.0f64, f64::max);
+                    let v = GroupRecord::new(
+                        fit,
+                        &spec,
+                        group_typed.cells.is_some(),
+                        group_typed.fictive_per_cell,
+                        max_ratio,
+                    );
                     store.set_extrapolation(sweep, &group_key, &v).await?;
                     if let Some(s) = self.inner.state.lock().await.sweeps.get_mut(&sweep) {
                         s.extrapolated.insert(group_key.clone());
@@ -179,21 +171,22 @@ impl Coordinator {
                 n: *n,
                 runs: *runs,
                 run_cost: *cost,
-                analysis: rows.iter().find(|r| r.id == *id).and_then(|r| r.analysis.clone()).unwrap_or(Value::Null),
+                analysis: rows.iter().find(|r| r.id == *id).and_then(|r| r.analysis.as_ref().map(|a| a.report.clone())),
             })
             .collect();
-        let fit = |pts: &[(usize, &Value)]| {
+        let fit = |pts: &[(usize, &PointReport)]| {
             let mut distinct: Vec<usize> = pts.iter().map(|(n, _)| *n).collect();
             distinct.sort_unstable();
             distinct.dedup();
-            if distinct.len() < 2 || pts.iter().any(|(_, a)| a.is_null()) {
+            if distinct.len() < 2 {
                 return None;
             }
             let x = data::extrapolate_group(pts).ok()?;
-            let get = |k: &str| x.get(k).and_then(Value::as_f64);
-            Some((get("c_inf")?, get("c_inf_err")?)).filter(|(v, e)| v.is_finite() && e.is_finite())
+            Some((x.c_inf, x.c_inf_err)).filter(|(v, e)| v.is_finite() && e.is_finite())
         };
-        let progress = fit(&group.iter().map(|g| (g.n, &g.analysis)).collect::<Vec<_>>());
+        let analysed: Option<Vec<(usize, &PointReport)>> =
+            group.iter().map(|g| g.analysis.as_ref().map(|a| (g.n, a))).collect();
+        let progress = analysed.and_then(|pts| fit(&pts));
         if let Some(plan) = design(&target, &group, fit) {
             self.record_design(sweep, &group_key, &group, &plan).await?;
         }
@@ -230,18 +223,16 @@ impl Coordinator {
     ) -> Result<(), CoordinatorError> {
         let rows = self.inner.store.extrapolations(sweep).await?;
         let Some((_, mut v)) = rows.into_iter().find(|(k, _)| k == group_key) else { return Ok(()) };
-        let sizes: Vec<Value> = group
+        let sizes: Vec<DesignEntry> = group
             .iter()
             .zip(&plan.sizes)
-            .map(|(g, s)| {
-                json!({
-                    "n": g.n,
-                    "runs": g.runs,
-                    "planned_runs": s.planned_runs,
-                    "run_cost": g.run_cost,
-                    "efficiency": if s.efficiency.is_finite() { json!(s.efficiency) } else { Value::Null },
-                    "role": s.role.as_str(),
-                })
+            .map(|(g, s)| DesignEntry {
+                n: g.n,
+                runs: g.runs,
+                planned_runs: s.planned_runs,
+                run_cost: g.run_cost,
+                efficiency: s.efficiency,
+                role: s.role.as_str().to_string(),
             })
             .collect();
         for (g, s) in group.iter().zip(&plan.sizes).filter(|(_, s)| s.role == crate::target::SizeRole::Costly) {
@@ -251,10 +242,10 @@ impl Coordinator {
                 s.efficiency
             );
         }
-        v["design"] = json!(sizes);
-        v["design_projected_err"] = json!(plan.projected_err);
-        v["design_meets_goal"] = json!(plan.meets_goal);
-        v["design_added_cost"] = json!(plan.added_cost);
+        v.design = Some(sizes);
+        v.design_projected_err = Some(plan.projected_err);
+        v.design_meets_goal = Some(plan.meets_goal);
+        v.design_added_cost = Some(plan.added_cost);
         self.inner.store.set_extrapolation(sweep, group_key, &v).await
     }
 

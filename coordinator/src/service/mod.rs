@@ -17,7 +17,6 @@ use std::time::{Duration, Instant};
 use granflux_format::RunSpec;
 use granflux_proto::v1 as pb;
 use granflux_proto::wire;
-use serde_json::{Value, json};
 use tokio::sync::{Mutex, Notify};
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
@@ -233,16 +232,11 @@ impl Coordinator {
                     // the analysis and queueing the runs it asked for).
                     analyzed: (p.analysis.is_some() || p.analysis_error.is_some())
                         && p.target_state != Some(TargetState::Running),
-                    analyzed_runs: p
-                        .analysis
-                        .as_ref()
-                        .and_then(|a| a.get("n_runs"))
-                        .and_then(Value::as_u64)
-                        .unwrap_or(0) as u32,
+                    analyzed_runs: p.analysis.as_ref().map_or(0, |a| a.report.n_runs) as u32,
                     target: p.target,
                     target_state: p.target_state,
                     progress: match (p.target, &p.analysis) {
-                        (Some(t), Some(a)) if !t.quantity.is_group() => Some(estimate(a, t.quantity)),
+                        (Some(t), Some(a)) if !t.quantity.is_group() => Some(estimate(&a.report, t.quantity)),
                         _ => None,
                     },
                 },

@@ -61,7 +61,8 @@ impl pb::sweeps_server::Sweeps for Coordinator {
         let r = req.into_inner();
         let sweep = SweepId(r.sweep_id);
         self.status(sweep).await?;
-        let bytes = crate::tables::build_table(&self.inner.store, sweep, &r.table).await?;
+        let ctx = crate::tables::TableContext { git_revision: self.inner.cfg.git_revision.clone() };
+        let bytes = crate::tables::build_table_with(&self.inner.store, sweep, &r.table, &ctx).await?;
         let pieces: Vec<Result<pb::TablePiece, Status>> =
             bytes.chunks(1 << 20).map(|c| Ok(pb::TablePiece { data: c.to_vec() })).collect();
         Ok(Response::new(Box::pin(tokio_stream::iter(pieces))))

@@ -275,18 +275,18 @@ impl Coordinator {
             tokio::task::spawn_blocking(move || data::assemble_run(&dir, sweep, job, &chunks, &meta))
                 .await
                 .map_err(|e| Status::internal(format!("run assembler: {e}")))??;
-        let summary = json!({
-            "samples": rows,
-            "temperature_mean": t_mean,
-            "collisions": r.collisions,
-            "wall_seconds": r.wall_seconds,
-            "tau_relax": r.tau_relax,
-            "relax_collisions": r.relax_collisions,
-            "momentum_max": r.momentum_max,
-            "overlaps": r.overlaps,
-            "overhead_seconds": r.overhead_seconds,
-            "resumed_from_sample": r.resumed_from_sample,
-        });
+        let summary = crate::record::JobSummary {
+            samples: rows,
+            temperature_mean: t_mean,
+            collisions: r.collisions,
+            wall_seconds: r.wall_seconds,
+            tau_relax: r.tau_relax,
+            relax_collisions: r.relax_collisions,
+            momentum_max: r.momentum_max,
+            overlaps: r.overlaps,
+            overhead_seconds: r.overhead_seconds,
+            resumed_from_sample: r.resumed_from_sample,
+        };
         let point = {
             let mut st = self.inner.state.lock().await;
             st.sched.complete(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;

@@ -104,10 +104,10 @@ impl MdEngine {
         let dtau = guard.dtau.max(f64::MIN_POSITIVE);
         let expected = guard.per_disk * guard.ds / dtau;
         let seen = 2.0 * collisions as f64 / n / dtau;
-        Err(EngineError::Numerical {
+        Err(EngineError::Collapse {
             tau: self.tau(),
             what: format!(
-                "{COLLAPSE_PREFIX}: {collisions} collisions and {events} events in an advance of {:.4} t*, \
+                "{collisions} collisions and {events} events in an advance of {:.4} t*, \
                  over {COLLAPSE_RATE_FACTOR} times the Enskog rate ({expected:.3} collisions per particle per t* \
                  expected at the temperature of the last rebase, at least {seen:.1} seen); largest cell holds {} \
                  disks, {:.1} times the mean; alpha = {}, density = {}, N = {} are beyond what this event-driven \
@@ -135,10 +135,10 @@ impl MdEngine {
         if self.omega == 0.0 || (lo..=hi).contains(&t) {
             return Ok(());
         }
-        Err(EngineError::Numerical {
+        Err(EngineError::Collapse {
             tau: self.tau(),
             what: format!(
-                "{COLLAPSE_PREFIX}: T_g = {t:.4e} T0, outside [{lo}, {hi}] T0: the homogeneous state is lost \
+                "T_g = {t:.4e} T0, outside [{lo}, {hi}] T0: the homogeneous state is lost \
                  (the stationary representation keeps T_g near T0 only while the gas stays homogeneous); \
                  largest cell holds {} disks, {:.1} times the mean; alpha = {}, density = {}, N = {} \
                  (raise alpha, lower the density or N)",
