@@ -1,6 +1,6 @@
 #!/bin/bash
 # Side-by-side CPU-time comparison of granflux with a peer code (issue 15;
-# BENCHMARKS.md, "Side by side with public codes", says how each peer was
+# BENCHMARKS.md, "Engines side by side with the public codes", says how each peer was
 # built and configured):
 #
 #   examples/peer_bench.sh ROUNDS WORK_KEY "GRANFLUX_COMMAND" "PEER_COMMAND"
@@ -15,7 +15,7 @@
 # granflux's engine examples print the keys: `md_rate` prints
 # `total_collisions=`, `dsmc_run` prints `total_particle_steps=`. A peer
 # that prints its counts differently is run through a small wrapper that
-# prints the key (examples in BENCHMARKS.md). Example:
+# prints the key (examples in docs/benchmarks-log.md). Example:
 #
 #   examples/peer_bench.sh 7 total_collisions \
 #     "target/release/examples/md_rate 1000 0.8 1 300" \

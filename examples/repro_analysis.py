@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Tables and plots of REPRODUCTION.md and of the "Run time against error"
-section of BENCHMARKS.md, from one sweep of examples/paper-2h.toml.
+section of docs/benchmarks-log.md (summary in BENCHMARKS.md), from one sweep
+of examples/paper-2h.toml.
 
     granflux coordinator --listen 127.0.0.1:7071 --data DATA &
     for t in points runs extrapolations correlations; do

@@ -89,9 +89,10 @@ impl Modes {
 /// sweep extrapolates and reports as its c_inf (the paper's is always
 /// reported beside it).
 ///
-/// Why `Raw` is the default (measured on the same stored MD runs, BENCHMARKS.md
-/// "Answer cost (issue 14)"): the rule is the smallest error per CPU-second
-/// among the routes whose N -> infinity limits pass the elastic checks. The
+/// Why `Raw` is the default (measured on the same stored MD runs,
+/// docs/benchmarks-log.md, "Elastic control to N = 4000, and the default
+/// estimator"): the rule is the smallest error per CPU-second among the
+/// routes whose N -> infinity limits pass the elastic checks. The
 /// paper's `Fit` fails the elastic control (c_inf(alpha = 1) = 1.029 +- 0.016
 /// at N <= 4000, 1.078 +- 0.030 at N <= 2000: the fitted C0 overestimates the
 /// flat-started C(0)). `Integral` has the smallest error but its nu~_inf(alpha = 1)

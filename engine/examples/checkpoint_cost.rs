@@ -1,6 +1,6 @@
 //! Size and time of checkpoints (numbers quoted in `crate::checkpoint`'s
-//! docs, STABILITY.md and BENCHMARKS.md, "Notes moved from the engine's code
-//! comments"):
+//! docs, STABILITY.md, BENCHMARKS.md, "Distributed runner", and
+//! docs/benchmarks-log.md, "Notes moved from the engine's code comments"):
 //! `cargo run --release -p granflux-engine --example checkpoint_cost`.
 //!
 //! MD N = 1000 and DSMC f N = 10^4 (N = 1000, f = 10, 20 x 20 cells,

@@ -85,7 +85,8 @@
 //! milliseconds, a few percent of a run at the most frequent cadence (one
 //! checkpoint every 5 t*, the most often MD can take them) and far less at a
 //! worker's; `engine/examples/checkpoint_cost.rs` measures them, and its figures are
-//! in BENCHMARKS.md, "Notes moved from the engine's code comments". The
+//! in docs/benchmarks-log.md, "Notes moved from the engine's code comments"
+//! (the current ones in BENCHMARKS.md, "Distributed runner"). The
 //! uninterrupted run pays no rebuild for a checkpoint: the rebuild is the
 //! rebase's, which happens anyway.
 

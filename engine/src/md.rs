@@ -35,15 +35,15 @@
 //! The gas is dilute (n sigma^2 = 0.01: about 0.01 disks in a sigma x sigma
 //! cell), so the cell side is chosen for cost, not for contact: by default
 //! about [`DEFAULT_CELL_OCCUPANCY`] disks per cell on average (see
-//! BENCHMARKS.md, MD engine, for the measurement behind that default). Cells
+//! docs/benchmarks-log.md, "MD engine", for the measurements behind that default). Cells
 //! are fixed-stride arrays (count, then members), not linked lists; a scan
 //! copies the members of all its cells into one list first, so its pair loop
 //! has a single, mispredicted, exit, and a branch-free first pass picks the
 //! pairs that approach and meet instead of branching on the coin-toss sign of
 //! the approach speed. Crossings are most of the events, so the cost is in
 //! crossings, mispredicted branches and cache misses rather than in
-//! instructions or the queue (profiles: BENCHMARKS.md, "Notes moved from the
-//! engine's code comments").
+//! instructions or the queue (profiles: docs/benchmarks-log.md, "Notes moved
+//! from the engine's code comments").
 //!
 //! # Sampling
 //!
@@ -146,7 +146,7 @@ pub struct MdStats {
 }
 
 /// Bucket width of the calendar queue in units of the mean time between
-/// events (widths of 1 to 4 cost about the same: BENCHMARKS.md, MD engine).
+/// events (widths of 1 to 4 cost about the same: docs/benchmarks-log.md, "MD engine").
 const QUEUE_BUCKET_EVENTS: f64 = 2.0;
 
 /// Calendar buckets per disk (the ring then spans about this many times the
@@ -497,8 +497,8 @@ impl Engine for MdEngine {
     fn sample(&self) -> StateSample {
         // With AVX2 the phases of a block of disks at a time, in 4-wide
         // registers (the same bits). Baseline x86-64 takes the scalar path: its
-        // 2-wide registers do not make blocks pay (BENCHMARKS.md, "Notes moved
-        // from the engine's code comments").
+        // 2-wide registers do not make blocks pay (docs/benchmarks-log.md, "Notes
+        // moved from the engine's code comments").
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked on the line above).

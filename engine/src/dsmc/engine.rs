@@ -45,8 +45,8 @@ impl Flight {
 /// One fictive particle: position (sigma) and velocity (internal units). Array
 /// of structures on purpose: the per-step sort moves whole particles, one
 /// 32-byte record per move instead of four scattered array writes (faster per
-/// step than four arrays: BENCHMARKS.md, "Notes moved from the engine's code
-/// comments"), and a collision touches one record per partner.
+/// step than four arrays: docs/benchmarks-log.md, "Notes moved from the
+/// engine's code comments"), and a collision touches one record per partner.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[repr(C, align(32))]
 pub(crate) struct Particle {
@@ -173,8 +173,8 @@ impl DsmcEngine {
     /// Two passes, the counting sort fused into the streaming: the first
     /// streams each particle in place, records its cell and counts it; the
     /// second copies the particles into their sorted slots (the alternatives
-    /// that cost more are listed in BENCHMARKS.md, "Notes moved from the
-    /// engine's code comments").
+    /// that cost more are listed in docs/benchmarks-log.md, "Notes moved from
+    /// the engine's code comments").
     ///
     /// The particles arrive nearly sorted (most stay in their cell), so a
     /// plain counting sort increments the same counter for long runs of

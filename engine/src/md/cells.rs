@@ -18,7 +18,7 @@ pub(super) fn cells_per_side(cfg: &MdConfig) -> usize {
 /// along x the next one along x is one cell time (cell side / |u_x|) later
 /// and the one along y is unchanged. The cell times are not stored: the
 /// division they save does not pay for an array twice as large
-/// (BENCHMARKS.md, "Notes moved from the engine's code comments").
+/// (docs/benchmarks-log.md, "Notes moved from the engine's code comments").
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Crossings {
     pub(super) tx: f64,

@@ -15,8 +15,8 @@ pub(super) const OVERLAP_TOLERANCE: f64 = 1e-9;
 /// (x0 + ux s, y0 + uy s) at internal time s. 32 bytes, two to a cache line:
 /// the flights of N = 1000 disks fit in 32 KB, and a pair test loads half
 /// the bytes a whole disk record would cost it (the first touch of a
-/// partner's line was the pair loop's largest stall: BENCHMARKS.md, "Notes
-/// moved from the engine's code comments").
+/// partner's line was the pair loop's largest stall: docs/benchmarks-log.md,
+/// "Notes moved from the engine's code comments").
 #[derive(Debug, Clone, Copy)]
 #[repr(align(32))]
 pub(super) struct Flight {
@@ -175,7 +175,7 @@ impl MdEngine {
         // only their list positions; pass 2 recomputes the same numbers from
         // the same inputs for those few. Slices and masked indices keep bounds
         // checks out of this loop, whose instructions are most of a scan's cost
-        // (BENCHMARKS.md, "Notes moved from the engine's code comments").
+        // (docs/benchmarks-log.md, "Notes moved from the engine's code comments").
         let members = &self.gather_disk[..n];
         let in_cell = &self.gather_cell[..n];
         let flights = &self.flights;
@@ -273,7 +273,8 @@ impl MdEngine {
 /// Selects, not branches: the sign of nbb is a coin toss, so a branch on it is
 /// mispredicted for about half the pairs; computing the square root and
 /// division for every pair costs more instructions but less time once the scans
-/// are gathered (BENCHMARKS.md, "Notes moved from the engine's code comments").
+/// are gathered (docs/benchmarks-log.md, "Notes moved from the engine's code
+/// comments").
 /// Only the rare "this beats a best" tests branch.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]

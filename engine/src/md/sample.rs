@@ -11,8 +11,8 @@ impl MdEngine {
     pub(super) fn sample_scalar(&self) -> StateSample {
         // e^{i k_m x} by the table-and-polynomial phases shared with DSMC
         // (within ~5e-16 of sin_cos per term, no data-dependent branch), much
-        // cheaper than the library sin_cos (BENCHMARKS.md, "Notes moved from
-        // the engine's code comments").
+        // cheaper than the library sin_cos (docs/benchmarks-log.md, "Notes moved
+        // from the engine's code comments").
         let g = (1.0 + self.omega * self.s_now) / V_TH;
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
