@@ -46,7 +46,7 @@ enum Command {
     Cancel(cmd::runner::CancelArgs),
     /// Download an aggregated table of a sweep as Parquet.
     Pull(cmd::runner::PullArgs),
-    /// Draw the paper's figures (PNG and SVG) from a coordinator's data directory.
+    /// Draw the paper's figures (PNG, SVG, PDF) from a data directory's tables or pulled table files.
     Figures(cmd::figures::FiguresArgs),
     /// Place workers through a cluster scheduler while jobs are queued.
     #[command(subcommand)]

@@ -93,6 +93,19 @@ fn unescape(text: &str) -> String {
     text.replace("&apos;", "'").replace("&quot;", "\"").replace("&lt;", "<").replace("&gt;", ">").replace("&amp;", "&")
 }
 
+/// The SVG's text as a reader sees it: the contents of its `<text>`
+/// elements, decoded and joined. A subscript is an element of its own
+/// (smaller, lowered), so "T_g" reads "Tg" here.
+fn svg_text(svg: &str) -> String {
+    let mut out = String::new();
+    for part in svg.split("<text").skip(1) {
+        let body = &part[part.find('>').map_or(0, |i| i + 1)..];
+        let body = &body[..body.find("</text>").unwrap_or(body.len())];
+        out.push_str(&unescape(body.trim_end_matches('\n')));
+    }
+    out
+}
+
 #[test]
 fn figures_are_drawn_from_a_stored_sweep() {
     let dir = tempfile::tempdir().unwrap();
@@ -107,12 +120,13 @@ fn figures_are_drawn_from_a_stored_sweep() {
     assert_eq!(listed.len(), 12, "every figure as PNG and SVG: {listed:?}\n{stderr}");
     assert!(stderr.lines().last().unwrap_or_default().contains("6 of 6 drawn"), "{stderr}");
     // Axis labels with units, per figure (SVG keeps the text).
+    // Subscripts read inline here (T_g as "Tg", see svg_text); nu~ is ν̃.
     let labels: [&[&str]; 6] = [
-        &["τ [t*]", "T_g / T_0", "MD", "DSMC"],
+        &["τ [t*]", "Tg / T0", "MD", "DSMC"],
         &["τ [t*]", "C⊥(τ) / C⊥(0)", "MD", "DSMC"],
         &["τ [t*]", "C⊥(τ) / C⊥(0)", "N = 200", "N = 300"],
-        &["1/N", "ν~ (dimensionless)", "Sonine"],
-        &["1/N", "ν~' (dimensionless)"],
+        &["1/N", "ν̃ (dimensionless)", "Sonine"],
+        &["1/N", "ν̃′ (dimensionless)"],
         &["α (restitution coefficient)", "c∞ (dimensionless)", "c = 1", "theory: coloured noise", "white-noise"],
     ];
     for (stem, want) in STEMS.iter().zip(labels) {
@@ -126,10 +140,11 @@ fn figures_are_drawn_from_a_stored_sweep() {
         assert!(bytes.len() > 10_000, "{} is suspiciously small ({} bytes)", png.display(), bytes.len());
         let text = std::fs::read_to_string(&svg).unwrap();
         assert_well_formed_svg(&svg, &text);
-        let text = unescape(&text);
+        let text = svg_text(&text);
         for label in want {
-            assert!(text.contains(label), "{} lacks the text {label:?}", svg.display());
+            assert!(text.contains(label), "{} lacks the text {label:?}: {text}", svg.display());
         }
+        assert!(!text.contains("Fig."), "{}: a figure number in the drawing: {text}", svg.display());
     }
     // No temporary file is left behind.
     let names: Vec<String> =
@@ -143,6 +158,31 @@ fn figures_are_drawn_from_a_stored_sweep() {
     let listed = String::from_utf8_lossy(&out.stdout).into_owned();
     assert_eq!(listed.lines().count(), 6, "{listed}");
     assert!(listed.lines().all(|l| l.ends_with(".png")), "{listed}");
+
+    // PDF, the text width: one page per figure, 504 pt wide.
+    let pdf_dir = dir.path().join("pdf");
+    let out = run(&[
+        "figures",
+        data.to_str().unwrap(),
+        "--out",
+        pdf_dir.to_str().unwrap(),
+        "--format",
+        "pdf",
+        "--size",
+        "double",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let listed = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert_eq!(listed.lines().count(), 6, "{listed}");
+    for stem in STEMS {
+        let path = pdf_dir.join(format!("{stem}.pdf"));
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(bytes.starts_with(b"%PDF-"), "{} is not a PDF", path.display());
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(text.contains("/Type /Pages") && text.contains("/Count 1"), "{}: not one page", path.display());
+        assert!(text.contains("/MediaBox [0 0 504"), "{}: not 504 pt wide", path.display());
+        assert!(text.trim_end().ends_with("%%EOF"), "{}: truncated", path.display());
+    }
 
     // A sweep with MD at one N only: the figures needing DSMC or an
     // extrapolation are skipped with a note, the others are drawn.

@@ -33,6 +33,7 @@
 
 #![warn(missing_docs)]
 
+pub mod binning;
 pub mod correlation;
 pub mod extrapolate;
 pub mod fit;

@@ -1,0 +1,346 @@
+//! The public tables (`points`, `correlations`, `extrapolations`,
+//! `timeseries`, `runs`: what `granflux pull` writes) as the figures read
+//! them. Columns are found by name; numbers are read from any numeric or
+//! boolean Arrow type and cast to f64, so a table written with unsigned or
+//! signed integers, or flags as integers or booleans, reads the same.
+
+use std::collections::HashMap;
+
+use arrow::array::{Array, AsArray, RecordBatch};
+use arrow::datatypes::{DataType, Float64Type};
+use bytes::Bytes;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+use crate::FiguresError;
+
+/// The tables the figures read. Add the tables of the newest sweep first:
+/// a parameter point (same group and N) or a group stored by several
+/// sweeps counts once, the first added.
+#[derive(Debug, Default, Clone)]
+pub struct Tables {
+    points: Vec<RecordBatch>,
+    correlations: Vec<RecordBatch>,
+    extrapolations: Vec<RecordBatch>,
+    timeseries: Vec<RecordBatch>,
+    runs: Vec<RecordBatch>,
+}
+
+/// The table names [`Tables::add`] accepts.
+pub const TABLE_NAMES: [&str; 5] = ["points", "correlations", "extrapolations", "timeseries", "runs"];
+
+impl Tables {
+    /// No tables.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds one record batch of the table `table` (one of [`TABLE_NAMES`]).
+    pub fn add(&mut self, table: &str, batch: RecordBatch) -> Result<(), FiguresError> {
+        let list = match table {
+            "points" => &mut self.points,
+            "correlations" => &mut self.correlations,
+            "extrapolations" => &mut self.extrapolations,
+            "timeseries" => &mut self.timeseries,
+            "runs" => &mut self.runs,
+            other => return Err(FiguresError::UnknownTable { name: other.to_string() }),
+        };
+        if batch.num_rows() > 0 {
+            list.push(batch);
+        }
+        Ok(())
+    }
+
+    /// Adds a table from Parquet bytes; which table it is comes from the
+    /// file's `granflux.table` metadata. `origin` names the bytes in errors
+    /// (a file name). Returns the table's name.
+    pub fn add_parquet(&mut self, bytes: Bytes, origin: &str) -> Result<String, FiguresError> {
+        let parquet =
+            |e: &dyn std::fmt::Display| FiguresError::Parquet { origin: origin.to_string(), message: e.to_string() };
+        let builder = ParquetRecordBatchReaderBuilder::try_new(bytes).map_err(|e| parquet(&e))?;
+        let table = builder
+            .metadata()
+            .file_metadata()
+            .key_value_metadata()
+            .and_then(|kv| kv.iter().find(|k| k.key == "granflux.table"))
+            .and_then(|k| k.value.clone())
+            .ok_or_else(|| FiguresError::NotATable { origin: origin.to_string() })?;
+        if !TABLE_NAMES.contains(&table.as_str()) {
+            return Err(FiguresError::UnknownTable { name: table });
+        }
+        for batch in builder.build().map_err(|e| parquet(&e))? {
+            self.add(&table, batch.map_err(|e| parquet(&e))?)?;
+        }
+        Ok(table)
+    }
+
+    /// Whether no table has a row.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty() && self.extrapolations.is_empty()
+    }
+}
+
+/// A numeric (or boolean) column as f64, nulls and non-finite values `None`.
+fn numbers(batch: &RecordBatch, table: &str, column: &str) -> Result<Vec<Option<f64>>, FiguresError> {
+    let col = batch
+        .column_by_name(column)
+        .ok_or_else(|| FiguresError::MissingColumn { table: table.to_string(), column: column.to_string() })?;
+    let wrong = || FiguresError::ColumnType {
+        table: table.to_string(),
+        column: column.to_string(),
+        found: col.data_type().to_string(),
+        expected: "a number or a boolean",
+    };
+    if !(col.data_type().is_numeric() || *col.data_type() == DataType::Boolean || *col.data_type() == DataType::Null) {
+        return Err(wrong());
+    }
+    let cast = arrow::compute::cast(col, &DataType::Float64).map_err(|_| wrong())?;
+    let arr = cast.as_primitive::<Float64Type>();
+    Ok((0..arr.len()).map(|i| arr.is_valid(i).then(|| arr.value(i)).filter(|v| v.is_finite())).collect())
+}
+
+/// A text column, nulls `None`.
+fn texts(batch: &RecordBatch, table: &str, column: &str) -> Result<Vec<Option<String>>, FiguresError> {
+    let col = batch
+        .column_by_name(column)
+        .ok_or_else(|| FiguresError::MissingColumn { table: table.to_string(), column: column.to_string() })?;
+    let textual = matches!(col.data_type(), DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View | DataType::Null)
+        || matches!(col.data_type(), DataType::Dictionary(_, v) if matches!(**v, DataType::Utf8 | DataType::LargeUtf8));
+    let wrong = || FiguresError::ColumnType {
+        table: table.to_string(),
+        column: column.to_string(),
+        found: col.data_type().to_string(),
+        expected: "text",
+    };
+    if !textual {
+        return Err(wrong());
+    }
+    let cast = arrow::compute::cast(col, &DataType::Utf8).map_err(|_| wrong())?;
+    let arr = cast.as_string::<i32>();
+    Ok((0..arr.len()).map(|i| arr.is_valid(i).then(|| arr.value(i).to_string())).collect())
+}
+
+/// A DSMC point's method parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Dsmc {
+    pub(crate) f: f64,
+    pub(crate) cells: usize,
+    pub(crate) dt: f64,
+    pub(crate) scheme: String,
+}
+
+/// One parameter point, its analysis and its finished runs.
+#[derive(Debug, Clone)]
+pub(crate) struct Point {
+    pub(crate) id: u64,
+    pub(crate) group_key: String,
+    pub(crate) alpha: f64,
+    pub(crate) n: usize,
+    pub(crate) density: f64,
+    /// `None` for MD.
+    pub(crate) dsmc: Option<Dsmc>,
+    pub(crate) analysed: bool,
+    pub(crate) nu_tilde: Option<(f64, f64)>,
+    pub(crate) nu_tilde_prime: Option<(f64, f64)>,
+    pub(crate) n_over_n_critical: Option<f64>,
+    /// (lag in t*, C_perp, its error), in lag order.
+    pub(crate) correlation: Vec<(f64, f64, f64)>,
+    /// Each finished run's (tau, T_g).
+    pub(crate) runs: Vec<(Vec<f64>, Vec<f64>)>,
+}
+
+impl Point {
+    pub(crate) fn is_md(&self) -> bool {
+        self.dsmc.is_none()
+    }
+    pub(crate) fn near_critical(&self) -> bool {
+        self.n_over_n_critical.is_some_and(|r| r >= granflux_analysis::report::NEAR_CRITICAL)
+    }
+}
+
+/// One group's N -> infinity fit.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Extrapolation {
+    pub(crate) group_key: String,
+    pub(crate) alpha: Option<f64>,
+    /// (value at 1/N = 0, its error, slope in 1/N).
+    pub(crate) nu_tilde: Option<(f64, f64, f64)>,
+    pub(crate) nu_tilde_prime: Option<(f64, f64, f64)>,
+    pub(crate) c_inf: Option<(f64, f64)>,
+    pub(crate) max_n_over_n_critical: Option<f64>,
+}
+
+/// What the figures are drawn from, joined from the tables.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Data {
+    pub(crate) points: Vec<Point>,
+    pub(crate) extrapolations: Vec<Extrapolation>,
+}
+
+fn value_and_err(v: Option<f64>, e: Option<f64>) -> Option<(f64, f64)> {
+    v.map(|v| (v, e.unwrap_or(0.0)))
+}
+
+impl Data {
+    pub(crate) fn from_tables(t: &Tables) -> Result<Data, FiguresError> {
+        let mut points: Vec<Point> = Vec::new();
+        for b in &t.points {
+            let tb = "points";
+            let id = numbers(b, tb, "point_id")?;
+            let key = texts(b, tb, "group_key")?;
+            let engine = texts(b, tb, "engine")?;
+            let (alpha, n, density) = (numbers(b, tb, "alpha")?, numbers(b, tb, "n")?, numbers(b, tb, "density")?);
+            let (f, cells, dt) = (numbers(b, tb, "f")?, numbers(b, tb, "cells")?, numbers(b, tb, "dt")?);
+            let scheme = texts(b, tb, "collisions_scheme")?;
+            let n_runs = numbers(b, tb, "n_runs")?;
+            let (nu, nu_e) = (numbers(b, tb, "nu_tilde")?, numbers(b, tb, "nu_tilde_err")?);
+            let (nup, nup_e) = (numbers(b, tb, "nu_tilde_prime")?, numbers(b, tb, "nu_tilde_prime_err")?);
+            let ratio = numbers(b, tb, "n_over_n_critical")?;
+            for r in 0..b.num_rows() {
+                let (Some(id), Some(group_key), Some(alpha), Some(n)) = (id[r], key[r].clone(), alpha[r], n[r]) else {
+                    continue;
+                };
+                let n = n as usize;
+                // A point stored by an earlier (newer) sweep wins.
+                if points.iter().any(|q| q.group_key == group_key && q.n == n) {
+                    continue;
+                }
+                let dsmc = match engine[r].as_deref() {
+                    Some("md") => None,
+                    _ => Some(Dsmc {
+                        f: f[r].unwrap_or(f64::NAN),
+                        cells: cells[r].unwrap_or(0.0) as usize,
+                        dt: dt[r].unwrap_or(f64::NAN),
+                        scheme: scheme[r].clone().unwrap_or_default(),
+                    }),
+                };
+                points.push(Point {
+                    id: id as u64,
+                    group_key,
+                    alpha,
+                    n,
+                    density: density[r].unwrap_or(f64::NAN),
+                    dsmc,
+                    analysed: n_runs[r].is_some() || nu[r].is_some(),
+                    nu_tilde: value_and_err(nu[r], nu_e[r]),
+                    nu_tilde_prime: value_and_err(nup[r], nup_e[r]),
+                    n_over_n_critical: ratio[r],
+                    correlation: Vec::new(),
+                    runs: Vec::new(),
+                });
+            }
+        }
+        let index: HashMap<u64, usize> = points.iter().enumerate().map(|(k, p)| (p.id, k)).collect();
+        for b in &t.correlations {
+            let tb = "correlations";
+            let id = numbers(b, tb, "point_id")?;
+            let (lag, c, ce) = (numbers(b, tb, "lag_tau")?, numbers(b, tb, "c")?, numbers(b, tb, "c_err")?);
+            for r in 0..b.num_rows() {
+                if let Some(&k) = id[r].and_then(|id| index.get(&(id as u64))) {
+                    let nan = f64::NAN;
+                    points[k].correlation.push((lag[r].unwrap_or(nan), c[r].unwrap_or(nan), ce[r].unwrap_or(0.0)));
+                }
+            }
+        }
+        // Runs that finished; without a `runs` table, every stored series.
+        let mut done: Option<Vec<u64>> = None;
+        for b in &t.runs {
+            let (job, state) = (numbers(b, "runs", "job_id")?, texts(b, "runs", "state")?);
+            let list = done.get_or_insert_with(Vec::new);
+            for r in 0..b.num_rows() {
+                if let (Some(j), Some("done")) = (job[r], state[r].as_deref()) {
+                    list.push(j as u64);
+                }
+            }
+        }
+        let mut series: Vec<(u64, usize, Vec<f64>, Vec<f64>)> = Vec::new();
+        let mut by_job: HashMap<u64, usize> = HashMap::new();
+        for b in &t.timeseries {
+            let tb = "timeseries";
+            let (job, id) = (numbers(b, tb, "job_id")?, numbers(b, tb, "point_id")?);
+            let (tau, temp) = (numbers(b, tb, "tau")?, numbers(b, tb, "temperature")?);
+            for r in 0..b.num_rows() {
+                let (Some(j), Some(&k)) = (job[r].map(|j| j as u64), id[r].and_then(|id| index.get(&(id as u64))))
+                else {
+                    continue;
+                };
+                if done.as_ref().is_some_and(|d| !d.contains(&j)) {
+                    continue;
+                }
+                let s = *by_job.entry(j).or_insert_with(|| {
+                    series.push((j, k, Vec::new(), Vec::new()));
+                    series.len() - 1
+                });
+                series[s].2.push(tau[r].unwrap_or(f64::NAN));
+                series[s].3.push(temp[r].unwrap_or(f64::NAN));
+            }
+        }
+        for (_, k, tau, temp) in series {
+            points[k].runs.push((tau, temp));
+        }
+        let mut extrapolations: Vec<Extrapolation> = Vec::new();
+        for b in &t.extrapolations {
+            let tb = "extrapolations";
+            let key = texts(b, tb, "group_key")?;
+            let col = |c: &str| numbers(b, tb, c);
+            let alpha = col("alpha")?;
+            let fit = |v: &str| -> Result<_, FiguresError> {
+                Ok((col(&format!("{v}_inf"))?, col(&format!("{v}_inf_err"))?, col(&format!("{v}_slope"))?))
+            };
+            let (nu, nup) = (fit("nu_tilde")?, fit("nu_tilde_prime")?);
+            let (c, ce, near) = (col("c_inf")?, col("c_inf_err")?, col("max_n_over_n_critical")?);
+            let triple =
+                |(v, e, s): &(Vec<Option<f64>>, Vec<Option<f64>>, Vec<Option<f64>>), r: usize| match (v[r], s[r]) {
+                    (Some(v), Some(s)) => Some((v, e[r].unwrap_or(0.0), s)),
+                    _ => None,
+                };
+            for r in 0..b.num_rows() {
+                let Some(group_key) = key[r].clone() else { continue };
+                if extrapolations.iter().any(|e| e.group_key == group_key) {
+                    continue;
+                }
+                extrapolations.push(Extrapolation {
+                    group_key,
+                    alpha: alpha[r],
+                    nu_tilde: triple(&nu, r),
+                    nu_tilde_prime: triple(&nup, r),
+                    c_inf: value_and_err(c[r], ce[r]),
+                    max_n_over_n_critical: near[r],
+                });
+            }
+        }
+        Ok(Data { points, extrapolations })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use arrow::array::{ArrayRef, BooleanArray, Float64Array, Int64Array, StringArray, UInt64Array};
+
+    use super::*;
+
+    fn batch(cols: Vec<(&str, ArrayRef)>) -> RecordBatch {
+        RecordBatch::try_from_iter(cols).unwrap()
+    }
+
+    /// `n` as uint64 in one batch and int64 in another, a flag as a
+    /// boolean: all read as numbers; a text where a number belongs is
+    /// refused naming the table, the column and the type found.
+    #[test]
+    fn numbers_read_from_any_integer_or_boolean_type() {
+        let u = batch(vec![("n", Arc::new(UInt64Array::from(vec![Some(200), None])) as ArrayRef)]);
+        let i = batch(vec![("n", Arc::new(Int64Array::from(vec![300, -1])) as ArrayRef)]);
+        let b = batch(vec![("n", Arc::new(BooleanArray::from(vec![true, false])) as ArrayRef)]);
+        assert_eq!(numbers(&u, "points", "n").unwrap(), vec![Some(200.0), None]);
+        assert_eq!(numbers(&i, "points", "n").unwrap(), vec![Some(300.0), Some(-1.0)]);
+        assert_eq!(numbers(&b, "points", "n").unwrap(), vec![Some(1.0), Some(0.0)]);
+        let s = batch(vec![("n", Arc::new(StringArray::from(vec!["200"])) as ArrayRef)]);
+        let err = numbers(&s, "points", "n").unwrap_err().to_string();
+        assert!(err.contains("points") && err.contains("\"n\"") && err.contains("Utf8"), "{err}");
+        let err = numbers(&u, "points", "alpha").unwrap_err().to_string();
+        assert!(err.contains("no column \"alpha\""), "{err}");
+        let f = batch(vec![("x", Arc::new(Float64Array::from(vec![f64::NAN, 1.5])) as ArrayRef)]);
+        assert_eq!(numbers(&f, "t", "x").unwrap(), vec![None, Some(1.5)]);
+    }
+}
