@@ -44,8 +44,12 @@ enum Command {
     Status(cmd::runner::StatusArgs),
     /// Cancel a sweep's unfinished jobs.
     Cancel(cmd::runner::CancelArgs),
-    /// Download an aggregated table of a sweep as Parquet.
+    /// Write aggregated tables of a sweep as Parquet or CSV (from a coordinator or a data directory).
     Pull(cmd::runner::PullArgs),
+    /// Print a sweep's results (points and extrapolations) from a data directory, without a server.
+    Results(cmd::results::ResultsArgs),
+    /// List a coordinator's live workers (host, slots, running jobs, last call).
+    Workers(cmd::workers::WorkersArgs),
     /// Draw the paper's figures (PNG and SVG) from a coordinator's data directory.
     Figures(cmd::figures::FiguresArgs),
     /// Place workers through a cluster scheduler while jobs are queued.
@@ -68,6 +72,8 @@ fn main() -> ExitCode {
         Command::Status(args) => cmd::runner::status(args),
         Command::Cancel(args) => cmd::runner::cancel(args),
         Command::Pull(args) => cmd::runner::pull(args),
+        Command::Results(args) => cmd::results::results(args),
+        Command::Workers(args) => cmd::workers::run(args),
         Command::Figures(args) => cmd::figures::run(args),
         Command::Alloc(args) => cmd::alloc::run(args),
     };

@@ -202,6 +202,22 @@ struct WorkerSeen {
     last_seen_ms: u64,
 }
 
+/// One live worker, as `granflux workers` lists it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LiveWorker {
+    /// Id.
+    pub id: WorkerId,
+    /// Host name it registered with; empty for a worker registered with an
+    /// earlier coordinator process that has not registered again.
+    pub hostname: String,
+    /// Slots.
+    pub slots: u32,
+    /// Attempts it holds now.
+    pub running: u64,
+    /// Milliseconds since it last called in.
+    pub last_seen_ms_ago: u64,
+}
+
 /// The scheduler state.
 #[derive(Debug, Clone, Default)]
 pub struct Scheduler {
@@ -211,6 +227,8 @@ pub struct Scheduler {
     leases: BTreeMap<AttemptId, Lease>,
     next_attempt: u64,
     workers: BTreeMap<WorkerId, WorkerSeen>,
+    /// Host names of registered workers (descriptive only; never scheduled on).
+    hostnames: BTreeMap<WorkerId, String>,
 }
 
 impl Scheduler {
@@ -417,6 +435,31 @@ impl Scheduler {
     /// Forgets a worker that said goodbye (its leases expire as usual).
     pub fn worker_gone(&mut self, worker: WorkerId) {
         self.workers.remove(&worker);
+        self.hostnames.remove(&worker);
+    }
+
+    /// Records the host name a worker registered with, for listings.
+    pub fn worker_host(&mut self, worker: WorkerId, hostname: &str) {
+        self.hostnames.insert(worker, hostname.to_string());
+    }
+
+    /// The live workers (seen within the lease timeout), by id, with the
+    /// attempts each holds. Workers not seen for a lease timeout are
+    /// forgotten, as by [`Scheduler::cluster`].
+    pub fn live_workers(&mut self, now_ms: u64) -> Vec<LiveWorker> {
+        let timeout = self.cfg.lease_timeout_ms;
+        self.workers.retain(|_, w| now_ms.saturating_sub(w.last_seen_ms) < timeout);
+        self.hostnames.retain(|id, _| self.workers.contains_key(id));
+        self.workers
+            .iter()
+            .map(|(id, w)| LiveWorker {
+                id: *id,
+                hostname: self.hostnames.get(id).cloned().unwrap_or_default(),
+                slots: w.slots,
+                running: self.leases.values().filter(|l| l.worker == *id).count() as u64,
+                last_seen_ms_ago: now_ms.saturating_sub(w.last_seen_ms),
+            })
+            .collect()
     }
 
     /// Queued work against live capacity, for cluster allocators. Workers not
@@ -573,6 +616,34 @@ mod tests {
         // One that unregisters stops counting at once.
         s.worker_gone(WorkerId(7));
         assert_eq!(s.cluster(1600).slots_live, 2);
+    }
+
+    #[test]
+    fn live_workers_list_host_slots_running_and_silence() {
+        let mut s = sched();
+        s.worker_registered(WorkerId(1), 2, 0);
+        s.worker_host(WorkerId(1), "node-a");
+        s.worker_registered(WorkerId(2), 4, 0);
+        s.worker_host(WorkerId(2), "node-b");
+        let _ = s.lease(WorkerId(1), 10).unwrap();
+        let _ = s.lease(WorkerId(1), 20).unwrap();
+        let live = s.live_workers(100);
+        assert_eq!(
+            live,
+            vec![
+                LiveWorker { id: WorkerId(1), hostname: "node-a".into(), slots: 2, running: 2, last_seen_ms_ago: 80 },
+                LiveWorker { id: WorkerId(2), hostname: "node-b".into(), slots: 4, running: 0, last_seen_ms_ago: 100 },
+            ]
+        );
+        // Worker 2 goes silent past the lease timeout and is no longer listed;
+        // one known only from a heartbeat has no host name.
+        s.worker_seen(WorkerId(1), 900);
+        s.worker_seen(WorkerId(7), 1400);
+        let live = s.live_workers(1500);
+        let ids: Vec<_> = live.iter().map(|w| (w.id, w.hostname.as_str(), w.slots)).collect();
+        assert_eq!(ids, vec![(WorkerId(1), "node-a", 2), (WorkerId(7), "", 1)]);
+        s.worker_gone(WorkerId(1));
+        assert_eq!(s.live_workers(1500).len(), 1);
     }
 
     #[test]

@@ -62,11 +62,16 @@ pub async fn serve_locked(
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<pb::sweeps_server::SweepsServer<Coordinator>>().await;
     health_reporter.set_serving::<pb::workers_server::WorkersServer<Coordinator>>().await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(granflux_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
-        .map_err(|e| CoordinatorError::Storage(format!("reflection: {e}")))?;
+    // Reflection in both versions: v1, and v1alpha for the clients that
+    // still speak only it (grpcio-reflection's Python client, older grpcurl).
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(granflux_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_err = |e: tonic_reflection::server::Error| CoordinatorError::Storage(format!("reflection: {e}"));
+    let reflection_v1 = reflection().build_v1().map_err(reflection_err)?;
+    let reflection_v1alpha = reflection().build_v1alpha().map_err(reflection_err)?;
     let mut builder = tonic::transport::Server::builder();
     if let Some((cert, key)) = tls {
         builder = builder
@@ -77,7 +82,8 @@ pub async fn serve_locked(
     // both granflux services require the token when one is configured.
     let result = builder
         .add_service(health_service)
-        .add_service(reflection)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
         .add_service(InterceptedService::new(
             pb::sweeps_server::SweepsServer::new(coordinator.clone()).max_decoding_message_size(MAX_MESSAGE_BYTES),
             auth.clone(),

@@ -8,20 +8,20 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
-use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
 use granflux_coordinator::CoordinatorConfig;
 use granflux_coordinator::sweep::SweepLimits;
 use granflux_proto::auth::{BearerToken, Token};
 use granflux_proto::v1 as pb;
 use granflux_proto::v1::sweeps_client::SweepsClient;
 use indicatif::{ProgressBar, ProgressStyle};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Value, json};
 use tokio::net::TcpListener;
 use tokio_stream::StreamExt;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
+use crate::cmd::logs::{self, LogArgs};
+use crate::cmd::results::{Out, out_for, print_results, table_rows, write_table};
 use crate::cmd::simulate::GIT_REVISION;
 use crate::usage::usage;
 
@@ -32,10 +32,11 @@ const DEFAULT_URL: &str = "http://127.0.0.1:7070";
 #[derive(Debug, Clone, clap::Args)]
 pub(crate) struct Conn {
     /// Coordinator URL (`http://` or `https://`).
-    #[arg(long, default_value = DEFAULT_URL)]
+    #[arg(long, env = "GRANFLUX_COORDINATOR", default_value = DEFAULT_URL)]
     pub(crate) coordinator: String,
-    /// File holding the shared-secret token (default: $GRANFLUX_TOKEN, if set).
-    #[arg(long)]
+    /// File holding the shared-secret token (default: the token in
+    /// $GRANFLUX_TOKEN, if set).
+    #[arg(long, env = "GRANFLUX_TOKEN_FILE")]
     pub(crate) token_file: Option<PathBuf>,
     /// CA certificate (PEM) that signed an https:// coordinator's certificate.
     #[arg(long)]
@@ -75,7 +76,7 @@ pub(crate) struct CoordinatorArgs {
     address_file: Option<PathBuf>,
     /// File holding the shared-secret token every call must carry (default:
     /// $GRANFLUX_TOKEN, if set). Required on a non-loopback address.
-    #[arg(long)]
+    #[arg(long, env = "GRANFLUX_TOKEN_FILE")]
     token_file: Option<PathBuf>,
     /// Serve a non-loopback address without a token (not recommended).
     #[arg(long)]
@@ -93,6 +94,8 @@ pub(crate) struct CoordinatorArgs {
     /// targets counted at max_runs).
     #[arg(long, default_value_t = (SweepLimits::default().max_sweep_bytes >> 30) as f64)]
     max_sweep_gib: f64,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
 /// Arguments of `granflux worker`.
@@ -113,6 +116,8 @@ pub(crate) struct WorkerArgs {
     /// job resumes from its last one); 0 sends one with every chunk.
     #[arg(long, default_value_t = granflux_worker::DEFAULT_CHECKPOINT_INTERVAL.as_secs_f64())]
     checkpoint_interval: f64,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
 /// Arguments of `granflux submit`.
@@ -171,12 +176,18 @@ pub(crate) struct PullArgs {
     id: u64,
     #[command(flatten)]
     conn: Conn,
-    /// Which table.
-    #[arg(long, value_parser = ["runs", "points", "correlations", "extrapolations", "timeseries"])]
-    table: String,
-    /// Output Parquet file (written atomically).
+    /// Read the tables from this data directory instead of asking a
+    /// coordinator (a coordinator serving it may keep running).
     #[arg(long)]
-    out: PathBuf,
+    data: Option<PathBuf>,
+    /// Which table (repeat for several).
+    #[arg(long, required = true, value_parser = ["runs", "points", "correlations", "extrapolations", "timeseries"])]
+    table: Vec<String>,
+    /// Output file, written atomically: Parquet for `.parquet`, CSV for
+    /// `.csv`, `-` for CSV on stdout; with several tables the path holds
+    /// `{table}` (e.g. `{table}.parquet`).
+    #[arg(long)]
+    out: String,
 }
 
 /// Arguments of `granflux run`.
@@ -197,27 +208,19 @@ pub(crate) struct RunArgs {
     /// Recompute jobs identical to ones already stored in DIR.
     #[arg(long)]
     force: bool,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
-fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+pub(crate) fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")
-}
-
-fn init_logging() {
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("GRANFLUX_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .try_init();
 }
 
 fn cores() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
-type Client = SweepsClient<InterceptedService<Channel, BearerToken>>;
+pub(crate) type Client = SweepsClient<InterceptedService<Channel, BearerToken>>;
 
 async fn connect_with(url: &str, token: Option<&Token>, ca: Option<&[u8]>) -> anyhow::Result<Client> {
     let endpoint = granflux_proto::auth::endpoint(url, ca).map_err(|e| usage(format!("--coordinator {url}: {e}")))?;
@@ -226,14 +229,14 @@ async fn connect_with(url: &str, token: Option<&Token>, ca: Option<&[u8]>) -> an
         .max_decoding_message_size(granflux_proto::wire::MAX_MESSAGE_BYTES))
 }
 
-async fn connect(conn: &Conn) -> anyhow::Result<Client> {
+pub(crate) async fn connect(conn: &Conn) -> anyhow::Result<Client> {
     let token = conn.token()?;
     let ca = conn.ca()?;
     connect_with(&conn.coordinator, token.as_ref(), ca.as_deref()).await
 }
 
 /// gRPC errors: a refused request (bad sweep, unknown id) is a usage error.
-fn status_err(s: tonic::Status) -> anyhow::Error {
+pub(crate) fn status_err(s: tonic::Status) -> anyhow::Error {
     match s.code() {
         tonic::Code::InvalidArgument | tonic::Code::NotFound => usage(s.message().to_string()),
         tonic::Code::Unauthenticated => {
@@ -266,7 +269,7 @@ async fn serve_on(
 }
 
 pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
-    init_logging();
+    logs::init("info", args.log.log_format)?;
     let addr: SocketAddr = args
         .listen
         .parse()
@@ -329,7 +332,7 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
 }
 
 pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
-    init_logging();
+    logs::init("info", args.log.log_format)?;
     let slots = args.slots.unwrap_or_else(cores);
     if slots == 0 || slots > granflux_proto::wire::MAX_WORKER_SLOTS as usize {
         return Err(usage(format!(
@@ -554,6 +557,9 @@ pub(crate) fn watch(args: WatchArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let mut client = connect(&args.conn).await?;
         let last = follow(&mut client, args.id, args.json).await?;
+        if !args.json && last.state == "done" {
+            print_pulled_results(&mut client, args.id).await?;
+        }
         finished_ok(&last)
     })
 }
@@ -588,6 +594,9 @@ pub(crate) fn status(args: StatusArgs) -> anyhow::Result<()> {
                     for line in target_lines(s) {
                         println!("{line}");
                     }
+                    if s.state == "done" {
+                        print_pulled_results(&mut client, s.sweep_id).await?;
+                    }
                 }
             }
         }
@@ -618,106 +627,43 @@ async fn pull_bytes(client: &mut Client, id: u64, table: &str) -> anyhow::Result
     Ok(bytes)
 }
 
-fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    path.file_name().ok_or_else(|| usage(format!("--out {}: not a file path", path.display())))?;
-    granflux_format::atomic::write(path, bytes)
-        .map_err(|e| usage(format!("--out {}: cannot write there ({e})", path.display())))
-}
-
 pub(crate) fn pull(args: PullArgs) -> anyhow::Result<()> {
-    runtime()?.block_on(async move {
-        let mut client = connect(&args.conn).await?;
-        let bytes = pull_bytes(&mut client, args.id, &args.table).await?;
-        write_atomically(&args.out, &bytes)?;
-        eprintln!("{} of sweep {}: {} bytes -> {}", args.table, args.id, bytes.len(), args.out.display());
-        Ok(())
-    })
-}
-
-/// Rows of a pulled table as JSON objects (for printing).
-fn table_rows(bytes: Vec<u8>) -> anyhow::Result<Vec<serde_json::Map<String, Value>>> {
-    let reader = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(bytes))?.build()?;
-    let mut rows = Vec::new();
-    for batch in reader {
-        let batch = batch?;
-        for r in 0..batch.num_rows() {
-            let mut row = serde_json::Map::new();
-            for (f, col) in batch.schema().fields().iter().zip(batch.columns()) {
-                let v = if col.is_null(r) {
-                    Value::Null
-                } else if let Some(a) = col.as_any().downcast_ref::<Float64Array>() {
-                    json!(a.value(r))
-                } else if let Some(a) = col.as_any().downcast_ref::<UInt64Array>() {
-                    json!(a.value(r))
-                } else if let Some(a) = col.as_any().downcast_ref::<StringArray>() {
-                    json!(a.value(r))
-                } else {
-                    Value::Null
-                };
-                row.insert(f.name().clone(), v);
+    let several = args.table.len() > 1;
+    // Every output is checked before anything is fetched or written.
+    let outs = args.table.iter().map(|t| out_for(&args.out, t, several)).collect::<anyhow::Result<Vec<Out>>>()?;
+    let tables = match &args.data {
+        Some(dir) => crate::cmd::results::local_tables(dir, args.id, &args.table)?,
+        None => runtime()?.block_on(async {
+            let mut client = connect(&args.conn).await?;
+            let mut tables = Vec::new();
+            for t in &args.table {
+                tables.push(pull_bytes(&mut client, args.id, t).await?);
             }
-            rows.push(row);
-        }
-    }
-    Ok(rows)
-}
-
-fn pm(row: &serde_json::Map<String, Value>, k: &str) -> String {
-    match (row.get(k).and_then(Value::as_f64), row.get(&format!("{k}_err")).and_then(Value::as_f64)) {
-        (Some(v), Some(e)) => format!("{v:.4}+-{e:.4}"),
-        (Some(v), None) => format!("{v:.4}"),
-        _ => "-".into(),
-    }
-}
-
-fn print_results(points: &[serde_json::Map<String, Value>], extrapolations: &[serde_json::Map<String, Value>]) {
-    println!("points:");
-    println!(
-        "  {:<5} {:>5} {:>6} {:>6} {:>5} {:>4} {:>16} {:>16} {:>16} {:>16}",
-        "eng", "alpha", "N", "f", "cells", "runs", "nu~", "c", "c_raw", "T_g/T0"
-    );
-    let s = |r: &serde_json::Map<String, Value>, k: &str| match r.get(k) {
-        Some(Value::Null) | None => "-".to_string(),
-        Some(Value::String(x)) => x.clone(),
-        Some(v) => v.to_string(),
+            anyhow::Ok(tables)
+        })?,
     };
-    for r in points {
-        println!(
-            "  {:<5} {:>5} {:>6} {:>6} {:>5} {:>4} {:>16} {:>16} {:>16} {:>16}",
-            s(r, "engine"),
-            s(r, "alpha"),
-            s(r, "n"),
-            s(r, "f"),
-            s(r, "cells"),
-            s(r, "n_runs"),
-            pm(r, "nu_tilde"),
-            pm(r, "c"),
-            pm(r, "c_raw"),
-            pm(r, "temperature_mean")
-        );
+    for ((table, bytes), out) in args.table.iter().zip(tables).zip(&outs) {
+        let written = write_table(bytes, out)?;
+        let to = match out {
+            Out::Parquet(p) | Out::Csv(p) => p.display().to_string(),
+            Out::Stdout => "stdout".into(),
+        };
+        eprintln!("{table} of sweep {}: {written} bytes -> {to}", args.id);
     }
-    println!("extrapolations (N -> infinity):");
-    if extrapolations.is_empty() {
-        println!("  none (a group needs at least two N values with analysed points)");
-    }
-    for r in extrapolations {
-        println!(
-            "  {:<60} nu~_inf {:>16}  nu~'_inf {:>16}  c_inf ({}, modes {}) {:>16}  paper's (fitted C(0)) {:>16}  elastic control {:>16} / paper's {:>16}",
-            s(r, "group_key"),
-            pm(r, "nu_tilde_inf"),
-            pm(r, "nu_tilde_prime_inf"),
-            s(r, "estimator"),
-            s(r, "modes"),
-            pm(r, "c_inf"),
-            pm(r, "c_inf_paper"),
-            pm(r, "c_inf_elastic_control"),
-            pm(r, "c_inf_paper_elastic_control")
-        );
-    }
+    Ok(())
+}
+
+/// The results table of a finished sweep, pulled from the coordinator.
+async fn print_pulled_results(client: &mut Client, id: u64) -> anyhow::Result<()> {
+    let points = table_rows(pull_bytes(client, id, "points").await?)?;
+    let extrapolations = table_rows(pull_bytes(client, id, "extrapolations").await?)?;
+    print_results(&points, &extrapolations);
+    Ok(())
 }
 
 pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
-    init_logging();
+    // Warnings only by default: the progress bar and the results are the output.
+    logs::init("warn", args.log.log_format)?;
     let text = read_sweep(&args.sweep)?;
     // Validate before starting anything, so a bad file fails fast with exit 2.
     granflux_coordinator::sweep::parse_sweep(&text, &args.sweep.display().to_string())
@@ -787,10 +733,11 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         } else {
             print_results(&points, &extrapolations);
             eprintln!(
-                "results stay in {}; pull tables with `granflux coordinator --data {}` and `granflux pull {} --table points --out points.parquet`",
+                "results stay in {}; print them again with `granflux results {}`, tables with `granflux pull {} --data {} --table points --out points.parquet` (or .csv)",
                 args.data.display(),
                 args.data.display(),
-                reply.sweep_id
+                reply.sweep_id,
+                args.data.display()
             );
         }
         finished_ok(&last)

@@ -150,6 +150,7 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
         };
         backoff = Duration::from_millis(100);
         let worker_id = reg.worker_id;
+        tracing::info!("registered with {} as worker {worker_id} ({} slots)", cfg.coordinator, cfg.slots);
         let active: Active = Arc::new(Mutex::new(HashMap::new()));
         let hb = tokio::spawn(heartbeat_loop(
             client.clone(),
@@ -275,6 +276,7 @@ async fn slot_loop(
         };
         idle_wait = Duration::from_millis(50);
         let attempt = Attempt { id: reply.attempt_id, secret: reply.attempt_secret };
+        tracing::info!("attempt {attempt}: leased job {} (seed {})", job.job_id, job.seed);
         let abandon = Arc::new(AtomicBool::new(false));
         active.lock().await.insert(attempt.id, (abandon.clone(), attempt.secret.clone()));
         let resume = (!reply.checkpoint.is_empty()).then_some(Resume {
@@ -490,7 +492,15 @@ async fn run_job(
         resumed_from_sample: first_sample,
     };
     match client.complete_job(req).await {
-        Ok(_) => JobOutcome::Done { overhead: result.overhead, busy: result.wall },
+        Ok(_) => {
+            tracing::info!(
+                "attempt {attempt}: job {} completed ({} samples, {:.1} s)",
+                job.job_id,
+                result.summary.samples,
+                result.wall
+            );
+            JobOutcome::Done { overhead: result.overhead, busy: result.wall }
+        }
         Err(status) if is_transport(&status) => JobOutcome::Disconnected,
         // A refused completion (e.g. the coordinator could not store the
         // run) is reported as a retryable failure, so the job is tried

@@ -307,6 +307,7 @@ impl Coordinator {
                 st.attempt_collisions.remove(a);
                 st.attempt_secrets.remove(a);
                 let sweep = st.jobs[j].sweep;
+                tracing::warn!("job {j}: lease of attempt {a} expired (no heartbeat)");
                 if let Some(s) = st.sweeps.get_mut(&sweep) {
                     push_error(s, format!("job {j}: lease of attempt {a} expired (no heartbeat)"));
                 }

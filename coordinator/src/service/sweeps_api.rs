@@ -68,13 +68,17 @@ impl pb::sweeps_server::Sweeps for Coordinator {
     }
 
     async fn get_cluster(&self, _req: Request<pb::GetClusterRequest>) -> Result<Response<pb::ClusterStatus>, Status> {
-        let c = self.inner.state.lock().await.sched.cluster(self.now_ms());
+        let (c, live) = {
+            let mut st = self.inner.state.lock().await;
+            (st.sched.cluster(self.now_ms()), st.sched.live_workers(self.now_ms()))
+        };
         Ok(Response::new(pb::ClusterStatus {
             jobs_queued: c.jobs_queued,
             jobs_running: c.jobs_running,
             workers_live: c.workers_live,
             slots_live: c.slots_live,
             slots_free: c.slots_free,
+            workers: live.into_iter().map(wire_live_worker).collect(),
         }))
     }
 }
@@ -87,6 +91,7 @@ impl Coordinator {
         let r = req.into_inner();
         let source = if r.source_name.is_empty() { "sweep" } else { r.source_name.as_str() };
         let (id, jobs, points, name, reused) = self.submit(&r.toml, source, r.force).await?;
+        tracing::info!("sweep {id} ({name}) submitted from {source}: {points} points, {jobs} jobs ({reused} reused)");
         Ok(Response::new(pb::SubmitSweepReply { sweep_id: id.0, jobs, points, name, reused }))
     }
 
@@ -94,6 +99,18 @@ impl Coordinator {
         &self,
         req: Request<pb::CancelSweepRequest>,
     ) -> Result<Response<pb::SweepStatus>, Status> {
-        Ok(Response::new(self.cancel(SweepId(req.into_inner().sweep_id)).await?))
+        let s = self.cancel(SweepId(req.into_inner().sweep_id)).await?;
+        tracing::info!("sweep {} cancelled: {} jobs cancelled, {} done", s.sweep_id, s.jobs_cancelled, s.jobs_done);
+        Ok(Response::new(s))
+    }
+}
+
+fn wire_live_worker(w: crate::sched::LiveWorker) -> pb::LiveWorker {
+    pb::LiveWorker {
+        worker_id: w.id.0,
+        hostname: w.hostname,
+        slots: w.slots,
+        running: w.running,
+        last_seen_ms_ago: w.last_seen_ms_ago,
     }
 }

@@ -170,7 +170,9 @@ impl Coordinator {
             }
         }
         let id = self.inner.store.insert_worker(&r.hostname, r.slots, &r.version, unix_now()).await?;
+        tracing::info!("worker {id} registered: host {}, {} slots, version {}", r.hostname, r.slots, r.version);
         self.inner.state.lock().await.sched.worker_registered(id, r.slots, self.now_ms());
+        self.inner.state.lock().await.sched.worker_host(id, &r.hostname);
         Ok(Response::new(pb::RegisterWorkerReply {
             worker_id: id.0,
             heartbeat_interval_ms: self.inner.cfg.heartbeat_interval_for_workers().as_millis() as u64,
@@ -203,6 +205,7 @@ impl Coordinator {
             return Ok(Response::new(pb::LeaseJobReply { drained, ..Default::default() }));
         };
         self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
+        tracing::info!("job {job}: attempt {attempt} leased to worker {worker} (try {attempts})");
         let secret: [u8; ATTEMPT_SECRET_BYTES] = rand::random();
         self.inner.state.lock().await.attempt_secrets.insert(attempt, secret);
         let mut reply = pb::LeaseJobReply {
@@ -336,6 +339,7 @@ impl Coordinator {
             self.inner.changed.notify_waiters();
         }
         let attempts = stored?;
+        tracing::info!("job {job}: attempt {attempt} completed ({rows} samples, {:.1} s)", r.wall_seconds);
         // The chunk directories of every attempt at the job: this one's, and
         // the dead attempts' (chunks handed over to this attempt still live
         // there, and so might a chunk a dying worker's stream stored after
@@ -373,6 +377,7 @@ impl Coordinator {
             (job, retry)
         };
         let job_state = lifecycle::job_status_after(retry);
+        tracing::warn!("job {job}: attempt {attempt} failed (job now {}): {}", job_state.as_str(), r.message);
         self.inner
             .store
             .end_attempt(attempt, AttemptState::Failed, job, job_state, Some(&r.message), unix_now())
