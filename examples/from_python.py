@@ -46,7 +46,7 @@ rows = duckdb.sql(
     f"SELECT engine, alpha, n, nu_tilde FROM '{points_file}' WHERE nu_tilde IS NOT NULL ORDER BY engine, n"
 ).fetchall()
 print("duckdb analysed points:", len(rows))
-groups = duckdb.sql(f"SELECT count(*) FROM '{tables / 'extrapolations.parquet'}' WHERE c_inf IS NOT NULL").fetchone()[0]
+groups = duckdb.sql(f"SELECT count(*) FROM '{tables / 'extrapolations.parquet'}' WHERE c_inf IS NOT NULL").fetchall()[0][0]
 print("duckdb extrapolations with c_inf:", groups)
 
 # gRPC: stubs generated from the shipped proto, then the Sweeps service.

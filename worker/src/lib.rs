@@ -475,6 +475,7 @@ async fn run_job(
     let upload = match upload {
         Ok(u) => u.into_inner(),
         Err(status) if is_transport(&status) => return JobOutcome::Disconnected,
+        Err(status) if lease_gone(&status) => return abandoned(attempt, &status),
         Err(status) => return fail(client, attempt, format!("upload refused: {}", status.message()), true).await,
     };
     let req = pb::CompleteJobRequest {
@@ -502,6 +503,7 @@ async fn run_job(
             JobOutcome::Done { overhead: result.overhead, busy: result.wall }
         }
         Err(status) if is_transport(&status) => JobOutcome::Disconnected,
+        Err(status) if lease_gone(&status) => abandoned(attempt, &status),
         // A refused completion (e.g. the coordinator could not store the
         // run) is reported as a retryable failure, so the job is tried
         // again and, after too many attempts, fails with this message.
@@ -530,6 +532,21 @@ fn chunk_stream(
 
 fn is_transport(status: &tonic::Status) -> bool {
     matches!(status.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled)
+}
+
+/// The coordinator no longer leases the attempt to us: its sweep was
+/// cancelled or its lease expired (and the job went to another attempt).
+/// Nothing to report back: the coordinator refuses a failure of an attempt
+/// without a lease too.
+fn lease_gone(status: &tonic::Status) -> bool {
+    status.code() == tonic::Code::FailedPrecondition && status.message().contains("holds no lease")
+}
+
+/// An attempt whose lease went away (an ordinary cancel among them): logged
+/// as information, not as a failure.
+fn abandoned(attempt: &Attempt, status: &tonic::Status) -> JobOutcome {
+    tracing::info!("abandoning attempt {attempt}: {}", status.message());
+    JobOutcome::Abandoned
 }
 
 async fn fail(client: &mut Client, attempt: &Attempt, message: String, retryable: bool) -> JobOutcome {
