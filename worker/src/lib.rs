@@ -150,6 +150,7 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
         };
         backoff = Duration::from_millis(100);
         let worker_id = reg.worker_id;
+        tracing::info!("registered with {} as worker {worker_id} ({} slots)", cfg.coordinator, cfg.slots);
         let active: Active = Arc::new(Mutex::new(HashMap::new()));
         let hb = tokio::spawn(heartbeat_loop(
             client.clone(),
@@ -275,6 +276,7 @@ async fn slot_loop(
         };
         idle_wait = Duration::from_millis(50);
         let attempt = Attempt { id: reply.attempt_id, secret: reply.attempt_secret };
+        tracing::info!("attempt {attempt}: leased job {} (seed {})", job.job_id, job.seed);
         let abandon = Arc::new(AtomicBool::new(false));
         active.lock().await.insert(attempt.id, (abandon.clone(), attempt.secret.clone()));
         let resume = (!reply.checkpoint.is_empty()).then_some(Resume {
@@ -471,6 +473,7 @@ async fn run_job(
     let upload = match upload {
         Ok(u) => u.into_inner(),
         Err(status) if is_transport(&status) => return JobOutcome::Disconnected,
+        Err(status) if lease_gone(&status) => return abandoned(attempt, &status),
         Err(status) => return fail(client, attempt, format!("upload refused: {}", status.message()), true).await,
     };
     let req = pb::CompleteJobRequest {
@@ -488,8 +491,17 @@ async fn run_job(
         resumed_from_sample: first_sample,
     };
     match client.complete_job(req).await {
-        Ok(_) => JobOutcome::Done { overhead: result.overhead, busy: result.wall },
+        Ok(_) => {
+            tracing::info!(
+                "attempt {attempt}: job {} completed ({} samples, {:.1} s)",
+                job.job_id,
+                result.summary.samples,
+                result.wall
+            );
+            JobOutcome::Done { overhead: result.overhead, busy: result.wall }
+        }
         Err(status) if is_transport(&status) => JobOutcome::Disconnected,
+        Err(status) if lease_gone(&status) => abandoned(attempt, &status),
         // A refused completion (e.g. the coordinator could not store the
         // run) is reported as a retryable failure, so the job is tried
         // again and, after too many attempts, fails with this message.
@@ -518,6 +530,21 @@ fn chunk_stream(
 
 fn is_transport(status: &tonic::Status) -> bool {
     matches!(status.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled)
+}
+
+/// The coordinator no longer leases the attempt to us: its sweep was
+/// cancelled or its lease expired (and the job went to another attempt).
+/// Nothing to report back: the coordinator refuses a failure of an attempt
+/// without a lease too.
+fn lease_gone(status: &tonic::Status) -> bool {
+    status.code() == tonic::Code::FailedPrecondition && status.message().contains("holds no lease")
+}
+
+/// An attempt whose lease went away (an ordinary cancel among them): logged
+/// as information, not as a failure.
+fn abandoned(attempt: &Attempt, status: &tonic::Status) -> JobOutcome {
+    tracing::info!("abandoning attempt {attempt}: {}", status.message());
+    JobOutcome::Abandoned
 }
 
 async fn fail(client: &mut Client, attempt: &Attempt, message: String, retryable: bool) -> JobOutcome {
