@@ -4,6 +4,7 @@ pub(crate) mod alloc;
 pub(crate) mod analyze;
 pub(crate) mod extrapolate;
 pub(crate) mod figures;
+pub(crate) mod http;
 pub(crate) mod runner;
 pub(crate) mod simulate;
 pub(crate) mod theory;

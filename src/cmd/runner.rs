@@ -93,6 +93,13 @@ pub(crate) struct CoordinatorArgs {
     /// targets counted at max_runs).
     #[arg(long, default_value_t = (SweepLimits::default().max_sweep_bytes >> 30) as f64)]
     max_sweep_gib: f64,
+    /// Also serve the read-only dashboard and /metrics over HTTP here
+    /// (e.g. 127.0.0.1:8080; a non-loopback address needs the token).
+    #[arg(long)]
+    http: Option<String>,
+    /// Write the dashboard's URL to this file once bound (for scripts).
+    #[arg(long, requires = "http")]
+    http_address_file: Option<PathBuf>,
 }
 
 /// Arguments of `granflux worker`.
@@ -197,6 +204,10 @@ pub(crate) struct RunArgs {
     /// Recompute jobs identical to ones already stored in DIR.
     #[arg(long)]
     force: bool,
+    /// Also serve the read-only dashboard and /metrics over HTTP on this
+    /// loopback address while the sweep runs (e.g. 127.0.0.1:8080).
+    #[arg(long)]
+    http: Option<String>,
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
@@ -323,6 +334,18 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
             lease_timeout_ms: (args.lease_timeout * 1000.0) as u64,
             max_attempts: args.max_attempts,
         };
+        if let Some(listen) = &args.http {
+            let http = crate::cmd::http::Http {
+                listen,
+                address_file: args.http_address_file.as_deref(),
+                grpc: local,
+                tls_cert: tls.as_ref().map(|t| t.0.clone()),
+                token: token.clone(),
+                allow_no_token: args.allow_no_token,
+                data_dir: args.data.clone(),
+            };
+            crate::cmd::http::start(http).await?;
+        }
         let cfg = coordinator_config(sched, limits, token, tls);
         serve_on(lock, listener, &args.data, cfg, shutdown).await
     })
@@ -760,6 +783,19 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                 checkpoint_interval: Some(granflux_worker::DEFAULT_CHECKPOINT_INTERVAL),
             };
             workers.push(tokio::spawn(granflux_worker::run_worker(cfg, stop_rx.clone())));
+        }
+        if let Some(listen) = &args.http {
+            let grpc = url.trim_start_matches("http://").parse()?;
+            let http = crate::cmd::http::Http {
+                listen,
+                address_file: None,
+                grpc,
+                tls_cert: None,
+                token: None,
+                allow_no_token: false,
+                data_dir: args.data.clone(),
+            };
+            crate::cmd::http::start(http).await?;
         }
         let mut client = connect_with(&url, None, None).await?;
         let reply = submit_text(&mut client, text, &args.sweep, args.force).await?;

@@ -14,8 +14,10 @@ impl pb::workers_server::Workers for Coordinator {
     }
 
     async fn lease_job(&self, req: Request<pb::LeaseJobRequest>) -> Result<Response<pb::LeaseJobReply>, Status> {
-        let this = self.clone();
-        detached(async move { this.lease_job_body(req).await }).await
+        let (this, started) = (self.clone(), std::time::Instant::now());
+        let reply = detached(async move { this.lease_job_body(req).await }).await;
+        metrics::histogram!("granflux_lease_seconds").record(started.elapsed().as_secs_f64());
+        reply
     }
 
     async fn heartbeat(&self, req: Request<pb::HeartbeatRequest>) -> Result<Response<pb::HeartbeatReply>, Status> {
@@ -57,8 +59,10 @@ impl pb::workers_server::Workers for Coordinator {
         &self,
         req: Request<pb::CompleteJobRequest>,
     ) -> Result<Response<pb::CompleteJobReply>, Status> {
-        let this = self.clone();
-        detached(async move { this.complete_job_body(req).await }).await
+        let (this, started) = (self.clone(), std::time::Instant::now());
+        let reply = detached(async move { this.complete_job_body(req).await }).await;
+        metrics::histogram!("granflux_completion_seconds").record(started.elapsed().as_secs_f64());
+        reply
     }
 
     async fn unregister_worker(
@@ -125,6 +129,10 @@ impl Coordinator {
             .await
             .map_err(|e| Status::internal(format!("chunk writer: {e}")))??;
         self.inner.store.insert_chunk(attempt, seq, chunk.first_sample, rows.len() as u64, &rel).await?;
+        metrics::counter!("granflux_chunks_ingested_total").increment(1);
+        metrics::counter!("granflux_samples_ingested_total").increment(rows.len() as u64);
+        metrics::counter!("granflux_bytes_ingested_total")
+            .increment(64 * rows.len() as u64 + chunk.checkpoint.len() as u64);
         if checkpoint_ok {
             self.store_checkpoint(attempt, seq, chunk.first_sample + rows.len() as u64, chunk.checkpoint).await?;
         }
@@ -171,6 +179,7 @@ impl Coordinator {
         }
         let id = self.inner.store.insert_worker(&r.hostname, r.slots, &r.version, unix_now()).await?;
         self.inner.state.lock().await.sched.worker_registered(id, r.slots, self.now_ms());
+        metrics::counter!("granflux_workers_registered_total").increment(1);
         Ok(Response::new(pb::RegisterWorkerReply {
             worker_id: id.0,
             heartbeat_interval_ms: self.inner.cfg.heartbeat_interval_for_workers().as_millis() as u64,
@@ -203,6 +212,7 @@ impl Coordinator {
             return Ok(Response::new(pb::LeaseJobReply { drained, ..Default::default() }));
         };
         self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
+        metrics::counter!("granflux_leases_total").increment(1);
         let secret: [u8; ATTEMPT_SECRET_BYTES] = rand::random();
         self.inner.state.lock().await.attempt_secrets.insert(attempt, secret);
         let mut reply = pb::LeaseJobReply {
@@ -336,6 +346,7 @@ impl Coordinator {
             self.inner.changed.notify_waiters();
         }
         let attempts = stored?;
+        metrics::counter!("granflux_jobs_completed_total").increment(1);
         // The chunk directories of every attempt at the job: this one's, and
         // the dead attempts' (chunks handed over to this attempt still live
         // there, and so might a chunk a dying worker's stream stored after
@@ -377,8 +388,10 @@ impl Coordinator {
             .store
             .end_attempt(attempt, AttemptState::Failed, job, job_state, Some(&r.message), unix_now())
             .await?;
+        metrics::counter!("granflux_attempt_failures_total").increment(1);
         self.drop_checkpoint(job).await?;
         if retry == Retry::GaveUp {
+            metrics::counter!("granflux_jobs_failed_total").increment(1);
             let point = self.inner.state.lock().await.jobs[&job].point;
             self.finish_sweep_if_done(point).await;
         }

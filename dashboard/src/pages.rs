@@ -1,0 +1,344 @@
+//! The HTML pages, as pure functions of what the coordinator said. Every
+//! string from outside goes through [`html`]; the only script is
+//! `/assets/dashboard.js` (no inline script or style, so the
+//! Content-Security-Policy can forbid both).
+
+use std::fmt::Write;
+
+use granflux_proto::v1 as pb;
+
+use crate::escape::html;
+use crate::eta::{Eta, human};
+use crate::plots;
+use crate::svg::render;
+use crate::table::Table;
+
+/// The remaining time as shown.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EtaShown {
+    /// The sweep has ended.
+    Ended,
+    /// From the finished jobs' measured CPU ([`crate::eta`]), smoothed.
+    Measured(Eta),
+    /// No finished job to measure yet: the coordinator's sample-rate guess.
+    SampleRate(f64),
+    /// No estimate (no worker, or nothing received yet).
+    Unknown,
+}
+
+impl EtaShown {
+    /// One line of text.
+    pub fn text(&self) -> String {
+        match self {
+            EtaShown::Ended => "ended".into(),
+            EtaShown::Measured(e) if e.sigma.is_finite() => {
+                format!("{} ± {} (CPU of {} finished jobs)", human(e.seconds), human(e.sigma), e.measured_jobs)
+            }
+            EtaShown::Measured(e) => {
+                format!("{} (CPU of {} finished job; error unknown)", human(e.seconds), e.measured_jobs)
+            }
+            EtaShown::SampleRate(s) => format!("about {} (sample rate; no finished job yet)", human(*s)),
+            EtaShown::Unknown => "unknown (nothing measured yet)".into(),
+        }
+    }
+}
+
+/// One sweep with its remaining time.
+#[derive(Debug, Clone)]
+pub struct SweepSummary {
+    /// What `GetSweep` said.
+    pub status: pb::SweepStatus,
+    /// The estimate shown.
+    pub eta: EtaShown,
+}
+
+/// A whole page around a live fragment: `poll` is the JSON the script
+/// watches, `live` the fragment it reloads into `<main>` when that changes.
+pub fn page(title: &str, poll: &str, live: &str, main: &str) -> String {
+    format!(
+        r#"<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><meta name="viewport" content="width=device-width, initial-scale=1">
+<title>{title} · granflux</title><link rel="stylesheet" href="/assets/dashboard.css"><link rel="icon" href="/assets/favicon.svg">
+<script src="/assets/dashboard.js" defer></script></head>
+<body data-poll="{poll}" data-live="{live}" data-polls="0">
+<header><a href="/">granflux</a> <span class="muted">dashboard (read-only)</span> <a class="right" href="/api">JSON API</a></header>
+<main id="live">{main}</main>
+</body></html>
+"#,
+        title = html(title),
+        poll = html(poll),
+        live = html(live),
+    )
+}
+
+/// The login page (a token form; the token goes in the POST body, never
+/// in a URL).
+pub fn login(message: Option<&str>) -> String {
+    let note = message.map(|m| format!(r#"<p class="error">{}</p>"#, html(m))).unwrap_or_default();
+    format!(
+        r#"<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>log in · granflux</title><link rel="stylesheet" href="/assets/dashboard.css"></head>
+<body><header><a href="/">granflux</a> <span class="muted">dashboard (read-only)</span></header>
+<main><h1>Log in</h1>{note}<p>This coordinator requires its token (the contents of <code>--token-file</code>).</p>
+<form method="post" action="/login"><label>token <input type="password" name="token" autocomplete="current-password" required></label> <button type="submit">log in</button></form></main>
+</body></html>
+"#
+    )
+}
+
+fn progress(s: &pb::SweepStatus) -> String {
+    let finished = s.jobs_done + s.jobs_failed + s.jobs_cancelled;
+    format!(
+        r#"<progress class="jobs" data-jobs-done="{}" data-samples="{}" value="{finished}" max="{}"></progress> <span class="count">{finished}/{} jobs</span>"#,
+        s.jobs_done,
+        s.samples_received,
+        s.jobs_total.max(1),
+        s.jobs_total
+    )
+}
+
+fn state(s: &str) -> String {
+    format!(r#"<span class="state state-{0}">{0}</span>"#, html(s))
+}
+
+fn failures(out: &mut String, s: &pb::SweepStatus, heading: bool) {
+    if s.recent_errors.is_empty() {
+        return;
+    }
+    if heading {
+        let _ = write!(out, r#"<h3>Failures of sweep {} ({})</h3>"#, s.sweep_id, html(&s.name));
+    }
+    out.push_str(r#"<ul class="failures">"#);
+    for e in &s.recent_errors {
+        let _ = write!(out, "<li><code>{}</code></li>", html(e));
+    }
+    out.push_str("</ul>");
+}
+
+fn cluster(out: &mut String, c: &pb::ClusterStatus) {
+    let _ = write!(
+        out,
+        r#"<section class="cards"><div class="card"><div class="big" data-field="workers_live">{}</div>workers live</div><div class="card"><div class="big">{}</div>slots ({} free)</div><div class="card"><div class="big">{}</div>jobs running</div><div class="card"><div class="big">{}</div>jobs queued</div></section>"#,
+        c.workers_live, c.slots_live, c.slots_free, c.jobs_running, c.jobs_queued
+    );
+}
+
+/// The index's live part: the cluster, every sweep, their failures.
+pub fn index_live(sweeps: &[SweepSummary], c: &pb::ClusterStatus) -> String {
+    let mut out = String::from("<h1>Sweeps</h1>");
+    cluster(&mut out, c);
+    if sweeps.is_empty() {
+        out.push_str(r#"<p class="muted">No sweep yet: <code>granflux submit SWEEP.toml</code>.</p>"#);
+        return out;
+    }
+    out.push_str(r#"<table class="sweeps"><thead><tr><th>id</th><th>name</th><th>state</th><th>progress</th><th>queued</th><th>running</th><th>done</th><th>failed</th><th>cancelled</th><th>points analysed</th><th>remaining</th></tr></thead><tbody>"#);
+    for s in sweeps {
+        let st = &s.status;
+        let _ = write!(
+            out,
+            r#"<tr class="sweep" data-sweep="{id}"><td>{id}</td><td><a href="/sweeps/{id}">{name}</a></td><td>{state}</td><td>{progress}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}/{}</td><td class="eta">{eta}</td></tr>"#,
+            st.jobs_queued,
+            st.jobs_running,
+            st.jobs_done,
+            st.jobs_failed,
+            st.jobs_cancelled,
+            st.points_analyzed,
+            st.points_total,
+            id = st.sweep_id,
+            name = html(&st.name),
+            state = state(&st.state),
+            progress = progress(st),
+            eta = html(&s.eta.text()),
+        );
+    }
+    out.push_str("</tbody></table>");
+    if sweeps.iter().any(|s| !s.status.recent_errors.is_empty()) {
+        out.push_str("<h2>Failures</h2>");
+        for s in sweeps {
+            failures(&mut out, &s.status, true);
+        }
+    }
+    out
+}
+
+fn pm(t: &Table, r: usize, col: &str) -> String {
+    match (t.num(r, col), t.num(r, &format!("{col}_err"))) {
+        (Some(v), Some(e)) => format!("{v:.4} ± {e:.4}"),
+        (Some(v), None) => format!("{v:.4}"),
+        _ => "–".into(),
+    }
+}
+
+fn plain(t: &Table, r: usize, col: &str) -> String {
+    match t.get(r, col) {
+        crate::table::Cell::Num(x) if x.is_finite() => format!("{x}"),
+        crate::table::Cell::Text(s) => html(s),
+        _ => "–".into(),
+    }
+}
+
+/// What the sweep page shows.
+#[derive(Debug)]
+pub struct SweepPage<'a> {
+    /// The sweep and its remaining time.
+    pub summary: &'a SweepSummary,
+    /// The cluster.
+    pub cluster: &'a pb::ClusterStatus,
+    /// The `points`, `extrapolations` and `correlations` tables.
+    pub points: &'a Table,
+    /// See `points`.
+    pub extrapolations: &'a Table,
+    /// See `points`.
+    pub correlations: &'a Table,
+    /// The point whose C_perp is drawn.
+    pub selected: Option<u64>,
+}
+
+/// The sweep page's live part: summary, targets, points, plots, failures.
+pub fn sweep_live(p: &SweepPage<'_>) -> String {
+    let s = &p.summary.status;
+    let mut out = String::new();
+    let _ = write!(
+        out,
+        r#"<h1>Sweep {id}: <span class="name">{name}</span> {state}</h1><section class="summary" data-sweep="{id}"><p>{progress}</p><p>{} done, {} running, {} queued, {} failed, {} cancelled; {} samples received, {:.3e} collisions/s; points analysed {}/{}, {} extrapolations</p><p>remaining: <span class="eta">{eta}</span></p></section>"#,
+        s.jobs_done,
+        s.jobs_running,
+        s.jobs_queued,
+        s.jobs_failed,
+        s.jobs_cancelled,
+        s.samples_received,
+        s.collisions_per_second,
+        s.points_analyzed,
+        s.points_total,
+        s.extrapolations,
+        id = s.sweep_id,
+        name = html(&s.name),
+        state = state(&s.state),
+        progress = progress(s),
+        eta = html(&p.summary.eta.text()),
+    );
+    cluster(&mut out, p.cluster);
+    if !s.targets.is_empty() {
+        out.push_str(r#"<h2>Precision targets</h2><table class="targets"><thead><tr><th>target</th><th>quantity</th><th>value</th><th>error / goal</th><th>runs</th><th>state</th></tr></thead><tbody>"#);
+        for t in &s.targets {
+            let num = |x: f64| if x.is_finite() { format!("{x:.5}") } else { "–".into() };
+            let _ = write!(
+                out,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{}/{} max</td><td>{}</td></tr>",
+                html(&t.label),
+                html(&t.quantity),
+                num(t.value),
+                num(t.error),
+                num(t.goal_error),
+                t.runs,
+                t.max_runs,
+                state(&t.state)
+            );
+        }
+        out.push_str("</tbody></table>");
+    }
+    out.push_str(r#"<h2>Points</h2><table class="points"><thead><tr><th>point</th><th>engine</th><th>alpha</th><th>N</th><th>f</th><th>cells</th><th>runs</th><th>nu~</th><th>c</th><th>c_raw</th><th>T_g / T0</th><th>target</th></tr></thead><tbody>"#);
+    for r in 0..p.points.len() {
+        let id = p.points.num(r, "point_id").map(|x| x as u64);
+        let target = id
+            .and_then(|id| s.targets.iter().find(|t| t.point_id == id))
+            .map_or("–".to_string(), |t| format!("{} {}", html(&t.quantity), state(&t.state)));
+        let selected = if id.is_some() && id == p.selected { r#" class="selected""# } else { "" };
+        let link = id.map_or("–".into(), |i| format!(r#"<a href="/sweeps/{}?point={i}">{i}</a>"#, s.sweep_id));
+        let _ = write!(
+            out,
+            "<tr{selected}><td>{link}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{target}</td></tr>",
+            plain(p.points, r, "engine"),
+            plain(p.points, r, "alpha"),
+            plain(p.points, r, "n"),
+            plain(p.points, r, "f"),
+            plain(p.points, r, "cells"),
+            plain(p.points, r, "n_runs"),
+            pm(p.points, r, "nu_tilde"),
+            pm(p.points, r, "c"),
+            pm(p.points, r, "c_raw"),
+            pm(p.points, r, "temperature_mean"),
+        );
+    }
+    out.push_str("</tbody></table>");
+    if p.points.is_empty() {
+        out.push_str(r#"<p class="muted">No point analysed yet: a point is analysed when its runs are done.</p>"#);
+    }
+    let group = p
+        .selected
+        .and_then(|id| (0..p.points.len()).find(|&r| p.points.num(r, "point_id") == Some(id as f64)))
+        .and_then(|r| p.points.text(r, "group_key"));
+    out.push_str(r#"<h2>Plots</h2><section class="plots">"#);
+    out.push_str(&render(&plots::correlation(p.selected, p.points, p.correlations)));
+    out.push_str(&render(&plots::one_over_n(group, p.points, p.extrapolations)));
+    out.push_str(&render(&plots::c_inf(p.extrapolations)));
+    out.push_str("</section>");
+    if !s.recent_errors.is_empty() {
+        out.push_str("<h2>Failures</h2>");
+        failures(&mut out, s, false);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hostile() -> pb::SweepStatus {
+        pb::SweepStatus {
+            sweep_id: 7,
+            name: "<img src=x onerror=alert(1)>\u{1b}[2J".into(),
+            state: "running\"><script>".into(),
+            jobs_total: 4,
+            jobs_done: 1,
+            recent_errors: vec!["job 3: </code><script>alert(2)</script>".into()],
+            targets: vec![pb::TargetProgress {
+                label: "<b>t</b>".into(),
+                quantity: "c".into(),
+                state: "running".into(),
+                ..Default::default()
+            }],
+            ..Default::default()
+        }
+    }
+
+    fn assert_clean(html: &str) {
+        for bad in ["<img", "<script>", "<b>", "\u{1b}", "onerror=alert"] {
+            assert!(!html.contains(bad), "{bad:?} reached the page:\n{html}");
+        }
+    }
+
+    #[test]
+    fn hostile_names_states_errors_and_labels_are_escaped() {
+        let sweeps = [SweepSummary { status: hostile(), eta: EtaShown::Unknown }];
+        let index = index_live(&sweeps, &pb::ClusterStatus::default());
+        assert_clean(&index);
+        assert!(index.contains("&lt;img src=x onerror=alert(1)&gt;\\u{1b}[2J"), "{index}");
+        let empty = Table::default();
+        let page = sweep_live(&SweepPage {
+            summary: &sweeps[0],
+            cluster: &pb::ClusterStatus::default(),
+            points: &empty,
+            extrapolations: &empty,
+            correlations: &empty,
+            selected: None,
+        });
+        assert_clean(&page);
+        assert!(page.contains("&lt;/code&gt;&lt;script&gt;alert(2)&lt;/script&gt;"));
+        let whole = super::page("<t>", "/api/sweeps/7\"", "/x", &page);
+        assert!(
+            whole.contains("<title>&lt;t&gt; · granflux</title>")
+                && whole.contains("data-poll=\"/api/sweeps/7&quot;\"")
+        );
+        assert_clean(&login(Some("<script>")));
+    }
+
+    #[test]
+    fn progress_counts_finished_jobs_and_the_eta_states_its_basis() {
+        let s = pb::SweepStatus { jobs_total: 10, jobs_done: 3, jobs_failed: 1, ..Default::default() };
+        assert!(progress(&s).contains(r#"data-jobs-done="3""#) && progress(&s).contains("4/10 jobs"));
+        let e = EtaShown::Measured(Eta { seconds: 200.0, sigma: 20.0, measured_jobs: 6 });
+        assert_eq!(e.text(), "3 min 20 s ± 20 s (CPU of 6 finished jobs)");
+        assert!(EtaShown::SampleRate(30.0).text().contains("sample rate"));
+    }
+}
