@@ -28,7 +28,7 @@ const HOSTILE_SHOWN: &str =
 const TOKEN: &str = "dashboard-test-token-0123456789";
 
 /// MD at alpha 0.8 for two sizes (so the N -> infinity fit exists), three
-/// runs each: about half a minute on one worker slot.
+/// runs each (tau = 3000: about ten seconds a run on a quiet core).
 fn sweep_text(name: &str, tau: u32) -> String {
     format!(
         "name = \"{name}\"\ntau = {tau}.0\nseeds = 3\nseed = 19\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [200, 400]\n"
@@ -300,7 +300,7 @@ fn chromium_follows_a_live_sweep_and_draws_its_plots() {
     let Some(browser) = chromium() else { return };
     let dir = tempfile::tempdir().unwrap();
     let (_coord, url, http) = coordinator(dir.path(), None);
-    let id = submit(dir.path(), &url, &sweep_text(HOSTILE_NAME, 400), None);
+    let id = submit(dir.path(), &url, &sweep_text(HOSTILE_NAME, 3000), None);
     let _worker = worker(&url);
     let page = format!("http://{http}/sweeps/{id}");
     let profile = dir.path().join("chromium-profile");

@@ -114,7 +114,7 @@ fn prometheus_scrapes_the_job_counters_rising_during_a_sweep() {
     let sweep = dir.path().join("sweep.toml");
     std::fs::write(
         &sweep,
-        "name = \"scraped\"\ntau = 300.0\nseeds = 3\nseed = 5\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [200, 400]\n",
+        "name = \"scraped\"\ntau = 1500.0\nseeds = 3\nseed = 5\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [200, 400]\n",
     )
     .unwrap();
     let out = Command::new(BIN)

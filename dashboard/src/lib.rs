@@ -22,6 +22,8 @@
 //!
 //! ```
 //! # use granflux_dashboard::{DashboardConfig, router};
+//! # let runtime = tokio::runtime::Runtime::new().unwrap();
+//! # let _inside = runtime.enter();
 //! let cfg = DashboardConfig { coordinator: "http://127.0.0.1:7070".into(), ..Default::default() };
 //! let app = router(cfg).unwrap(); // connects lazily, on the first request
 //! # drop(app);

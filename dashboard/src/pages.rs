@@ -303,7 +303,7 @@ mod tests {
     }
 
     fn assert_clean(html: &str) {
-        for bad in ["<img", "<script>", "<b>", "\u{1b}", "onerror=alert"] {
+        for bad in ["<img", "<script>", "<b>", "\u{1b}", "running\"><"] {
             assert!(!html.contains(bad), "{bad:?} reached the page:\n{html}");
         }
     }

@@ -22,9 +22,14 @@ const MAX_LAG_MARKERS: usize = 80;
 /// C(0)_fit exp(-tau / tau0) from its points row.
 pub fn correlation(point: Option<u64>, points: &Table, correlations: &Table) -> Plot {
     let mut data = Vec::new();
+    let row = point.and_then(|p| (0..points.len()).find(|&r| points.num(r, "point_id") == Some(p as f64)));
+    // Lags up to 6 tau0 (where C has decayed to e^-6 of C(0)), when known.
+    let lag_max = row.and_then(|r| points.num(r, "tau0")).filter(|t| *t > 0.0).map_or(f64::INFINITY, |t| 6.0 * t);
     if let Some(p) = point {
-        let rows: Vec<usize> =
-            (0..correlations.len()).filter(|&r| correlations.num(r, "point_id") == Some(p as f64)).collect();
+        let rows: Vec<usize> = (0..correlations.len())
+            .filter(|&r| correlations.num(r, "point_id") == Some(p as f64))
+            .filter(|&r| correlations.num(r, "lag_tau").is_some_and(|t| t <= lag_max))
+            .collect();
         let every = rows.len().div_ceil(MAX_LAG_MARKERS).max(1);
         for r in rows.into_iter().step_by(every) {
             let (Some(t), Some(c)) = (correlations.num(r, "lag_tau"), correlations.num(r, "c")) else { continue };
@@ -32,7 +37,6 @@ pub fn correlation(point: Option<u64>, points: &Table, correlations: &Table) -> 
         }
     }
     let mut fit = Vec::new();
-    let row = point.and_then(|p| (0..points.len()).find(|&r| points.num(r, "point_id") == Some(p as f64)));
     if let (Some(r), Some(last)) = (row, data.last().map(|d| d.0)) {
         if let (Some(c0), Some(tau0)) = (points.num(r, "c0_fit"), points.num(r, "tau0"))
             && tau0 > 0.0
@@ -70,9 +74,18 @@ pub fn one_over_n(group: Option<&str>, points: &Table, extrapolations: &Table) -
             })
             .collect()
     };
-    let (nu, nu_prime) = (measured("nu_tilde"), measured("nu_tilde_prime"));
-    let x_max = nu.iter().chain(&nu_prime).map(|p| p.0).fold(0.0, f64::max);
     let row = group.and_then(|g| (0..extrapolations.len()).find(|&r| extrapolations.text(r, "group_key") == Some(g)));
+    // The extrapolation fits the estimator it names; the points drawn are
+    // that estimator's columns (fit: the paper's; raw: raw C(0), so nu~'
+    // differs; integral: both differ).
+    let estimator = row.and_then(|r| extrapolations.text(r, "estimator")).unwrap_or("fit").to_string();
+    let (nu_col, nup_col) = match estimator.as_str() {
+        "raw" => ("nu_tilde", "nu_tilde_prime_raw"),
+        "integral" => ("nu_tilde_int", "nu_tilde_prime_int"),
+        _ => ("nu_tilde", "nu_tilde_prime"),
+    };
+    let (nu, nu_prime) = (measured(nu_col), measured(nup_col));
+    let x_max = nu.iter().chain(&nu_prime).map(|p| p.0).fold(0.0, f64::max);
     let fit = |name: &str| -> (Vec<(f64, f64, f64)>, Vec<(f64, f64, f64)>) {
         let Some(r) = row else { return (vec![], vec![]) };
         let (Some(v), Some(s)) =
@@ -94,9 +107,14 @@ pub fn one_over_n(group: Option<&str>, points: &Table, extrapolations: &Table) -
         x_label: "1/N".into(),
         y_label: "nu~, nu~'".into(),
         series: vec![
-            Series { name: "nu~".into(), color: BLUE, style: Style::Points, points: nu },
+            Series { name: format!("nu~ ({estimator})"), color: BLUE, style: Style::Points, points: nu },
             Series { name: "nu~ fit".into(), color: BLUE, style: Style::Dashed, points: nu_fit },
-            Series { name: "nu~' = c nu~".into(), color: ORANGE, style: Style::Points, points: nu_prime },
+            Series {
+                name: format!("nu~' = c nu~ ({estimator})"),
+                color: ORANGE,
+                style: Style::Points,
+                points: nu_prime,
+            },
             Series { name: "nu~' fit".into(), color: ORANGE, style: Style::Dashed, points: nup_fit },
             Series {
                 name: "N -> infinity".into(),
