@@ -21,6 +21,7 @@ const ALLOWED: &[(&str, &str, &[&str])] = &[
     ),
     ("worker", "granflux-worker", &["granflux-engine", "granflux-spec", "granflux-proto"]),
     ("testkit", "granflux-testkit", &[]),
+    ("dashboard", "granflux-dashboard", &["granflux-analysis", "granflux-proto"]),
 ];
 
 /// The `granflux-*` names in the `[dependencies]` table of a manifest.
@@ -108,6 +109,7 @@ fn every_path_the_code_and_docs_cite_exists() {
         "deploy/",
         "testkit/",
         "assets/",
+        "dashboard/",
     ];
     let exts = [".rs", ".md", ".toml", ".py", ".sh", ".sbatch", ".yaml", ".proto", ".sql", ".ttf", ".txt"];
     let mut missing = Vec::new();
