@@ -22,6 +22,7 @@ const ALLOWED: &[(&str, &str, &[&str])] = &[
     ("worker", "granflux-worker", &["granflux-engine", "granflux-spec", "granflux-proto"]),
     ("testkit", "granflux-testkit", &[]),
     ("figures", "granflux-figures", &["granflux-analysis"]),
+    ("dashboard", "granflux-dashboard", &["granflux-analysis", "granflux-proto"]),
 ];
 
 /// The `granflux-*` names in the `[dependencies]` table of a manifest.
@@ -110,6 +111,7 @@ fn every_path_the_code_and_docs_cite_exists() {
         "testkit/",
         "assets/",
         "figures/",
+        "dashboard/",
     ];
     let exts = [".rs", ".md", ".toml", ".py", ".sh", ".sbatch", ".yaml", ".proto", ".sql", ".ttf", ".txt"];
     let mut missing = Vec::new();

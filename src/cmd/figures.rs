@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use granflux_coordinator::store::{DB_FILE, PointRow, Store, SweepRow};
-use granflux_coordinator::tables::{build_table, schema_versions};
+use granflux_coordinator::tables::{TableContext, build_table_with, schema_versions};
 use granflux_figures::{Choice, FiguresError, Format, Size, Tables, encode, paper_figures};
 
 use crate::usage::usage;
@@ -109,7 +109,7 @@ fn tables_of_data_dir(dir: &Path, choice: Option<&str>) -> anyhow::Result<(Table
         let mut tables = Tables::new();
         for sweep in &selected {
             for table in FIGURE_TABLES {
-                let bytes = build_table(&store, sweep.id, table)
+                let bytes = build_table_with(&store, sweep.id, table, &table_context())
                     .await
                     .with_context(|| format!("building table {table} of sweep {}", sweep.id))?;
                 let origin = format!("table {table} of sweep {}", sweep.id);
@@ -208,4 +208,9 @@ pub(crate) fn run(args: FiguresArgs) -> anyhow::Result<()> {
     let skipped = if skipped.is_empty() { String::new() } else { format!("; skipped {}", skipped.join(", ")) };
     eprintln!("figures: {drawn} of 6 drawn from {source}, {written} files in {}{skipped}", args.out.display());
     Ok(())
+}
+
+/// What the tables built here record about this build.
+fn table_context() -> TableContext {
+    TableContext { git_revision: crate::cmd::simulate::GIT_REVISION.to_string() }
 }

@@ -6,6 +6,7 @@ pub(crate) mod extrapolate;
 pub(crate) mod figures;
 pub(crate) mod logs;
 pub(crate) mod results;
+pub(crate) mod http;
 pub(crate) mod runner;
 pub(crate) mod simulate;
 pub(crate) mod theory;

@@ -13,7 +13,7 @@ use arrow::array::{
 };
 use granflux_coordinator::ids::SweepId;
 use granflux_coordinator::store::{DB_FILE, PointRow, Store, SweepRow};
-use granflux_coordinator::tables::{build_table, schema_versions};
+use granflux_coordinator::tables::{TableContext, build_table_with, schema_versions};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Map, Value, json};
 
@@ -100,8 +100,8 @@ pub(crate) fn results(args: ResultsArgs) -> anyhow::Result<()> {
         let points = store.points(None).await?;
         let sweep = select_sweep(&sweeps, &points, args.sweep.as_deref())
             .map_err(|e| usage(format!("{}: {e}", args.dir.display())))?;
-        let points = table_rows(build_table(&store, sweep.id, "points").await?)?;
-        let extrapolations = table_rows(build_table(&store, sweep.id, "extrapolations").await?)?;
+        let points = table_rows(build_table_with(&store, sweep.id, "points", &table_context()).await?)?;
+        let extrapolations = table_rows(build_table_with(&store, sweep.id, "extrapolations", &table_context()).await?)?;
         if args.json {
             println!(
                 "{}",
@@ -122,7 +122,7 @@ pub(crate) fn local_tables(dir: &Path, id: u64, tables: &[String]) -> anyhow::Re
         stored_sweep(&store, id).await?;
         let mut out = Vec::new();
         for t in tables {
-            out.push(build_table(&store, SweepId(id), t).await?);
+            out.push(build_table_with(&store, SweepId(id), t, &table_context()).await?);
         }
         Ok(out)
     })
@@ -328,4 +328,9 @@ mod tests {
         assert!(err.contains("{table}"), "{err}");
         assert!(out_for("-", "points", true).is_err());
     }
+}
+
+/// What the tables built here record about this build.
+fn table_context() -> TableContext {
+    TableContext { git_revision: crate::cmd::simulate::GIT_REVISION.to_string() }
 }
