@@ -44,6 +44,8 @@ enum Command {
     Status(cmd::runner::StatusArgs),
     /// Cancel a sweep's unfinished jobs.
     Cancel(cmd::runner::CancelArgs),
+    /// Queue a sweep's failed jobs again (attempt counts reset).
+    Retry(cmd::runner::RetryArgs),
     /// Download an aggregated table of a sweep as Parquet.
     Pull(cmd::runner::PullArgs),
     /// Draw the paper's figures (PNG and SVG) from a coordinator's data directory.
@@ -67,6 +69,7 @@ fn main() -> ExitCode {
         Command::Watch(args) => cmd::runner::watch(args),
         Command::Status(args) => cmd::runner::status(args),
         Command::Cancel(args) => cmd::runner::cancel(args),
+        Command::Retry(args) => cmd::runner::retry(args),
         Command::Pull(args) => cmd::runner::pull(args),
         Command::Figures(args) => cmd::figures::run(args),
         Command::Alloc(args) => cmd::alloc::run(args),

@@ -50,21 +50,36 @@ fn push_all(w: &mut TimeSeriesWriter, ts: &TimeSeries) -> Result<(), Coordinator
     Ok(())
 }
 
-/// Assembles a finished attempt's chunks into the job's run file; returns
-/// its relative path and the mean temperature and sample count.
+/// A job's run file as assembled.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssembledRun {
+    /// Relative to the data directory.
+    pub path: String,
+    /// Mean T_g / T0 over the samples.
+    pub temperature_mean: f64,
+    /// Samples.
+    pub samples: u64,
+    /// SHA-256 of the file (lowercase hex), stored with the job.
+    pub sha256: String,
+}
+
+/// Assembles a finished attempt's chunks into the job's run file, placed
+/// with create-new semantics ([`crate::integrity::place_new`]: a stored run
+/// file is never replaced by other contents).
 pub fn assemble_run(
     dir: &Path,
     sweep: SweepId,
     job: JobId,
     chunks: &[ChunkRow],
     meta: &BTreeMap<String, String>,
-) -> Result<(String, f64, u64), CoordinatorError> {
+) -> Result<AssembledRun, CoordinatorError> {
     let rel = format!("runs/sweep-{sweep}/job-{job}.parquet");
     let path = dir.join(&rel);
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent).map_err(|e| CoordinatorError::Storage(format!("{}: {e}", parent.display())))?;
     }
-    let mut w = TimeSeriesWriter::create(&path, meta)?;
+    let tmp = dir.join(format!("runs/sweep-{sweep}/.job-{job}.assembling.parquet"));
+    let mut w = TimeSeriesWriter::create(&tmp, meta)?;
     let (mut t_sum, mut rows) = (0.0, 0u64);
     for (k, c) in chunks.iter().enumerate() {
         if c.seq != k as u64 || c.first_sample != rows {
@@ -79,7 +94,13 @@ pub fn assemble_run(
         push_all(&mut w, &ts)?;
     }
     w.finish()?;
-    Ok((rel, if rows > 0 { t_sum / rows as f64 } else { f64::NAN }, rows))
+    let sha256 = crate::integrity::place_new(&tmp, &path)?;
+    Ok(AssembledRun {
+        path: rel,
+        temperature_mean: if rows > 0 { t_sum / rows as f64 } else { f64::NAN },
+        samples: rows,
+        sha256,
+    })
 }
 
 /// Writes `bytes` to `dir/rel` atomically (`granflux_format::atomic`), so a

@@ -35,6 +35,10 @@ pub enum CoordinatorError {
     /// one must not start on top of (the message says what and what to do).
     #[error("{0}")]
     InUse(String),
+    /// A stored file is not what was stored: its checksum or its own
+    /// metadata disagrees with the database (the message names the file).
+    #[error("{0}")]
+    Corrupt(String),
 }
 
 impl From<granflux_format::FormatError> for CoordinatorError {
@@ -43,18 +47,61 @@ impl From<granflux_format::FormatError> for CoordinatorError {
     }
 }
 
+/// The most bytes of an error message sent in a gRPC status. The message
+/// travels in an HTTP/2 header (percent-encoded, so up to three times
+/// longer); a message over ~8 KB broke the connection ("h2 protocol error")
+/// instead of reaching the user.
+pub(crate) const MAX_STATUS_MESSAGE_BYTES: usize = 2048;
+
+/// `message` cut to [`MAX_STATUS_MESSAGE_BYTES`] (at a character boundary),
+/// saying how much was left out.
+pub(crate) fn bounded_message(message: &str) -> String {
+    if message.len() <= MAX_STATUS_MESSAGE_BYTES {
+        return message.to_string();
+    }
+    let mut cut = MAX_STATUS_MESSAGE_BYTES - 100;
+    while !message.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    let rest = &message[cut..];
+    format!(
+        "{}... ({} more bytes, {} more lines, left out)",
+        &message[..cut],
+        rest.len(),
+        rest.lines().count().saturating_sub(1)
+    )
+}
+
 impl From<CoordinatorError> for tonic::Status {
     fn from(e: CoordinatorError) -> Self {
-        match &e {
-            CoordinatorError::InvalidSweep(_) | CoordinatorError::InvalidData(_) => {
-                tonic::Status::invalid_argument(e.to_string())
-            }
-            CoordinatorError::NotFound { .. } => tonic::Status::not_found(e.to_string()),
-            CoordinatorError::Rejected(_) => tonic::Status::failed_precondition(e.to_string()),
-            CoordinatorError::InUse(_) => tonic::Status::failed_precondition(e.to_string()),
+        use tonic::Code;
+        let code = match &e {
+            CoordinatorError::InvalidSweep(_) | CoordinatorError::InvalidData(_) => Code::InvalidArgument,
+            CoordinatorError::NotFound { .. } => Code::NotFound,
+            CoordinatorError::Rejected(_) | CoordinatorError::InUse(_) => Code::FailedPrecondition,
+            CoordinatorError::Corrupt(_) => Code::DataLoss,
             CoordinatorError::Database(_) | CoordinatorError::Migration(_) | CoordinatorError::Storage(_) => {
-                tonic::Status::internal(e.to_string())
+                Code::Internal
             }
-        }
+        };
+        tonic::Status::new(code, bounded_message(&e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_long_message_is_cut_and_says_what_was_left_out() {
+        let short = "sweep.toml: name: too long";
+        assert_eq!(tonic::Status::from(CoordinatorError::InvalidSweep(short.into())).message(), short);
+        let long = format!("sweep.toml: name {:?}: must be 1 to 200 characters", "é".repeat(20_000));
+        let s = tonic::Status::from(CoordinatorError::InvalidSweep(long.clone()));
+        assert_eq!(s.code(), tonic::Code::InvalidArgument);
+        assert!(s.message().len() <= MAX_STATUS_MESSAGE_BYTES, "{}", s.message().len());
+        assert!(s.message().starts_with("sweep.toml: name"));
+        let left = long.len() - (s.message().find("...").unwrap());
+        assert!(s.message().ends_with(&format!("({left} more bytes, 0 more lines, left out)")), "{}", s.message());
     }
 }

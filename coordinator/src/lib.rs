@@ -8,12 +8,14 @@
 //! - [`sched`]: the lease/expire/retry state machine (pure, no I/O).
 //! - [`store`]: SQLite (sqlx), migrations in `migrations/`.
 //! - [`data`]: Parquet chunks and run files, aggregation.
+//! - [`integrity`]: run-file checksums, create-new placement, verification.
 //! - [`tables`]: the tables users pull.
 //! - [`service`], [`server`]: the gRPC edge.
 
 pub mod data;
 mod error;
 pub mod ids;
+pub mod integrity;
 pub mod lifecycle;
 pub mod lock;
 pub mod sched;

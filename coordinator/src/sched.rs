@@ -380,6 +380,37 @@ impl Scheduler {
         Ok((lease.job, self.retry(lease.job, retryable)))
     }
 
+    /// A worker stopping (SIGTERM) hands its attempt back: the job goes to
+    /// the front of the queue, its resume point kept, and the attempt does
+    /// not count toward the limit (the worker did not fail).
+    pub fn hand_back(&mut self, attempt: AttemptId) -> Result<JobId, Refusal> {
+        let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        if let Some(e) = self.jobs.get_mut(&lease.job) {
+            e.attempts = e.attempts.saturating_sub(1);
+            e.state = JobState::Queued;
+            self.queue.push_front(lease.job);
+        }
+        Ok(lease.job)
+    }
+
+    /// Queues failed jobs again with their attempt counts reset (a user's
+    /// retry): those of `sweep` among `jobs`, or all of the sweep's with
+    /// `None`. Returns the jobs queued; jobs not failed are left alone.
+    pub fn retry_failed(&mut self, sweep: SweepId, jobs: Option<&[JobId]>) -> Vec<JobId> {
+        let mut queued = Vec::new();
+        for (id, e) in self.jobs.iter_mut() {
+            if e.sweep != sweep || e.state != JobState::Failed || jobs.is_some_and(|j| !j.contains(id)) {
+                continue;
+            }
+            e.state = JobState::Queued;
+            e.attempts = 0;
+            e.resume = None;
+            self.queue.push_back(*id);
+            queued.push(*id);
+        }
+        queued
+    }
+
     /// Cancels every unfinished job of `sweep`; running attempts lose their
     /// leases (their workers learn it at the next heartbeat). Returns the
     /// cancelled jobs.
@@ -463,6 +494,29 @@ impl Scheduler {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_handed_back_attempt_does_not_count_and_a_retry_resets_failed_jobs() {
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 1 }, 0);
+        s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
+        s.add_job(JobId(2), SweepId(1), PointId(1), JobState::Queued, 0);
+        // Handed back three times, and still runnable with a limit of one.
+        for _ in 0..3 {
+            let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+            assert_eq!(j, JobId(1), "a handed-back job goes first");
+            assert_eq!(s.hand_back(a), Ok(JobId(1)));
+            assert_eq!(s.job(j).unwrap().attempts, 0);
+            assert_eq!(s.hand_back(a), Err(Refusal::NoLease(a)));
+        }
+        // Failing uses the one attempt; a retry queues the job afresh.
+        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        assert_eq!(s.fail(a, true), Ok((j, Retry::GaveUp)));
+        assert_eq!(s.retry_failed(SweepId(2), None), vec![]);
+        assert_eq!(s.retry_failed(SweepId(1), Some(&[JobId(2)])), vec![], "job 2 is not failed");
+        assert_eq!(s.retry_failed(SweepId(1), None), vec![JobId(1)]);
+        assert_eq!(s.job(JobId(1)).unwrap().state, JobState::Queued);
+        assert_eq!(s.job(JobId(1)).unwrap().attempts, 0);
+    }
 
     fn sched() -> Scheduler {
         let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 2 }, 0);

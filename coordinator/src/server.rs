@@ -44,6 +44,21 @@ pub async fn serve_locked(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), CoordinatorError> {
+    serve_announced(lock, data_dir, cfg, listener, shutdown, || Ok(())).await
+}
+
+/// [`serve_locked`] that calls `announce` once the database is open and
+/// the state rebuilt, just before serving: a coordinator says "listening"
+/// (and writes its address file) only when it can answer. An error from
+/// `announce` stops it.
+pub async fn serve_announced(
+    lock: DataDirLock,
+    data_dir: &std::path::Path,
+    cfg: CoordinatorConfig,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    announce: impl FnOnce() -> Result<(), CoordinatorError>,
+) -> Result<(), CoordinatorError> {
     let _lock = lock;
     let auth = RequireToken::new(cfg.token.clone());
     let tls = cfg.tls.clone();
@@ -72,6 +87,10 @@ pub async fn serve_locked(
         builder = builder
             .tls_config(ServerTlsConfig::new().identity(Identity::from_pem(cert, key)))
             .map_err(|e| CoordinatorError::Storage(format!("TLS configuration: {e}")))?;
+    }
+    if let Err(e) = announce() {
+        tick.abort();
+        return Err(e);
     }
     // Health and reflection stay open (liveness probes, tool discovery);
     // both granflux services require the token when one is configured.

@@ -51,6 +51,12 @@ pub struct JobRow {
     pub error: Option<String>,
     /// Stored time series, relative to the data directory.
     pub run_path: Option<String>,
+    /// SHA-256 of the run file, recorded when it was assembled (None for
+    /// files stored before checksums were recorded).
+    pub run_sha256: Option<String>,
+    /// The job the run file was written for (its metadata's `job_id`; a
+    /// reused job shares an earlier job's file).
+    pub run_job: Option<JobId>,
     /// The checkpoint its next attempt resumes from, with its file.
     pub checkpoint: Option<(Resume, String)>,
 }
@@ -110,33 +116,29 @@ pub struct ChunkRow {
 }
 
 /// Inserts one job at (sweep, point, replica), reusing a finished identical
-/// job (same [`job_key`]) unless `force`.
+/// job (same [`job_key`]) unless `force`. The reused run file is verified
+/// first ([`crate::integrity::verify_run`]); one that fails is refused,
+/// naming the file.
 async fn insert_job(
     tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    dir: &Path,
     (sweep_id, point_id, replica): (i64, i64, u32),
     spec: &RunSpec,
     seed: u64,
     force: bool,
 ) -> Result<NewJob, CoordinatorError> {
     let key = job_key(spec, seed);
-    let stored: Option<(String, Option<String>)> = if force {
-        None
-    } else {
-        sqlx::query(
-            "SELECT run_path, summary FROM jobs WHERE job_key = ? AND state = 'done' AND run_path IS NOT NULL ORDER BY id LIMIT 1",
-        )
-        .bind(&key)
-        .fetch_optional(&mut **tx)
-        .await?
-        .map(|r| (r.get(0), r.get(1)))
-    };
+    let stored = if force { None } else { stored_twin(tx, &key).await? };
+    if let Some(t) = &stored {
+        verify_blocking(dir, &t.run_path, t.run_sha256.clone(), t.run_job).await?;
+    }
     let reused = stored.is_some();
-    let (state, run_path, summary) = match stored {
-        Some((path, summary)) => (JobStatus::Done, Some(path), summary),
-        None => (JobStatus::Queued, None, None),
+    let (state, run_path, summary, sha, run_job) = match stored {
+        Some(t) => (JobStatus::Done, Some(t.run_path), t.summary, t.run_sha256, Some(t.run_job.0 as i64)),
+        None => (JobStatus::Queued, None, None, None, None),
     };
     let job_id: i64 = sqlx::query(
-        "INSERT INTO jobs (sweep_id, point_id, replica, seed, state, job_key, run_path, summary) VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+        "INSERT INTO jobs (sweep_id, point_id, replica, seed, state, job_key, run_path, summary, run_sha256, run_job_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
     )
     .bind(sweep_id)
     .bind(point_id)
@@ -146,10 +148,56 @@ async fn insert_job(
     .bind(&key)
     .bind(run_path)
     .bind(summary)
+    .bind(sha)
+    .bind(run_job)
     .fetch_one(&mut **tx)
     .await?
     .get(0);
     Ok(NewJob { id: JobId(job_id as u64), replica, seed, reused })
+}
+
+/// A finished job's stored run, as another job with the same key may reuse it.
+#[derive(Debug, Clone)]
+pub struct StoredRun {
+    /// The job whose row holds it.
+    pub job: JobId,
+    /// Run file, relative to the data directory.
+    pub run_path: String,
+    /// Completion summary (JSON text).
+    pub summary: Option<String>,
+    /// Its SHA-256, when recorded.
+    pub run_sha256: Option<String>,
+    /// The job the file was written for.
+    pub run_job: JobId,
+}
+
+async fn stored_twin(conn: &mut sqlx::SqliteConnection, key: &str) -> Result<Option<StoredRun>, CoordinatorError> {
+    Ok(sqlx::query(
+        "SELECT id, run_path, summary, run_sha256, COALESCE(run_job_id, id) FROM jobs WHERE job_key = ? AND state = 'done' AND run_path IS NOT NULL ORDER BY id LIMIT 1",
+    )
+    .bind(key)
+    .fetch_optional(conn)
+    .await?
+    .map(|r| StoredRun {
+        job: JobId(r.get::<i64, _>(0) as u64),
+        run_path: r.get(1),
+        summary: r.get(2),
+        run_sha256: r.get(3),
+        run_job: JobId(r.get::<i64, _>(4) as u64),
+    }))
+}
+
+/// [`crate::integrity::verify_run`] on a blocking thread.
+pub async fn verify_blocking(
+    dir: &Path,
+    rel: &str,
+    sha256: Option<String>,
+    job: JobId,
+) -> Result<(), CoordinatorError> {
+    let (dir, rel) = (dir.to_path_buf(), rel.to_string());
+    tokio::task::spawn_blocking(move || crate::integrity::verify_run(&dir, &rel, sha256.as_deref(), job))
+        .await
+        .map_err(|e| CoordinatorError::Storage(format!("run-file check: {e}")))?
 }
 
 /// JSON form of a run specification (the seed is stored per job).
@@ -293,6 +341,80 @@ impl Store {
         &self.dir
     }
 
+    /// Ends a handed-back attempt (`lost`: its worker stopped) and queues
+    /// its job with `attempts` counted.
+    pub async fn hand_back(
+        &self,
+        attempt: AttemptId,
+        job: JobId,
+        attempts: u32,
+        note: &str,
+        now: i64,
+    ) -> Result<(), CoordinatorError> {
+        let mut tx = self.write_tx().await?;
+        sqlx::query("UPDATE attempts SET state = 'lost', ended_at = ? WHERE id = ?")
+            .bind(now)
+            .bind(attempt.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("UPDATE jobs SET state = 'queued', attempts = ?, error = ? WHERE id = ?")
+            .bind(attempts as i64)
+            .bind(note)
+            .bind(job.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Queues failed jobs again with their attempt counts reset, and marks
+    /// their sweep running.
+    pub async fn retry_jobs(&self, sweep: SweepId, jobs: &[JobId]) -> Result<(), CoordinatorError> {
+        let mut tx = self.write_tx().await?;
+        for j in jobs {
+            sqlx::query("UPDATE jobs SET state = 'queued', attempts = 0, checkpoint_attempt = NULL, checkpoint_seq = NULL, checkpoint_samples = NULL, checkpoint_path = NULL WHERE id = ? AND state = 'failed'")
+                .bind(j.0 as i64)
+                .execute(&mut *tx)
+                .await?;
+        }
+        sqlx::query("UPDATE sweeps SET state = 'running' WHERE id = ? AND state != 'cancelled'")
+            .bind(sweep.0 as i64)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// A done job other than `job` with the key `key` and a stored run.
+    pub async fn done_twin(&self, key: &str, job: JobId) -> Result<Option<StoredRun>, CoordinatorError> {
+        let mut conn = self.pool.acquire().await?;
+        Ok(stored_twin(&mut conn, key).await?.filter(|t| t.job != job))
+    }
+
+    /// Marks a queued job done with its twin's stored run (no attempt ran).
+    pub async fn adopt_twin(&self, job: JobId, twin: &StoredRun) -> Result<(), CoordinatorError> {
+        sqlx::query(
+            "UPDATE jobs SET state = 'done', run_path = ?, summary = ?, run_sha256 = ?, run_job_id = ?, error = NULL WHERE id = ?",
+        )
+        .bind(&twin.run_path)
+        .bind(&twin.summary)
+        .bind(&twin.run_sha256)
+        .bind(twin.run_job.0 as i64)
+        .bind(job.0 as i64)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Verifies a job's run file, if it has one, before it is served
+    /// ([`crate::integrity::verify_run`]; the error names the file).
+    pub async fn verify_job_run(&self, job: &JobRow) -> Result<(), CoordinatorError> {
+        match &job.run_path {
+            Some(rel) => verify_blocking(&self.dir, rel, job.run_sha256.clone(), job.run_job.unwrap_or(job.id)).await,
+            None => Ok(()),
+        }
+    }
+
     /// Stores a sweep with its points and jobs in one transaction.
     pub async fn insert_sweep(
         &self,
@@ -333,7 +455,7 @@ impl Store {
             let mut jobs = Vec::with_capacity(point_seeds.len());
             for (replica, &seed) in point_seeds.iter().enumerate() {
                 let place = (sweep_id, point_id, replica as u32);
-                jobs.push(insert_job(&mut tx, place, &point.spec, seed, force).await?);
+                jobs.push(insert_job(&mut tx, &self.dir, place, &point.spec, seed, force).await?);
             }
             out.push((PointId(point_id as u64), jobs));
         }
@@ -358,7 +480,7 @@ impl Store {
         for replica in replicas {
             let seed = job_seed(sweep_seed, spec, replica);
             let place = (sweep.0 as i64, point.0 as i64, replica);
-            jobs.push(insert_job(&mut tx, place, spec, seed, force).await?);
+            jobs.push(insert_job(&mut tx, &self.dir, place, spec, seed, force).await?);
         }
         tx.commit().await?;
         Ok(jobs)
@@ -457,6 +579,7 @@ impl Store {
         job: JobId,
         summary: &Value,
         run_path: &str,
+        run_sha256: &str,
         now: i64,
     ) -> Result<Vec<AttemptId>, CoordinatorError> {
         let mut tx = self.write_tx().await?;
@@ -472,9 +595,11 @@ impl Store {
             .bind(attempt.0 as i64)
             .execute(&mut *tx)
             .await?;
-        sqlx::query("UPDATE jobs SET state = 'done', summary = ?, run_path = ?, error = NULL WHERE id = ?")
+        sqlx::query("UPDATE jobs SET state = 'done', summary = ?, run_path = ?, run_sha256 = ?, run_job_id = ?, error = NULL WHERE id = ?")
             .bind(summary.to_string())
             .bind(run_path)
+            .bind(run_sha256)
+            .bind(job.0 as i64)
             .bind(job.0 as i64)
             .execute(&mut *tx)
             .await?;
@@ -727,11 +852,11 @@ impl Store {
     /// Jobs of a sweep (all with `None`), in id order.
     pub async fn jobs(&self, sweep: Option<SweepId>) -> Result<Vec<JobRow>, CoordinatorError> {
         let rows = match sweep {
-            Some(s) => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path FROM jobs WHERE sweep_id = ? ORDER BY id")
+            Some(s) => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path, run_sha256, run_job_id FROM jobs WHERE sweep_id = ? ORDER BY id")
                 .bind(s.0 as i64)
                 .fetch_all(&self.pool)
                 .await?,
-            None => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path FROM jobs ORDER BY id")
+            None => sqlx::query("SELECT id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path, run_sha256, run_job_id FROM jobs ORDER BY id")
                 .fetch_all(&self.pool)
                 .await?,
         };
@@ -749,6 +874,8 @@ impl Store {
                     summary: summary.and_then(|s| serde_json::from_str(&s).ok()),
                     error: r.get(8),
                     run_path: r.get(9),
+                    run_sha256: r.get(14),
+                    run_job: r.get::<Option<i64>, _>(15).map(|j| JobId(j as u64)),
                     checkpoint: match (
                         r.get::<Option<i64>, _>(10),
                         r.get::<Option<i64>, _>(11),

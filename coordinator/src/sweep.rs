@@ -80,6 +80,20 @@ pub const MAX_JOBS: u64 = 100_000;
 /// Largest number of runs per point.
 pub const MAX_SEEDS: u32 = 10_000;
 
+/// Largest sweep file accepted (bytes). The biggest example is a few KB; a
+/// sweep too big for this is better split.
+pub const MAX_SWEEP_FILE_BYTES: u64 = 1 << 20;
+
+/// The error for a sweep file of `bytes` over [`MAX_SWEEP_FILE_BYTES`].
+pub fn sweep_file_too_big(source: &str, bytes: u64) -> String {
+    format!(
+        "{source}: the sweep file is {bytes} bytes ({:.1} MiB); sweep files are limited to {MAX_SWEEP_FILE_BYTES} bytes \
+         ({} MiB): split the sweep",
+        bytes as f64 / f64::from(1u32 << 20),
+        MAX_SWEEP_FILE_BYTES >> 20
+    )
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SweepFile {
@@ -450,6 +464,9 @@ impl Default for SweepLimits {
 
 /// [`parse_sweep`] under explicit limits.
 pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Result<Sweep, CoordinatorError> {
+    if text.len() as u64 > MAX_SWEEP_FILE_BYTES {
+        return Err(CoordinatorError::InvalidSweep(sweep_file_too_big(source, text.len() as u64)));
+    }
     let file: SweepFile = toml::from_str(text).map_err(|e| {
         // One line: where, and what (toml's own text adds the source line
         // and a caret over four more).

@@ -172,6 +172,7 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
         "runs" => {
             for j in store.jobs(Some(sweep)).await? {
                 let Some(spec) = spec_of(j.point) else { continue };
+                store.verify_job_run(&j).await?;
                 run_row(&mut t, &j, &spec);
             }
         }
@@ -282,6 +283,7 @@ pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<V
             let dir = store.dir().to_path_buf();
             for j in store.jobs(Some(sweep)).await? {
                 let Some(path) = &j.run_path else { continue };
+                store.verify_job_run(&j).await?;
                 let ts = read_timeseries(&dir.join(path))?;
                 for k in 0..ts.tau.len() {
                     t.u("job_id", Some(j.id.0));

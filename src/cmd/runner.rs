@@ -164,6 +164,18 @@ pub(crate) struct CancelArgs {
     conn: Conn,
 }
 
+/// Arguments of `granflux retry`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct RetryArgs {
+    /// Sweep id.
+    id: u64,
+    /// Only this failed job (default: every failed job of the sweep).
+    #[arg(long)]
+    job: Option<u64>,
+    #[command(flatten)]
+    conn: Conn,
+}
+
 /// Arguments of `granflux pull`.
 #[derive(Debug, clap::Args)]
 pub(crate) struct PullArgs {
@@ -221,7 +233,13 @@ type Client = SweepsClient<InterceptedService<Channel, BearerToken>>;
 
 async fn connect_with(url: &str, token: Option<&Token>, ca: Option<&[u8]>) -> anyhow::Result<Client> {
     let endpoint = granflux_proto::auth::endpoint(url, ca).map_err(|e| usage(format!("--coordinator {url}: {e}")))?;
-    let channel = endpoint.connect().await.with_context(|| format!("cannot reach the coordinator at {url}"))?;
+    let channel = endpoint.connect().await.map_err(|e| {
+        let causes = causes_of(&e);
+        // A refused connection is not a scheme problem; anything else
+        // (a TLS handshake against plain HTTP/2, a certificate) may be.
+        let hint = if causes.to_lowercase().contains("refused") { "" } else { scheme_hint(url) };
+        anyhow::anyhow!("cannot reach the coordinator at {url}: {causes}{hint}")
+    })?;
     Ok(SweepsClient::with_interceptor(channel, BearerToken::new(token))
         .max_decoding_message_size(granflux_proto::wire::MAX_MESSAGE_BYTES))
 }
@@ -232,8 +250,41 @@ async fn connect(conn: &Conn) -> anyhow::Result<Client> {
     connect_with(&conn.coordinator, token.as_ref(), ca.as_deref()).await
 }
 
+/// An error and its causes on one line.
+fn causes_of(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let s_text = s.to_string();
+        if !text.contains(&s_text) {
+            text.push_str(": ");
+            text.push_str(&s_text);
+        }
+        source = s.source();
+    }
+    text
+}
+
+/// What to check when a connection to `url` fails below gRPC.
+fn scheme_hint(url: &str) -> &'static str {
+    if url.starts_with("https://") {
+        " (does the coordinator serve TLS? a plain one needs http://; and --ca-cert must name the CA that signed its certificate)"
+    } else {
+        " (does the coordinator serve TLS? then use https:// with --ca-cert)"
+    }
+}
+
 /// gRPC errors: a refused request (bad sweep, unknown id) is a usage error.
 fn status_err(s: tonic::Status) -> anyhow::Error {
+    // A transport failure after connecting (HTTP/2 spoken to a TLS port)
+    // says only "transport error": give its causes and what to check.
+    if matches!(s.code(), tonic::Code::Unknown | tonic::Code::Unavailable) && std::error::Error::source(&s).is_some() {
+        return anyhow::anyhow!(
+            "the coordinator did not answer: {}{}",
+            causes_of(&s),
+            " (does the coordinator serve TLS? then use https:// with --ca-cert; a plain one needs http://)"
+        );
+    }
     match s.code() {
         tonic::Code::InvalidArgument | tonic::Code::NotFound => usage(s.message().to_string()),
         tonic::Code::Unauthenticated => {
@@ -307,15 +358,6 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         // Own the data directory before announcing anything: a second
         // coordinator on it must not overwrite the first's address file.
         let lock = granflux_coordinator::lock::DataDirLock::acquire(&args.data, &format!("{scheme}://{local}"))?;
-        println!(
-            "granflux coordinator listening on {scheme}://{local} (data: {}, token {})",
-            args.data.display(),
-            if token.is_some() { "required" } else { "not required" }
-        );
-        if let Some(f) = &args.address_file {
-            std::fs::write(f, format!("{scheme}://{local}\n"))
-                .with_context(|| format!("--address-file {}", f.display()))?;
-        }
         let shutdown = async {
             let _ = tokio::signal::ctrl_c().await;
         };
@@ -323,8 +365,26 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
             lease_timeout_ms: (args.lease_timeout * 1000.0) as u64,
             max_attempts: args.max_attempts,
         };
+        let token_note = if token.is_some() { "required" } else { "not required" };
         let cfg = coordinator_config(sched, limits, token, tls);
-        serve_on(lock, listener, &args.data, cfg, shutdown).await
+        // Announced once the database is open and the state rebuilt: a
+        // script that waits for the address file finds a coordinator that
+        // answers (or none, with the reason on stderr).
+        let announce = || {
+            println!(
+                "granflux coordinator listening on {scheme}://{local} (data: {}, token {token_note})",
+                args.data.display()
+            );
+            match &args.address_file {
+                Some(f) => std::fs::write(f, format!("{scheme}://{local}\n")).map_err(|e| {
+                    granflux_coordinator::CoordinatorError::Storage(format!("--address-file {}: {e}", f.display()))
+                }),
+                None => Ok(()),
+            }
+        };
+        granflux_coordinator::server::serve_announced(lock, &args.data, cfg, listener, shutdown, announce)
+            .await
+            .with_context(|| format!("coordinator on data directory {}", args.data.display()))
     })
 }
 
@@ -366,12 +426,22 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         checkpoint_interval: Some(Duration::from_secs_f64(args.checkpoint_interval)),
     };
     runtime()?.block_on(async move {
+        // Ctrl-C: lease nothing more, finish the running jobs. SIGTERM (a
+        // cluster's preemption): stop the running jobs at their next
+        // checkpoint and hand them back, not counted as attempts.
         let (tx, rx) = tokio::sync::watch::channel(false);
+        let hand_back = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .context("installing the SIGTERM handler")?;
+        let flag = hand_back.clone();
         tokio::spawn(async move {
-            let _ = tokio::signal::ctrl_c().await;
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => flag.store(true, std::sync::atomic::Ordering::Relaxed),
+            }
             let _ = tx.send(true);
         });
-        let report = granflux_worker::run_worker(cfg, rx)
+        let report = granflux_worker::run_worker_handing_back(cfg, rx, hand_back)
             .await
             .map_err(|e| usage(format!("--coordinator {}: {e}", args.conn.coordinator)))?;
         eprintln!("worker done: {} jobs completed, {} failed", report.jobs_done, report.jobs_failed);
@@ -384,7 +454,18 @@ fn hostname() -> String {
 }
 
 fn read_sweep(path: &Path) -> anyhow::Result<String> {
-    std::fs::read_to_string(path).map_err(|e| usage(format!("{}: cannot read the sweep file ({e})", path.display())))
+    let cannot = |e: std::io::Error| usage(format!("{}: cannot read the sweep file ({e})", path.display()));
+    let bytes = std::fs::metadata(path).map_err(cannot)?.len();
+    if bytes > granflux_coordinator::sweep::MAX_SWEEP_FILE_BYTES {
+        return Err(usage(granflux_coordinator::sweep::sweep_file_too_big(&path.display().to_string(), bytes)));
+    }
+    std::fs::read_to_string(path).map_err(cannot)
+}
+
+/// `text` with control characters escaped (`\u{1b}`), for a terminal: a
+/// sweep name is whatever its submitter wrote, escape sequences included.
+fn printable(text: &str) -> String {
+    text.chars().map(|c| if c.is_control() { c.escape_unicode().to_string() } else { c.to_string() }).collect()
 }
 
 async fn submit_text(
@@ -413,7 +494,11 @@ pub(crate) fn submit(args: SubmitArgs) -> anyhow::Result<()> {
             println!("{}", reply.sweep_id);
             eprintln!(
                 "sweep {} ({}): {} points, {} jobs ({} reused from stored identical jobs)",
-                reply.sweep_id, reply.name, reply.points, reply.jobs, reply.reused
+                reply.sweep_id,
+                printable(&reply.name),
+                reply.points,
+                reply.jobs,
+                reply.reused
             );
         }
         Ok(())
@@ -539,7 +624,7 @@ fn finished_ok(s: &pb::SweepStatus) -> anyhow::Result<()> {
     match s.state.as_str() {
         "done" => Ok(()),
         other => {
-            let errors = s.recent_errors.join("; ");
+            let errors = printable(&s.recent_errors.join("; "));
             Err(anyhow::anyhow!(
                 "sweep {} ended {other} ({} jobs failed){}",
                 s.sweep_id,
@@ -574,7 +659,7 @@ pub(crate) fn status(args: StatusArgs) -> anyhow::Result<()> {
                 println!(
                     "{:>4} {:<24} {:<9} jobs {}/{} done, {} running, {} queued, {} failed; points analysed {}/{}",
                     s.sweep_id,
-                    s.name,
+                    printable(&s.name),
                     s.state,
                     s.jobs_done,
                     s.jobs_total,
@@ -601,6 +686,22 @@ pub(crate) fn cancel(args: CancelArgs) -> anyhow::Result<()> {
         let s =
             client.cancel_sweep(pb::CancelSweepRequest { sweep_id: args.id }).await.map_err(status_err)?.into_inner();
         println!("sweep {} {}: {} jobs cancelled, {} done", s.sweep_id, s.state, s.jobs_cancelled, s.jobs_done);
+        Ok(())
+    })
+}
+
+pub(crate) fn retry(args: RetryArgs) -> anyhow::Result<()> {
+    if args.job == Some(0) {
+        return Err(usage("--job 0: job ids start at 1"));
+    }
+    runtime()?.block_on(async move {
+        let mut client = connect(&args.conn).await?;
+        let request = pb::RetrySweepRequest { sweep_id: args.id, job_id: args.job.unwrap_or(0) };
+        let s = client.retry_sweep(request).await.map_err(status_err)?.into_inner();
+        println!(
+            "sweep {} {}: {} jobs queued, {} failed, {} done",
+            s.sweep_id, s.state, s.jobs_queued, s.jobs_failed, s.jobs_done
+        );
         Ok(())
     })
 }
@@ -771,10 +872,41 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         } else {
             eprintln!(
                 "sweep {} ({}): {} points, {} jobs ({} reused from stored identical jobs) on {n_workers} local workers; data in {}; coordinator at {url} (status, pull, cancel)",
-                reply.sweep_id, reply.name, reply.points, reply.jobs, reply.reused, args.data.display()
+                reply.sweep_id, printable(&reply.name), reply.points, reply.jobs, reply.reused, args.data.display()
             );
         }
-        let last = follow(&mut client, reply.sweep_id, args.json).await?;
+        // Ctrl-C cancels the sweep (its finished runs are analysed and kept:
+        // running the same file again reuses them) and stops.
+        let mut watcher = client.clone();
+        let followed = tokio::select! {
+            last = follow(&mut watcher, reply.sweep_id, args.json) => Some(last?),
+            _ = tokio::signal::ctrl_c() => None,
+        };
+        let last = match followed {
+            Some(last) => last,
+            None => {
+                let s = client
+                    .cancel_sweep(pb::CancelSweepRequest { sweep_id: reply.sweep_id })
+                    .await
+                    .map_err(status_err)?
+                    .into_inner();
+                let _ = stop_tx.send(true);
+                for w in workers {
+                    let _ = w.await;
+                }
+                let _ = server.await;
+                return Err(anyhow::anyhow!(
+                    "interrupted: sweep {} cancelled ({} jobs done and kept, {} cancelled, {} of {} points analysed); \
+                     running the same sweep file again with --data {} reuses the finished runs",
+                    s.sweep_id,
+                    s.jobs_done,
+                    s.jobs_cancelled,
+                    s.points_analyzed,
+                    s.points_total,
+                    args.data.display()
+                ));
+            }
+        };
         let points = table_rows(pull_bytes(&mut client, reply.sweep_id, "points").await?)?;
         let extrapolations = table_rows(pull_bytes(&mut client, reply.sweep_id, "extrapolations").await?)?;
         let _ = stop_tx.send(true);

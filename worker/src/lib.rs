@@ -35,6 +35,31 @@ pub enum WorkerError {
     /// The coordinator refused this worker (e.g. a missing or wrong token).
     #[error("the coordinator refused the worker: {0} (check --token-file / GRANFLUX_TOKEN)")]
     Refused(String),
+    /// The worker stopped (idle timeout or shutdown) without ever
+    /// registering: nothing listening, a TLS failure, a wrong scheme.
+    #[error("never reached the coordinator at {url}: {cause}")]
+    NeverConnected {
+        /// The URL given.
+        url: String,
+        /// The last connection or registration error, with its causes.
+        cause: String,
+    },
+}
+
+/// An error with its chain of causes (tonic's "transport error" alone
+/// hides the certificate or connection error beneath it).
+fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let s_text = s.to_string();
+        if !text.contains(&s_text) {
+            text.push_str(": ");
+            text.push_str(&s_text);
+        }
+        source = s.source();
+    }
+    text
 }
 
 /// Worker settings.
@@ -97,14 +122,30 @@ impl std::fmt::Display for Attempt {
     }
 }
 
-/// Runs until `shutdown` turns true (or the idle timeout passes).
-pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) -> Result<WorkerReport, WorkerError> {
+/// Runs until `shutdown` turns true (or the idle timeout passes); jobs
+/// running then are finished first.
+pub async fn run_worker(cfg: WorkerConfig, shutdown: watch::Receiver<bool>) -> Result<WorkerReport, WorkerError> {
+    run_worker_handing_back(cfg, shutdown, Arc::new(AtomicBool::new(false))).await
+}
+
+/// [`run_worker`], where `hand_back` turning true (with `shutdown`: a
+/// SIGTERM) stops the running jobs instead of finishing them: each sends
+/// its samples up to the engine's next checkpoint with that checkpoint,
+/// then hands its attempt back (`FailJob` with `hand_back`), so another
+/// worker resumes it and the attempt does not count toward the limit.
+pub async fn run_worker_handing_back(
+    cfg: WorkerConfig,
+    mut shutdown: watch::Receiver<bool>,
+    hand_back: Arc<AtomicBool>,
+) -> Result<WorkerReport, WorkerError> {
     let endpoint = granflux_proto::auth::endpoint(&cfg.coordinator, cfg.ca_cert.as_deref())
         .map_err(|message| WorkerError::BadUrl { url: cfg.coordinator.clone(), message })?;
     let bearer = BearerToken::new(cfg.token.as_ref());
     let report = Arc::new(Mutex::new(WorkerReport::default()));
     let mut backoff = Duration::from_millis(100);
     let last_work = Arc::new(Mutex::new(Instant::now()));
+    // Why the worker has not registered yet (None once it has).
+    let mut never_connected: Option<String> = Some("stopped before the first attempt".into());
     loop {
         if *shutdown.borrow() {
             break;
@@ -112,7 +153,11 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
         let channel = match endpoint.connect().await {
             Ok(c) => c,
             Err(e) => {
-                tracing::warn!("coordinator {} unreachable ({e}); retrying in {backoff:?}", cfg.coordinator);
+                let cause = with_causes(&e);
+                tracing::warn!("coordinator {} unreachable ({cause}); retrying in {backoff:?}", cfg.coordinator);
+                if never_connected.is_some() {
+                    never_connected = Some(cause);
+                }
                 if wait_or_shutdown(&mut shutdown, backoff).await {
                     break;
                 }
@@ -137,7 +182,11 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
                 return Err(WorkerError::Refused(e.message().to_string()));
             }
             Err(e) => {
-                tracing::warn!("registration failed ({e}); retrying in {backoff:?}");
+                let cause = with_causes(&e);
+                tracing::warn!("registration failed ({cause}); retrying in {backoff:?}");
+                if never_connected.is_some() {
+                    never_connected = Some(cause);
+                }
                 if idle_expired(&cfg, &last_work).await {
                     break;
                 }
@@ -149,6 +198,7 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
             }
         };
         backoff = Duration::from_millis(100);
+        never_connected = None;
         let worker_id = reg.worker_id;
         let active: Active = Arc::new(Mutex::new(HashMap::new()));
         let hb = tokio::spawn(heartbeat_loop(
@@ -166,7 +216,7 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
                 active.clone(),
                 report.clone(),
                 last_work.clone(),
-                shutdown.clone(),
+                (shutdown.clone(), hand_back.clone()),
             )));
         }
         let mut lost = false;
@@ -183,6 +233,11 @@ pub async fn run_worker(cfg: WorkerConfig, mut shutdown: watch::Receiver<bool>) 
             break;
         }
         tracing::warn!("lost the coordinator; reconnecting");
+    }
+    if let Some(cause) = never_connected
+        && !*shutdown.borrow()
+    {
+        return Err(WorkerError::NeverConnected { url: cfg.coordinator.clone(), cause });
     }
     let r = *report.lock().await;
     Ok(r)
@@ -247,7 +302,7 @@ async fn slot_loop(
     active: Active,
     report: Arc<Mutex<WorkerReport>>,
     last_work: Arc<Mutex<Instant>>,
-    mut shutdown: watch::Receiver<bool>,
+    (mut shutdown, hand_back): (watch::Receiver<bool>, Arc<AtomicBool>),
 ) -> SlotEnd {
     let mut idle_wait = Duration::from_millis(50);
     loop {
@@ -282,7 +337,11 @@ async fn slot_loop(
             seq: reply.resume_seq,
             sample: reply.resume_sample,
         });
-        let opts = JobOptions { chunk_samples: cfg.chunk_samples, checkpoint_interval: cfg.checkpoint_interval };
+        let opts = JobOptions {
+            chunk_samples: cfg.chunk_samples,
+            checkpoint_interval: cfg.checkpoint_interval,
+            hand_back: hand_back.clone(),
+        };
         let outcome = run_job(&mut client, &attempt, &job, abandon, opts, resume).await;
         active.lock().await.remove(&attempt.id);
         *last_work.lock().await = Instant::now();
@@ -294,16 +353,21 @@ async fn slot_loop(
                 r.busy_seconds += busy;
             }
             JobOutcome::Failed => r.jobs_failed += 1,
-            JobOutcome::Abandoned => {}
+            JobOutcome::Abandoned | JobOutcome::HandedBack => {}
             JobOutcome::Disconnected => return SlotEnd::Disconnected,
         }
     }
 }
 
 enum JobOutcome {
-    Done { overhead: f64, busy: f64 },
+    Done {
+        overhead: f64,
+        busy: f64,
+    },
     Failed,
     Abandoned,
+    /// Stopped at a checkpoint and handed back (SIGTERM).
+    HandedBack,
     Disconnected,
 }
 
@@ -321,10 +385,12 @@ struct Resume {
     sample: u64,
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 struct JobOptions {
     chunk_samples: usize,
     checkpoint_interval: Option<Duration>,
+    /// Set when the worker is told to stop now (SIGTERM).
+    hand_back: Arc<AtomicBool>,
 }
 
 /// A batch of samples for the uploader, with the checkpoint taken right
@@ -346,6 +412,9 @@ struct ChunkObserver {
     checkpoint_interval: Option<Duration>,
     last_checkpoint: Instant,
     closed: bool,
+    hand_back: Arc<AtomicBool>,
+    /// The final checkpoint went (handing back): stop at the next sample.
+    handed_back: bool,
 }
 
 impl ChunkObserver {
@@ -361,7 +430,12 @@ impl ChunkObserver {
 
 impl granflux_engine::Observer for ChunkObserver {
     fn on_sample(&mut self, s: &Sample) -> ControlFlow<()> {
-        if self.closed || self.abandon.load(Ordering::Relaxed) {
+        if self.closed || self.handed_back || self.abandon.load(Ordering::Relaxed) {
+            return ControlFlow::Break(());
+        }
+        // Handing back without checkpoints: stop at once (the next attempt
+        // starts from zero).
+        if self.checkpoint_interval.is_none() && self.hand_back.load(Ordering::Relaxed) {
             return ControlFlow::Break(());
         }
         // A full buffer goes when the next sample arrives, so a checkpoint
@@ -377,15 +451,19 @@ impl granflux_engine::Observer for ChunkObserver {
         // A checkpoint travels with the chunk that ends at it; with an empty
         // buffer (a chunk just went) the next one is taken instead.
         let Some(every) = self.checkpoint_interval else { return };
-        if self.closed || self.buf.is_empty() || self.last_checkpoint.elapsed() < every {
+        let final_one = self.hand_back.load(Ordering::Relaxed);
+        if self.closed || self.buf.is_empty() || (self.last_checkpoint.elapsed() < every && !final_one) {
             return;
         }
         let bytes = checkpoint.to_bytes();
         if bytes.len() > wire::MAX_CHECKPOINT_BYTES {
+            // Too big to send: hand back without one.
+            self.handed_back |= final_one;
             return;
         }
         self.last_checkpoint = Instant::now();
         self.send(bytes);
+        self.handed_back |= final_one;
     }
 }
 
@@ -422,6 +500,7 @@ async fn run_job(
     }
     let (tx, rx) = tokio::sync::mpsc::channel::<Batch>(4);
     let abandon2 = abandon.clone();
+    let hand_back = opts.hand_back.clone();
     let engine_task = tokio::task::spawn_blocking(move || -> Result<EngineResult, EngineError> {
         let started = Instant::now();
         let mut engine = spec.build_engine()?;
@@ -435,6 +514,8 @@ async fn run_job(
             checkpoint_interval: opts.checkpoint_interval,
             last_checkpoint: Instant::now(),
             closed: false,
+            hand_back: opts.hand_back.clone(),
+            handed_back: false,
         };
         // Offer checkpoints about once per chunk; the observer keeps one per
         // checkpoint interval.
@@ -458,6 +539,31 @@ async fn run_job(
     let (upload, engine) = tokio::join!(upload, engine_task);
     if abandon.load(Ordering::Relaxed) {
         return JobOutcome::Abandoned;
+    }
+    if hand_back.load(Ordering::Relaxed)
+        && engine.as_ref().is_ok_and(|r| r.as_ref().is_ok_and(|r| r.summary.stopped_early))
+    {
+        if let Err(status) = &upload {
+            tracing::warn!("attempt {attempt}: the last chunks were not stored ({status}); handing back anyway");
+        }
+        let req = pb::FailJobRequest {
+            attempt_id: attempt.id,
+            attempt_secret: attempt.secret.clone(),
+            message: "worker stopping (SIGTERM)".into(),
+            retryable: true,
+            hand_back: true,
+        };
+        return match client.fail_job(req).await {
+            Ok(_) => {
+                tracing::info!("attempt {attempt}: handed back to the coordinator");
+                JobOutcome::HandedBack
+            }
+            Err(status) if is_transport(&status) => JobOutcome::Disconnected,
+            Err(status) => {
+                tracing::warn!("attempt {attempt}: hand-back refused: {status}");
+                JobOutcome::HandedBack
+            }
+        };
     }
     let result = match engine {
         Ok(Ok(r)) => r,
@@ -524,7 +630,13 @@ fn is_transport(status: &tonic::Status) -> bool {
 
 async fn fail(client: &mut Client, attempt: &Attempt, message: String, retryable: bool) -> JobOutcome {
     tracing::warn!("attempt {attempt} failed: {message}");
-    let req = pb::FailJobRequest { attempt_id: attempt.id, attempt_secret: attempt.secret.clone(), message, retryable };
+    let req = pb::FailJobRequest {
+        attempt_id: attempt.id,
+        attempt_secret: attempt.secret.clone(),
+        message,
+        retryable,
+        hand_back: false,
+    };
     match client.fail_job(req).await {
         Ok(_) => JobOutcome::Failed,
         Err(status) if is_transport(&status) => JobOutcome::Disconnected,

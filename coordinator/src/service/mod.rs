@@ -267,6 +267,11 @@ impl Coordinator {
             {
                 state.sched.set_resume(j.id, Some(resume));
                 state.checkpoint_files.insert(j.id, path);
+                // The samples before the checkpoint are kept (its next
+                // attempt resumes after them): they count as received.
+                if let Some(s) = state.sweeps.get_mut(&j.sweep) {
+                    s.samples_received += resume.samples;
+                }
             }
             state.jobs.insert(j.id, JobInfo { sweep: j.sweep, point: j.point, replica: j.replica, spec });
         }
@@ -285,6 +290,7 @@ impl Coordinator {
                 .iter()
                 .filter(|(id, p)| !p.analyzed && st.sched.point_done(**id) && !p.jobs.is_empty())
                 .map(|(id, _)| *id)
+                .chain(cancelled_unanalysed(&st))
                 .collect()
         };
         for p in to_analyze {
@@ -408,24 +414,122 @@ impl Coordinator {
         st.sweeps.keys().rev().filter_map(|id| status_of(&st, *id)).collect()
     }
 
-    /// Cancels a sweep's unfinished jobs.
+    /// Cancels a sweep's unfinished jobs, removes the chunks and checkpoints
+    /// of its running attempts, and analyses the points that have finished
+    /// runs (returning once those analyses are stored).
     pub async fn cancel(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
-        let cancelled = {
+        let (cancelled, running) = {
             let mut st = self.inner.state.lock().await;
             let info = st.sweeps.get_mut(&sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })?;
             info.cancelled = true;
-            st.sched.cancel_sweep(sweep)
+            let running: Vec<AttemptId> = st
+                .jobs
+                .iter()
+                .filter(|(_, i)| i.sweep == sweep)
+                .filter_map(|(j, _)| match st.sched.job(*j).map(|e| e.state) {
+                    Some(JobState::Running(a)) => Some(a),
+                    _ => None,
+                })
+                .collect();
+            for a in &running {
+                st.attempt_secrets.remove(a);
+                st.attempt_collisions.remove(a);
+            }
+            (st.sched.cancel_sweep(sweep), running)
         };
         self.inner.store.set_jobs_state(&cancelled, JobStatus::Cancelled).await?;
         self.inner.store.set_sweep_state(sweep, SweepState::Cancelled).await?;
+        // The cancelled attempts' files: their chunks (rows and directory)
+        // and the jobs' checkpoints. A chunk still in flight is refused (no
+        // lease) and never written.
+        for a in running {
+            let paths = self.inner.store.delete_chunks_of(a).await?;
+            data::remove_files(self.inner.store.dir(), &paths);
+            data::remove_chunks(self.inner.store.dir(), a);
+        }
+        for j in &cancelled {
+            self.drop_checkpoint(*j).await?;
+        }
+        self.inner.changed.notify_waiters();
+        self.analyse_cancelled(sweep).await;
+        self.status(sweep).await
+    }
+
+    /// Queues a sweep's failed jobs again (or the one given), their attempt
+    /// counts reset. A cancelled sweep, a job of another sweep and a job not
+    /// failed are refused, naming them.
+    pub async fn retry(&self, sweep: SweepId, job: Option<JobId>) -> Result<pb::SweepStatus, CoordinatorError> {
+        let queued = {
+            let mut st = self.inner.state.lock().await;
+            let info = st.sweeps.get(&sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })?;
+            if info.cancelled {
+                return Err(CoordinatorError::Rejected(format!("sweep {sweep} is cancelled; submit it again instead")));
+            }
+            if let Some(j) = job {
+                let entry = st.sched.job(j).filter(|e| e.sweep == sweep);
+                let entry = entry
+                    .ok_or_else(|| CoordinatorError::Rejected(format!("job {j} is not a job of sweep {sweep}")))?;
+                if entry.state != JobState::Failed {
+                    return Err(CoordinatorError::Rejected(format!(
+                        "job {j} of sweep {sweep} is {}, not failed; only failed jobs are retried",
+                        entry.state.as_str()
+                    )));
+                }
+            }
+            let only = job.map(|j| vec![j]);
+            st.sched.retry_failed(sweep, only.as_deref())
+        };
+        for j in &queued {
+            self.drop_checkpoint(*j).await?;
+        }
+        self.inner.store.retry_jobs(sweep, &queued).await?;
+        tracing::info!("sweep {sweep}: {} failed jobs queued again", queued.len());
         self.inner.changed.notify_waiters();
         self.status(sweep).await
+    }
+
+    /// Analyses the points of a cancelled sweep that have finished runs and
+    /// no analysis yet, and waits for those analyses (a minute at most).
+    async fn analyse_cancelled(&self, sweep: SweepId) {
+        let points: Vec<PointId> = {
+            let st = self.inner.state.lock().await;
+            st.points
+                .iter()
+                .filter(|(_, p)| p.sweep == sweep && !p.analyzed)
+                .filter(|(_, p)| p.jobs.iter().any(|j| st.sched.job(*j).is_some_and(|e| e.state == JobState::Done)))
+                .map(|(id, _)| *id)
+                .collect()
+        };
+        for p in points {
+            self.schedule_analysis(p).await;
+        }
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            let notified = self.inner.changed.notified();
+            let pending = self.inner.state.lock().await.sweeps.get(&sweep).map_or(0, |s| s.pending_analyses);
+            if pending == 0 || Instant::now() >= deadline {
+                return;
+            }
+            let _ = tokio::time::timeout(Duration::from_millis(200), notified).await;
+        }
     }
 
     /// The data directory's store.
     pub fn store(&self) -> &Store {
         &self.inner.store
     }
+}
+
+/// Points of cancelled sweeps with finished runs and no stored analysis
+/// (the coordinator stopped before it analysed them).
+fn cancelled_unanalysed(st: &State) -> Vec<PointId> {
+    st.points
+        .iter()
+        .filter(|(id, p)| !p.analyzed && !st.sched.point_done(**id))
+        .filter(|(_, p)| st.sweeps.get(&p.sweep).is_some_and(|s| s.cancelled))
+        .filter(|(_, p)| p.jobs.iter().any(|j| st.sched.job(*j).is_some_and(|e| e.state == JobState::Done)))
+        .map(|(id, _)| *id)
+        .collect()
 }
 
 fn push_error(s: &mut SweepInfo, msg: String) {

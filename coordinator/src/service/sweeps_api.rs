@@ -55,6 +55,13 @@ impl pb::sweeps_server::Sweeps for Coordinator {
         detached(async move { this.cancel_sweep_body(req).await }).await
     }
 
+    async fn retry_sweep(&self, req: Request<pb::RetrySweepRequest>) -> Result<Response<pb::SweepStatus>, Status> {
+        let r = req.into_inner();
+        let job = (r.job_id != 0).then_some(JobId(r.job_id));
+        let this = self.clone();
+        detached(async move { Ok(Response::new(this.retry(SweepId(r.sweep_id), job).await?)) }).await
+    }
+
     type PullTableStream = BoxStream<pb::TablePiece>;
 
     async fn pull_table(&self, req: Request<pb::PullTableRequest>) -> Result<Response<Self::PullTableStream>, Status> {

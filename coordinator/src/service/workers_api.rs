@@ -183,6 +183,67 @@ impl Coordinator {
         req: Request<pb::LeaseJobRequest>,
     ) -> Result<Response<pb::LeaseJobReply>, Status> {
         let worker = WorkerId(req.into_inner().worker_id);
+        loop {
+            let reply = self.lease_one(worker).await?;
+            // A job whose identical twin is stored done meanwhile (queued
+            // before the twin finished, e.g. by a sweep interrupted and
+            // submitted again) takes the twin's run instead of running.
+            if let Some(r) = reply {
+                return Ok(Response::new(r));
+            }
+        }
+    }
+
+    /// Takes a job whose identical twin (same [`crate::store::job_key`]) is
+    /// already stored done, instead of running it again: the lease is
+    /// completed with the twin's verified run. Returns false (nothing
+    /// changed but the lease, which is then the worker's to run) when there
+    /// is no usable twin, or the job's sweep recomputes (`--force`).
+    async fn adopt_stored_twin(&self, job: JobId, attempt: AttemptId) -> Result<bool, CoordinatorError> {
+        let (info, force) = {
+            let st = self.inner.state.lock().await;
+            let info = st.jobs[&job].clone();
+            let force = st.sweeps.get(&info.sweep).is_some_and(|s| s.force);
+            (info, force)
+        };
+        if force {
+            return Ok(false);
+        }
+        let key = crate::store::job_key(&info.spec, info.spec.seed);
+        let Some(twin) = self.inner.store.done_twin(&key, job).await? else { return Ok(false) };
+        if let Err(e) =
+            crate::store::verify_blocking(self.inner.store.dir(), &twin.run_path, twin.run_sha256.clone(), twin.run_job)
+                .await
+        {
+            tracing::warn!("job {job}: not reusing job {}'s run: {e}", twin.job);
+            return Ok(false);
+        }
+        {
+            let mut st = self.inner.state.lock().await;
+            if st.sched.complete(attempt).is_err() {
+                return Ok(false);
+            }
+            st.attempt_secrets.remove(&attempt);
+        }
+        self.inner.store.adopt_twin(job, &twin).await?;
+        let (point, done) = {
+            let mut st = self.inner.state.lock().await;
+            if let Some(s) = st.sweeps.get_mut(&info.sweep) {
+                s.samples_received += info.spec.plan().n_samples();
+            }
+            (info.point, st.sched.point_done(info.point))
+        };
+        tracing::info!("job {job}: identical to stored job {}; its run is reused, not recomputed", twin.job);
+        if done {
+            self.schedule_analysis(point).await;
+        }
+        self.inner.changed.notify_waiters();
+        Ok(true)
+    }
+
+    /// One lease: the reply, or None when the job taken was done by reusing
+    /// a stored twin (then lease again).
+    async fn lease_one(&self, worker: WorkerId) -> Result<Option<pb::LeaseJobReply>, Status> {
         let now = self.now_ms();
         let leased = {
             let mut st = self.inner.state.lock().await;
@@ -200,8 +261,11 @@ impl Coordinator {
         };
         let Some((job, attempt, attempts, spec, resume)) = leased else {
             let drained = self.inner.state.lock().await.sched.queue_empty();
-            return Ok(Response::new(pb::LeaseJobReply { drained, ..Default::default() }));
+            return Ok(Some(pb::LeaseJobReply { drained, ..Default::default() }));
         };
+        if self.adopt_stored_twin(job, attempt).await? {
+            return Ok(None);
+        }
         self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
         let secret: [u8; ATTEMPT_SECRET_BYTES] = rand::random();
         self.inner.state.lock().await.attempt_secrets.insert(attempt, secret);
@@ -234,7 +298,7 @@ impl Coordinator {
             }
         }
         self.inner.changed.notify_waiters();
-        Ok(Response::new(reply))
+        Ok(Some(reply))
     }
 
     pub(super) async fn complete_job_body(
@@ -271,13 +335,12 @@ impl Coordinator {
         };
         let dir = self.inner.store.dir().to_path_buf();
         let sweep = info.sweep;
-        let (rel, t_mean, rows) =
-            tokio::task::spawn_blocking(move || data::assemble_run(&dir, sweep, job, &chunks, &meta))
-                .await
-                .map_err(|e| Status::internal(format!("run assembler: {e}")))??;
+        let run = tokio::task::spawn_blocking(move || data::assemble_run(&dir, sweep, job, &chunks, &meta))
+            .await
+            .map_err(|e| Status::internal(format!("run assembler: {e}")))??;
         let summary = json!({
-            "samples": rows,
-            "temperature_mean": t_mean,
+            "samples": run.samples,
+            "temperature_mean": run.temperature_mean,
             "collisions": r.collisions,
             "wall_seconds": r.wall_seconds,
             "tau_relax": r.tau_relax,
@@ -295,7 +358,7 @@ impl Coordinator {
             *st.completing.entry(info.point).or_default() += 1;
             info.point
         };
-        let stored = self.inner.store.finish_job(attempt, job, &summary, &rel, unix_now()).await;
+        let stored = self.inner.store.finish_job(attempt, job, &summary, &run.path, &run.sha256, unix_now()).await;
         // The point is analysed once its last job's row is stored: two jobs
         // of a point completing together must not let the analysis read the
         // database before the other's run file is recorded.
@@ -359,6 +422,9 @@ impl Coordinator {
     ) -> Result<Response<pb::FailJobReply>, Status> {
         let r = req.into_inner();
         let attempt = AttemptId(r.attempt_id);
+        if r.hand_back {
+            return self.hand_back(attempt, &r.attempt_secret, &r.message).await;
+        }
         let (job, retry) = {
             let mut st = self.inner.state.lock().await;
             st.check_holder(attempt, &r.attempt_secret)?;
@@ -385,6 +451,32 @@ impl Coordinator {
         self.inner.changed.notify_waiters();
         Ok(Response::new(pb::FailJobReply {}))
     }
+    /// A stopping worker hands its attempt back: the job is queued again
+    /// at the front, keeping its checkpoint, and the attempt does not count
+    /// toward the limit. The attempt's chunks after the checkpoint are
+    /// dropped by the next lease, as for any resumed job.
+    async fn hand_back(
+        &self,
+        attempt: AttemptId,
+        secret: &[u8],
+        message: &str,
+    ) -> Result<Response<pb::FailJobReply>, Status> {
+        let job = {
+            let mut st = self.inner.state.lock().await;
+            st.check_holder(attempt, secret)?;
+            let job = st.sched.hand_back(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            st.attempt_collisions.remove(&attempt);
+            st.attempt_secrets.remove(&attempt);
+            job
+        };
+        let attempts = self.inner.state.lock().await.sched.job(job).map_or(0, |e| e.attempts);
+        let note = format!("handed back by its worker ({message}); not counted as an attempt");
+        self.inner.store.hand_back(attempt, job, attempts, &note, unix_now()).await?;
+        tracing::info!("job {job}: attempt {attempt} {note}");
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(pb::FailJobReply {}))
+    }
+
     /// Stores a job's newest checkpoint (taken after chunk `seq`, resuming at
     /// sample `samples`): the file first (its own name, written atomically),
     /// then the database row, then the previous file is removed; a crash in
