@@ -44,6 +44,8 @@ enum Command {
     Status(cmd::runner::StatusArgs),
     /// Cancel a sweep's unfinished jobs.
     Cancel(cmd::runner::CancelArgs),
+    /// Queue a sweep's failed jobs again (attempt counts reset).
+    Retry(cmd::runner::RetryArgs),
     /// Write aggregated tables of a sweep as Parquet or CSV (from a coordinator or a data directory).
     Pull(cmd::runner::PullArgs),
     /// Print a sweep's results (points and extrapolations) from a data directory, without a server.
@@ -71,6 +73,7 @@ fn main() -> ExitCode {
         Command::Watch(args) => cmd::runner::watch(args),
         Command::Status(args) => cmd::runner::status(args),
         Command::Cancel(args) => cmd::runner::cancel(args),
+        Command::Retry(args) => cmd::runner::retry(args),
         Command::Pull(args) => cmd::runner::pull(args),
         Command::Results(args) => cmd::results::results(args),
         Command::Workers(args) => cmd::workers::run(args),

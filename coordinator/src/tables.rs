@@ -299,6 +299,7 @@ pub async fn build_table_with(
             let hosts = store.job_hosts(sweep).await?;
             for j in store.jobs(Some(sweep)).await? {
                 let Some(spec) = spec_of(j.point) else { continue };
+                store.verify_job_run(&j).await?;
                 run_row(&mut t, &j, &spec, hosts.get(&j.id));
             }
             t.typed_if_empty(|t| run_row(t, &template_job(), &template_spec(), None));
@@ -344,6 +345,7 @@ pub async fn build_table_with(
             for j in store.jobs(Some(sweep)).await? {
                 let Some(path) = &j.run_path else { continue };
                 let Some(spec) = spec_of(j.point) else { continue };
+                store.verify_job_run(&j).await?;
                 let ts = read_timeseries(&dir.join(path))?;
                 for k in 0..ts.tau.len() {
                     t.n("job_id", Some(j.id.0));
@@ -436,6 +438,8 @@ fn template_job() -> JobRow {
         summary: None,
         error: None,
         run_path: None,
+        run_sha256: None,
+        run_job: None,
         checkpoint: None,
     }
 }
