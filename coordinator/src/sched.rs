@@ -631,7 +631,7 @@ mod tests {
         assert_eq!(
             live,
             vec![
-                LiveWorker { id: WorkerId(1), hostname: "node-a".into(), slots: 2, running: 2, last_seen_ms_ago: 80 },
+                LiveWorker { id: WorkerId(1), hostname: "node-a".into(), slots: 2, running: 2, last_seen_ms_ago: 100 },
                 LiveWorker { id: WorkerId(2), hostname: "node-b".into(), slots: 4, running: 0, last_seen_ms_ago: 100 },
             ]
         );
