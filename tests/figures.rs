@@ -101,7 +101,9 @@ fn svg_text(svg: &str) -> String {
     for part in svg.split("<text").skip(1) {
         let body = &part[part.find('>').map_or(0, |i| i + 1)..];
         let body = &body[..body.find("</text>").unwrap_or(body.len())];
-        out.push_str(&unescape(body.trim_end_matches('\n')));
+        // Spaces at a run's ends are no-break spaces (SVG would drop them).
+        let body = body.trim_matches(|c: char| c == '\n' || c == '\r' || c == ' ' || c == '\t');
+        out.push_str(&unescape(body).replace('\u{a0}', " "));
     }
     out
 }

@@ -126,6 +126,11 @@ fn range_of(values: impl Iterator<Item = (f64, f64)>, include: &[f64]) -> (f64, 
     (lo - pad, hi + pad)
 }
 
+/// A range with room at the top for a panel's label.
+fn headroom((lo, hi): (f64, f64)) -> (f64, f64) {
+    (lo, hi + 0.16 * (hi - lo))
+}
+
 /// Dodge offsets for `count` series sharing an x: centred, one unit apart.
 fn dodge(k: usize, count: usize) -> f64 {
     k as f64 - (count as f64 - 1.0) / 2.0
@@ -470,7 +475,7 @@ pub(crate) fn fig_size(data: &Data, q: SizeQuantity) -> Result<Figure, Skip> {
             x_label: "1/N".into(),
             y_label: format!("{symbol} (dimensionless)"),
             x_range,
-            y_range: range_of(values.into_iter(), &[]),
+            y_range: headroom(range_of(values.into_iter(), &[])),
             y_log: false,
             series,
         });

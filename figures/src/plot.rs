@@ -175,6 +175,8 @@ impl Figure {
                 out.push(s);
             }
         }
+        // Measurements first, then theory and notes on symbols.
+        out.sort_by_key(|s| s.marker.is_none() || s.color == INK);
         out
     }
 }

@@ -164,10 +164,20 @@ fn draw_text(area: &Area<'_>, text: &str, at: TextAt, pt: f64, color: Rgb) -> Re
         } else {
             (at.x + along, at.y + drop - 0.76 * em, style)
         };
-        area.draw(&Text::new(run.to_string(), (px(x), px(y)), style)).map_err(draw_err)?;
+        // SVG collapses a text element's leading and trailing spaces; a
+        // no-break space of the same width survives ("Ñ_{c} = 25").
+        let shown = nbsp_ends(run);
+        area.draw(&Text::new(shown, (px(x), px(y)), style)).map_err(draw_err)?;
         along += run_width(font, run, size);
     }
     Ok(())
+}
+
+/// `text` with its leading and trailing spaces as no-break spaces.
+fn nbsp_ends(text: &str) -> String {
+    let start = text.len() - text.trim_start_matches(' ').len();
+    let end = text.trim_end_matches(' ').len().max(start);
+    format!("{}{}{}", "\u{a0}".repeat(start), &text[start..end], "\u{a0}".repeat(text.len() - end))
 }
 
 /// One axis: a value range mapped onto a pixel interval.
@@ -824,6 +834,8 @@ mod tests {
         assert_eq!(runs("T_{g} / T_{0}"), vec![("T", false), ("g", true), (" / T", false), ("0", true)]);
         assert_eq!(plain("Ñ_{c} = 25"), "Ñc = 25");
         assert_eq!(runs("no_markup"), vec![("no_markup", false)]);
+        assert_eq!(nbsp_ends(" = 25 (N"), "\u{a0}= 25 (N");
+        assert_eq!(nbsp_ends("  "), "\u{a0}\u{a0}");
     }
 
     /// A line leaving the box is cut at its edge.
