@@ -79,6 +79,9 @@ impl Tables {
     }
 }
 
+/// A column read as numbers.
+type Column = Vec<Option<f64>>;
+
 /// A numeric (or boolean) column as f64, nulls and non-finite values `None`.
 fn numbers(batch: &RecordBatch, table: &str, column: &str) -> Result<Vec<Option<f64>>, FiguresError> {
     let col = batch
@@ -288,11 +291,10 @@ impl Data {
             };
             let (nu, nup) = (fit("nu_tilde")?, fit("nu_tilde_prime")?);
             let (c, ce, near) = (col("c_inf")?, col("c_inf_err")?, col("max_n_over_n_critical")?);
-            let triple =
-                |(v, e, s): &(Vec<Option<f64>>, Vec<Option<f64>>, Vec<Option<f64>>), r: usize| match (v[r], s[r]) {
-                    (Some(v), Some(s)) => Some((v, e[r].unwrap_or(0.0), s)),
-                    _ => None,
-                };
+            let triple = |(v, e, s): &(Column, Column, Column), r: usize| match (v[r], s[r]) {
+                (Some(v), Some(s)) => Some((v, e[r].unwrap_or(0.0), s)),
+                _ => None,
+            };
             for r in 0..b.num_rows() {
                 let Some(group_key) = key[r].clone() else { continue };
                 if extrapolations.iter().any(|e| e.group_key == group_key) {

@@ -146,12 +146,12 @@ pub struct Choice {
     pub n: Option<usize>,
 }
 
+/// One figure's name (`fig1`..`fig6`) and the figure or why it was skipped.
+pub type Drawn = (&'static str, Result<Figure, Skip>);
+
 /// The six figures, each drawn or skipped with the reason, named
 /// `fig1`..`fig6` in order.
-pub fn paper_figures(
-    tables: &Tables,
-    choice: &Choice,
-) -> Result<Vec<(&'static str, Result<Figure, Skip>)>, FiguresError> {
+pub fn paper_figures(tables: &Tables, choice: &Choice) -> Result<Vec<Drawn>, FiguresError> {
     let data = data::Data::from_tables(tables)?;
     let focus = paper::focus(&data.points, choice.alpha, choice.n)?;
     let mut out: Vec<(&'static str, Result<Figure, Skip>)> = Vec::new();

@@ -33,8 +33,11 @@ fn nu_inf(md: bool, alpha: f64) -> f64 {
     (if md { 1.05 } else { 1.0 }) * (0.5 + alpha)
 }
 
+/// (point id, MD, alpha, N).
+type Row = (i64, bool, f64, i64);
+
 fn tables() -> Tables {
-    let mut rows: Vec<(i64, bool, f64, i64)> = Vec::new();
+    let mut rows: Vec<Row> = Vec::new();
     for (a, &alpha) in ALPHAS.iter().enumerate() {
         for (m, md) in [true, false].into_iter().enumerate() {
             for (s, &n) in SIZES.iter().enumerate() {
@@ -42,8 +45,8 @@ fn tables() -> Tables {
             }
         }
     }
-    let col = |f: &dyn Fn(&(i64, bool, f64, i64)) -> Option<f64>| f64s(rows.iter().map(f).collect());
-    let nu = |r: &(i64, bool, f64, i64)| nu_inf(r.1, r.2) + 20.0 / r.3 as f64;
+    let col = |f: &dyn Fn(&Row) -> Option<f64>| f64s(rows.iter().map(f).collect());
+    let nu = |r: &Row| nu_inf(r.1, r.2) + 20.0 / r.3 as f64;
     let points = RecordBatch::try_from_iter([
         ("point_id", Arc::new(Int64Array::from(rows.iter().map(|r| r.0).collect::<Vec<_>>())) as ArrayRef),
         ("group_key", strings(rows.iter().map(|r| Some(key(r.1, r.2))).collect())),
