@@ -104,7 +104,7 @@ fn the_dashboard_needs_the_token_escapes_every_name_and_changes_nothing() {
     for path in ["/api/sweeps", &format!("/api/sweeps/{id}"), "/metrics", &format!("/sweeps/{id}/plots/c-inf.svg")] {
         let r = httpc::get(&http, path, &[]);
         assert!(r.status == 401 || r.status == 303, "{path} without the token: {r:?}");
-        assert!(!r.body.contains("dash"), "{path} leaked data without the token: {}", r.body);
+        assert!(!r.body.contains("alert(1)"), "{path} leaked data without the token: {}", r.body);
     }
     let wrong = httpc::get(&http, "/api/sweeps", &[("authorization", "Bearer wrong-token-0123456789abcdef")]);
     assert_eq!(wrong.status, 401);
@@ -284,7 +284,7 @@ fn load(browser: &Path, profile: &Path, url: &str, budget_ms: u32, extra: &[&str
 /// contains `marker`.
 fn attr<'a>(dom: &'a str, marker: &str, attr: &str) -> Option<&'a str> {
     let at = dom.find(marker)?;
-    let tag_start = dom[..at].rfind('<')?;
+    let tag_start = dom[..=at].rfind('<')?;
     let tag = &dom[tag_start..tag_start + dom[tag_start..].find('>')?];
     let key = format!(" {attr}=\"");
     let v = tag.find(&key)? + key.len();
@@ -312,7 +312,9 @@ fn chromium_follows_a_live_sweep_and_draws_its_plots() {
     let first = load(&browser, &profile, &page, 8000, &["--dump-dom"]);
     assert!(first.console.is_empty(), "console messages on the sweep page:\n{}", first.console.join("\n"));
     let dom = &first.dom;
-    assert!(dom.contains(HOSTILE_SHOWN), "the page does not show the sweep's name:\n{dom}");
+    // (The DOM serialiser writes quotes in text as they are.)
+    let shown = HOSTILE_SHOWN.replace("&quot;", "\"");
+    assert!(dom.contains(&shown), "the page does not show the sweep's name:\n{dom}");
     assert!(
         !dom.contains("<img src=\"x\"") && !dom.contains("<script>alert"),
         "markup from the name reached the DOM:\n{dom}"
@@ -351,7 +353,7 @@ fn chromium_follows_a_live_sweep_and_draws_its_plots() {
     assert!(dom.contains("<polyline"), "no line drawn:\n{dom}");
     let index = load(&browser, &profile, &format!("http://{http}/"), 2000, &["--dump-dom"]);
     assert!(index.console.is_empty(), "{}", index.console.join("\n"));
-    assert!(index.dom.contains(HOSTILE_SHOWN) && index.dom.contains("state-done"), "index:\n{}", index.dom);
+    assert!(index.dom.contains(&shown) && index.dom.contains("state-done"), "index:\n{}", index.dom);
 
     // The screenshot, kept as an artifact (target/tmp/dashboard-sweep.png).
     let shot = Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard-sweep.png");

@@ -47,7 +47,7 @@ pub fn estimate(jobs: &[JobCost], samples_received: f64, parallel: f64) -> Optio
     if unfinished.is_empty() {
         return Some(Eta { seconds: 0.0, sigma: 0.0, measured_jobs: jobs.iter().filter(|j| j.done.is_some()).count() });
     }
-    if !(parallel >= 1.0) {
+    if parallel.is_nan() || parallel < 1.0 {
         return None;
     }
     let done_samples: f64 = jobs.iter().filter_map(|j| j.done.map(|d| d.1)).sum();
@@ -63,7 +63,7 @@ pub fn estimate(jobs: &[JobCost], samples_received: f64, parallel: f64) -> Optio
             jobs.iter().filter(|j| j.engine == engine).filter_map(|j| j.done.map(|d| (d.0, j.cost))).collect();
         let m = finished.len();
         let cost_sum: f64 = finished.iter().map(|f| f.1).sum();
-        if m == 0 || !(cost_sum > 0.0) {
+        if m == 0 || cost_sum.is_nan() || cost_sum <= 0.0 {
             return None;
         }
         let k = finished.iter().map(|f| f.0).sum::<f64>() / cost_sum;

@@ -237,7 +237,9 @@ mod tests {
 
     #[test]
     fn ticks_are_round_and_inside_the_range() {
-        assert_eq!(ticks(0.0, 1.0), vec![0.0, 0.2, 0.4, 0.6000000000000001, 0.8, 1.0]);
+        let t = ticks(0.0, 1.0);
+        assert_eq!(t.len(), 6, "{t:?}");
+        assert!(t.iter().enumerate().all(|(i, v)| (v - 0.2 * i as f64).abs() < 1e-12), "{t:?}");
         let t = ticks(0.00093, 0.00212);
         assert!(t.len() >= 3 && t.iter().all(|v| (0.00093..=0.00212).contains(v)), "{t:?}");
         assert_eq!(tick_label(0.25, 0.05), "0.25");
