@@ -9,6 +9,9 @@ use granflux_analysis::theory::{c_coloured_noise, c_white_noise};
 use crate::svg::{Plot, Series, Style};
 use crate::table::Table;
 
+/// (x, y, error of y), as [`Series`] holds them.
+type Triple = (f64, f64, f64);
+
 const BLUE: &str = "#1f77b4";
 const ORANGE: &str = "#ff7f0e";
 const GREEN: &str = "#2ca02c";
@@ -37,12 +40,11 @@ pub fn correlation(point: Option<u64>, points: &Table, correlations: &Table) -> 
         }
     }
     let mut fit = Vec::new();
-    if let (Some(r), Some(last)) = (row, data.last().map(|d| d.0)) {
-        if let (Some(c0), Some(tau0)) = (points.num(r, "c0_fit"), points.num(r, "tau0"))
-            && tau0 > 0.0
-        {
-            fit = (0..=60).map(|i| last * i as f64 / 60.0).map(|t| (t, c0 * (-t / tau0).exp(), f64::NAN)).collect();
-        }
+    if let (Some(r), Some(last)) = (row, data.last().map(|d| d.0))
+        && let (Some(c0), Some(tau0)) = (points.num(r, "c0_fit"), points.num(r, "tau0"))
+        && tau0 > 0.0
+    {
+        fit = (0..=60).map(|i| last * i as f64 / 60.0).map(|t| (t, c0 * (-t / tau0).exp(), f64::NAN)).collect();
     }
     let title = match point {
         Some(p) => format!("C_perp(tau) of point {p}"),
@@ -86,7 +88,8 @@ pub fn one_over_n(group: Option<&str>, points: &Table, extrapolations: &Table) -
     };
     let (nu, nu_prime) = (measured(nu_col), measured(nup_col));
     let x_max = nu.iter().chain(&nu_prime).map(|p| p.0).fold(0.0, f64::max);
-    let fit = |name: &str| -> (Vec<(f64, f64, f64)>, Vec<(f64, f64, f64)>) {
+    // The fit line from 1/N = 0 to the largest 1/N, and the value at 0.
+    let fit = |name: &str| -> (Vec<Triple>, Vec<Triple>) {
         let Some(r) = row else { return (vec![], vec![]) };
         let (Some(v), Some(s)) =
             (extrapolations.num(r, &format!("{name}_inf")), extrapolations.num(r, &format!("{name}_slope")))
