@@ -66,8 +66,9 @@ fn ctrl_c_on_run_cancels_its_sweep_and_a_second_run_reuses_the_finished_jobs() {
     let first = rx.recv_timeout(LONG).unwrap();
     let submitted: Value = serde_json::from_str(&first).unwrap();
     assert_eq!(submitted["reused"], 0, "{submitted}");
-    // One job done (its run file in place), the next one running.
-    wait_for("the first run file", || data.join("runs/sweep-1/job-1.parquet").exists());
+    // One job stored done, the next one running.
+    let url = submitted["coordinator"].as_str().unwrap().to_string();
+    wait_for("the first finished job", || status(&url, "1").is_some_and(|s| s["jobs_done"].as_u64() >= Some(1)));
     let kill = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     assert!(kill.success());
     let out = child.wait_with_output().unwrap();

@@ -278,7 +278,9 @@ fn scheme_hint(url: &str) -> &'static str {
 fn status_err(s: tonic::Status) -> anyhow::Error {
     // A transport failure after connecting (HTTP/2 spoken to a TLS port)
     // says only "transport error": give its causes and what to check.
-    if matches!(s.code(), tonic::Code::Unknown | tonic::Code::Unavailable) && std::error::Error::source(&s).is_some() {
+    // (A status the coordinator sent has no source; one made on this side
+    // from an HTTP/2 or connection error has.)
+    if std::error::Error::source(&s).is_some() {
         return anyhow::anyhow!(
             "the coordinator did not answer: {}{}",
             causes_of(&s),
