@@ -290,6 +290,10 @@ fn cluster_json(c: &pb::ClusterStatus) -> Value {
     json!({
         "jobs_queued": c.jobs_queued, "jobs_running": c.jobs_running, "workers_live": c.workers_live,
         "slots_live": c.slots_live, "slots_free": c.slots_free,
+        "workers": c.workers.iter().map(|w| json!({
+            "worker_id": w.worker_id, "hostname": w.hostname, "slots": w.slots,
+            "running": w.running, "last_seen_ms_ago": w.last_seen_ms_ago,
+        })).collect::<Vec<_>>(),
     })
 }
 

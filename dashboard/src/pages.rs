@@ -121,6 +121,22 @@ fn cluster(out: &mut String, c: &pb::ClusterStatus) {
         r#"<section class="cards"><div class="card"><div class="big" data-field="workers_live">{}</div>workers live</div><div class="card"><div class="big">{}</div>slots ({} free)</div><div class="card"><div class="big">{}</div>jobs running</div><div class="card"><div class="big">{}</div>jobs queued</div></section>"#,
         c.workers_live, c.slots_live, c.slots_free, c.jobs_running, c.jobs_queued
     );
+    if c.workers.is_empty() {
+        return;
+    }
+    out.push_str(r#"<table class="workers"><thead><tr><th>worker</th><th>host</th><th>slots</th><th>running</th><th>last call</th></tr></thead><tbody>"#);
+    for w in &c.workers {
+        let host = if w.hostname.is_empty() { "?".to_string() } else { html(&w.hostname) };
+        let _ = write!(
+            out,
+            r#"<tr class="worker"><td>{}</td><td>{host}</td><td>{}</td><td>{}</td><td>{:.1} s ago</td></tr>"#,
+            w.worker_id,
+            w.slots,
+            w.running,
+            w.last_seen_ms_ago as f64 / 1000.0
+        );
+    }
+    out.push_str("</tbody></table>");
 }
 
 /// The index's live part: the cluster, every sweep, their failures.
@@ -306,6 +322,29 @@ mod tests {
         for bad in ["<img", "<script>", "<b>", "\u{1b}", "running\"><"] {
             assert!(!html.contains(bad), "{bad:?} reached the page:\n{html}");
         }
+    }
+
+    /// The live workers GetCluster lists are rows of the index, their
+    /// host names escaped like every outside string.
+    #[test]
+    fn the_index_lists_live_workers_with_escaped_hosts() {
+        let c = pb::ClusterStatus {
+            workers_live: 1,
+            slots_live: 4,
+            workers: vec![pb::LiveWorker {
+                worker_id: 7,
+                hostname: "<b>node\u{1b}1</b>".into(),
+                slots: 4,
+                running: 2,
+                last_seen_ms_ago: 1500,
+            }],
+            ..Default::default()
+        };
+        let out = index_live(&[], &c);
+        assert!(out.contains(r#"<tr class="worker"><td>7</td>"#), "{out}");
+        assert!(out.contains("1.5 s ago") && out.contains("<td>2</td>"), "{out}");
+        assert!(!out.contains("<b>node") && !out.contains('\u{1b}'), "{out}");
+        assert!(!index_live(&[], &pb::ClusterStatus::default()).contains("class=\"workers\""));
     }
 
     #[test]

@@ -412,7 +412,7 @@ impl Coordinator {
             self.inner.changed.notify_waiters();
         }
         let attempts = stored?;
-        tracing::info!("job {job}: attempt {attempt} completed ({rows} samples, {:.1} s)", r.wall_seconds);
+        tracing::info!("job {job}: attempt {attempt} completed ({} samples, {:.1} s)", run.samples, r.wall_seconds);
         metrics::counter!("granflux_jobs_completed_total").increment(1);
         // The chunk directories of every attempt at the job: this one's, and
         // the dead attempts' (chunks handed over to this attempt still live
