@@ -164,7 +164,7 @@ fn a_job_queued_before_its_twin_was_stored_takes_the_twins_run_instead_of_runnin
             .unwrap();
     let batch = reader.into_iter().next().unwrap().unwrap();
     let attempts =
-        batch.column_by_name("attempts").unwrap().as_any().downcast_ref::<arrow::array::UInt64Array>().unwrap().clone();
+        batch.column_by_name("attempts").unwrap().as_any().downcast_ref::<arrow::array::Int64Array>().unwrap().clone();
     let paths =
         batch.column_by_name("run_path").unwrap().as_any().downcast_ref::<arrow::array::StringArray>().unwrap().clone();
     for i in 0..batch.num_rows() {

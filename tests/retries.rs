@@ -101,7 +101,7 @@ impl Cluster {
             parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
         let batch = reader.next().unwrap().unwrap();
         let col = batch.column_by_name(name).unwrap();
-        col.as_any().downcast_ref::<arrow::array::UInt64Array>().unwrap().value(0)
+        col.as_any().downcast_ref::<arrow::array::Int64Array>().unwrap().value(0) as u64
     }
 }
 

@@ -310,6 +310,11 @@ pub(crate) fn print_results(points: &[Row], extrapolations: &[Row]) {
     }
 }
 
+/// What the tables built here record about this build.
+fn table_context() -> TableContext {
+    TableContext { git_revision: crate::cmd::simulate::GIT_REVISION.to_string() }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -328,9 +333,4 @@ mod tests {
         assert!(err.contains("{table}"), "{err}");
         assert!(out_for("-", "points", true).is_err());
     }
-}
-
-/// What the tables built here record about this build.
-fn table_context() -> TableContext {
-    TableContext { git_revision: crate::cmd::simulate::GIT_REVISION.to_string() }
 }
