@@ -110,11 +110,20 @@ fn prometheus_scrapes_the_job_counters_rising_during_a_sweep() {
         std::thread::sleep(Duration::from_millis(200));
     }
 
+    // Prometheus scrapes its first time up to one interval after it is
+    // ready: wait for a scrape before the sweep starts, so every completion
+    // falls between scrapes (on a quiet core the whole sweep once took 8 s
+    // and the first scrape saw all six jobs done).
+    let ready = Instant::now();
+    while query_range(&prom, "up", unix_now() - 5.0, unix_now()).is_empty() {
+        assert!(ready.elapsed() < Duration::from_secs(60), "prometheus did not scrape {http} within 60 s");
+        std::thread::sleep(Duration::from_millis(250));
+    }
     let t0 = unix_now();
     let sweep = dir.path().join("sweep.toml");
     std::fs::write(
         &sweep,
-        "name = \"scraped\"\ntau = 1500.0\nseeds = 3\nseed = 5\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [200, 400]\n",
+        "name = \"scraped\"\ntau = 6000.0\nseeds = 3\nseed = 5\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [200, 400]\n",
     )
     .unwrap();
     let out = Command::new(BIN)
