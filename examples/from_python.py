@@ -33,6 +33,14 @@ points = pq.read_table(points_file)
 footer = pq.read_metadata(points_file).metadata or {}
 print("pyarrow points:", points.num_rows)
 print("pyarrow schema_version:", footer[b"granflux.schema_version"].decode())
+# The same granflux.* keys in the Arrow schema pyarrow embeds (what
+# pandas and polars see), and no unsigned integer column (pandas would wrap
+# `n - 600` around 2**64) and a boolean flag.
+embedded = points.schema.metadata or {}
+print("pyarrow schema metadata:", ",".join(k for k in ["granflux.schema_version", "granflux.version", "granflux.git_revision", "granflux.analysis_settings", "granflux.sweep_file"] if f"{k}".encode() in embedded))
+print("pyarrow unsigned columns:", len([f.name for f in points.schema if pa.types.is_unsigned_integer(f.type)]))
+print("pyarrow near_critical:", points.schema.field("near_critical").type)
+print("pyarrow n description:", (points.schema.field("n").metadata or {}).get(b"description", b"").decode())
 print("pyarrow columns:", ",".join(c for c in ["engine", "alpha", "n", "nu_tilde", "nu_tilde_err", "c", "c_err"] if c in points.column_names))
 
 # polars: the same file, filtered and sorted.

@@ -124,6 +124,13 @@ fn the_readme_python_recipe_reads_the_tables_and_talks_to_the_coordinator() {
         ("pyarrow points", "2"),
         ("pyarrow schema_version", schema_version.as_str()),
         ("pyarrow columns", "engine,alpha,n,nu_tilde,nu_tilde_err,c,c_err"),
+        (
+            "pyarrow schema metadata",
+            "granflux.schema_version,granflux.version,granflux.git_revision,granflux.analysis_settings,granflux.sweep_file",
+        ),
+        ("pyarrow unsigned columns", "0"),
+        ("pyarrow near_critical", "bool"),
+        ("pyarrow n description", "number of disks N"),
         ("polars md points", "2"),
         ("polars first n", "200"),
         ("duckdb analysed points", "2"),

@@ -8,6 +8,23 @@
 pub mod auth;
 pub mod wire;
 
+/// An error and its chain of causes on one line, each cause once (tonic's
+/// "transport error" alone hides the certificate or connection error
+/// beneath it). Used by every client that prints a connection failure.
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let s_text = s.to_string();
+        if !text.contains(&s_text) {
+            text.push_str(": ");
+            text.push_str(&s_text);
+        }
+        source = s.source();
+    }
+    text
+}
+
 /// Generated code of package `granflux.v1`.
 #[allow(missing_docs, unreachable_pub, clippy::all)]
 pub mod v1 {

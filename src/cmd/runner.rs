@@ -248,7 +248,7 @@ pub(crate) type Client = SweepsClient<InterceptedService<Channel, BearerToken>>;
 async fn connect_with(url: &str, token: Option<&Token>, ca: Option<&[u8]>) -> anyhow::Result<Client> {
     let endpoint = granflux_proto::auth::endpoint(url, ca).map_err(|e| usage(format!("--coordinator {url}: {e}")))?;
     let channel = endpoint.connect().await.map_err(|e| {
-        let causes = causes_of(&e);
+        let causes = granflux_proto::error_chain(&e);
         // A refused connection is not a scheme problem; anything else
         // (a TLS handshake against plain HTTP/2, a certificate) may be.
         let hint = if causes.to_lowercase().contains("refused") { "" } else { scheme_hint(url) };
@@ -262,21 +262,6 @@ pub(crate) async fn connect(conn: &Conn) -> anyhow::Result<Client> {
     let token = conn.token()?;
     let ca = conn.ca()?;
     connect_with(&conn.coordinator, token.as_ref(), ca.as_deref()).await
-}
-
-/// An error and its causes on one line.
-fn causes_of(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        let s_text = s.to_string();
-        if !text.contains(&s_text) {
-            text.push_str(": ");
-            text.push_str(&s_text);
-        }
-        source = s.source();
-    }
-    text
 }
 
 /// What to check when a connection to `url` fails below gRPC.
@@ -297,7 +282,7 @@ pub(crate) fn status_err(s: tonic::Status) -> anyhow::Error {
     if std::error::Error::source(&s).is_some() {
         return anyhow::anyhow!(
             "the coordinator did not answer: {}{}",
-            causes_of(&s),
+            granflux_proto::error_chain(&s),
             " (does the coordinator serve TLS? then use https:// with --ca-cert; a plain one needs http://)"
         );
     }

@@ -46,22 +46,6 @@ pub enum WorkerError {
     },
 }
 
-/// An error with its chain of causes (tonic's "transport error" alone
-/// hides the certificate or connection error beneath it).
-fn with_causes(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        let s_text = s.to_string();
-        if !text.contains(&s_text) {
-            text.push_str(": ");
-            text.push_str(&s_text);
-        }
-        source = s.source();
-    }
-    text
-}
-
 /// Worker settings.
 #[derive(Debug, Clone)]
 pub struct WorkerConfig {
@@ -153,7 +137,7 @@ pub async fn run_worker_handing_back(
         let channel = match endpoint.connect().await {
             Ok(c) => c,
             Err(e) => {
-                let cause = with_causes(&e);
+                let cause = granflux_proto::error_chain(&e);
                 tracing::warn!("coordinator {} unreachable ({cause}); retrying in {backoff:?}", cfg.coordinator);
                 if never_connected.is_some() {
                     never_connected = Some(cause);
@@ -182,7 +166,7 @@ pub async fn run_worker_handing_back(
                 return Err(WorkerError::Refused(e.message().to_string()));
             }
             Err(e) => {
-                let cause = with_causes(&e);
+                let cause = granflux_proto::error_chain(&e);
                 tracing::warn!("registration failed ({cause}); retrying in {backoff:?}");
                 if never_connected.is_some() {
                     never_connected = Some(cause);
