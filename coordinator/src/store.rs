@@ -432,7 +432,7 @@ impl Store {
     /// transaction that reads first and writes later fails at once with
     /// "database is locked" when another writer committed in between (WAL
     /// cannot upgrade a stale read snapshot); that failed a completion under
-    /// load (tests/faults.rs).
+    /// load (tests/e2e/faults.rs).
     async fn write_tx(&self) -> Result<sqlx::Transaction<'static, sqlx::Sqlite>, CoordinatorError> {
         Ok(self.pool.begin_with("BEGIN IMMEDIATE").await?)
     }

@@ -3,7 +3,7 @@
 //! extrapolations tables; a resubmission with other settings reuses every
 //! stored run and only re-analyses; bad values are refused naming the key.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -4,7 +4,7 @@
 //! its holder (even by SIGKILL), and a directory whose runs outlived its
 //! database is refused instead of being started over.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

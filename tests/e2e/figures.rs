@@ -5,7 +5,7 @@
 //! or a second N skips the figures it cannot draw; bad input exits 2
 //! naming the path.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -4,7 +4,7 @@
 //! points with finished runs; a job queued before its identical twin was
 //! stored done takes the twin's run at lease time instead of running.
 
-mod common;
+use crate::common;
 
 use std::io::BufRead;
 use std::path::Path;

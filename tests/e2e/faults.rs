@@ -2,7 +2,7 @@
 //! and coordinator (through a TCP relay the test controls), and a data
 //! directory that cannot take a job's run file.
 
-mod common;
+use crate::common;
 
 use std::io::{Read, Write};
 use std::net::{Shutdown, TcpListener, TcpStream};

@@ -3,7 +3,7 @@
 //! data directory. In both cases the sweep completes and every stored time
 //! series is bit-identical to `granflux simulate` with the job's seed.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 

@@ -3,7 +3,7 @@
 //! TLS recipe, wrong schemes, workers that never connect, a coordinator that
 //! cannot open its data directory, and `samples_received` after a restart.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};

@@ -3,7 +3,7 @@
 //! non-zero with a message naming the file, and a new sweep that would reuse
 //! the damaged run is refused likewise.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::time::Duration;

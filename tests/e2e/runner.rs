@@ -4,7 +4,7 @@
 //! time series compared bit for bit with `granflux simulate` at the job's
 //! seed.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -3,7 +3,7 @@
 //! worker stopped with SIGTERM sends a final checkpoint, hands its job back
 //! without using up an attempt, and exits 0.
 
-mod common;
+use crate::common;
 
 use std::process::{Command, Stdio};
 use std::time::Duration;

@@ -4,7 +4,7 @@
 //! grows its group point by point up to `max_runs` and says so; resubmitting
 //! computes nothing; a tighter target computes only the missing runs.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

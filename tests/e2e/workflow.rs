@@ -4,7 +4,7 @@
 //! client, `granflux workers`, the coordinator's and the worker's logs,
 //! and server reflection in both versions.
 
-mod common;
+use crate::common;
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
