@@ -82,7 +82,12 @@ auth = [("authorization", f"Bearer {token}")] if token else []
 with grpc.insecure_channel(target) as channel:
     sweeps = rpc.SweepsStub(channel)
     listed = sweeps.ListSweeps(pb.ListSweepsRequest(), metadata=auth).sweeps
-    print("grpc sweeps:", ",".join(f"{s.sweep_id}:{s.name}:{s.state}" for s in listed))
+    # States are proto enums: the name users see is the value's name
+    # without its prefix, in lower case (SWEEP_STATE_DONE -> done).
+    def state_name(s):
+        return pb.SweepState.Name(s.state).removeprefix("SWEEP_STATE_").lower()
+
+    print("grpc sweeps:", ",".join(f"{s.sweep_id}:{s.name}:{state_name(s)}" for s in listed))
     first = listed[0].sweep_id
     status = sweeps.GetSweep(pb.GetSweepRequest(sweep_id=first), metadata=auth)
     print("grpc jobs done:", status.jobs_done)

@@ -31,23 +31,23 @@ enum Command {
     /// N -> infinity extrapolation of nu~ and nu~' and c_inf.
     Extrapolate(cmd::extrapolate::ExtrapolateArgs),
     /// Run a whole sweep on this machine: embedded coordinator plus local workers.
-    Run(cmd::runner::RunArgs),
+    Run(cmd::run::RunArgs),
     /// Serve sweeps to workers and clients over gRPC.
-    Coordinator(cmd::runner::CoordinatorArgs),
+    Coordinator(cmd::coordinator::CoordinatorArgs),
     /// Lease jobs from a coordinator and run them.
-    Worker(cmd::runner::WorkerArgs),
+    Worker(cmd::worker::WorkerArgs),
     /// Submit a sweep file to a coordinator.
-    Submit(cmd::runner::SubmitArgs),
+    Submit(cmd::submit::SubmitArgs),
     /// Follow a sweep's progress until it ends.
-    Watch(cmd::runner::WatchArgs),
+    Watch(cmd::watch::WatchArgs),
     /// Show one sweep or all.
-    Status(cmd::runner::StatusArgs),
+    Status(cmd::status::StatusArgs),
     /// Cancel a sweep's unfinished jobs.
-    Cancel(cmd::runner::CancelArgs),
+    Cancel(cmd::cancel::CancelArgs),
     /// Queue a sweep's failed jobs again (attempt counts reset).
-    Retry(cmd::runner::RetryArgs),
+    Retry(cmd::retry::RetryArgs),
     /// Write aggregated tables of a sweep as Parquet or CSV (from a coordinator or a data directory).
-    Pull(cmd::runner::PullArgs),
+    Pull(cmd::pull::PullArgs),
     /// Print a sweep's results (points and extrapolations) from a data directory, without a server.
     Results(cmd::results::ResultsArgs),
     /// List a coordinator's live workers (host, slots, running jobs, last call).
@@ -66,15 +66,15 @@ fn main() -> ExitCode {
         Command::Simulate(args) => cmd::simulate::run(args),
         Command::Analyze(args) => cmd::analyze::run(args),
         Command::Extrapolate(args) => cmd::extrapolate::run(args),
-        Command::Run(args) => cmd::runner::run(args),
-        Command::Coordinator(args) => cmd::runner::coordinator(args),
-        Command::Worker(args) => cmd::runner::worker(args),
-        Command::Submit(args) => cmd::runner::submit(args),
-        Command::Watch(args) => cmd::runner::watch(args),
-        Command::Status(args) => cmd::runner::status(args),
-        Command::Cancel(args) => cmd::runner::cancel(args),
-        Command::Retry(args) => cmd::runner::retry(args),
-        Command::Pull(args) => cmd::runner::pull(args),
+        Command::Run(args) => cmd::run::run(args),
+        Command::Coordinator(args) => cmd::coordinator::coordinator(args),
+        Command::Worker(args) => cmd::worker::worker(args),
+        Command::Submit(args) => cmd::submit::submit(args),
+        Command::Watch(args) => cmd::watch::watch(args),
+        Command::Status(args) => cmd::status::status(args),
+        Command::Cancel(args) => cmd::cancel::cancel(args),
+        Command::Retry(args) => cmd::retry::retry(args),
+        Command::Pull(args) => cmd::pull::pull(args),
         Command::Results(args) => cmd::results::results(args),
         Command::Workers(args) => cmd::workers::run(args),
         Command::Figures(args) => cmd::figures::run(args),

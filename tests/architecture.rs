@@ -23,6 +23,7 @@ const ALLOWED: &[(&str, &str, &[&str])] = &[
     ("testkit", "granflux-testkit", &[]),
     ("figures", "granflux-figures", &["granflux-analysis"]),
     ("dashboard", "granflux-dashboard", &["granflux-analysis", "granflux-proto"]),
+    ("alloc", "granflux-alloc", &[]),
 ];
 
 /// The `granflux-*` names in the `[dependencies]` table of a manifest.
@@ -112,6 +113,7 @@ fn every_path_the_code_and_docs_cite_exists() {
         "assets/",
         "figures/",
         "dashboard/",
+        "alloc/",
     ];
     let exts = [".rs", ".md", ".toml", ".py", ".sh", ".sbatch", ".yaml", ".proto", ".sql", ".ttf", ".txt"];
     let mut missing = Vec::new();

@@ -4,29 +4,55 @@
 //! aggregates finished points (correlation, fit, nu~, c) and groups
 //! (N -> infinity).
 //!
-//! - [`sweep`]: the TOML sweep format, validation, seeds.
-//! - [`sched`]: the lease/expire/retry state machine (pure, no I/O).
-//! - [`store`]: SQLite (sqlx), migrations in `migrations/`.
-//! - [`data`]: Parquet chunks and run files, aggregation.
-//! - [`integrity`]: run-file checksums, create-new placement, verification.
-//! - [`tables`]: the tables users pull.
-//! - [`service`], [`server`]: the gRPC edge.
+//! # The API boundary
+//!
+//! What the crate root re-exports is the whole public API (the binary, the
+//! tests and the examples use nothing else); every module is private, so
+//! the scheduler, the lifecycle, the records and the service can change
+//! without a caller noticing:
+//!
+//! - serving: [`serve`], [`serve_locked`], [`serve_announced`] with a
+//!   [`CoordinatorConfig`] ([`SchedConfig`] and its defaults
+//!   [`DEFAULT_LEASE_TIMEOUT_MS`], [`DEFAULT_MAX_ATTEMPTS`];
+//!   [`SweepLimits`]), on a data directory owned through [`DataDirLock`];
+//! - checking a sweep file before submitting it: [`parse_sweep`],
+//!   [`MAX_SWEEP_FILE_BYTES`], [`sweep_file_too_big`];
+//! - reading a data directory without a server: [`schema_versions`],
+//!   [`Store`] (with [`SweepRow`], [`PointRow`], [`DB_FILE`]) and the
+//!   public tables from [`build_table_with`] and a [`TableContext`];
+//! - [`CoordinatorError`], [`SweepId`], [`SweepState`].
+//!
+//! Inside (see ARCHITECTURE.md): `sweep` (the TOML sweep format,
+//! validation, seeds), `sched` (the lease/expire/retry state machine, pure),
+//! `lifecycle` (the stored states and the sweep lifecycle, pure), `target`
+//! (precision targets, pure), `store` (SQLite via sqlx, migrations in
+//! `migrations/`), `record` (the typed records stored as JSON), `data`
+//! (Parquet chunks and run files, aggregation), `integrity` (run-file
+//! checksums, create-new placement, verification), `tables` (the tables
+//! users pull), `service` and `server` (the gRPC edge).
 
-pub mod data;
+mod data;
 mod error;
-pub mod ids;
-pub mod integrity;
-pub mod lifecycle;
-pub mod lock;
-pub mod record;
-pub mod sched;
-pub mod server;
-pub mod service;
-pub mod store;
-pub mod sweep;
-pub mod tables;
-pub mod target;
+mod ids;
+mod integrity;
+mod lifecycle;
+mod lock;
+mod record;
+mod sched;
+mod server;
+mod service;
+mod store;
+mod sweep;
+mod tables;
+mod target;
 
 pub use error::CoordinatorError;
-pub use server::{serve, serve_locked};
-pub use service::{Coordinator, CoordinatorConfig};
+pub use ids::SweepId;
+pub use lifecycle::SweepState;
+pub use lock::DataDirLock;
+pub use sched::{DEFAULT_LEASE_TIMEOUT_MS, DEFAULT_MAX_ATTEMPTS, SchedConfig};
+pub use server::{serve, serve_announced, serve_locked};
+pub use service::CoordinatorConfig;
+pub use store::{DB_FILE, PointRow, Store, SweepRow};
+pub use sweep::{MAX_SWEEP_FILE_BYTES, SweepLimits, parse_sweep, sweep_file_too_big};
+pub use tables::{TableContext, build_table_with, schema_versions};

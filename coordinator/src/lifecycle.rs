@@ -4,15 +4,20 @@
 //! job is when the coordinator restarts. No network, database or clock: the
 //! service gathers the facts, asks here, and persists the answer.
 //!
-//! Each state is one enum; its `as_str` is the text in SQLite, in the gRPC
-//! status messages and in the tables users pull, and `FromStr` refuses any
-//! other text, naming it.
+//! Each state is one enum; its `as_str` is the text in SQLite and in the
+//! tables users pull, and `FromStr` refuses any other text, naming it. On
+//! the wire, sweep and target states are the proto's enums, converted here
+//! in both directions (`From`, `TryFrom`); the proto's `label` of each is
+//! the same text.
 
 use std::fmt;
 use std::str::FromStr;
 
+use granflux_proto::v1 as pb;
+
 use crate::CoordinatorError;
 use crate::sched::{JobState, Retry};
+use crate::target::TargetState;
 
 macro_rules! text_enum {
     ($(#[$doc:meta])* $name:ident, $what:literal { $($(#[$vdoc:meta])* $variant:ident => $text:literal),+ $(,)? }) => {
@@ -176,10 +181,80 @@ impl SweepState {
     }
 }
 
+impl From<SweepState> for pb::SweepState {
+    fn from(s: SweepState) -> Self {
+        match s {
+            SweepState::Running => pb::SweepState::Running,
+            SweepState::Done => pb::SweepState::Done,
+            SweepState::Failed => pb::SweepState::Failed,
+            SweepState::Cancelled => pb::SweepState::Cancelled,
+        }
+    }
+}
+
+impl TryFrom<pb::SweepState> for SweepState {
+    type Error = CoordinatorError;
+    /// Refuses `SWEEP_STATE_UNSPECIFIED`.
+    fn try_from(s: pb::SweepState) -> Result<Self, Self::Error> {
+        match s {
+            pb::SweepState::Running => Ok(SweepState::Running),
+            pb::SweepState::Done => Ok(SweepState::Done),
+            pb::SweepState::Failed => Ok(SweepState::Failed),
+            pb::SweepState::Cancelled => Ok(SweepState::Cancelled),
+            pb::SweepState::Unspecified => {
+                Err(CoordinatorError::InvalidData("sweep state SWEEP_STATE_UNSPECIFIED is not a state".into()))
+            }
+        }
+    }
+}
+
+impl From<TargetState> for pb::TargetState {
+    fn from(s: TargetState) -> Self {
+        match s {
+            TargetState::Running => pb::TargetState::Running,
+            TargetState::Met => pb::TargetState::Met,
+            TargetState::MaxRuns => pb::TargetState::MaxRuns,
+        }
+    }
+}
+
+impl TryFrom<pb::TargetState> for TargetState {
+    type Error = CoordinatorError;
+    /// Refuses `TARGET_STATE_UNSPECIFIED`.
+    fn try_from(s: pb::TargetState) -> Result<Self, Self::Error> {
+        match s {
+            pb::TargetState::Running => Ok(TargetState::Running),
+            pb::TargetState::Met => Ok(TargetState::Met),
+            pb::TargetState::MaxRuns => Ok(TargetState::MaxRuns),
+            pb::TargetState::Unspecified => {
+                Err(CoordinatorError::InvalidData("target state TARGET_STATE_UNSPECIFIED is not a state".into()))
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::ids::AttemptId;
+
+    /// Sweep and target states cross the wire as the proto's enums and
+    /// back, and users see the same text on both sides.
+    #[test]
+    fn states_round_trip_through_the_proto_with_the_same_text() {
+        for s in SweepState::ALL {
+            let wire = pb::SweepState::from(*s);
+            assert_eq!(wire.label(), s.as_str());
+            assert_eq!(SweepState::try_from(wire).unwrap(), *s);
+        }
+        for s in [TargetState::Running, TargetState::Met, TargetState::MaxRuns] {
+            let wire = pb::TargetState::from(s);
+            assert_eq!(wire.label(), s.as_str());
+            assert_eq!(TargetState::try_from(wire).unwrap(), s);
+        }
+        assert!(SweepState::try_from(pb::SweepState::Unspecified).is_err());
+        assert!(TargetState::try_from(pb::TargetState::Unspecified).is_err());
+    }
 
     fn finished() -> SweepFacts {
         SweepFacts { jobs_finished: true, ..Default::default() }

@@ -12,7 +12,7 @@ use std::str::FromStr;
 
 use granflux_analysis::report::ExtrapolationReport;
 use granflux_engine::dsmc::CollisionScheme;
-use granflux_format::{DsmcParams, EngineKind, RunSpec};
+use granflux_format::{DsmcParams, EngineChoice, EngineKind, RunSpec};
 use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::CoordinatorError;
@@ -58,7 +58,7 @@ pub struct SpecRecord {
 
 impl From<&RunSpec> for SpecRecord {
     fn from(spec: &RunSpec) -> Self {
-        let d = spec.dsmc.as_ref();
+        let d = spec.engine.dsmc();
         SpecRecord {
             engine: spec.engine.as_str().to_string(),
             alpha: spec.alpha,
@@ -81,18 +81,19 @@ impl SpecRecord {
     pub fn to_spec(&self) -> Result<RunSpec, CoordinatorError> {
         let bad = |k: &str| CoordinatorError::Storage(format!("stored point lacks a valid `{k}`: {self:?}"));
         let engine = EngineKind::from_str(&self.engine).map_err(|_| bad("engine"))?;
-        let dsmc = if engine == EngineKind::Dsmc {
-            let scheme = CollisionScheme::from_str(self.collisions_scheme.as_deref().unwrap_or(""))
-                .map_err(|_| bad("collisions_scheme"))?;
-            Some(DsmcParams {
-                f: self.f.ok_or_else(|| bad("f"))?,
-                cells: self.cells.ok_or_else(|| bad("cells"))?,
-                dt: self.dt.ok_or_else(|| bad("dt"))?,
-                scheme,
-                force: false,
-            })
-        } else {
-            None
+        let engine = match engine {
+            EngineKind::Dsmc => {
+                let scheme = CollisionScheme::from_str(self.collisions_scheme.as_deref().unwrap_or(""))
+                    .map_err(|_| bad("collisions_scheme"))?;
+                EngineChoice::Dsmc(DsmcParams {
+                    f: self.f.ok_or_else(|| bad("f"))?,
+                    cells: self.cells.ok_or_else(|| bad("cells"))?,
+                    dt: self.dt.ok_or_else(|| bad("dt"))?,
+                    scheme,
+                    force: false,
+                })
+            }
+            EngineKind::Md => EngineChoice::Md,
         };
         Ok(RunSpec {
             engine,
@@ -103,7 +104,6 @@ impl SpecRecord {
             sample_interval: self.sample_interval,
             relax: self.relax,
             seed: 0,
-            dsmc,
         })
     }
 }
@@ -218,7 +218,7 @@ impl GroupRecord {
         fictive_per_cell: Option<f64>,
         max_n_over_n_critical: f64,
     ) -> Self {
-        let d = spec.dsmc.as_ref();
+        let d = spec.engine.dsmc();
         GroupRecord {
             fit,
             engine: spec.engine.as_str().to_string(),
@@ -246,7 +246,13 @@ mod tests {
     #[test]
     fn spec_records_round_trip_and_name_what_is_missing() {
         let spec = RunSpec {
-            engine: EngineKind::Dsmc,
+            engine: EngineChoice::Dsmc(DsmcParams {
+                f: 10.0,
+                cells: 7,
+                dt: 0.01,
+                scheme: CollisionScheme::Paper,
+                force: false,
+            }),
             alpha: 0.8,
             n: 1000,
             density: 0.01,
@@ -254,7 +260,6 @@ mod tests {
             sample_interval: 0.1,
             relax: 20.0,
             seed: 0,
-            dsmc: Some(DsmcParams { f: 10.0, cells: 7, dt: 0.01, scheme: CollisionScheme::Paper, force: false }),
         };
         let text = serde_json::to_string(&SpecRecord::from(&spec)).unwrap();
         let back: SpecRecord = serde_json::from_str(&text).unwrap();

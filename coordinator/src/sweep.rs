@@ -68,7 +68,7 @@ use std::collections::BTreeSet;
 use granflux_analysis::fit::FitWindow;
 use granflux_analysis::pipeline::{Estimator, Modes};
 use granflux_engine::dsmc::CollisionScheme;
-use granflux_format::{DsmcParams, EngineKind, RunSpec};
+use granflux_format::{DsmcParams, EngineChoice, EngineKind, RunSpec};
 use serde::{Deserialize, Serialize};
 
 use crate::CoordinatorError;
@@ -649,8 +649,9 @@ pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Re
         }
         for &alpha in &scan.alpha {
             for &n in &scan.n {
+                // MD here; each DSMC variant below sets its parameters.
                 let base = RunSpec {
-                    engine,
+                    engine: EngineChoice::Md,
                     alpha,
                     n: n as usize,
                     density: file.density,
@@ -658,7 +659,6 @@ pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Re
                     sample_interval: file.sample_interval,
                     relax: file.relax,
                     seed: 0,
-                    dsmc: None,
                 };
                 let mut variants = Vec::new();
                 match &dsmc_lists {
@@ -683,7 +683,8 @@ pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Re
                                     }
                                     for &scheme in schemes {
                                         let mut spec = base.clone();
-                                        spec.dsmc = Some(DsmcParams { f, cells: m, dt, scheme, force: false });
+                                        spec.engine =
+                                            EngineChoice::Dsmc(DsmcParams { f, cells: m, dt, scheme, force: false });
                                         let group = GroupKey {
                                             engine,
                                             alpha,
@@ -794,7 +795,7 @@ fn validate_point(source: &str, scan: usize, spec: &RunSpec, allow_unstable: boo
     };
     spec.validate(allow_unstable).map_err(map)?;
     // DSMC limits (f, cells, dt) live in the engine's configuration check.
-    if let Some(d) = &spec.dsmc {
+    if let Some(d) = spec.engine.dsmc() {
         let cfg = granflux_engine::dsmc::DsmcConfig::new(
             spec.n,
             spec.density,
@@ -816,9 +817,15 @@ fn validate_point(source: &str, scan: usize, spec: &RunSpec, allow_unstable: boo
 pub fn canonical(spec: &RunSpec) -> String {
     let mut s = format!(
         "engine={} alpha={} n={} density={} tau={} sample_interval={} relax={}",
-        spec.engine, spec.alpha, spec.n, spec.density, spec.tau, spec.sample_interval, spec.relax
+        spec.engine.as_str(),
+        spec.alpha,
+        spec.n,
+        spec.density,
+        spec.tau,
+        spec.sample_interval,
+        spec.relax
     );
-    if let Some(d) = &spec.dsmc {
+    if let Some(d) = spec.engine.dsmc() {
         s.push_str(&format!(" f={} cells={} dt={} collisions={}", d.f, d.cells, d.dt, d.scheme.as_str()));
     }
     s
@@ -889,7 +896,7 @@ collisions = ["paper", "ntc"]
         .unwrap();
         assert_eq!(s.points.len(), 4 + 4);
         assert_eq!(s.n_jobs(), 16);
-        let d: Vec<_> = s.points.iter().filter_map(|p| p.spec.dsmc).collect();
+        let d: Vec<_> = s.points.iter().filter_map(|p| p.spec.engine.dsmc().copied()).collect();
         // M = round(sqrt(10 * 1000 / 25)) = 20; sqrt(20000 / 25) = 28.28 -> 28.
         assert_eq!(d[0].cells, 20);
         assert_eq!(d[2].cells, 28);

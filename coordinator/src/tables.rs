@@ -246,7 +246,7 @@ fn params_named(t: &mut Table, spec: &RunSpec, tau_name: &str) {
     t.f(tau_name, Some(spec.tau));
     t.f("sample_interval", Some(spec.sample_interval));
     t.f("relax", Some(spec.relax));
-    let d = spec.dsmc.as_ref();
+    let d = spec.engine.dsmc();
     t.f("f", d.map(|d| d.f));
     t.n("cells", d.map(|d| d.cells as u64));
     t.f("dt", d.map(|d| d.dt));
@@ -257,7 +257,13 @@ fn params_named(t: &mut Table, spec: &RunSpec, tau_name: &str) {
 /// columns do not depend on its values).
 fn template_spec() -> RunSpec {
     RunSpec {
-        engine: granflux_format::EngineKind::Dsmc,
+        engine: granflux_format::EngineChoice::Dsmc(granflux_format::DsmcParams {
+            f: 1.0,
+            cells: 1,
+            dt: 0.01,
+            scheme: granflux_engine::dsmc::CollisionScheme::Paper,
+            force: false,
+        }),
         alpha: 1.0,
         n: 1,
         density: 0.01,
@@ -265,13 +271,6 @@ fn template_spec() -> RunSpec {
         sample_interval: 0.1,
         relax: 0.0,
         seed: 0,
-        dsmc: Some(granflux_format::DsmcParams {
-            f: 1.0,
-            cells: 1,
-            dt: 0.01,
-            scheme: granflux_engine::dsmc::CollisionScheme::Paper,
-            force: false,
-        }),
     }
 }
 

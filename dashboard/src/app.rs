@@ -178,7 +178,7 @@ impl App {
 
     /// The remaining time of a sweep as shown (see [`crate::eta`]).
     async fn summary(&self, status: pb::SweepStatus, cluster: &pb::ClusterStatus) -> SweepSummary {
-        if status.state != "running" {
+        if status.state() != pb::SweepState::Running {
             self.etas.lock().unwrap_or_else(|e| e.into_inner()).remove(&status.sweep_id);
             return SweepSummary { status, eta: EtaShown::Ended };
         }
@@ -263,7 +263,7 @@ fn sweep_json(s: &SweepSummary) -> Value {
     json!({
         "sweep_id": st.sweep_id,
         "name": st.name,
-        "state": st.state,
+        "state": st.state().label(),
         "jobs_total": st.jobs_total,
         "jobs_queued": st.jobs_queued,
         "jobs_running": st.jobs_running,
@@ -281,7 +281,7 @@ fn sweep_json(s: &SweepSummary) -> Value {
         "targets": st.targets.iter().map(|t| json!({
             "point_id": t.point_id, "label": t.label, "quantity": t.quantity,
             "value": num(t.value), "error": num(t.error), "goal_error": num(t.goal_error),
-            "runs": t.runs, "max_runs": t.max_runs, "state": t.state,
+            "runs": t.runs, "max_runs": t.max_runs, "state": t.state().label(),
         })).collect::<Vec<_>>(),
     })
 }

@@ -162,7 +162,7 @@ pub fn index_live(sweeps: &[SweepSummary], c: &pb::ClusterStatus) -> String {
             st.points_total,
             id = st.sweep_id,
             name = html(&st.name),
-            state = state(&st.state),
+            state = state(st.state().label()),
             progress = progress(st),
             eta = html(&s.eta.text()),
         );
@@ -229,7 +229,7 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
         s.extrapolations,
         id = s.sweep_id,
         name = html(&s.name),
-        state = state(&s.state),
+        state = state(s.state().label()),
         progress = progress(s),
         eta = html(&p.summary.eta.text()),
     );
@@ -248,7 +248,7 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
                 num(t.goal_error),
                 t.runs,
                 t.max_runs,
-                state(&t.state)
+                state(t.state().label())
             );
         }
         out.push_str("</tbody></table>");
@@ -258,7 +258,7 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
         let id = p.points.num(r, "point_id").map(|x| x as u64);
         let target = id
             .and_then(|id| s.targets.iter().find(|t| t.point_id == id))
-            .map_or("–".to_string(), |t| format!("{} {}", html(&t.quantity), state(&t.state)));
+            .map_or("–".to_string(), |t| format!("{} {}", html(&t.quantity), state(t.state().label())));
         let selected = if id.is_some() && id == p.selected { r#" class="selected""# } else { "" };
         let link = id.map_or("–".into(), |i| format!(r#"<a href="/sweeps/{}?point={i}">{i}</a>"#, s.sweep_id));
         let _ = write!(
@@ -304,14 +304,14 @@ mod tests {
         pb::SweepStatus {
             sweep_id: 7,
             name: "<img src=x onerror=alert(1)>\u{1b}[2J".into(),
-            state: "running\"><script>".into(),
+            state: pb::SweepState::Running.into(),
             jobs_total: 4,
             jobs_done: 1,
             recent_errors: vec!["job 3: </code><script>alert(2)</script>".into()],
             targets: vec![pb::TargetProgress {
                 label: "<b>t</b>".into(),
                 quantity: "c".into(),
-                state: "running".into(),
+                state: pb::TargetState::Running.into(),
                 ..Default::default()
             }],
             ..Default::default()

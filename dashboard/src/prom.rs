@@ -31,8 +31,8 @@ pub fn gauges(sweeps: &[SweepSummary], cluster: &pb::ClusterStatus, disk: Option
         let _ = writeln!(out, "granflux_jobs{{state=\"{state}\"}} {n}");
     }
     gauge(&mut out, "granflux_sweeps", "Sweeps by state.");
-    for state in ["running", "done", "failed", "cancelled"] {
-        let n = sweeps.iter().filter(|s| s.status.state == state).count();
+    for state in [pb::SweepState::Running, pb::SweepState::Done, pb::SweepState::Failed, pb::SweepState::Cancelled] {
+        let n = sweeps.iter().filter(|s| s.status.state() == state).count();
         let _ = writeln!(out, "granflux_sweeps{{state=\"{state}\"}} {n}");
     }
     gauge(&mut out, "granflux_workers_live", "Workers that called in within the lease timeout.");
@@ -123,7 +123,7 @@ mod tests {
             status: pb::SweepStatus {
                 sweep_id: id,
                 name: name.into(),
-                state: "running".into(),
+                state: pb::SweepState::Running.into(),
                 jobs_done: done,
                 jobs_total: total,
                 jobs_queued: total - done,

@@ -31,7 +31,7 @@ pub mod atomic;
 
 /// The run specification lives in `granflux-spec` (no Arrow, so the worker
 /// need not link it); re-exported here for the file readers' users.
-pub use granflux_spec::{AnyEngine, AnyStats, DsmcParams, EngineKind, EngineTuning, RunSpec};
+pub use granflux_spec::{AnyEngine, AnyStats, DsmcParams, EngineChoice, EngineKind, EngineTuning, RunSpec};
 
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -5,7 +5,7 @@
 
 use granflux_engine::Sample;
 use granflux_engine::dsmc::CollisionScheme;
-use granflux_spec::{DsmcParams, EngineKind, RunSpec};
+use granflux_spec::{DsmcParams, EngineChoice, EngineKind, RunSpec};
 
 use crate::v1 as pb;
 
@@ -45,7 +45,7 @@ pub struct JobPlace {
 
 /// A job's specification in its protobuf form (the coordinator's side).
 pub fn spec_to_pb(place: JobPlace, s: &RunSpec) -> pb::JobSpec {
-    let d = s.dsmc.as_ref();
+    let d = s.engine.dsmc();
     pb::JobSpec {
         job_id: place.job,
         engine: s.engine.as_str().into(),
@@ -69,13 +69,13 @@ pub fn spec_to_pb(place: JobPlace, s: &RunSpec) -> pb::JobSpec {
 /// A job specification from its protobuf form (the worker's side). The
 /// engine's own validation still runs when the engine is built.
 pub fn spec_from_pb(j: &pb::JobSpec) -> Result<RunSpec, String> {
-    let engine: EngineKind = j.engine.parse().map_err(|e: granflux_engine::EngineError| e.to_string())?;
-    let dsmc = match engine {
-        EngineKind::Md => None,
+    let kind: EngineKind = j.engine.parse().map_err(|e: granflux_engine::EngineError| e.to_string())?;
+    let engine = match kind {
+        EngineKind::Md => EngineChoice::Md,
         EngineKind::Dsmc => {
             let scheme: CollisionScheme =
                 j.collisions_scheme.parse().map_err(|_| format!("collisions_scheme {:?}", j.collisions_scheme))?;
-            Some(DsmcParams { f: j.f, cells: j.cells as usize, dt: j.dt, scheme, force: false })
+            EngineChoice::Dsmc(DsmcParams { f: j.f, cells: j.cells as usize, dt: j.dt, scheme, force: false })
         }
     };
     Ok(RunSpec {
@@ -87,7 +87,6 @@ pub fn spec_from_pb(j: &pb::JobSpec) -> Result<RunSpec, String> {
         sample_interval: j.sample_interval,
         relax: j.relax,
         seed: j.seed,
-        dsmc,
     })
 }
 
@@ -159,13 +158,55 @@ pub fn samples_from_chunk(c: &pb::Chunk) -> Result<Vec<Sample>, String> {
     Ok(out)
 }
 
+/// The name users see for a sweep state: the value's name without its
+/// `SWEEP_STATE_` prefix, in lower case (`running`, `done`, `failed`,
+/// `cancelled`; `unspecified` for a value this build does not know).
+impl pb::SweepState {
+    /// `running`, `done`, `failed`, `cancelled` or `unspecified`.
+    pub fn label(self) -> &'static str {
+        match self {
+            pb::SweepState::Unspecified => "unspecified",
+            pb::SweepState::Running => "running",
+            pb::SweepState::Done => "done",
+            pb::SweepState::Failed => "failed",
+            pb::SweepState::Cancelled => "cancelled",
+        }
+    }
+}
+
+impl std::fmt::Display for pb::SweepState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.label())
+    }
+}
+
+/// The name users see for a target state: the value's name without its
+/// `TARGET_STATE_` prefix, in lower case.
+impl pb::TargetState {
+    /// `running`, `met`, `max_runs` or `unspecified`.
+    pub fn label(self) -> &'static str {
+        match self {
+            pb::TargetState::Unspecified => "unspecified",
+            pb::TargetState::Running => "running",
+            pb::TargetState::Met => "met",
+            pb::TargetState::MaxRuns => "max_runs",
+        }
+    }
+}
+
+impl std::fmt::Display for pb::TargetState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.label())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn md_spec() -> RunSpec {
         RunSpec {
-            engine: EngineKind::Md,
+            engine: EngineChoice::Md,
             alpha: 0.8,
             n: 1000,
             density: 0.01,
@@ -173,7 +214,6 @@ mod tests {
             sample_interval: 0.1,
             relax: 5.0,
             seed: 7,
-            dsmc: None,
         }
     }
 
@@ -185,8 +225,13 @@ mod tests {
         assert_eq!((pb.job_id, pb.sweep_id, pb.point_id, pb.replica), (3, 1, 2, 4));
         assert_eq!(spec_from_pb(&pb).unwrap(), md);
         let dsmc = RunSpec {
-            engine: EngineKind::Dsmc,
-            dsmc: Some(DsmcParams { f: 10.0, cells: 20, dt: 0.01, scheme: CollisionScheme::Paper, force: false }),
+            engine: EngineChoice::Dsmc(DsmcParams {
+                f: 10.0,
+                cells: 20,
+                dt: 0.01,
+                scheme: CollisionScheme::Paper,
+                force: false,
+            }),
             ..md
         };
         assert_eq!(spec_from_pb(&spec_to_pb(place, &dsmc)).unwrap(), dsmc);
@@ -200,6 +245,21 @@ mod tests {
         pb.engine = "dsmc".into();
         pb.collisions_scheme = "nope".into();
         assert!(spec_from_pb(&pb).unwrap_err().contains("collisions_scheme \"nope\""));
+    }
+
+    /// A state's label is its protobuf name without the prefix, in lower
+    /// case (what the Python recipe computes from the generated code).
+    #[test]
+    fn state_labels_are_the_proto_names_in_lower_case() {
+        for v in 0..=4 {
+            let s = pb::SweepState::try_from(v).unwrap();
+            assert_eq!(s.label(), s.as_str_name().strip_prefix("SWEEP_STATE_").unwrap().to_lowercase());
+        }
+        for v in 0..=3 {
+            let s = pb::TargetState::try_from(v).unwrap();
+            assert_eq!(s.label(), s.as_str_name().strip_prefix("TARGET_STATE_").unwrap().to_lowercase());
+        }
+        assert!(pb::SweepState::try_from(5).is_err() && pb::TargetState::try_from(4).is_err());
     }
 
     #[test]

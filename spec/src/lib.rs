@@ -67,6 +67,39 @@ pub struct DsmcParams {
     pub force: bool,
 }
 
+/// Which simulation method, with the parameters only that method takes: a
+/// DSMC run always has its [`DsmcParams`], an MD run never does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EngineChoice {
+    /// Event-driven molecular dynamics.
+    Md,
+    /// Direct simulation Monte Carlo with its parameters.
+    Dsmc(DsmcParams),
+}
+
+impl EngineChoice {
+    /// The method without its parameters.
+    pub fn kind(&self) -> EngineKind {
+        match self {
+            EngineChoice::Md => EngineKind::Md,
+            EngineChoice::Dsmc(_) => EngineKind::Dsmc,
+        }
+    }
+
+    /// `md` or `dsmc`.
+    pub fn as_str(&self) -> &'static str {
+        self.kind().as_str()
+    }
+
+    /// The DSMC parameters (`None` for MD).
+    pub fn dsmc(&self) -> Option<&DsmcParams> {
+        match self {
+            EngineChoice::Md => None,
+            EngineChoice::Dsmc(d) => Some(d),
+        }
+    }
+}
+
 /// Performance settings of an engine that a run's specification does not
 /// carry (they change speed, not the physics; a job never sets them).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -78,8 +111,8 @@ pub struct EngineTuning {
 /// One run, fully specified.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSpec {
-    /// Method.
-    pub engine: EngineKind,
+    /// Method, with its parameters.
+    pub engine: EngineChoice,
     /// Restitution coefficient.
     pub alpha: f64,
     /// Real particles N.
@@ -94,8 +127,6 @@ pub struct RunSpec {
     pub relax: f64,
     /// Seed.
     pub seed: u64,
-    /// DSMC parameters (`Some` exactly when `engine` is DSMC).
-    pub dsmc: Option<DsmcParams>,
 }
 
 /// Either engine, behind one type (so callers keep access to each one's
@@ -200,8 +231,8 @@ impl RunSpec {
     }
 
     /// Checks everything that does not need an engine: the plan, the
-    /// shear stability (unless `allow_unstable`), the pairing of engine and
-    /// DSMC parameters. Engine construction checks the rest.
+    /// shear stability (unless `allow_unstable`), the DSMC parameters.
+    /// Engine construction checks the rest.
     pub fn validate(&self, allow_unstable: bool) -> Result<(), EngineError> {
         if !(self.alpha.is_finite() && self.alpha > 0.0 && self.alpha <= 1.0) {
             return Err(invalid("alpha", self.alpha, "must be in (0, 1]"));
@@ -211,14 +242,7 @@ impl RunSpec {
             return Err(invalid("n", self.n, "must be at least 2"));
         }
         self.plan().validate()?;
-        match (self.engine, &self.dsmc) {
-            (EngineKind::Md, Some(_)) => {
-                return Err(invalid("engine", "md", "takes no DSMC parameters (f, cells, dt)"));
-            }
-            (EngineKind::Dsmc, None) => return Err(invalid("engine", "dsmc", "needs f, cells and dt")),
-            _ => {}
-        }
-        if let Some(d) = &self.dsmc {
+        if let EngineChoice::Dsmc(d) = &self.engine {
             let cfg = self.dsmc_config(d)?;
             cfg.validate()?;
             cfg.steps_per_interval(self.sample_interval)?;
@@ -246,8 +270,8 @@ impl RunSpec {
     /// [`RunSpec::build_engine`] with performance settings that are not part
     /// of the run's specification (`granflux simulate --cell-occupancy`).
     pub fn build_engine_tuned(&self, tuning: &EngineTuning) -> Result<AnyEngine, EngineError> {
-        match (self.engine, &self.dsmc) {
-            (EngineKind::Md, None) => {
+        match &self.engine {
+            EngineChoice::Md => {
                 let mut cfg = MdConfig::new(self.n, self.density, self.alpha, self.omega0(), self.seed)?;
                 let EngineTuning { md_cell_occupancy } = *tuning;
                 if let Some(occupancy) = md_cell_occupancy {
@@ -256,15 +280,13 @@ impl RunSpec {
                 }
                 Ok(AnyEngine::Md(Box::new(MdEngine::new(&cfg)?)))
             }
-            (EngineKind::Dsmc, Some(d)) => {
+            EngineChoice::Dsmc(d) => {
                 let cfg = self.dsmc_config(d)?;
                 cfg.validate()?;
                 // Samples fall on whole steps only.
                 cfg.steps_per_interval(self.sample_interval)?;
                 Ok(AnyEngine::Dsmc(Box::new(DsmcEngine::new(&cfg)?)))
             }
-            (EngineKind::Md, Some(_)) => Err(invalid("engine", "md", "takes no DSMC parameters (f, cells, dt)")),
-            (EngineKind::Dsmc, None) => Err(invalid("engine", "dsmc", "needs f, cells and dt")),
         }
     }
 
@@ -288,9 +310,9 @@ impl RunSpec {
     /// Warnings the engine configuration raises (DSMC: few particles per
     /// cell, large dt accepted with force, rounded f N).
     pub fn warnings(&self) -> Vec<String> {
-        match &self.dsmc {
-            Some(d) => self.dsmc_config(d).map(|c| c.warnings()).unwrap_or_default(),
-            None => Vec::new(),
+        match &self.engine {
+            EngineChoice::Dsmc(d) => self.dsmc_config(d).map(|c| c.warnings()).unwrap_or_default(),
+            EngineChoice::Md => Vec::new(),
         }
     }
 
@@ -315,7 +337,7 @@ impl RunSpec {
         put("git_revision", git_revision.into());
         put("time_unit", "t* = lambda0 / v_th".into());
         put("velocity_unit", "v_th(0) = sqrt(2 T0 / m)".into());
-        if let Some(d) = &self.dsmc {
+        if let EngineChoice::Dsmc(d) = &self.engine {
             put("f", d.f.to_string());
             put("cells", d.cells.to_string());
             put("dt", d.dt.to_string());

@@ -10,8 +10,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use granflux_coordinator::store::{DB_FILE, PointRow, Store, SweepRow};
-use granflux_coordinator::tables::{TableContext, build_table_with, schema_versions};
+use granflux_coordinator::{DB_FILE, PointRow, Store, SweepRow, TableContext, build_table_with, schema_versions};
 use granflux_figures::{Choice, FiguresError, Format, Size, Tables, encode, paper_figures};
 
 use crate::usage::usage;

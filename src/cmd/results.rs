@@ -11,9 +11,9 @@ use arrow::array::{
     Array, BooleanArray, Float32Array, Float64Array, Int32Array, Int64Array, LargeStringArray, RecordBatch,
     StringArray, UInt32Array, UInt64Array,
 };
-use granflux_coordinator::ids::SweepId;
-use granflux_coordinator::store::{DB_FILE, PointRow, Store, SweepRow};
-use granflux_coordinator::tables::{TableContext, build_table_with, schema_versions};
+use granflux_coordinator::{
+    DB_FILE, PointRow, Store, SweepId, SweepRow, TableContext, build_table_with, schema_versions,
+};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Map, Value, json};
 

@@ -10,7 +10,7 @@ use anyhow::Context;
 use granflux_analysis::theory::Theory;
 use granflux_engine::dsmc::CollisionScheme;
 use granflux_engine::{Engine, EngineError, Sample};
-use granflux_format::{AnyEngine, AnyStats, DsmcParams, EngineTuning, RunSpec, TimeSeriesWriter};
+use granflux_format::{AnyEngine, AnyStats, DsmcParams, EngineChoice, EngineTuning, RunSpec, TimeSeriesWriter};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
 
@@ -96,7 +96,7 @@ fn engine_usage(err: EngineError) -> anyhow::Error {
 
 /// The run specification the flags describe (validated by the caller).
 pub(crate) fn spec_of(args: &SimulateArgs) -> anyhow::Result<RunSpec> {
-    let dsmc = match args.engine {
+    let engine = match args.engine {
         EngineKind::Md => {
             for (flag, given) in
                 [("--f", args.f.is_some()), ("--cells", args.cells.is_some()), ("--dt", args.dt.is_some())]
@@ -105,7 +105,7 @@ pub(crate) fn spec_of(args: &SimulateArgs) -> anyhow::Result<RunSpec> {
                     return Err(usage(format!("{flag}: only applies to --engine dsmc")));
                 }
             }
-            None
+            EngineChoice::Md
         }
         EngineKind::Dsmc => {
             let need = |flag: &str| usage(format!("{flag}: required with --engine dsmc"));
@@ -113,7 +113,7 @@ pub(crate) fn spec_of(args: &SimulateArgs) -> anyhow::Result<RunSpec> {
                 .collisions
                 .parse()
                 .map_err(|_| usage(format!("--collisions {}: must be paper or ntc", args.collisions)))?;
-            Some(DsmcParams {
+            EngineChoice::Dsmc(DsmcParams {
                 f: args.f.ok_or_else(|| need("--f"))?,
                 cells: args.cells.ok_or_else(|| need("--cells"))?,
                 dt: args.dt.ok_or_else(|| need("--dt"))?,
@@ -123,10 +123,7 @@ pub(crate) fn spec_of(args: &SimulateArgs) -> anyhow::Result<RunSpec> {
         }
     };
     Ok(RunSpec {
-        engine: match args.engine {
-            EngineKind::Md => granflux_format::EngineKind::Md,
-            EngineKind::Dsmc => granflux_format::EngineKind::Dsmc,
-        },
+        engine,
         alpha: args.alpha,
         n: args.n,
         density: args.density,
@@ -134,7 +131,6 @@ pub(crate) fn spec_of(args: &SimulateArgs) -> anyhow::Result<RunSpec> {
         sample_interval: args.sample_interval,
         relax: args.relax,
         seed: args.seed,
-        dsmc,
     })
 }
 
@@ -248,7 +244,7 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
         "git_revision": GIT_REVISION,
         "engine_version": granflux_engine::ENGINE_VERSION,
     });
-    let extra = match (&engine, &spec.dsmc) {
+    let extra = match (&engine, spec.engine.dsmc()) {
         (AnyEngine::Dsmc(e), Some(d)) => {
             let st = match at_measurement {
                 AnyStats::Dsmc(start) => e.stats().since(&start),

@@ -4,7 +4,7 @@
 use granflux_proto::v1 as pb;
 use serde_json::json;
 
-use crate::cmd::runner::{Conn, connect, runtime, status_err};
+use crate::cmd::client::{Conn, connect, runtime, status_err};
 
 /// Arguments of `granflux workers`.
 #[derive(Debug, clap::Args)]

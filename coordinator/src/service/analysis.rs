@@ -148,7 +148,7 @@ impl Coordinator {
                 .filter(|(_, q)| q.sweep == sweep && q.group_key == group_key)
                 .map(|(id, q)| {
                     let s = &q.spec;
-                    let cost = run_cost(s.n, s.tau, s.relax, s.dsmc.as_ref().map_or(1.0, |d| d.f));
+                    let cost = run_cost(s.n, s.tau, s.relax, s.engine.dsmc().map_or(1.0, |d| d.f));
                     (*id, s.n, q.jobs.len() as u32, cost)
                 })
                 .collect();

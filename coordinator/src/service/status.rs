@@ -29,7 +29,7 @@ pub(super) fn status_of(st: &State, sweep: SweepId) -> Option<pb::SweepStatus> {
     Some(pb::SweepStatus {
         sweep_id: sweep.0,
         name: s.name.clone(),
-        state: state.as_str().into(),
+        state: pb::SweepState::from(state).into(),
         jobs_total: c.total,
         jobs_queued: c.queued,
         jobs_running: c.running,
@@ -81,7 +81,7 @@ pub(super) fn target_running(st: &State, sweep: SweepId) -> bool {
 /// Short label of a point for `watch`.
 pub(super) fn point_label(spec: &RunSpec) -> String {
     let mut s = format!("{} alpha={} n={}", spec.engine.as_str(), spec.alpha, spec.n);
-    if let Some(d) = &spec.dsmc {
+    if let Some(d) = spec.engine.dsmc() {
         s.push_str(&format!(" f={} cells={} dt={} {}", d.f, d.cells, d.dt, d.scheme.as_str()));
     }
     s
@@ -93,7 +93,7 @@ pub(super) fn target_progress(points: &[(&PointId, &PointInfo)]) -> Vec<pb::Targ
     for (id, p) in points {
         let Some(t) = p.target else { continue };
         let (value, error) = p.progress.unwrap_or((f64::NAN, f64::NAN));
-        let state = p.target_state.unwrap_or(TargetState::Running).as_str().to_string();
+        let state = pb::TargetState::from(p.target_state.unwrap_or(TargetState::Running)).into();
         let runs = p.jobs.len() as u32;
         if t.quantity.is_group() {
             if let Some(&i) = groups.get(p.group_key.as_str()) {

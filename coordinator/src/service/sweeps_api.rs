@@ -40,7 +40,7 @@ impl pb::sweeps_server::Sweeps for Coordinator {
                         return;
                     }
                 };
-                let terminal = status.state != SweepState::Running.as_str();
+                let terminal = status.state() != pb::SweepState::Running;
                 if tx.send(Ok(status)).await.is_err() || terminal {
                     return;
                 }

@@ -1,0 +1,170 @@
+//! `granflux coordinator`: serves the gRPC coordinator on a data directory.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use granflux_coordinator::{CoordinatorConfig, SweepLimits};
+use granflux_proto::auth::Token;
+use tokio::net::TcpListener;
+
+use crate::cmd::client::runtime;
+use crate::cmd::logs::{self, LogArgs};
+use crate::cmd::simulate::GIT_REVISION;
+use crate::usage::usage;
+
+/// Arguments of `granflux coordinator`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct CoordinatorArgs {
+    /// Address to listen on (port 0 picks a free one; the address is printed).
+    #[arg(long, default_value = "127.0.0.1:7070")]
+    listen: String,
+    /// Data directory (SQLite database and Parquet files).
+    #[arg(long, default_value = "granflux-data")]
+    data: PathBuf,
+    /// Seconds without heartbeat before a lease expires.
+    #[arg(long, default_value_t = granflux_coordinator::DEFAULT_LEASE_TIMEOUT_MS as f64 / 1000.0)]
+    lease_timeout: f64,
+    /// Attempts a job gets before it fails for good (a lease that expired
+    /// because its worker died counts as one).
+    #[arg(long, default_value_t = granflux_coordinator::DEFAULT_MAX_ATTEMPTS)]
+    max_attempts: u32,
+    /// Write the listening address to this file once bound (for scripts).
+    #[arg(long)]
+    address_file: Option<PathBuf>,
+    /// File holding the shared-secret token every call must carry (default:
+    /// $GRANFLUX_TOKEN, if set). Required on a non-loopback address.
+    #[arg(long, env = "GRANFLUX_TOKEN_FILE")]
+    token_file: Option<PathBuf>,
+    /// Serve a non-loopback address without a token (not recommended).
+    #[arg(long)]
+    allow_no_token: bool,
+    /// TLS certificate chain (PEM); with --tls-key, serve https://.
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM).
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// Most samples (tau / sample_interval) one run of a submitted sweep may have.
+    #[arg(long, default_value_t = SweepLimits::default().max_samples_per_run)]
+    max_samples_per_run: u64,
+    /// Most samples one submitted sweep may store, in GiB (64 bytes a sample;
+    /// targets counted at max_runs).
+    #[arg(long, default_value_t = (SweepLimits::default().max_sweep_bytes >> 30) as f64)]
+    max_sweep_gib: f64,
+    #[command(flatten)]
+    log: LogArgs,
+    /// Also serve the read-only dashboard and /metrics over HTTP here
+    /// (e.g. 127.0.0.1:8080; a non-loopback address needs the token).
+    #[arg(long)]
+    http: Option<String>,
+    /// Write the dashboard's URL to this file once bound (for scripts).
+    #[arg(long, requires = "http")]
+    http_address_file: Option<PathBuf>,
+}
+
+/// The coordinator's configuration: what the flags set, the rest default.
+pub(crate) fn coordinator_config(
+    sched: granflux_coordinator::SchedConfig,
+    limits: SweepLimits,
+    token: Option<Token>,
+    tls: Option<(Vec<u8>, Vec<u8>)>,
+) -> CoordinatorConfig {
+    CoordinatorConfig { sched, limits, git_revision: GIT_REVISION.to_string(), token, tls, ..Default::default() }
+}
+
+pub(crate) async fn serve_on(
+    lock: granflux_coordinator::DataDirLock,
+    listener: TcpListener,
+    data: &Path,
+    cfg: CoordinatorConfig,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    granflux_coordinator::serve_locked(lock, data, cfg, listener, shutdown)
+        .await
+        .with_context(|| format!("coordinator on data directory {}", data.display()))
+}
+
+pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
+    logs::init("info", args.log.log_format)?;
+    let addr: SocketAddr = args
+        .listen
+        .parse()
+        .map_err(|_| usage(format!("--listen {}: expected HOST:PORT, e.g. 127.0.0.1:7070", args.listen)))?;
+    if !(args.lease_timeout.is_finite() && args.lease_timeout > 0.0) {
+        return Err(usage(format!("--lease-timeout {}: must be > 0 seconds", args.lease_timeout)));
+    }
+    if !(1..=100).contains(&args.max_attempts) {
+        return Err(usage(format!("--max-attempts {}: must be 1 to 100", args.max_attempts)));
+    }
+    if args.max_samples_per_run == 0 {
+        return Err(usage("--max-samples-per-run 0: must be at least 1"));
+    }
+    if !(args.max_sweep_gib.is_finite() && args.max_sweep_gib > 0.0) {
+        return Err(usage(format!("--max-sweep-gib {}: must be a number of GiB > 0", args.max_sweep_gib)));
+    }
+    let limits = SweepLimits {
+        max_samples_per_run: args.max_samples_per_run,
+        max_sweep_bytes: (args.max_sweep_gib * f64::from(1u32 << 30)).min(u64::MAX as f64) as u64,
+    };
+    let token = Token::from_file_or_env(args.token_file.as_deref()).map_err(|e| usage(e.to_string()))?;
+    if token.is_none() && !addr.ip().is_loopback() && !args.allow_no_token {
+        return Err(usage(format!(
+            "--listen {addr}: a non-loopback address needs a token (--token-file F or GRANFLUX_TOKEN), or --allow-no-token"
+        )));
+    }
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(c), Some(k)) => Some((
+            std::fs::read(c).map_err(|e| usage(format!("--tls-cert {}: {e}", c.display())))?,
+            std::fs::read(k).map_err(|e| usage(format!("--tls-key {}: {e}", k.display())))?,
+        )),
+        _ => None,
+    };
+    let scheme = if tls.is_some() { "https" } else { "http" };
+    runtime()?.block_on(async move {
+        let listener = TcpListener::bind(addr).await.map_err(|e| usage(format!("--listen {addr}: {e}")))?;
+        let local = listener.local_addr()?;
+        // Own the data directory before announcing anything: a second
+        // coordinator on it must not overwrite the first's address file.
+        let lock = granflux_coordinator::DataDirLock::acquire(&args.data, &format!("{scheme}://{local}"))?;
+        let shutdown = async {
+            let _ = tokio::signal::ctrl_c().await;
+        };
+        let sched = granflux_coordinator::SchedConfig {
+            lease_timeout_ms: (args.lease_timeout * 1000.0) as u64,
+            max_attempts: args.max_attempts,
+        };
+        if let Some(listen) = &args.http {
+            let http = crate::cmd::http::Http {
+                listen,
+                address_file: args.http_address_file.as_deref(),
+                grpc: local,
+                tls_cert: tls.as_ref().map(|t| t.0.clone()),
+                token: token.clone(),
+                allow_no_token: args.allow_no_token,
+                data_dir: args.data.clone(),
+            };
+            crate::cmd::http::start(http).await?;
+        }
+        let token_note = if token.is_some() { "required" } else { "not required" };
+        let cfg = coordinator_config(sched, limits, token, tls);
+        // Announced once the database is open and the state rebuilt: a
+        // script that waits for the address file finds a coordinator that
+        // answers (or none, with the reason on stderr).
+        let announce = || {
+            println!(
+                "granflux coordinator listening on {scheme}://{local} (data: {}, token {token_note})",
+                args.data.display()
+            );
+            match &args.address_file {
+                Some(f) => std::fs::write(f, format!("{scheme}://{local}\n")).map_err(|e| {
+                    granflux_coordinator::CoordinatorError::Storage(format!("--address-file {}: {e}", f.display()))
+                }),
+                None => Ok(()),
+            }
+        };
+        granflux_coordinator::serve_announced(lock, &args.data, cfg, listener, shutdown, announce)
+            .await
+            .with_context(|| format!("coordinator on data directory {}", args.data.display()))
+    })
+}

@@ -1,0 +1,153 @@
+//! A sweep's status as users see it, shared by `watch`, `status` and
+//! `run`: the `--json` object, one line per precision target, following a
+//! sweep to its end with a progress bar, and how it ended.
+
+use std::io::IsTerminal;
+use std::time::Duration;
+
+use granflux_proto::v1 as pb;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::{Value, json};
+use tokio_stream::StreamExt;
+
+use crate::cmd::client::{Client, printable, pull_bytes, status_err};
+use crate::cmd::results::{print_results, table_rows};
+
+pub(crate) fn status_json(s: &pb::SweepStatus) -> Value {
+    json!({
+        "sweep_id": s.sweep_id,
+        "name": s.name,
+        "state": s.state().label(),
+        "jobs_total": s.jobs_total,
+        "jobs_queued": s.jobs_queued,
+        "jobs_running": s.jobs_running,
+        "jobs_done": s.jobs_done,
+        "jobs_failed": s.jobs_failed,
+        "jobs_cancelled": s.jobs_cancelled,
+        "samples_received": s.samples_received,
+        "collisions_per_second": s.collisions_per_second,
+        "eta_seconds": if s.eta_seconds >= 0.0 { json!(s.eta_seconds) } else { Value::Null },
+        "points_total": s.points_total,
+        "points_analyzed": s.points_analyzed,
+        "extrapolations": s.extrapolations,
+        "recent_errors": s.recent_errors,
+        "targets": s.targets.iter().map(|t| json!({
+            "point_id": t.point_id,
+            "label": t.label,
+            "quantity": t.quantity,
+            "value": finite_or_null(t.value),
+            "error": finite_or_null(t.error),
+            "goal_error": finite_or_null(t.goal_error),
+            "runs": t.runs,
+            "max_runs": t.max_runs,
+            "state": t.state().label(),
+        })).collect::<Vec<_>>(),
+    })
+}
+
+fn finite_or_null(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// One line per precision target: value, error against the goal, runs.
+pub(crate) fn target_lines(s: &pb::SweepStatus) -> Vec<String> {
+    s.targets
+        .iter()
+        .map(|t| {
+            let est = if t.value.is_finite() {
+                format!("{} = {:.5} +- {:.5} (goal {:.5})", t.quantity, t.value, t.error, t.goal_error)
+            } else {
+                format!("{} = (no estimate yet)", t.quantity)
+            };
+            format!("  target {}: {est}, runs {}/{} max, {}", t.label, t.runs, t.max_runs, t.state())
+        })
+        .collect()
+}
+
+/// Follows a sweep to its end, printing progress; returns the last status.
+pub(crate) async fn follow(client: &mut Client, id: u64, json_lines: bool) -> anyhow::Result<pb::SweepStatus> {
+    let mut stream = client.watch_sweep(pb::WatchSweepRequest { sweep_id: id }).await.map_err(status_err)?.into_inner();
+    let bar = if !json_lines && std::io::stderr().is_terminal() {
+        let b = ProgressBar::new(0);
+        b.set_style(
+            ProgressStyle::with_template("{spinner} {elapsed_precise} [{bar:30}] {pos}/{len} jobs {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let mut last = None;
+    let mut last_line = std::time::Instant::now() - Duration::from_secs(60);
+    while let Some(s) = stream.next().await {
+        let s = s.map_err(status_err)?;
+        if json_lines {
+            println!("{}", status_json(&s));
+        } else {
+            bar.set_length(s.jobs_total);
+            bar.set_position(s.jobs_done + s.jobs_failed + s.jobs_cancelled);
+            let eta = if s.eta_seconds >= 0.0 { format!("{:.0}s", s.eta_seconds) } else { "?".into() };
+            let targets = if s.targets.is_empty() {
+                String::new()
+            } else {
+                let met = s.targets.iter().filter(|t| t.state() == pb::TargetState::Met).count();
+                let worst = s
+                    .targets
+                    .iter()
+                    .filter(|t| t.state() == pb::TargetState::Running && t.goal_error > 0.0)
+                    .map(|t| t.error / t.goal_error)
+                    .fold(f64::NAN, f64::max);
+                format!(", targets {met}/{} met (worst error/goal {worst:.2})", s.targets.len())
+            };
+            bar.set_message(format!(
+                "{} running, {} failed, {:.2e} coll/s, ETA {eta}, points {}/{}{targets}",
+                s.jobs_running, s.jobs_failed, s.collisions_per_second, s.points_analyzed, s.points_total
+            ));
+            if bar.is_hidden() && (last_line.elapsed() > Duration::from_secs(5) || s.state() != pb::SweepState::Running)
+            {
+                eprintln!(
+                    "sweep {} {}: {}/{} jobs done, {} running, {} failed, points analysed {}/{}",
+                    s.sweep_id,
+                    s.state(),
+                    s.jobs_done,
+                    s.jobs_total,
+                    s.jobs_running,
+                    s.jobs_failed,
+                    s.points_analyzed,
+                    s.points_total
+                );
+                for line in target_lines(&s) {
+                    eprintln!("{line}");
+                }
+                last_line = std::time::Instant::now();
+            }
+        }
+        last = Some(s);
+    }
+    bar.finish_and_clear();
+    last.ok_or_else(|| anyhow::anyhow!("the coordinator closed the watch without a status"))
+}
+
+pub(crate) fn finished_ok(s: &pb::SweepStatus) -> anyhow::Result<()> {
+    match s.state() {
+        pb::SweepState::Done => Ok(()),
+        other => {
+            let errors = printable(&s.recent_errors.join("; "));
+            Err(anyhow::anyhow!(
+                "sweep {} ended {other} ({} jobs failed){}",
+                s.sweep_id,
+                s.jobs_failed,
+                if errors.is_empty() { String::new() } else { format!(": {errors}") }
+            ))
+        }
+    }
+}
+
+/// The results table of a finished sweep, pulled from the coordinator.
+pub(crate) async fn print_pulled_results(client: &mut Client, id: u64) -> anyhow::Result<()> {
+    let points = table_rows(pull_bytes(client, id, "points").await?)?;
+    let extrapolations = table_rows(pull_bytes(client, id, "extrapolations").await?)?;
+    print_results(&points, &extrapolations);
+    Ok(())
+}

@@ -1,0 +1,170 @@
+//! `granflux run`: an embedded coordinator on 127.0.0.1:0 plus local
+//! workers, through the same gRPC code paths as a cluster, following the
+//! sweep to its end and printing its results.
+
+use std::path::PathBuf;
+
+use granflux_coordinator::SweepLimits;
+use granflux_proto::v1 as pb;
+use serde_json::json;
+use tokio::net::TcpListener;
+
+use crate::cmd::client::{connect_with, cores, hostname, printable, pull_bytes, runtime, status_err};
+use crate::cmd::coordinator::{coordinator_config, serve_on};
+use crate::cmd::logs::{self, LogArgs};
+use crate::cmd::progress::{finished_ok, follow};
+use crate::cmd::results::{print_results, table_rows};
+use crate::cmd::submit::{read_sweep, submit_text, submitted_json};
+use crate::usage::usage;
+
+/// Arguments of `granflux run`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct RunArgs {
+    /// The sweep file (TOML).
+    sweep: PathBuf,
+    /// Local workers (one job each at a time; default: the number of cores).
+    #[arg(long)]
+    workers: Option<usize>,
+    /// Data directory; results stay there and can be served later with
+    /// `granflux coordinator --data DIR`.
+    #[arg(long, default_value = "granflux-data")]
+    data: PathBuf,
+    /// Progress and results as JSON lines.
+    #[arg(long)]
+    json: bool,
+    /// Recompute jobs identical to ones already stored in DIR.
+    #[arg(long)]
+    force: bool,
+    #[command(flatten)]
+    log: LogArgs,
+    /// Also serve the read-only dashboard and /metrics over HTTP on this
+    /// loopback address while the sweep runs (e.g. 127.0.0.1:8080).
+    #[arg(long)]
+    http: Option<String>,
+}
+
+pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
+    // Warnings only by default: the progress bar and the results are the output.
+    logs::init("warn", args.log.log_format)?;
+    let text = read_sweep(&args.sweep)?;
+    // Validate before starting anything, so a bad file fails fast with exit 2.
+    granflux_coordinator::parse_sweep(&text, &args.sweep.display().to_string()).map_err(|e| usage(e.to_string()))?;
+    let n_workers = args.workers.unwrap_or_else(cores);
+    if n_workers == 0 || n_workers > granflux_proto::wire::MAX_WORKER_SLOTS as usize {
+        return Err(usage(format!("--workers {n_workers}: must be 1 to {}", granflux_proto::wire::MAX_WORKER_SLOTS)));
+    }
+    std::fs::create_dir_all(&args.data).map_err(|e| usage(format!("--data {}: {e}", args.data.display())))?;
+    runtime()?.block_on(async move {
+        let listener = TcpListener::bind("127.0.0.1:0").await?;
+        let url = format!("http://{}", listener.local_addr()?);
+        // The embedded coordinator owns the data directory like any other:
+        // refused at once (naming the holder) next to a live coordinator.
+        let lock = granflux_coordinator::DataDirLock::acquire(&args.data, &format!("{url} (granflux run)"))?;
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let mut server_stop = stop_rx.clone();
+        let data = args.data.clone();
+        let server = tokio::spawn(async move {
+            serve_on(
+                lock,
+                listener,
+                &data,
+                coordinator_config(Default::default(), SweepLimits::default(), None, None),
+                async move {
+                let _ = server_stop.changed().await;
+            })
+            .await
+        });
+        let mut workers = Vec::new();
+        for _ in 0..n_workers {
+            let cfg = granflux_worker::WorkerConfig {
+                coordinator: url.clone(),
+                slots: 1,
+                chunk_samples: granflux_worker::DEFAULT_CHUNK_SAMPLES,
+                idle_timeout: None,
+                hostname: hostname(),
+                token: None,
+                ca_cert: None,
+                checkpoint_interval: Some(granflux_worker::DEFAULT_CHECKPOINT_INTERVAL),
+            };
+            workers.push(tokio::spawn(granflux_worker::run_worker(cfg, stop_rx.clone())));
+        }
+        if let Some(listen) = &args.http {
+            let grpc = url.trim_start_matches("http://").parse()?;
+            let http = crate::cmd::http::Http {
+                listen,
+                address_file: None,
+                grpc,
+                tls_cert: None,
+                token: None,
+                allow_no_token: false,
+                data_dir: args.data.clone(),
+            };
+            crate::cmd::http::start(http).await?;
+        }
+        let mut client = connect_with(&url, None, None).await?;
+        let reply = submit_text(&mut client, text, &args.sweep, args.force).await?;
+        if args.json {
+            let mut v = submitted_json(&reply);
+            v["data"] = json!(args.data);
+            v["coordinator"] = json!(url);
+            println!("{v}");
+        } else {
+            eprintln!(
+                "sweep {} ({}): {} points, {} jobs ({} reused from stored identical jobs) on {n_workers} local workers; data in {}; coordinator at {url} (status, pull, cancel)",
+                reply.sweep_id, printable(&reply.name), reply.points, reply.jobs, reply.reused, args.data.display()
+            );
+        }
+        // Ctrl-C cancels the sweep (its finished runs are analysed and kept:
+        // running the same file again reuses them) and stops.
+        let mut watcher = client.clone();
+        let followed = tokio::select! {
+            last = follow(&mut watcher, reply.sweep_id, args.json) => Some(last?),
+            _ = tokio::signal::ctrl_c() => None,
+        };
+        let last = match followed {
+            Some(last) => last,
+            None => {
+                let s = client
+                    .cancel_sweep(pb::CancelSweepRequest { sweep_id: reply.sweep_id })
+                    .await
+                    .map_err(status_err)?
+                    .into_inner();
+                let _ = stop_tx.send(true);
+                for w in workers {
+                    let _ = w.await;
+                }
+                let _ = server.await;
+                return Err(anyhow::anyhow!(
+                    "interrupted: sweep {} cancelled ({} jobs done and kept, {} cancelled, {} of {} points analysed); \
+                     running the same sweep file again with --data {} reuses the finished runs",
+                    s.sweep_id,
+                    s.jobs_done,
+                    s.jobs_cancelled,
+                    s.points_analyzed,
+                    s.points_total,
+                    args.data.display()
+                ));
+            }
+        };
+        let points = table_rows(pull_bytes(&mut client, reply.sweep_id, "points").await?)?;
+        let extrapolations = table_rows(pull_bytes(&mut client, reply.sweep_id, "extrapolations").await?)?;
+        let _ = stop_tx.send(true);
+        for w in workers {
+            let _ = w.await;
+        }
+        let _ = server.await;
+        if args.json {
+            println!("{}", json!({"sweep_id": reply.sweep_id, "state": last.state().label(), "points": points, "extrapolations": extrapolations}));
+        } else {
+            print_results(&points, &extrapolations);
+            eprintln!(
+                "results stay in {}; print them again with `granflux results {}`, tables with `granflux pull {} --data {} --table points --out points.parquet` (or .csv)",
+                args.data.display(),
+                args.data.display(),
+                reply.sweep_id,
+                args.data.display()
+            );
+        }
+        finished_ok(&last)
+    })
+}

@@ -1,0 +1,92 @@
+//! `granflux worker`: leases jobs from a coordinator and runs them.
+
+use std::time::Duration;
+
+use anyhow::Context;
+
+use crate::cmd::client::{Conn, cores, hostname, runtime};
+use crate::cmd::logs::{self, LogArgs};
+use crate::usage::usage;
+
+/// Arguments of `granflux worker`.
+#[derive(Debug, clap::Args)]
+pub(crate) struct WorkerArgs {
+    #[command(flatten)]
+    conn: Conn,
+    /// Jobs run at once (default: the number of cores).
+    #[arg(long)]
+    slots: Option<usize>,
+    /// Exit after this many seconds without work (default: never).
+    #[arg(long)]
+    idle_timeout: Option<f64>,
+    /// Samples per streamed chunk.
+    #[arg(long, default_value_t = granflux_worker::DEFAULT_CHUNK_SAMPLES)]
+    chunk_samples: usize,
+    /// Seconds between the engine checkpoints sent with chunks (a re-leased
+    /// job resumes from its last one); 0 sends one with every chunk.
+    #[arg(long, default_value_t = granflux_worker::DEFAULT_CHECKPOINT_INTERVAL.as_secs_f64())]
+    checkpoint_interval: f64,
+    #[command(flatten)]
+    log: LogArgs,
+}
+
+pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
+    logs::init("info", args.log.log_format)?;
+    let slots = args.slots.unwrap_or_else(cores);
+    if slots == 0 || slots > granflux_proto::wire::MAX_WORKER_SLOTS as usize {
+        return Err(usage(format!(
+            "--slots {slots}: must be 1 to {} (run several workers on a bigger node)",
+            granflux_proto::wire::MAX_WORKER_SLOTS
+        )));
+    }
+    if args.chunk_samples == 0 || args.chunk_samples > granflux_proto::wire::MAX_CHUNK_SAMPLES {
+        return Err(usage(format!(
+            "--chunk-samples {}: must be in [1, {}]",
+            args.chunk_samples,
+            granflux_proto::wire::MAX_CHUNK_SAMPLES
+        )));
+    }
+    if !(args.checkpoint_interval.is_finite() && args.checkpoint_interval >= 0.0) {
+        return Err(usage(format!(
+            "--checkpoint-interval {}: must be a number of seconds >= 0",
+            args.checkpoint_interval
+        )));
+    }
+    if let Some(t) = args.idle_timeout
+        && !(t.is_finite() && t >= 0.0)
+    {
+        return Err(usage(format!("--idle-timeout {t}: must be a number of seconds >= 0")));
+    }
+    let cfg = granflux_worker::WorkerConfig {
+        coordinator: args.conn.coordinator.clone(),
+        slots,
+        chunk_samples: args.chunk_samples,
+        idle_timeout: args.idle_timeout.map(Duration::from_secs_f64),
+        hostname: hostname(),
+        token: args.conn.token()?,
+        ca_cert: args.conn.ca()?,
+        checkpoint_interval: Some(Duration::from_secs_f64(args.checkpoint_interval)),
+    };
+    runtime()?.block_on(async move {
+        // Ctrl-C: lease nothing more, finish the running jobs. SIGTERM (a
+        // cluster's preemption): stop the running jobs at their next
+        // checkpoint and hand them back, not counted as attempts.
+        let (tx, rx) = tokio::sync::watch::channel(false);
+        let hand_back = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .context("installing the SIGTERM handler")?;
+        let flag = hand_back.clone();
+        tokio::spawn(async move {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => flag.store(true, std::sync::atomic::Ordering::Relaxed),
+            }
+            let _ = tx.send(true);
+        });
+        let report = granflux_worker::run_worker_handing_back(cfg, rx, hand_back)
+            .await
+            .map_err(|e| usage(format!("--coordinator {}: {e}", args.conn.coordinator)))?;
+        eprintln!("worker done: {} jobs completed, {} failed", report.jobs_done, report.jobs_failed);
+        Ok(())
+    })
+}
