@@ -23,7 +23,12 @@ use crate::store::ChunkRow;
 use crate::sweep::AnalysisSettings;
 
 /// Writes one chunk file; returns its path relative to `dir`.
-pub fn write_chunk(dir: &Path, attempt: AttemptId, seq: u64, samples: &[Sample]) -> Result<String, CoordinatorError> {
+pub(crate) fn write_chunk(
+    dir: &Path,
+    attempt: AttemptId,
+    seq: u64,
+    samples: &[Sample],
+) -> Result<String, CoordinatorError> {
     let rel = format!("chunks/a{attempt}/{seq:08}.parquet");
     let path = dir.join(&rel);
     if let Some(parent) = path.parent() {
@@ -49,7 +54,7 @@ fn push_all(w: &mut TimeSeriesWriter, ts: &TimeSeries) -> Result<(), Coordinator
 
 /// A job's run file as assembled.
 #[derive(Debug, Clone, PartialEq)]
-pub struct AssembledRun {
+pub(crate) struct AssembledRun {
     /// Relative to the data directory.
     pub path: String,
     /// Mean T_g / T0 over the samples.
@@ -63,7 +68,7 @@ pub struct AssembledRun {
 /// Assembles a finished attempt's chunks into the job's run file, placed
 /// with create-new semantics ([`crate::integrity::place_new`]: a stored run
 /// file is never replaced by other contents).
-pub fn assemble_run(
+pub(crate) fn assemble_run(
     dir: &Path,
     sweep: SweepId,
     job: JobId,
@@ -102,7 +107,7 @@ pub fn assemble_run(
 
 /// Writes `bytes` to `dir/rel` atomically (`granflux_format::atomic`), so a
 /// crash leaves the old file or the new one, never a torn one.
-pub fn write_atomic(dir: &Path, rel: &str, bytes: &[u8]) -> Result<(), CoordinatorError> {
+pub(crate) fn write_atomic(dir: &Path, rel: &str, bytes: &[u8]) -> Result<(), CoordinatorError> {
     let path = dir.join(rel);
     let io = |e: std::io::Error| CoordinatorError::Storage(format!("{}: {e}", path.display()));
     if let Some(parent) = path.parent() {
@@ -112,7 +117,7 @@ pub fn write_atomic(dir: &Path, rel: &str, bytes: &[u8]) -> Result<(), Coordinat
 }
 
 /// Removes files given relative to `dir`, and their directories once empty.
-pub fn remove_files(dir: &Path, rels: &[String]) {
+pub(crate) fn remove_files(dir: &Path, rels: &[String]) {
     for rel in rels {
         let path = dir.join(rel);
         let _ = std::fs::remove_file(&path);
@@ -124,7 +129,7 @@ pub fn remove_files(dir: &Path, rels: &[String]) {
 
 /// Removes every file under `dir/sub` whose relative path is not in `keep`
 /// (start-up cleanup of superseded chunks and checkpoints).
-pub fn remove_unreferenced(dir: &Path, sub: &str, keep: &std::collections::HashSet<String>) {
+pub(crate) fn remove_unreferenced(dir: &Path, sub: &str, keep: &std::collections::HashSet<String>) {
     fn walk(dir: &Path, at: &Path, keep: &std::collections::HashSet<String>) {
         let Ok(entries) = std::fs::read_dir(at) else { return };
         for e in entries.flatten() {
@@ -145,14 +150,14 @@ pub fn remove_unreferenced(dir: &Path, sub: &str, keep: &std::collections::HashS
 }
 
 /// Removes an attempt's chunk directory (after its run file is recorded).
-pub fn remove_chunks(dir: &Path, attempt: AttemptId) {
+pub(crate) fn remove_chunks(dir: &Path, attempt: AttemptId) {
     let _ = std::fs::remove_dir_all(dir.join(format!("chunks/a{attempt}")));
 }
 
 /// Analyses one point from its run files: the record `granflux analyze
 /// --json` prints plus the correlation, with the settings used (`modes`,
 /// `estimator`, `fit_window`).
-pub fn analyze_runs(
+pub(crate) fn analyze_runs(
     dir: &Path,
     spec: &RunSpec,
     settings: &AnalysisSettings,
@@ -182,6 +187,6 @@ pub fn analyze_runs(
 /// The N -> infinity fit of one group from its points' `(N, analysis)`
 /// ([`ExtrapolationReport::from_points`]: by the points' estimator, with
 /// the paper's and every other route beside it).
-pub fn extrapolate_group(points: &[(usize, &PointReport)]) -> Result<ExtrapolationReport, CoordinatorError> {
+pub(crate) fn extrapolate_group(points: &[(usize, &PointReport)]) -> Result<ExtrapolationReport, CoordinatorError> {
     ExtrapolationReport::from_points(points).map_err(|e| CoordinatorError::InvalidData(format!("extrapolation: {e}")))
 }

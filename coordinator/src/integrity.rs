@@ -15,7 +15,7 @@ use crate::CoordinatorError;
 use crate::ids::JobId;
 
 /// The SHA-256 of a file, as lowercase hex.
-pub fn sha256_file(path: &Path) -> Result<String, CoordinatorError> {
+pub(crate) fn sha256_file(path: &Path) -> Result<String, CoordinatorError> {
     let io = |e: std::io::Error| CoordinatorError::Storage(format!("{}: {e}", path.display()));
     let mut file = std::fs::File::open(path).map_err(io)?;
     let mut hasher = Sha256::new();
@@ -39,7 +39,7 @@ fn hex(bytes: &[u8]) -> String {
 /// same checksum is the same run (a completion retried after its row failed
 /// to store) and is kept; one with another checksum is refused, naming it.
 /// Either way `tmp` is removed. Returns the checksum of the file in place.
-pub fn place_new(tmp: &Path, path: &Path) -> Result<String, CoordinatorError> {
+pub(crate) fn place_new(tmp: &Path, path: &Path) -> Result<String, CoordinatorError> {
     let result = place_new_inner(tmp, path);
     let _ = std::fs::remove_file(tmp);
     result
@@ -77,7 +77,7 @@ fn place_new_inner(tmp: &Path, path: &Path) -> Result<String, CoordinatorError> 
 /// recorded: those are checked by job id only), and the `job_id` its
 /// metadata names against `job`, the job it was written for. The error
 /// names the file.
-pub fn verify_run(dir: &Path, rel: &str, sha256: Option<&str>, job: JobId) -> Result<(), CoordinatorError> {
+pub(crate) fn verify_run(dir: &Path, rel: &str, sha256: Option<&str>, job: JobId) -> Result<(), CoordinatorError> {
     let path = dir.join(rel);
     let corrupt = |what: String| CoordinatorError::Corrupt(format!("run file {}: {what}", path.display()));
     if let Some(expected) = sha256 {

@@ -123,7 +123,7 @@ impl From<JobState> for JobStatus {
 /// What a stored job is to the scheduler when the coordinator (re)starts:
 /// no lease survives a restart, so a job stored as running waits for a
 /// worker again.
-pub fn job_state_on_restart(stored: JobStatus) -> JobState {
+pub(crate) fn job_state_on_restart(stored: JobStatus) -> JobState {
     match stored {
         JobStatus::Done => JobState::Done,
         JobStatus::Failed => JobState::Failed,
@@ -134,7 +134,7 @@ pub fn job_state_on_restart(stored: JobStatus) -> JobState {
 
 /// A job's state after one of its attempts ended without completing
 /// (expired, failed, refused): queued again while attempts remain.
-pub fn job_status_after(retry: Retry) -> JobStatus {
+pub(crate) fn job_status_after(retry: Retry) -> JobStatus {
     match retry {
         Retry::Requeued => JobStatus::Queued,
         Retry::GaveUp => JobStatus::Failed,

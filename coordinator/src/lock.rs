@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use crate::CoordinatorError;
 
 /// The lock file's name inside the data directory.
-pub const LOCK_FILE: &str = "granflux.lock";
+pub(crate) const LOCK_FILE: &str = "granflux.lock";
 
 /// The held lock; dropping it releases the directory.
 #[derive(Debug)]

@@ -27,7 +27,7 @@ fn nan() -> f64 {
 
 /// A point's run specification as stored (the seed is stored per job).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SpecRecord {
+pub(crate) struct SpecRecord {
     /// `md` or `dsmc`.
     pub engine: String,
     /// Restitution coefficient.
@@ -78,7 +78,7 @@ impl From<&RunSpec> for SpecRecord {
 impl SpecRecord {
     /// The run specification (seed 0), or an error naming the missing or
     /// invalid field.
-    pub fn to_spec(&self) -> Result<RunSpec, CoordinatorError> {
+    pub(crate) fn to_spec(&self) -> Result<RunSpec, CoordinatorError> {
         let bad = |k: &str| CoordinatorError::Storage(format!("stored point lacks a valid `{k}`: {self:?}"));
         let engine = EngineKind::from_str(&self.engine).map_err(|_| bad("engine"))?;
         let engine = match engine {

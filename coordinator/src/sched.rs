@@ -59,7 +59,7 @@ impl JobState {
 
 /// One job as the scheduler sees it.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct JobEntry {
+pub(crate) struct JobEntry {
     /// Its sweep.
     pub sweep: SweepId,
     /// Its point.
@@ -86,7 +86,7 @@ pub struct Resume {
 
 /// A live lease.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Lease {
+pub(crate) struct Lease {
     /// The job.
     pub job: JobId,
     /// The worker holding it.
@@ -101,7 +101,7 @@ pub struct Lease {
 
 /// What to do with an incoming chunk.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ChunkVerdict {
+pub(crate) enum ChunkVerdict {
     /// The next chunk: store it.
     Accept,
     /// Already stored (a replay): acknowledge, store nothing.
@@ -110,7 +110,7 @@ pub enum ChunkVerdict {
 
 /// Why a request was refused.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Refusal {
+pub(crate) enum Refusal {
     /// The attempt is not (or no longer) leased.
     NoLease(AttemptId),
     /// The chunk skips ahead of the expected sequence number.
@@ -149,7 +149,7 @@ impl std::fmt::Display for Refusal {
 
 /// The outcome of a failure report or an expiry.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Retry {
+pub(crate) enum Retry {
     /// Back in the queue.
     Requeued,
     /// Failed for good (not retryable, or too many attempts).
@@ -158,7 +158,7 @@ pub enum Retry {
 
 /// Counters of one sweep's jobs.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Counts {
+pub(crate) struct Counts {
     /// All jobs.
     pub total: u64,
     /// Queued.
@@ -175,14 +175,14 @@ pub struct Counts {
 
 impl Counts {
     /// No job is queued or running.
-    pub fn finished(&self) -> bool {
+    pub(crate) fn finished(&self) -> bool {
         self.queued == 0 && self.running == 0
     }
 }
 
 /// What a cluster allocator needs to know: queued work against free slots.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct ClusterCounts {
+pub(crate) struct ClusterCounts {
     /// Jobs waiting for a worker, over all sweeps.
     pub jobs_queued: u64,
     /// Jobs leased right now.
@@ -204,7 +204,7 @@ struct WorkerSeen {
 
 /// One live worker, as `granflux workers` lists it.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct LiveWorker {
+pub(crate) struct LiveWorker {
     /// Id.
     pub id: WorkerId,
     /// Host name it registered with; empty for a worker registered with an
@@ -220,7 +220,7 @@ pub struct LiveWorker {
 
 /// The scheduler state.
 #[derive(Debug, Clone, Default)]
-pub struct Scheduler {
+pub(crate) struct Scheduler {
     cfg: SchedConfig,
     jobs: BTreeMap<JobId, JobEntry>,
     queue: VecDeque<JobId>,
@@ -233,18 +233,13 @@ pub struct Scheduler {
 
 impl Scheduler {
     /// An empty scheduler; attempt ids start after `last_attempt`.
-    pub fn new(cfg: SchedConfig, last_attempt: u64) -> Self {
+    pub(crate) fn new(cfg: SchedConfig, last_attempt: u64) -> Self {
         Scheduler { cfg, next_attempt: last_attempt + 1, ..Default::default() }
-    }
-
-    /// The configuration.
-    pub fn config(&self) -> SchedConfig {
-        self.cfg
     }
 
     /// Adds a job in `state` (queued jobs join the back of the queue;
     /// running is not allowed here: a restarted coordinator requeues them).
-    pub fn add_job(&mut self, id: JobId, sweep: SweepId, point: PointId, state: JobState, attempts: u32) {
+    pub(crate) fn add_job(&mut self, id: JobId, sweep: SweepId, point: PointId, state: JobState, attempts: u32) {
         let state = if matches!(state, JobState::Running(_)) { JobState::Queued } else { state };
         if state == JobState::Queued {
             self.queue.push_back(id);
@@ -253,7 +248,7 @@ impl Scheduler {
     }
 
     /// Records a checkpoint a job's next attempt may resume from.
-    pub fn set_resume(&mut self, job: JobId, resume: Option<Resume>) {
+    pub(crate) fn set_resume(&mut self, job: JobId, resume: Option<Resume>) {
         if let Some(e) = self.jobs.get_mut(&job) {
             e.resume = resume;
         }
@@ -261,7 +256,7 @@ impl Scheduler {
 
     /// Takes back a resume point given with a lease (its checkpoint could
     /// not be read): the attempt starts from sample 0.
-    pub fn restart_from_zero(&mut self, attempt: AttemptId) {
+    pub(crate) fn restart_from_zero(&mut self, attempt: AttemptId) {
         if let Some(l) = self.leases.get_mut(&attempt) {
             l.next_seq = 0;
             l.samples = 0;
@@ -272,18 +267,18 @@ impl Scheduler {
     }
 
     /// A job's entry.
-    pub fn job(&self, id: JobId) -> Option<&JobEntry> {
+    pub(crate) fn job(&self, id: JobId) -> Option<&JobEntry> {
         self.jobs.get(&id)
     }
 
     /// A live lease.
-    pub fn lease_of(&self, attempt: AttemptId) -> Option<&Lease> {
+    pub(crate) fn lease_of(&self, attempt: AttemptId) -> Option<&Lease> {
         self.leases.get(&attempt)
     }
 
     /// Gives the next queued job to `worker`. A job with a resume point
     /// starts its chunks at the point's sequence number and sample index.
-    pub fn lease(&mut self, worker: WorkerId, now_ms: u64) -> Option<(JobId, AttemptId)> {
+    pub(crate) fn lease(&mut self, worker: WorkerId, now_ms: u64) -> Option<(JobId, AttemptId)> {
         while let Some(job) = self.queue.pop_front() {
             let Some(entry) = self.jobs.get_mut(&job) else { continue };
             if entry.state != JobState::Queued {
@@ -304,13 +299,13 @@ impl Scheduler {
     }
 
     /// True when nothing is queued.
-    pub fn queue_empty(&self) -> bool {
+    pub(crate) fn queue_empty(&self) -> bool {
         self.queue.is_empty()
     }
 
     /// Renews the leases `worker` reports; returns those it must abandon
     /// (unknown, expired, cancelled or held by another worker).
-    pub fn heartbeat(&mut self, worker: WorkerId, attempts: &[AttemptId], now_ms: u64) -> Vec<AttemptId> {
+    pub(crate) fn heartbeat(&mut self, worker: WorkerId, attempts: &[AttemptId], now_ms: u64) -> Vec<AttemptId> {
         let mut abandon = Vec::new();
         for a in attempts {
             match self.leases.get_mut(a) {
@@ -323,7 +318,7 @@ impl Scheduler {
 
     /// Expires overdue leases; their jobs are requeued (at the front) or
     /// failed after too many attempts.
-    pub fn expire(&mut self, now_ms: u64) -> Vec<(AttemptId, JobId, Retry)> {
+    pub(crate) fn expire(&mut self, now_ms: u64) -> Vec<(AttemptId, JobId, Retry)> {
         let overdue: Vec<AttemptId> =
             self.leases.iter().filter(|(_, l)| l.deadline_ms <= now_ms).map(|(a, _)| *a).collect();
         overdue
@@ -349,7 +344,7 @@ impl Scheduler {
     }
 
     /// Checks a chunk against the attempt's lease.
-    pub fn check_chunk(&self, attempt: AttemptId, seq: u64, first_sample: u64) -> Result<ChunkVerdict, Refusal> {
+    pub(crate) fn check_chunk(&self, attempt: AttemptId, seq: u64, first_sample: u64) -> Result<ChunkVerdict, Refusal> {
         let lease = self.leases.get(&attempt).ok_or(Refusal::NoLease(attempt))?;
         if seq < lease.next_seq {
             return Ok(ChunkVerdict::Duplicate);
@@ -364,7 +359,7 @@ impl Scheduler {
     }
 
     /// Records a stored chunk (and renews the lease: data is liveness).
-    pub fn chunk_stored(&mut self, attempt: AttemptId, rows: u64, now_ms: u64) {
+    pub(crate) fn chunk_stored(&mut self, attempt: AttemptId, rows: u64, now_ms: u64) {
         if let Some(l) = self.leases.get_mut(&attempt) {
             l.next_seq += 1;
             l.samples += rows;
@@ -373,7 +368,7 @@ impl Scheduler {
     }
 
     /// Finishes an attempt successfully.
-    pub fn complete(&mut self, attempt: AttemptId) -> Result<(JobId, Lease), Refusal> {
+    pub(crate) fn complete(&mut self, attempt: AttemptId) -> Result<(JobId, Lease), Refusal> {
         let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
         if let Some(e) = self.jobs.get_mut(&lease.job) {
             e.state = JobState::Done;
@@ -384,7 +379,7 @@ impl Scheduler {
     /// A completed job whose completion could not be stored: back to the
     /// queue (from zero) or failed after too many attempts, like a
     /// retryable failure.
-    pub fn reopen(&mut self, job: JobId) -> Retry {
+    pub(crate) fn reopen(&mut self, job: JobId) -> Retry {
         self.set_resume(job, None);
         self.retry(job, true)
     }
@@ -392,7 +387,7 @@ impl Scheduler {
     /// An attempt failed; retryable failures go back to the queue.
     /// A failure the worker reported also drops the job's resume point: the
     /// next attempt starts from zero (the checkpoint may be what failed).
-    pub fn fail(&mut self, attempt: AttemptId, retryable: bool) -> Result<(JobId, Retry), Refusal> {
+    pub(crate) fn fail(&mut self, attempt: AttemptId, retryable: bool) -> Result<(JobId, Retry), Refusal> {
         let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
         self.set_resume(lease.job, None);
         Ok((lease.job, self.retry(lease.job, retryable)))
@@ -401,7 +396,7 @@ impl Scheduler {
     /// A worker stopping (SIGTERM) hands its attempt back: the job goes to
     /// the front of the queue, its resume point kept, and the attempt does
     /// not count toward the limit (the worker did not fail).
-    pub fn hand_back(&mut self, attempt: AttemptId) -> Result<JobId, Refusal> {
+    pub(crate) fn hand_back(&mut self, attempt: AttemptId) -> Result<JobId, Refusal> {
         let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
         if let Some(e) = self.jobs.get_mut(&lease.job) {
             e.attempts = e.attempts.saturating_sub(1);
@@ -414,7 +409,7 @@ impl Scheduler {
     /// Queues failed jobs again with their attempt counts reset (a user's
     /// retry): those of `sweep` among `jobs`, or all of the sweep's with
     /// `None`. Returns the jobs queued; jobs not failed are left alone.
-    pub fn retry_failed(&mut self, sweep: SweepId, jobs: Option<&[JobId]>) -> Vec<JobId> {
+    pub(crate) fn retry_failed(&mut self, sweep: SweepId, jobs: Option<&[JobId]>) -> Vec<JobId> {
         let mut queued = Vec::new();
         for (id, e) in self.jobs.iter_mut() {
             if e.sweep != sweep || e.state != JobState::Failed || jobs.is_some_and(|j| !j.contains(id)) {
@@ -432,7 +427,7 @@ impl Scheduler {
     /// Cancels every unfinished job of `sweep`; running attempts lose their
     /// leases (their workers learn it at the next heartbeat). Returns the
     /// cancelled jobs.
-    pub fn cancel_sweep(&mut self, sweep: SweepId) -> Vec<JobId> {
+    pub(crate) fn cancel_sweep(&mut self, sweep: SweepId) -> Vec<JobId> {
         let mut cancelled = Vec::new();
         for (id, e) in self.jobs.iter_mut() {
             if e.sweep != sweep {
@@ -452,32 +447,32 @@ impl Scheduler {
     }
 
     /// Records a worker's registration with its slot count.
-    pub fn worker_registered(&mut self, worker: WorkerId, slots: u32, now_ms: u64) {
+    pub(crate) fn worker_registered(&mut self, worker: WorkerId, slots: u32, now_ms: u64) {
         self.workers.insert(worker, WorkerSeen { slots, last_seen_ms: now_ms });
     }
 
     /// Records that a worker called in (lease request or heartbeat). A worker
     /// registered with an earlier coordinator process is counted with one slot
     /// until it registers again.
-    pub fn worker_seen(&mut self, worker: WorkerId, now_ms: u64) {
+    pub(crate) fn worker_seen(&mut self, worker: WorkerId, now_ms: u64) {
         self.workers.entry(worker).or_insert(WorkerSeen { slots: 1, last_seen_ms: now_ms }).last_seen_ms = now_ms;
     }
 
     /// Forgets a worker that said goodbye (its leases expire as usual).
-    pub fn worker_gone(&mut self, worker: WorkerId) {
+    pub(crate) fn worker_gone(&mut self, worker: WorkerId) {
         self.workers.remove(&worker);
         self.hostnames.remove(&worker);
     }
 
     /// Records the host name a worker registered with, for listings.
-    pub fn worker_host(&mut self, worker: WorkerId, hostname: &str) {
+    pub(crate) fn worker_host(&mut self, worker: WorkerId, hostname: &str) {
         self.hostnames.insert(worker, hostname.to_string());
     }
 
     /// The live workers (seen within the lease timeout), by id, with the
     /// attempts each holds. Workers not seen for a lease timeout are
     /// forgotten, as by [`Scheduler::cluster`].
-    pub fn live_workers(&mut self, now_ms: u64) -> Vec<LiveWorker> {
+    pub(crate) fn live_workers(&mut self, now_ms: u64) -> Vec<LiveWorker> {
         let timeout = self.cfg.lease_timeout_ms;
         self.workers.retain(|_, w| now_ms.saturating_sub(w.last_seen_ms) < timeout);
         self.hostnames.retain(|id, _| self.workers.contains_key(id));
@@ -495,7 +490,7 @@ impl Scheduler {
 
     /// Queued work against live capacity, for cluster allocators. Workers not
     /// seen for a lease timeout are forgotten.
-    pub fn cluster(&mut self, now_ms: u64) -> ClusterCounts {
+    pub(crate) fn cluster(&mut self, now_ms: u64) -> ClusterCounts {
         let timeout = self.cfg.lease_timeout_ms;
         self.workers.retain(|_, w| now_ms.saturating_sub(w.last_seen_ms) < timeout);
         let mut c = ClusterCounts {
@@ -513,7 +508,7 @@ impl Scheduler {
     }
 
     /// Counters of one sweep.
-    pub fn counts(&self, sweep: SweepId) -> Counts {
+    pub(crate) fn counts(&self, sweep: SweepId) -> Counts {
         let mut c = Counts::default();
         for e in self.jobs.values().filter(|e| e.sweep == sweep) {
             c.total += 1;
@@ -529,7 +524,7 @@ impl Scheduler {
     }
 
     /// Jobs of a point and whether all are done.
-    pub fn point_done(&self, point: PointId) -> bool {
+    pub(crate) fn point_done(&self, point: PointId) -> bool {
         self.jobs.values().filter(|e| e.point == point).all(|e| e.state == JobState::Done)
     }
 }

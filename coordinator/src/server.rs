@@ -16,7 +16,7 @@ use crate::lock::DataDirLock;
 use crate::service::{Coordinator, CoordinatorConfig};
 use crate::store::Store;
 
-pub use granflux_proto::wire::MAX_MESSAGE_BYTES;
+pub(crate) use granflux_proto::wire::MAX_MESSAGE_BYTES;
 
 /// Takes the data directory's lock ([`DataDirLock`]), opens it and serves
 /// until `shutdown` resolves.

@@ -320,7 +320,7 @@ async fn stored_twin(conn: &mut sqlx::SqliteConnection, key: &str) -> Result<Opt
 }
 
 /// [`crate::integrity::verify_run`] on a blocking thread.
-pub async fn verify_blocking(
+pub(crate) async fn verify_blocking(
     dir: &Path,
     rel: &str,
     sha256: Option<String>,
@@ -333,13 +333,8 @@ pub async fn verify_blocking(
 }
 
 /// JSON form of a run specification (the seed is stored per job).
-pub fn spec_to_json(spec: &RunSpec) -> String {
+pub(crate) fn spec_to_json(spec: &RunSpec) -> String {
     serde_json::to_string(&SpecRecord::from(spec)).expect("a spec serialises")
-}
-
-/// Inverse of [`spec_to_json`].
-pub fn spec_from_json(text: &str) -> Result<RunSpec, CoordinatorError> {
-    from_json::<SpecRecord>(text, "stored point spec")?.to_spec()
 }
 
 /// Decodes a JSON column, naming what it holds when it cannot.
@@ -361,11 +356,11 @@ pub struct NewJob {
 }
 
 /// Ids created for a new sweep: per point, its jobs.
-pub type SweepIds = (SweepId, Vec<(PointId, Vec<NewJob>)>);
+pub(crate) type SweepIds = (SweepId, Vec<(PointId, Vec<NewJob>)>);
 
 /// What makes two jobs identical: every parameter, the seed and the engine
 /// version (a new engine version recomputes).
-pub fn job_key(spec: &RunSpec, seed: u64) -> String {
+pub(crate) fn job_key(spec: &RunSpec, seed: u64) -> String {
     format!("{} seed={seed} engine_version={}", crate::sweep::canonical(spec), granflux_engine::ENGINE_VERSION)
 }
 

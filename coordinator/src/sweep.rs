@@ -75,10 +75,10 @@ use crate::CoordinatorError;
 use crate::target::{Goal, Quantity, Target};
 
 /// Largest number of jobs one sweep may expand to.
-pub const MAX_JOBS: u64 = 100_000;
+pub(crate) const MAX_JOBS: u64 = 100_000;
 
 /// Largest number of runs per point.
-pub const MAX_SEEDS: u32 = 10_000;
+pub(crate) const MAX_SEEDS: u32 = 10_000;
 
 /// Largest sweep file accepted (bytes). The biggest example is a few KB; a
 /// sweep too big for this is better split.
@@ -260,9 +260,9 @@ struct TargetFile {
 }
 
 /// Default `min_runs` of a target.
-pub const DEFAULT_MIN_RUNS: u32 = 4;
+pub(crate) const DEFAULT_MIN_RUNS: u32 = 4;
 /// Default `max_runs` of a target.
-pub const DEFAULT_MAX_RUNS: u32 = 64;
+pub(crate) const DEFAULT_MAX_RUNS: u32 = 64;
 
 fn check_target(source: &str, key: &str, t: &TargetFile) -> Result<Target, CoordinatorError> {
     let quantity = Quantity::parse(&t.quantity).ok_or_else(|| {
@@ -450,17 +450,17 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
 
 /// Bytes one stored sample takes (eight 8-byte columns: tau, both modes'
 /// real and imaginary parts, T_g, collisions, momentum).
-pub const SAMPLE_BYTES: u64 = 64;
+pub(crate) const SAMPLE_BYTES: u64 = 64;
 
 /// Fewest samples a run may have: the correlation goes to at most half the
 /// shortest run's lags, and the fit needs `MIN_WINDOW_LAGS` lags in its
 /// window after lag 0, so fewer than 2 (MIN_WINDOW_LAGS + 1) samples can
 /// never be analysed (a run that short would only fail after computing).
-pub const MIN_SAMPLES_PER_RUN: u64 = 2 * (granflux_analysis::fit::MIN_WINDOW_LAGS as u64 + 1);
+pub(crate) const MIN_SAMPLES_PER_RUN: u64 = 2 * (granflux_analysis::fit::MIN_WINDOW_LAGS as u64 + 1);
 
 /// Most relaxation a run may ask for, in collisions per particle (the
 /// sweeps of the paper relax 50; 1e5 is already hours of CPU at N = 1e4).
-pub const MAX_RELAX: f64 = 1e5;
+pub(crate) const MAX_RELAX: f64 = 1e5;
 
 /// Limits on what one sweep may ask a coordinator to compute and store,
 /// with errors at submission instead of a full disk later. The defaults
@@ -482,7 +482,7 @@ impl Default for SweepLimits {
 }
 
 /// [`parse_sweep`] under explicit limits.
-pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Result<Sweep, CoordinatorError> {
+pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Result<Sweep, CoordinatorError> {
     if text.len() as u64 > MAX_SWEEP_FILE_BYTES {
         return Err(CoordinatorError::InvalidSweep(sweep_file_too_big(source, text.len() as u64)));
     }
@@ -814,7 +814,7 @@ fn validate_point(source: &str, scan: usize, spec: &RunSpec, allow_unstable: boo
 
 /// Canonical text of a point (seed excluded): every parameter, shortest
 /// round-trip float formatting.
-pub fn canonical(spec: &RunSpec) -> String {
+pub(crate) fn canonical(spec: &RunSpec) -> String {
     let mut s = format!(
         "engine={} alpha={} n={} density={} tau={} sample_interval={} relax={}",
         spec.engine.as_str(),
@@ -850,7 +850,7 @@ fn splitmix64(mut z: u64) -> u64 {
 }
 
 /// The seed of replica `replica` of a point (see the module docs).
-pub fn job_seed(sweep_seed: u64, spec: &RunSpec, replica: u32) -> u64 {
+pub(crate) fn job_seed(sweep_seed: u64, spec: &RunSpec, replica: u32) -> u64 {
     let text = format!("{} replica={replica}", canonical(spec));
     splitmix64(sweep_seed ^ fnv1a64(text.as_bytes()))
 }

@@ -27,14 +27,14 @@ use crate::ids::{JobId, PointId, SweepId};
 use crate::record::{DesignEntry, GroupRecord};
 use crate::store::{JobRow, PointRow, Store};
 
-/// Table names accepted by [`build_table`].
-pub const TABLES: [&str; 5] = ["runs", "points", "correlations", "extrapolations", "timeseries"];
+/// Table names accepted by [`build_table_with`].
+pub(crate) const TABLES: [&str; 5] = ["runs", "points", "correlations", "extrapolations", "timeseries"];
 
 /// The version of the pulled tables' layout. 2: signed integers, Boolean
 /// flags, seeds as text, field units, schema metadata in the Arrow schema,
 /// parameter columns in `timeseries`, host and times in `runs`, typed empty
 /// tables. (1: unsigned integers, flags as 0/1, no field metadata.)
-pub const TABLE_SCHEMA_VERSION: &str = "2";
+pub(crate) const TABLE_SCHEMA_VERSION: &str = "2";
 
 /// What a table records about the code that built it.
 #[derive(Debug, Clone, Default)]
@@ -272,12 +272,6 @@ fn template_spec() -> RunSpec {
         relax: 0.0,
         seed: 0,
     }
-}
-
-/// Builds one table of a sweep as Parquet bytes, recording `unknown` as
-/// the git revision (see [`build_table_with`]).
-pub async fn build_table(store: &Store, sweep: SweepId, table: &str) -> Result<Vec<u8>, CoordinatorError> {
-    build_table_with(store, sweep, table, &TableContext { git_revision: "unknown".into() }).await
 }
 
 /// Builds one table of a sweep as Parquet bytes.
@@ -663,6 +657,12 @@ mod tests {
                 _ => {}
             }
         }
-        assert!(build_table(&store, id, "nope").await.unwrap_err().to_string().contains("must be one of"));
+        assert!(
+            build_table_with(&store, id, "nope", &TableContext { git_revision: "unknown".into() })
+                .await
+                .unwrap_err()
+                .to_string()
+                .contains("must be one of")
+        );
     }
 }

@@ -204,7 +204,7 @@ impl TargetState {
 
 /// What a point (or group) should do next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Decision {
+pub(crate) enum Decision {
     /// Stop: the goal is met.
     Met,
     /// Stop: not met, at the maximum.
@@ -220,7 +220,7 @@ pub enum Decision {
 
 /// The value and error of a point-level `quantity` in a point's analysis
 /// (NaN for the group-level `c_inf`, or where not computed).
-pub fn estimate(analysis: &PointReport, quantity: Quantity) -> (f64, f64) {
+pub(crate) fn estimate(analysis: &PointReport, quantity: Quantity) -> (f64, f64) {
     match quantity {
         Quantity::NuTilde => (analysis.nu_tilde, analysis.nu_tilde_err),
         Quantity::C => (analysis.c, analysis.c_err),
@@ -232,7 +232,7 @@ pub fn estimate(analysis: &PointReport, quantity: Quantity) -> (f64, f64) {
 
 /// The decision for a point-level target after an analysis of `runs` runs
 /// that gave `value +- err`.
-pub fn point_decision(target: &Target, runs: u32, value: f64, err: f64) -> Decision {
+pub(crate) fn point_decision(target: &Target, runs: u32, value: f64, err: f64) -> Decision {
     if target.met(value, err) {
         return Decision::Met;
     }
@@ -252,7 +252,7 @@ pub fn point_decision(target: &Target, runs: u32, value: f64, err: f64) -> Decis
 
 /// One point of a group for the `c_inf` decision.
 #[derive(Debug, Clone)]
-pub struct GroupPoint {
+pub(crate) struct GroupPoint {
     /// Its N.
     pub n: usize,
     /// Runs analysed.
@@ -271,7 +271,7 @@ pub struct GroupPoint {
 /// per fictive particle-step (BENCHMARKS.md). The relaxation,
 /// `relax_collisions` collisions per particle, lasts relax / sqrt(2 pi) t*
 /// (the Boltzmann collision rate of hard disks at T0 is sqrt(2 pi) per t*).
-pub fn run_cost(n_particles: usize, tau: f64, relax_collisions: f64, fictive_per_real: f64) -> f64 {
+pub(crate) fn run_cost(n_particles: usize, tau: f64, relax_collisions: f64, fictive_per_real: f64) -> f64 {
     n_particles as f64 * fictive_per_real.max(1.0) * (tau + relax_collisions / (2.0 * std::f64::consts::PI).sqrt())
 }
 
@@ -281,16 +281,16 @@ pub fn run_cost(n_particles: usize, tau: f64, relax_collisions: f64, fictive_per
 /// go as s_i (the square root of the variance), and a misallocation by a
 /// factor q costs (q + 1/q + 2) / 4 - 1 in CPU: 1.4% for the 27% of 8
 /// runs (q = 1.27).
-pub const TRUSTED_RUNS: u32 = 8;
+pub(crate) const TRUSTED_RUNS: u32 = 8;
 
 /// A size whose CPU-second buys less than this fraction of the variance
 /// reduction a CPU-second buys at the best size of its group is flagged
 /// `costly`: four times the CPU for the same information.
-pub const COSTLY_EFFICIENCY: f64 = 0.25;
+pub(crate) const COSTLY_EFFICIENCY: f64 = 0.25;
 
 /// What the design does with a size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SizeRole {
+pub(crate) enum SizeRole {
     /// The plan gives it more runs.
     Grow,
     /// The plan gives it no more runs; it stays in the fit as it is.
@@ -302,7 +302,7 @@ pub enum SizeRole {
 
 impl SizeRole {
     /// Name in tables and logs.
-    pub fn as_str(self) -> &'static str {
+    pub(crate) fn as_str(self) -> &'static str {
         match self {
             SizeRole::Grow => "grow",
             SizeRole::Hold => "hold",
@@ -313,7 +313,7 @@ impl SizeRole {
 
 /// The design's view of one size.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SizePlan {
+pub(crate) struct SizePlan {
     /// Runs the plan ends at (at least the runs it has).
     pub planned_runs: u32,
     /// Reduction of Var(c_inf) per unit cost of 1/8 more runs at the
@@ -325,7 +325,7 @@ pub struct SizePlan {
 
 /// The cost-optimal plan of a group from its current analyses.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Design {
+pub(crate) struct Design {
     /// One entry per point, in the group's order.
     pub sizes: Vec<SizePlan>,
     /// The c_inf error projected at the planned run counts.
@@ -369,7 +369,7 @@ fn step(runs: u32) -> u32 {
 /// within `max_runs`) with the largest projected reduction of Var(c_inf)
 /// per unit cost, until the projected error meets the goal or no step
 /// helps. `None` without a usable extrapolation.
-pub fn design(
+pub(crate) fn design(
     target: &Target,
     points: &[GroupPoint],
     extrapolate: impl Fn(&[(usize, &PointReport)]) -> Option<(f64, f64)>,
@@ -438,7 +438,7 @@ pub fn design(
 /// The decision for a group-level (`c_inf`) target. `extrapolate` maps
 /// (N, analysis) pairs to the c_inf estimate (value, err); it is passed in so
 /// this stays a pure function testable with any fit.
-pub fn group_decision(
+pub(crate) fn group_decision(
     target: &Target,
     points: &[GroupPoint],
     extrapolate: impl Fn(&[(usize, &PointReport)]) -> Option<(f64, f64)>,

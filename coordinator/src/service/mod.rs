@@ -149,7 +149,7 @@ struct State {
 
 /// Bytes of an attempt secret (128 bits from the thread's CSPRNG, seeded
 /// by the operating system).
-pub const ATTEMPT_SECRET_BYTES: usize = 16;
+pub(crate) const ATTEMPT_SECRET_BYTES: usize = 16;
 
 impl State {
     /// Refuses a call for a live attempt that does not carry its secret. An
@@ -175,7 +175,7 @@ struct Inner {
 
 /// The coordinator: cheap to clone, shared by both services.
 #[derive(Clone)]
-pub struct Coordinator {
+pub(crate) struct Coordinator {
     inner: Arc<Inner>,
 }
 
@@ -186,7 +186,7 @@ fn unix_now() -> i64 {
 impl Coordinator {
     /// Opens the store and rebuilds the in-memory state from it: unfinished
     /// jobs are queued again, finished points not yet analysed are analysed.
-    pub async fn open(store: Store, cfg: CoordinatorConfig) -> Result<Self, CoordinatorError> {
+    pub(crate) async fn open(store: Store, cfg: CoordinatorConfig) -> Result<Self, CoordinatorError> {
         // No attempt survives a restart: their chunks are superseded.
         store.abandon_running_attempts(unix_now()).await?;
         // Their chunks are superseded, except those before an unfinished
@@ -298,7 +298,7 @@ impl Coordinator {
     }
 
     /// Expires overdue leases (called periodically).
-    pub async fn tick(&self) -> Result<(), CoordinatorError> {
+    pub(crate) async fn tick(&self) -> Result<(), CoordinatorError> {
         let now = self.now_ms();
         let expired = {
             let mut st = self.inner.state.lock().await;
@@ -326,7 +326,7 @@ impl Coordinator {
     }
 
     /// Submits a sweep; returns (id, jobs, points, name).
-    pub async fn submit(
+    pub(crate) async fn submit(
         &self,
         toml: &str,
         source: &str,
@@ -399,7 +399,7 @@ impl Coordinator {
     }
 
     /// A sweep's status.
-    pub async fn status(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
+    pub(crate) async fn status(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
         let st = self.inner.state.lock().await;
         status_of(&st, sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })
     }
@@ -412,7 +412,7 @@ impl Coordinator {
     /// Cancels a sweep's unfinished jobs, removes the chunks and checkpoints
     /// of its running attempts, and analyses the points that have finished
     /// runs (returning once those analyses are stored).
-    pub async fn cancel(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
+    pub(crate) async fn cancel(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
         let (cancelled, running) = {
             let mut st = self.inner.state.lock().await;
             let info = st.sweeps.get_mut(&sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })?;
@@ -453,7 +453,7 @@ impl Coordinator {
     /// Queues a sweep's failed jobs again (or the one given), their attempt
     /// counts reset. A cancelled sweep, a job of another sweep and a job not
     /// failed are refused, naming them.
-    pub async fn retry(&self, sweep: SweepId, job: Option<JobId>) -> Result<pb::SweepStatus, CoordinatorError> {
+    pub(crate) async fn retry(&self, sweep: SweepId, job: Option<JobId>) -> Result<pb::SweepStatus, CoordinatorError> {
         let queued = {
             let mut st = self.inner.state.lock().await;
             let info = st.sweeps.get(&sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })?;
@@ -507,11 +507,6 @@ impl Coordinator {
             }
             let _ = tokio::time::timeout(Duration::from_millis(200), notified).await;
         }
-    }
-
-    /// The data directory's store.
-    pub fn store(&self) -> &Store {
-        &self.inner.store
     }
 }
 
