@@ -146,7 +146,7 @@ impl AnalysisSettings {
 
     /// JSON as stored with a point: `{"modes", "estimator", "fit_window"}`
     /// or `"fit_lags"` (the sweep file's spelling).
-    pub fn to_json(&self) -> String {
+    pub fn to_json(self) -> String {
         let (fit_window, fit_lags) = match self.window {
             FitWindow::Fractions { upper, lower } => (Some(format!("{upper}:{lower}")), None),
             FitWindow::Lags { start, end } => (None, Some(format!("{start}:{end}"))),
