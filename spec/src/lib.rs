@@ -346,3 +346,42 @@ impl RunSpec {
         m
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn md() -> RunSpec {
+        RunSpec {
+            engine: EngineChoice::Md,
+            alpha: 0.9,
+            n: 100,
+            density: 0.01,
+            tau: 1.0,
+            sample_interval: 0.1,
+            relax: 1.0,
+            seed: 3,
+        }
+    }
+
+    /// The file metadata is what it was before the engine carried its
+    /// parameters: the DSMC keys exactly for a DSMC run, under the same
+    /// names and spellings, so files written before and after read alike.
+    #[test]
+    fn the_metadata_carries_the_dsmc_keys_only_for_dsmc() {
+        let m = md().metadata("rev");
+        assert_eq!(m["engine"], "md");
+        assert_eq!(md().engine.kind(), EngineKind::Md);
+        for k in ["f", "cells", "dt", "collisions_scheme"] {
+            assert!(!m.contains_key(k), "an MD run's metadata has {k}");
+        }
+        let d = DsmcParams { f: 10.0, cells: 4, dt: 0.01, scheme: CollisionScheme::Ntc, force: false };
+        let dsmc = RunSpec { engine: EngineChoice::Dsmc(d), ..md() };
+        assert_eq!((dsmc.engine.kind(), dsmc.engine.dsmc()), (EngineKind::Dsmc, Some(&d)));
+        let m = dsmc.metadata("rev");
+        let got: Vec<&str> =
+            ["engine", "f", "cells", "dt", "collisions_scheme"].iter().map(|k| m[*k].as_str()).collect();
+        assert_eq!(got, ["dsmc", "10", "4", "0.01", "ntc"]);
+        assert_eq!(m.len(), md().metadata("rev").len() + 4);
+    }
+}
