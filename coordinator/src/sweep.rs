@@ -68,17 +68,17 @@ use std::collections::BTreeSet;
 use granflux_analysis::fit::FitWindow;
 use granflux_analysis::pipeline::{Estimator, Modes};
 use granflux_engine::dsmc::CollisionScheme;
-use granflux_format::{DsmcParams, EngineKind, RunSpec};
+use granflux_format::{DsmcParams, EngineChoice, EngineKind, RunSpec};
 use serde::{Deserialize, Serialize};
 
 use crate::CoordinatorError;
 use crate::target::{Goal, Quantity, Target};
 
 /// Largest number of jobs one sweep may expand to.
-pub const MAX_JOBS: u64 = 100_000;
+pub(crate) const MAX_JOBS: u64 = 100_000;
 
 /// Largest number of runs per point.
-pub const MAX_SEEDS: u32 = 10_000;
+pub(crate) const MAX_SEEDS: u32 = 10_000;
 
 /// Largest sweep file accepted (bytes). The biggest example is a few KB; a
 /// sweep too big for this is better split.
@@ -146,7 +146,7 @@ impl AnalysisSettings {
 
     /// JSON as stored with a point: `{"modes", "estimator", "fit_window"}`
     /// or `"fit_lags"` (the sweep file's spelling).
-    pub fn to_json(&self) -> String {
+    pub fn to_json(self) -> String {
         let (fit_window, fit_lags) = match self.window {
             FitWindow::Fractions { upper, lower } => (Some(format!("{upper}:{lower}")), None),
             FitWindow::Lags { start, end } => (None, Some(format!("{start}:{end}"))),
@@ -260,9 +260,9 @@ struct TargetFile {
 }
 
 /// Default `min_runs` of a target.
-pub const DEFAULT_MIN_RUNS: u32 = 4;
+pub(crate) const DEFAULT_MIN_RUNS: u32 = 4;
 /// Default `max_runs` of a target.
-pub const DEFAULT_MAX_RUNS: u32 = 64;
+pub(crate) const DEFAULT_MAX_RUNS: u32 = 64;
 
 fn check_target(source: &str, key: &str, t: &TargetFile) -> Result<Target, CoordinatorError> {
     let quantity = Quantity::parse(&t.quantity).ok_or_else(|| {
@@ -450,17 +450,17 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
 
 /// Bytes one stored sample takes (eight 8-byte columns: tau, both modes'
 /// real and imaginary parts, T_g, collisions, momentum).
-pub const SAMPLE_BYTES: u64 = 64;
+pub(crate) const SAMPLE_BYTES: u64 = 64;
 
 /// Fewest samples a run may have: the correlation goes to at most half the
 /// shortest run's lags, and the fit needs `MIN_WINDOW_LAGS` lags in its
 /// window after lag 0, so fewer than 2 (MIN_WINDOW_LAGS + 1) samples can
 /// never be analysed (a run that short would only fail after computing).
-pub const MIN_SAMPLES_PER_RUN: u64 = 2 * (granflux_analysis::fit::MIN_WINDOW_LAGS as u64 + 1);
+pub(crate) const MIN_SAMPLES_PER_RUN: u64 = 2 * (granflux_analysis::fit::MIN_WINDOW_LAGS as u64 + 1);
 
 /// Most relaxation a run may ask for, in collisions per particle (the
 /// sweeps of the paper relax 50; 1e5 is already hours of CPU at N = 1e4).
-pub const MAX_RELAX: f64 = 1e5;
+pub(crate) const MAX_RELAX: f64 = 1e5;
 
 /// Limits on what one sweep may ask a coordinator to compute and store,
 /// with errors at submission instead of a full disk later. The defaults
@@ -482,7 +482,7 @@ impl Default for SweepLimits {
 }
 
 /// [`parse_sweep`] under explicit limits.
-pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Result<Sweep, CoordinatorError> {
+pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Result<Sweep, CoordinatorError> {
     if text.len() as u64 > MAX_SWEEP_FILE_BYTES {
         return Err(CoordinatorError::InvalidSweep(sweep_file_too_big(source, text.len() as u64)));
     }
@@ -649,8 +649,9 @@ pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Re
         }
         for &alpha in &scan.alpha {
             for &n in &scan.n {
+                // MD here; each DSMC variant below sets its parameters.
                 let base = RunSpec {
-                    engine,
+                    engine: EngineChoice::Md,
                     alpha,
                     n: n as usize,
                     density: file.density,
@@ -658,7 +659,6 @@ pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Re
                     sample_interval: file.sample_interval,
                     relax: file.relax,
                     seed: 0,
-                    dsmc: None,
                 };
                 let mut variants = Vec::new();
                 match &dsmc_lists {
@@ -683,7 +683,8 @@ pub fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits) -> Re
                                     }
                                     for &scheme in schemes {
                                         let mut spec = base.clone();
-                                        spec.dsmc = Some(DsmcParams { f, cells: m, dt, scheme, force: false });
+                                        spec.engine =
+                                            EngineChoice::Dsmc(DsmcParams { f, cells: m, dt, scheme, force: false });
                                         let group = GroupKey {
                                             engine,
                                             alpha,
@@ -794,7 +795,7 @@ fn validate_point(source: &str, scan: usize, spec: &RunSpec, allow_unstable: boo
     };
     spec.validate(allow_unstable).map_err(map)?;
     // DSMC limits (f, cells, dt) live in the engine's configuration check.
-    if let Some(d) = &spec.dsmc {
+    if let Some(d) = spec.engine.dsmc() {
         let cfg = granflux_engine::dsmc::DsmcConfig::new(
             spec.n,
             spec.density,
@@ -813,12 +814,18 @@ fn validate_point(source: &str, scan: usize, spec: &RunSpec, allow_unstable: boo
 
 /// Canonical text of a point (seed excluded): every parameter, shortest
 /// round-trip float formatting.
-pub fn canonical(spec: &RunSpec) -> String {
+pub(crate) fn canonical(spec: &RunSpec) -> String {
     let mut s = format!(
         "engine={} alpha={} n={} density={} tau={} sample_interval={} relax={}",
-        spec.engine, spec.alpha, spec.n, spec.density, spec.tau, spec.sample_interval, spec.relax
+        spec.engine.as_str(),
+        spec.alpha,
+        spec.n,
+        spec.density,
+        spec.tau,
+        spec.sample_interval,
+        spec.relax
     );
-    if let Some(d) = &spec.dsmc {
+    if let Some(d) = spec.engine.dsmc() {
         s.push_str(&format!(" f={} cells={} dt={} collisions={}", d.f, d.cells, d.dt, d.scheme.as_str()));
     }
     s
@@ -843,7 +850,7 @@ fn splitmix64(mut z: u64) -> u64 {
 }
 
 /// The seed of replica `replica` of a point (see the module docs).
-pub fn job_seed(sweep_seed: u64, spec: &RunSpec, replica: u32) -> u64 {
+pub(crate) fn job_seed(sweep_seed: u64, spec: &RunSpec, replica: u32) -> u64 {
     let text = format!("{} replica={replica}", canonical(spec));
     splitmix64(sweep_seed ^ fnv1a64(text.as_bytes()))
 }
@@ -889,7 +896,7 @@ collisions = ["paper", "ntc"]
         .unwrap();
         assert_eq!(s.points.len(), 4 + 4);
         assert_eq!(s.n_jobs(), 16);
-        let d: Vec<_> = s.points.iter().filter_map(|p| p.spec.dsmc).collect();
+        let d: Vec<_> = s.points.iter().filter_map(|p| p.spec.engine.dsmc().copied()).collect();
         // M = round(sqrt(10 * 1000 / 25)) = 20; sqrt(20000 / 25) = 28.28 -> 28.
         assert_eq!(d[0].cells, 20);
         assert_eq!(d[2].cells, 28);
