@@ -122,3 +122,73 @@ fn unwritable_run_directory_fails_the_job_cleanly_and_keeps_serving() {
     let out = run(&["status", "--coordinator", &url, "--json"]);
     assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 2);
 }
+
+/// A real full disk (a 4 MiB tmpfs filled to the last byte; skipped with a
+/// message where a tmpfs cannot be mounted, unless GRANFLUX_REQUIRE_TMPFS=1,
+/// as in CI): the worker is refused with errors that say storage, leasing
+/// pauses (logged once, shown by `granflux workers`), no attempt is burnt and
+/// no job fails (`--max-attempts 1`: one burnt attempt would fail its job
+/// for good), and freeing the space resumes the sweep without a restart:
+/// every job completes on its first attempt, bit-identical to `simulate`.
+#[test]
+fn a_full_data_directory_fails_no_job_and_freeing_space_resumes_the_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(disk) = granflux_testkit::disk::SmallDisk::mount_or_skip(&dir.path().join("mnt"), 4 << 20) else {
+        return;
+    };
+    let data = disk.path().join("data");
+    let addr = dir.path().join("addr");
+    let log_path = dir.path().join("coordinator.log");
+    let _c = common::Proc(
+        std::process::Command::new(common::BIN)
+            .args(["coordinator", "--listen", "127.0.0.1:0", "--lease-timeout", "2", "--max-attempts", "1"])
+            .arg("--data")
+            .arg(&data)
+            .arg("--address-file")
+            .arg(&addr)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(&log_path).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    let url = wait_for_file(&addr, Duration::from_secs(30));
+    let id = submit(
+        dir.path(),
+        &url,
+        "name = \"full\"\ntau = 20.0\nseeds = 2\nrelax = 20.0\nseed = 3\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [100]\n",
+    );
+    let filler = disk.fill();
+    let worker_log = dir.path().join("worker.log");
+    let _w = common::Proc(
+        std::process::Command::new(common::BIN)
+            .args(["worker", "--coordinator", &url, "--slots", "1"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(&worker_log).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    // Three lease timeouts with the disk full.
+    std::thread::sleep(Duration::from_secs(6));
+    let during = common::status(&url, &id).unwrap();
+    assert_eq!((during["jobs_failed"].as_u64(), during["jobs_done"].as_u64()), (Some(0), Some(0)), "{during}");
+    assert_eq!(during["state"], "running", "{during}");
+    let workers = run(&["workers", "--coordinator", &url, "--json"]);
+    let cluster: serde_json::Value = serde_json::from_slice(&workers.stdout).unwrap();
+    let paused = cluster["leasing_paused"].as_str().unwrap_or_default().to_string();
+    let full = paused.contains("full") || paused.contains("No space left on device");
+    assert!(paused.contains("cannot be written") && full, "{cluster}");
+    let said = std::fs::read_to_string(&worker_log).unwrap();
+    assert!(said.contains("storage"), "the worker's errors must say storage:\n{said}");
+    assert!(!said.contains("lease expired"), "{said}");
+
+    std::fs::remove_file(&filler).unwrap();
+    let done = wait_until(&url, &id, "the sweep after space was freed", LONG, |s| s["state"] != "running");
+    assert_eq!(done["state"], "done", "{done} (while full: {during})");
+    let (attempts, _) = check_md_runs_reproduce(dir.path(), &data, &url, &id, "20", "100");
+    assert_eq!(attempts, vec![1, 1], "a refused lease is not an attempt");
+    let log = std::fs::read_to_string(&log_path).unwrap();
+    let count = |needle: &str| log.lines().filter(|l| l.contains(needle)).count();
+    assert_eq!(count("leasing paused"), 1, "one line when it pauses:\n{log}");
+    assert_eq!(count("leasing resumed"), 1, "one line when it resumes:\n{log}");
+    assert_eq!(count("expired (no heartbeat)"), 0, "{log}");
+}

@@ -41,6 +41,39 @@ pub enum CoordinatorError {
     Corrupt(String),
 }
 
+/// SQLite's primary result codes that mean the data directory cannot be
+/// written now: SQLITE_PERM, SQLITE_READONLY, SQLITE_IOERR, SQLITE_FULL,
+/// SQLITE_CANTOPEN.
+const SQLITE_CANNOT_WRITE: [i64; 5] = [3, 8, 10, 13, 14];
+
+/// The operating system's errors that mean the data directory cannot be
+/// written now, as Rust prints them: EPERM, EIO, EACCES, EROFS, ENOSPC,
+/// EDQUOT. A path blocked by a file (ENOTDIR, EEXIST) is not among them:
+/// waiting does not mend it.
+const OS_CANNOT_WRITE: [&str; 6] =
+    ["(os error 1)", "(os error 5)", "(os error 13)", "(os error 30)", "(os error 28)", "(os error 122)"];
+
+impl CoordinatorError {
+    /// True when the error says the data directory (SQLite or its files)
+    /// cannot be written now (disk full, quota, read-only, I/O error, no
+    /// permission): a condition that may pass, during which the coordinator
+    /// pauses leasing instead of burning attempts.
+    pub fn cannot_write(&self) -> bool {
+        match self {
+            CoordinatorError::Database(sqlx::Error::Database(d)) => {
+                d.code().and_then(|c| c.parse::<i64>().ok()).is_some_and(|c| SQLITE_CANNOT_WRITE.contains(&(c & 0xff)))
+            }
+            CoordinatorError::Database(sqlx::Error::Io(e)) => os_cannot_write(&e.to_string()),
+            CoordinatorError::Storage(msg) => os_cannot_write(msg),
+            _ => false,
+        }
+    }
+}
+
+fn os_cannot_write(message: &str) -> bool {
+    OS_CANNOT_WRITE.iter().any(|code| message.contains(code))
+}
+
 impl From<granflux_format::FormatError> for CoordinatorError {
     fn from(e: granflux_format::FormatError) -> Self {
         CoordinatorError::Storage(e.to_string())
@@ -75,6 +108,13 @@ pub(crate) fn bounded_message(message: &str) -> String {
 impl From<CoordinatorError> for tonic::Status {
     fn from(e: CoordinatorError) -> Self {
         use tonic::Code;
+        if e.cannot_write() {
+            // The caller may try again once the data directory can be
+            // written; the message says storage whatever layer failed.
+            let text = e.to_string();
+            let text = if text.starts_with("storage") { text } else { format!("storage: {text}") };
+            return tonic::Status::new(Code::Unavailable, bounded_message(&text));
+        }
         let code = match &e {
             CoordinatorError::InvalidSweep(_) | CoordinatorError::InvalidData(_) => Code::InvalidArgument,
             CoordinatorError::NotFound { .. } => Code::NotFound,

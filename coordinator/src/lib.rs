@@ -6,6 +6,7 @@
 //!
 //! - [`sweep`]: the TOML sweep format, validation, seeds.
 //! - [`sched`]: the lease/expire/retry state machine (pure, no I/O).
+//! - [`pause`]: leasing paused while the data directory cannot be written.
 //! - [`store`]: SQLite (sqlx), migrations in `migrations/`.
 //! - [`data`]: Parquet chunks and run files, aggregation.
 //! - [`integrity`]: run-file checksums, create-new placement, verification.
@@ -18,6 +19,7 @@ pub mod ids;
 pub mod integrity;
 pub mod lifecycle;
 pub mod lock;
+pub mod pause;
 pub mod record;
 pub mod sched;
 pub mod server;

@@ -303,6 +303,12 @@ impl Scheduler {
         None
     }
 
+    /// The samples each live lease has stored so far (those handed over
+    /// from a checkpoint included), by attempt.
+    pub fn lease_samples(&self) -> BTreeMap<AttemptId, u64> {
+        self.leases.iter().map(|(a, l)| (*a, l.samples)).collect()
+    }
+
     /// True when nothing is queued.
     pub fn queue_empty(&self) -> bool {
         self.queue.is_empty()
@@ -409,6 +415,61 @@ impl Scheduler {
             self.queue.push_front(lease.job);
         }
         Ok(lease.job)
+    }
+
+    /// A lease the coordinator could not record (its storage refused the
+    /// write), or a job taken from a twin whose adoption could not be
+    /// stored: undone as if it never happened. The job goes back to the
+    /// front of the queue with the attempt taken back.
+    pub fn take_back(&mut self, job: JobId, attempt: AttemptId) {
+        self.leases.remove(&attempt);
+        let undo =
+            self.jobs.get(&job).is_some_and(|e| e.state == JobState::Running(attempt) || e.state == JobState::Done);
+        if undo {
+            self.requeue_uncounted(job);
+        }
+    }
+
+    /// [`Scheduler::expire`] while the coordinator cannot write (leasing
+    /// paused for storage): the overdue jobs are queued again at the front
+    /// and the attempts do not count toward the limit (their workers may
+    /// have given up because the coordinator refused their chunks).
+    pub fn expire_uncounted(&mut self, now_ms: u64) -> Vec<(AttemptId, JobId)> {
+        let overdue: Vec<AttemptId> =
+            self.leases.iter().filter(|(_, l)| l.deadline_ms <= now_ms).map(|(a, _)| *a).collect();
+        overdue
+            .into_iter()
+            .map(|a| {
+                let lease = self.leases.remove(&a).expect("listed above");
+                self.requeue_uncounted(lease.job);
+                (a, lease.job)
+            })
+            .collect()
+    }
+
+    /// A retryable failure reported while the coordinator cannot write: as
+    /// [`Scheduler::fail`] (the resume point dropped), but the attempt does
+    /// not count toward the limit.
+    pub fn fail_uncounted(&mut self, attempt: AttemptId) -> Result<JobId, Refusal> {
+        let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        self.set_resume(lease.job, None);
+        self.requeue_uncounted(lease.job);
+        Ok(lease.job)
+    }
+
+    /// [`Scheduler::reopen`] of a completion refused by storage that cannot
+    /// be written: back to the queue, the attempt not counted.
+    pub fn reopen_uncounted(&mut self, job: JobId) {
+        self.set_resume(job, None);
+        self.requeue_uncounted(job);
+    }
+
+    fn requeue_uncounted(&mut self, job: JobId) {
+        if let Some(e) = self.jobs.get_mut(&job) {
+            e.attempts = e.attempts.saturating_sub(1);
+            e.state = JobState::Queued;
+            self.queue.push_front(job);
+        }
     }
 
     /// Queues failed jobs again with their attempt counts reset (a user's
@@ -559,6 +620,39 @@ mod tests {
         assert_eq!(s.retry_failed(SweepId(1), None), vec![JobId(1)]);
         assert_eq!(s.job(JobId(1)).unwrap().state, JobState::Queued);
         assert_eq!(s.job(JobId(1)).unwrap().attempts, 0);
+    }
+
+    /// While the coordinator cannot write: a lease it could not record is
+    /// taken back, and expiries, failures and refused completions do not
+    /// count, so no job is failed for good however long the pause lasts.
+    #[test]
+    fn nothing_counts_while_storage_cannot_be_written() {
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 1 }, 0);
+        s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
+        s.add_job(JobId(2), SweepId(1), PointId(1), JobState::Queued, 0);
+        for round in 0..3u64 {
+            let (j, a) = s.lease(WorkerId(1), round * 10_000).unwrap();
+            assert_eq!(j, JobId(1), "a taken-back job goes first");
+            s.take_back(j, a);
+            assert_eq!((s.job(j).unwrap().state, s.job(j).unwrap().attempts), (JobState::Queued, 0));
+            assert!(s.lease_of(a).is_none());
+            let (j, a) = s.lease(WorkerId(1), round * 10_000).unwrap();
+            assert_eq!(s.expire_uncounted(round * 10_000 + 1000), vec![(a, j)]);
+            assert_eq!(s.job(j).unwrap().attempts, 0);
+            let (j, a) = s.lease(WorkerId(1), round * 10_000 + 1000).unwrap();
+            s.set_resume(j, Some(Resume { attempt: a, next_seq: 1, samples: 8 }));
+            assert_eq!(s.fail_uncounted(a), Ok(j));
+            assert_eq!((s.job(j).unwrap().attempts, s.job(j).unwrap().resume), (0, None));
+            let (j, a) = s.lease(WorkerId(1), round * 10_000 + 2000).unwrap();
+            s.complete(a).unwrap();
+            s.reopen_uncounted(j);
+            assert_eq!((s.job(j).unwrap().state, s.job(j).unwrap().attempts), (JobState::Queued, 0));
+        }
+        assert_eq!(s.counts(SweepId(1)).failed, 0);
+        // Once storage is back, an expiry counts again: the one attempt is used up.
+        let (j, _) = s.lease(WorkerId(1), 100_000).unwrap();
+        assert_eq!(s.expire(101_000)[0].2, Retry::GaveUp);
+        assert_eq!(s.job(j).unwrap().state, JobState::Failed);
     }
 
     fn sched() -> Scheduler {

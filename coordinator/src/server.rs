@@ -60,7 +60,15 @@ pub async fn serve_announced(
     announce: impl FnOnce() -> Result<(), CoordinatorError>,
 ) -> Result<(), CoordinatorError> {
     let _lock = lock;
-    let auth = RequireToken::new(cfg.token.clone());
+    if cfg.worker_token.is_some() && (cfg.token.is_none() || cfg.token == cfg.worker_token) {
+        return Err(CoordinatorError::Rejected(
+            "a worker token needs a user token (--token-file) that differs from it: otherwise the user calls \
+             would be open or the two tokens one"
+                .into(),
+        ));
+    }
+    let user_auth = RequireToken::for_sweeps(cfg.token.clone(), cfg.worker_token.clone());
+    let worker_auth = RequireToken::for_workers(cfg.token.clone(), cfg.worker_token.clone());
     let tls = cfg.tls.clone();
     let store = Store::open(data_dir).await?;
     let coordinator = Coordinator::open(store, cfg).await?;
@@ -98,18 +106,19 @@ pub async fn serve_announced(
         return Err(e);
     }
     // Health and reflection stay open (liveness probes, tool discovery);
-    // both granflux services require the token when one is configured.
+    // both granflux services require the token when one is configured (the
+    // user token for Sweeps, the worker token, if separate, for Workers).
     let result = builder
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(InterceptedService::new(
             pb::sweeps_server::SweepsServer::new(coordinator.clone()).max_decoding_message_size(MAX_MESSAGE_BYTES),
-            auth.clone(),
+            user_auth,
         ))
         .add_service(InterceptedService::new(
             pb::workers_server::WorkersServer::new(coordinator).max_decoding_message_size(MAX_MESSAGE_BYTES),
-            auth,
+            worker_auth,
         ))
         .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
         .await;

@@ -441,6 +441,26 @@ impl Store {
         &self.dir
     }
 
+    /// A small real write to the data directory (a 64 KiB file, synced and
+    /// removed) and to SQLite (its `user_version` written back unchanged,
+    /// which commits a page), to learn whether both can be written again
+    /// after a storage error.
+    pub async fn probe_write(&self) -> Result<(), CoordinatorError> {
+        let path = self.dir.join(".storage-probe");
+        tokio::task::spawn_blocking(move || {
+            use std::io::Write;
+            let written =
+                std::fs::File::create(&path).and_then(|mut f| f.write_all(&[0u8; 1 << 16]).and_then(|_| f.sync_all()));
+            let _ = std::fs::remove_file(&path);
+            written.map_err(|e| CoordinatorError::Storage(format!("{}: {e}", path.display())))
+        })
+        .await
+        .map_err(|e| CoordinatorError::Storage(format!("storage probe: {e}")))??;
+        let version: i64 = sqlx::query("PRAGMA user_version").fetch_one(&self.pool).await?.get(0);
+        sqlx::query(sqlx::AssertSqlSafe(format!("PRAGMA user_version = {version}"))).execute(&self.pool).await?;
+        Ok(())
+    }
+
     /// Ends a handed-back attempt (`lost`: its worker stopped) and queues
     /// its job with `attempts` counted.
     pub async fn hand_back(

@@ -22,12 +22,17 @@ struct Server {
 
 async fn start() -> Server {
     let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().to_path_buf();
+    start_with(CoordinatorConfig::default(), dir, data).await
+}
+
+/// A coordinator with `cfg` on `data` (kept alive with `dir`).
+async fn start_with(cfg: CoordinatorConfig, dir: tempfile::TempDir, data: std::path::PathBuf) -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
     let (stop, mut rx) = tokio::sync::watch::channel(false);
-    let data = dir.path().to_path_buf();
     let handle = tokio::spawn(async move {
-        granflux_coordinator::serve(&data, CoordinatorConfig::default(), listener, async move {
+        granflux_coordinator::serve(&data, cfg, listener, async move {
             let _ = rx.changed().await;
         })
         .await
@@ -323,4 +328,134 @@ async fn registrations_beyond_the_bounds_are_refused() {
     }
     let ok = workers.register_worker(register("node-1".into(), 1024)).await.unwrap().into_inner();
     assert_eq!(ok.worker_id, 1, "the refused registrations took no worker id");
+}
+
+/// A real full disk (a 2 MiB tmpfs filled to the last byte; skipped with
+/// a message where a tmpfs cannot be mounted, unless
+/// GRANFLUX_REQUIRE_TMPFS=1): a chunk and a lease the coordinator cannot
+/// record get UNAVAILABLE saying storage, leasing pauses (GetCluster says
+/// why), the refused lease and the attempt that expires meanwhile do not
+/// count (with `max_attempts = 1` either would fail its job for good), and
+/// freeing the space resumes leasing without a restart: both jobs complete.
+#[tokio::test]
+async fn a_full_disk_pauses_leasing_fails_nothing_and_resumes_when_space_is_freed() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(disk) = granflux_testkit::disk::SmallDisk::mount_or_skip(&dir.path().join("mnt"), 2 << 20) else {
+        return;
+    };
+    let data = disk.path().join("data");
+    let cfg = CoordinatorConfig {
+        sched: granflux_coordinator::sched::SchedConfig { lease_timeout_ms: 1000, max_attempts: 1 },
+        ..Default::default()
+    };
+    let server = start_with(cfg, tempfile::tempdir().unwrap(), data).await;
+    let (mut sweeps, mut workers, sweep_id, lease) = submit_and_lease(&server, SWEEP).await;
+    let a = lease.attempt_id;
+    let filler = disk.fill();
+    assert_eq!(disk.free_bytes(), Some(0));
+
+    // The chunk cannot be written: UNAVAILABLE, storage, and leasing pauses.
+    let e = upload(&mut workers, vec![chunk(a, 0, 0, 10)]).await.unwrap_err();
+    assert_eq!(e.code(), Code::Unavailable, "{e:?}");
+    assert!(e.message().starts_with("storage: ") && e.message().contains("os error 28"), "{}", e.message());
+    let e = workers.lease_job(pb::LeaseJobRequest { worker_id: 1 }).await.unwrap_err();
+    assert_eq!(e.code(), Code::Unavailable, "{e:?}");
+    assert!(e.message().starts_with("storage: leasing paused"), "{}", e.message());
+    let cluster = sweeps.get_cluster(pb::GetClusterRequest {}).await.unwrap().into_inner();
+    assert!(cluster.leasing_paused.contains("cannot be written"), "{cluster:?}");
+
+    // Past the lease timeout: attempt a has expired without counting.
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!((st.jobs_queued, st.jobs_running, st.jobs_failed), (2, 0, 0), "{st:?}");
+    let e = workers.lease_job(pb::LeaseJobRequest { worker_id: 1 }).await.unwrap_err();
+    assert_eq!(e.code(), Code::Unavailable, "still full: {e:?}");
+
+    // Space freed: leasing resumes by itself within a probe interval or two.
+    std::fs::remove_file(&filler).unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let lease = loop {
+        match workers.lease_job(pb::LeaseJobRequest { worker_id: 1 }).await {
+            Ok(r) => break r.into_inner(),
+            Err(e) => {
+                assert_eq!(e.code(), Code::Unavailable, "{e:?}");
+                assert!(std::time::Instant::now() < deadline, "leasing did not resume: {e:?}");
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        }
+    };
+    let cluster = sweeps.get_cluster(pb::GetClusterRequest {}).await.unwrap().into_inner();
+    assert_eq!(cluster.leasing_paused, "");
+    for lease in [Some(lease), None] {
+        let lease = match lease {
+            Some(l) => l,
+            None => workers.lease_job(pb::LeaseJobRequest { worker_id: 1 }).await.unwrap().into_inner(),
+        };
+        let b = lease.attempt_id;
+        SECRETS.with(|s| s.borrow_mut().insert(b, lease.attempt_secret.clone()));
+        upload(&mut workers, vec![chunk(b, 0, 0, 10)]).await.unwrap();
+        complete(&mut workers, b, 10).await.unwrap();
+    }
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!((st.jobs_done, st.jobs_failed), (2, 0), "{st:?}");
+    let _ = server.stop.send(true);
+    server.handle.await.unwrap();
+    drop(disk);
+}
+
+/// An attempt that stored chunks and then expired, or failed, is followed
+/// by one that starts from zero: `samples_received` counts each sample once
+/// (it counted the dead attempt's chunks and the new attempt's again: 15
+/// of a 10-sample job, and 5 for a job whose only attempt had failed).
+#[tokio::test]
+async fn samples_are_counted_once_when_an_attempt_restarts_from_zero() {
+    let cfg = CoordinatorConfig {
+        sched: granflux_coordinator::sched::SchedConfig { lease_timeout_ms: 1000, max_attempts: 5 },
+        ..Default::default()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().to_path_buf();
+    let server = start_with(cfg, dir, data).await;
+    let (mut sweeps, mut workers, sweep_id, lease) = submit_and_lease(&server, SWEEP).await;
+    let received = |st: pb::SweepStatus| st.samples_received;
+    let a = lease.attempt_id;
+    upload(&mut workers, vec![chunk(a, 0, 0, 5)]).await.unwrap();
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!(received(st), 5);
+    // The lease expires (no heartbeat): its 5 samples will come again.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+        if st.jobs_running == 0 {
+            assert_eq!(received(st), 0, "the expired attempt's samples are taken back");
+            break;
+        }
+        assert!(std::time::Instant::now() < deadline, "the lease did not expire: {st:?}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // The next attempt of the job starts from zero and fails after 5 samples.
+    let lease = workers.lease_job(pb::LeaseJobRequest { worker_id: 1 }).await.unwrap().into_inner();
+    let b = lease.attempt_id;
+    SECRETS.with(|s| s.borrow_mut().insert(b, lease.attempt_secret.clone()));
+    upload(&mut workers, vec![chunk(b, 0, 0, 5)]).await.unwrap();
+    let req = pb::FailJobRequest {
+        attempt_id: b,
+        attempt_secret: secret(b),
+        message: "test failure".into(),
+        retryable: true,
+        hand_back: false,
+    };
+    workers.fail_job(req).await.unwrap();
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!(received(st), 0, "the failed attempt's samples are taken back");
+    // A third attempt runs the job whole: 10 samples, counted once.
+    let lease = workers.lease_job(pb::LeaseJobRequest { worker_id: 1 }).await.unwrap().into_inner();
+    let c = lease.attempt_id;
+    SECRETS.with(|s| s.borrow_mut().insert(c, lease.attempt_secret.clone()));
+    upload(&mut workers, vec![chunk(c, 0, 0, 5), chunk(c, 1, 5, 5)]).await.unwrap();
+    complete(&mut workers, c, 10).await.unwrap();
+    let st = sweeps.get_sweep(pb::GetSweepRequest { sweep_id }).await.unwrap().into_inner();
+    assert_eq!((st.jobs_done, st.samples_received), (1, 10), "{st:?}");
+    let _ = server.stop.send(true);
+    server.handle.await.unwrap();
 }

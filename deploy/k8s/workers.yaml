@@ -21,7 +21,9 @@ spec:
       containers:
         - name: worker
           image: granflux:latest
-          # One slot per requested core.
+          # One slot per requested core. With a separate worker token
+          # (coordinator --worker-token-file), mount it and pass
+          # --worker-token-file instead of --token-file.
           args: ["worker", "--coordinator", "http://granflux-coordinator.granflux.svc:7070", "--slots", "2", "--token-file", "/etc/granflux/token"]
           env:
             - name: GRANFLUX_LOG

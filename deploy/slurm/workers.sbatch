@@ -7,8 +7,10 @@
 #   sbatch --array=0-15 --export=ALL,GRANFLUX_ADDRESS_FILE=/shared/granflux/address,GRANFLUX_TOKEN_FILE=/shared/granflux/token deploy/slurm/workers.sbatch
 # `granflux alloc slurm` submits it with GRANFLUX_COORDINATOR, GRANFLUX_IDLE,
 # GRANFLUX_TOKEN_FILE (and GRANFLUX_CA_CERT) exported. The token is passed as
-# a file path, never its value. GRANFLUX_BIN overrides the binary (default:
-# granflux on PATH).
+# a file path, never its value. With a separate worker token (coordinator
+# --worker-token-file), export GRANFLUX_WORKER_TOKEN_FILE too: the worker
+# uses it instead. GRANFLUX_BIN overrides the binary (default: granflux on
+# PATH).
 #SBATCH --job-name=granflux-workers
 #SBATCH --ntasks=1
 #SBATCH --cpus-per-task=4

@@ -1,6 +1,14 @@
-//! The shared-secret token: clients send `authorization: Bearer TOKEN` on
-//! every call; the coordinator compares it in constant time. The token is
+//! The shared-secret tokens: clients send `authorization: Bearer TOKEN` on
+//! every call; the coordinator compares it in constant time. A token is
 //! never logged: [`Token`]'s `Debug` prints `Token(***)`.
+//!
+//! A coordinator has one token for both services (`--token-file`), or two:
+//! the user token for the `Sweeps` service (submit, cancel, status, pull,
+//! ...) and a worker token (`--worker-token-file`) for the `Workers`
+//! service (register, lease, upload, complete, fail, heartbeat). With two,
+//! each admits only its own service; the other one is refused with
+//! PERMISSION_DENIED naming the token needed, so a worker node's token can
+//! neither submit nor cancel, and a user's cannot upload samples.
 
 use tonic::metadata::MetadataValue;
 use tonic::{Request, Status};
@@ -44,15 +52,23 @@ impl Token {
     /// Reads `--token-file` if given, else the `GRANFLUX_TOKEN` variable;
     /// `None` when neither is set.
     pub fn from_file_or_env(file: Option<&std::path::Path>) -> Result<Option<Self>, TokenError> {
+        Token::read(file, "--token-file", "GRANFLUX_TOKEN")
+    }
+
+    /// The worker token: reads `--worker-token-file` if given, else the
+    /// `GRANFLUX_WORKER_TOKEN` variable; `None` when neither is set.
+    pub fn worker_from_file_or_env(file: Option<&std::path::Path>) -> Result<Option<Self>, TokenError> {
+        Token::read(file, "--worker-token-file", "GRANFLUX_WORKER_TOKEN")
+    }
+
+    fn read(file: Option<&std::path::Path>, flag: &str, var: &str) -> Result<Option<Self>, TokenError> {
         if let Some(path) = file {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| TokenError(format!("--token-file {}: {e}", path.display())))?;
-            return Token::new(&text)
-                .map(Some)
-                .map_err(|e| TokenError(format!("--token-file {}: {e}", path.display())));
+            let text =
+                std::fs::read_to_string(path).map_err(|e| TokenError(format!("{flag} {}: {e}", path.display())))?;
+            return Token::new(&text).map(Some).map_err(|e| TokenError(format!("{flag} {}: {e}", path.display())));
         }
-        match std::env::var("GRANFLUX_TOKEN") {
-            Ok(v) if !v.is_empty() => Token::new(&v).map(Some).map_err(|e| TokenError(format!("GRANFLUX_TOKEN: {e}"))),
+        match std::env::var(var) {
+            Ok(v) if !v.is_empty() => Token::new(&v).map(Some).map_err(|e| TokenError(format!("{var}: {e}"))),
             _ => Ok(None),
         }
     }
@@ -87,20 +103,58 @@ impl tonic::service::Interceptor for BearerToken {
     }
 }
 
-/// Server side: with a token configured, refuses calls that do not carry it.
+/// What the Sweeps service tells a caller showing the worker token.
+const WORKER_TOKEN_ON_SWEEPS: &str = "this is the worker token (--worker-token-file): it admits only the workers' \
+     calls (register, lease, upload, complete, fail, heartbeat); submit, cancel, retry, status, pull and the other \
+     user calls need the user token (--token-file or GRANFLUX_TOKEN)";
+
+/// What the Workers service tells a caller showing the user token.
+const USER_TOKEN_ON_WORKERS: &str = "this is the user token (--token-file): it admits only the user calls (submit, \
+     cancel, status, pull, ...); register, lease, upload, complete, fail and heartbeat need the worker token \
+     (granflux worker --worker-token-file or GRANFLUX_WORKER_TOKEN)";
+
+/// Server side: with a token configured, refuses calls that do not carry
+/// it; the other service's token (when the coordinator has two) gets
+/// PERMISSION_DENIED saying which token is needed.
 #[derive(Debug, Clone, Default)]
-pub struct RequireToken(Option<Token>);
+pub struct RequireToken {
+    accept: Option<Token>,
+    /// The other service's token and what to tell its holder.
+    other: Option<(Token, &'static str)>,
+    /// The flag and variable that give the accepted token, for messages.
+    source: &'static str,
+}
 
 impl RequireToken {
     /// Checks calls against `token` (no check when `None`).
     pub fn new(token: Option<Token>) -> Self {
-        RequireToken(token)
+        RequireToken { accept: token, other: None, source: "--token-file or GRANFLUX_TOKEN" }
+    }
+
+    /// The `Sweeps` service's check: the user token. A separate worker
+    /// token is refused with PERMISSION_DENIED.
+    pub fn for_sweeps(user: Option<Token>, worker: Option<Token>) -> Self {
+        RequireToken { other: worker.map(|w| (w, WORKER_TOKEN_ON_SWEEPS)), ..RequireToken::new(user) }
+    }
+
+    /// The `Workers` service's check: the worker token when there is one
+    /// (the user token is then refused with PERMISSION_DENIED), else the
+    /// one token.
+    pub fn for_workers(user: Option<Token>, worker: Option<Token>) -> Self {
+        match worker {
+            None => RequireToken::new(user),
+            Some(w) => RequireToken {
+                accept: Some(w),
+                other: user.map(|u| (u, USER_TOKEN_ON_WORKERS)),
+                source: "--worker-token-file or GRANFLUX_WORKER_TOKEN",
+            },
+        }
     }
 }
 
 impl tonic::service::Interceptor for RequireToken {
     fn call(&mut self, req: Request<()>) -> Result<Request<()>, Status> {
-        let Some(token) = &self.0 else { return Ok(req) };
+        let Some(token) = &self.accept else { return Ok(req) };
         let presented = req
             .metadata()
             .get("authorization")
@@ -109,8 +163,11 @@ impl tonic::service::Interceptor for RequireToken {
             .map(str::as_bytes);
         match presented {
             Some(p) if token.matches(p) => Ok(req),
-            Some(_) => Err(Status::unauthenticated("invalid token")),
-            None => Err(Status::unauthenticated("this coordinator requires a token (--token-file or GRANFLUX_TOKEN)")),
+            Some(p) => match &self.other {
+                Some((other, why)) if other.matches(p) => Err(Status::permission_denied(*why)),
+                _ => Err(Status::unauthenticated("invalid token")),
+            },
+            None => Err(Status::unauthenticated(format!("this coordinator requires a token ({})", self.source))),
         }
     }
 }
@@ -148,5 +205,32 @@ mod tests {
         assert_eq!(require.call(bad.call(Request::new(())).unwrap()).unwrap_err().code(), tonic::Code::Unauthenticated);
         assert_eq!(require.call(Request::new(())).unwrap_err().code(), tonic::Code::Unauthenticated);
         assert!(RequireToken::new(None).call(Request::new(())).is_ok());
+    }
+
+    #[test]
+    fn with_two_tokens_each_admits_only_its_service() {
+        let user = Token::new("user-token-0123456789").unwrap();
+        let worker = Token::new("worker-token-0123456789").unwrap();
+        let (mut sweeps, mut workers) = (
+            RequireToken::for_sweeps(Some(user.clone()), Some(worker.clone())),
+            RequireToken::for_workers(Some(user.clone()), Some(worker.clone())),
+        );
+        let with = |t: &Token| BearerToken::new(Some(t)).call(Request::new(())).unwrap();
+        assert!(sweeps.call(with(&user)).is_ok());
+        assert!(workers.call(with(&worker)).is_ok());
+        let e = sweeps.call(with(&worker)).unwrap_err();
+        assert_eq!(e.code(), tonic::Code::PermissionDenied);
+        assert!(e.message().contains("worker token") && e.message().contains("--token-file"), "{}", e.message());
+        let e = workers.call(with(&user)).unwrap_err();
+        assert_eq!(e.code(), tonic::Code::PermissionDenied);
+        assert!(e.message().contains("--worker-token-file"), "{}", e.message());
+        let stranger = Token::new("stranger-token-0123456789").unwrap();
+        assert_eq!(workers.call(with(&stranger)).unwrap_err().code(), tonic::Code::Unauthenticated);
+        let e = workers.call(Request::new(())).unwrap_err();
+        assert!(e.message().contains("GRANFLUX_WORKER_TOKEN"), "{}", e.message());
+        // One token: it admits both services, as before.
+        let mut one = RequireToken::for_workers(Some(user.clone()), None);
+        assert!(one.call(with(&user)).is_ok());
+        assert!(RequireToken::for_sweeps(Some(user.clone()), None).call(with(&user)).is_ok());
     }
 }

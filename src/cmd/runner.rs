@@ -78,6 +78,13 @@ pub(crate) struct CoordinatorArgs {
     /// $GRANFLUX_TOKEN, if set). Required on a non-loopback address.
     #[arg(long, env = "GRANFLUX_TOKEN_FILE")]
     token_file: Option<PathBuf>,
+    /// File holding a separate token for the workers (default:
+    /// $GRANFLUX_WORKER_TOKEN, if set; needs --token-file). It admits only
+    /// the workers' calls (register, lease, upload, complete, fail,
+    /// heartbeat), and the --token-file token then only the users' (submit,
+    /// cancel, status, pull, ...).
+    #[arg(long, env = "GRANFLUX_WORKER_TOKEN_FILE")]
+    worker_token_file: Option<PathBuf>,
     /// Serve a non-loopback address without a token (not recommended).
     #[arg(long)]
     allow_no_token: bool,
@@ -110,6 +117,11 @@ pub(crate) struct CoordinatorArgs {
 pub(crate) struct WorkerArgs {
     #[command(flatten)]
     conn: Conn,
+    /// File holding the worker token, when the coordinator has one apart
+    /// from the user token (default: $GRANFLUX_WORKER_TOKEN, if set; else
+    /// the --token-file token).
+    #[arg(long, env = "GRANFLUX_WORKER_TOKEN_FILE")]
+    worker_token_file: Option<PathBuf>,
     /// Jobs run at once (default: the number of cores).
     #[arg(long)]
     slots: Option<usize>,
@@ -291,6 +303,8 @@ pub(crate) fn status_err(s: tonic::Status) -> anyhow::Error {
         tonic::Code::Unauthenticated => {
             usage(format!("the coordinator refused the call: {} (check --token-file / GRANFLUX_TOKEN)", s.message()))
         }
+        // The other service's token: the message says which one is needed.
+        tonic::Code::PermissionDenied => usage(format!("the coordinator refused the call: {}", s.message())),
         _ => anyhow::anyhow!("coordinator: {} ({:?})", s.message(), s.code()),
     }
 }
@@ -340,6 +354,17 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         max_sweep_bytes: (args.max_sweep_gib * f64::from(1u32 << 30)).min(u64::MAX as f64) as u64,
     };
     let token = Token::from_file_or_env(args.token_file.as_deref()).map_err(|e| usage(e.to_string()))?;
+    let worker_token =
+        Token::worker_from_file_or_env(args.worker_token_file.as_deref()).map_err(|e| usage(e.to_string()))?;
+    if worker_token.is_some() && token.is_none() {
+        return Err(usage(
+            "--worker-token-file: a worker token needs a user token too (--token-file F or GRANFLUX_TOKEN), \
+             or the user calls would need none",
+        ));
+    }
+    if worker_token.is_some() && worker_token == token {
+        return Err(usage("--worker-token-file: the worker token must differ from the user token (--token-file)"));
+    }
     if token.is_none() && !addr.ip().is_loopback() && !args.allow_no_token {
         return Err(usage(format!(
             "--listen {addr}: a non-loopback address needs a token (--token-file F or GRANFLUX_TOKEN), or --allow-no-token"
@@ -378,8 +403,12 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
             };
             crate::cmd::http::start(http).await?;
         }
-        let token_note = if token.is_some() { "required" } else { "not required" };
-        let cfg = coordinator_config(sched, limits, token, tls);
+        let token_note = match (&token, &worker_token) {
+            (Some(_), Some(_)) => "required: a user token and a worker token",
+            (Some(_), None) => "required",
+            _ => "not required",
+        };
+        let cfg = CoordinatorConfig { worker_token, ..coordinator_config(sched, limits, token, tls) };
         // Announced once the database is open and the state rebuilt: a
         // script that waits for the address file finds a coordinator that
         // answers (or none, with the reason on stderr).
@@ -434,7 +463,13 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         chunk_samples: args.chunk_samples,
         idle_timeout: args.idle_timeout.map(Duration::from_secs_f64),
         hostname: hostname(),
-        token: args.conn.token()?,
+        // The worker token when there is one, else the one token.
+        token: match Token::worker_from_file_or_env(args.worker_token_file.as_deref())
+            .map_err(|e| usage(e.to_string()))?
+        {
+            Some(t) => Some(t),
+            None => args.conn.token()?,
+        },
         ca_cert: args.conn.ca()?,
         checkpoint_interval: Some(Duration::from_secs_f64(args.checkpoint_interval)),
     };

@@ -40,6 +40,7 @@ pub(crate) fn run(args: WorkersArgs) -> anyhow::Result<()> {
                 "slots_free": c.slots_free,
                 "jobs_queued": c.jobs_queued,
                 "jobs_running": c.jobs_running,
+                "leasing_paused": c.leasing_paused,
                 "workers": workers,
             });
             println!("{v}");
@@ -61,6 +62,15 @@ pub(crate) fn run(args: WorkersArgs) -> anyhow::Result<()> {
             "{} live workers, {} slots ({} free); {} jobs queued, {} running",
             c.workers_live, c.slots_live, c.slots_free, c.jobs_queued, c.jobs_running
         );
+        if !c.leasing_paused.is_empty() {
+            // The cause names paths: escaped like every text a terminal shows.
+            let cause: String = c
+                .leasing_paused
+                .chars()
+                .map(|ch| if ch.is_control() { ch.escape_unicode().to_string() } else { ch.to_string() })
+                .collect();
+            println!("leasing paused {cause}");
+        }
         Ok(())
     })
 }

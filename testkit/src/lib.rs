@@ -1,4 +1,5 @@
-//! The one policy for granflux's randomized tests (a dev-dependency only).
+//! The one policy for granflux's randomized tests (a dev-dependency only),
+//! and [`disk::SmallDisk`], a real small filesystem for disk-full tests.
 //!
 //! Every property test takes its configuration from [`proptest_config`], so
 //! that every run of the suite on a clean tree draws the same inputs:
@@ -36,6 +37,8 @@
 //! ```
 
 use proptest::test_runner::{Config, RngSeed};
+
+pub mod disk;
 
 /// The environment variable that replaces a block's fixed seed.
 pub const SEED_VAR: &str = "PROPTEST_RNG_SEED";

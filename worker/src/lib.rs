@@ -290,12 +290,28 @@ async fn slot_loop(
     (mut shutdown, hand_back): (watch::Receiver<bool>, Arc<AtomicBool>),
 ) -> SlotEnd {
     let mut idle_wait = Duration::from_millis(50);
+    let mut storage_wait = Duration::from_millis(500);
     loop {
         if *shutdown.borrow() {
             return SlotEnd::Shutdown;
         }
         let reply = match client.lease_job(pb::LeaseJobRequest { worker_id }).await {
             Ok(r) => r.into_inner(),
+            // The coordinator cannot write its data directory (disk full):
+            // it leases nothing until it can, and says so. Wait and ask again.
+            Err(e) if e.code() == tonic::Code::Unavailable && e.message().starts_with("storage") => {
+                tracing::warn!("lease refused: {}; asking again in {storage_wait:?}", e.message());
+                if let Some(t) = cfg.idle_timeout
+                    && last_work.lock().await.elapsed() > t
+                {
+                    return SlotEnd::Idle;
+                }
+                if wait_or_shutdown(&mut shutdown, storage_wait).await {
+                    return SlotEnd::Shutdown;
+                }
+                storage_wait = (storage_wait * 2).min(Duration::from_secs(5));
+                continue;
+            }
             Err(e) => {
                 tracing::warn!("lease failed: {e}");
                 return SlotEnd::Disconnected;
@@ -314,6 +330,7 @@ async fn slot_loop(
             continue;
         };
         idle_wait = Duration::from_millis(50);
+        storage_wait = Duration::from_millis(500);
         let attempt = Attempt { id: reply.attempt_id, secret: reply.attempt_secret };
         tracing::info!("attempt {attempt}: leased job {} (seed {})", job.job_id, job.seed);
         let abandon = Arc::new(AtomicBool::new(false));

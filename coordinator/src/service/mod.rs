@@ -25,6 +25,7 @@ use crate::CoordinatorError;
 use crate::data;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::lifecycle::{self, AttemptState, JobStatus, SweepFacts, SweepState};
+use crate::pause::{PROBE_EVERY_MS, Paused, StoragePause};
 use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler};
 use crate::store::Store;
 use crate::sweep::{AnalysisSettings, GroupKey, SweepLimits, job_seed, parse_sweep_limited};
@@ -47,8 +48,12 @@ pub struct CoordinatorConfig {
     pub heartbeat_interval: Duration,
     /// Git revision recorded in the run files.
     pub git_revision: String,
-    /// Shared secret every call must carry (none: no check).
+    /// Shared secret every call must carry (none: no check); with
+    /// `worker_token`, only the `Sweeps` service's calls.
     pub token: Option<granflux_proto::auth::Token>,
+    /// A separate token for the `Workers` service (register, lease, upload,
+    /// complete, fail, heartbeat); none: `token` admits both services.
+    pub worker_token: Option<granflux_proto::auth::Token>,
     /// PEM certificate chain and private key for TLS (none: plain HTTP/2).
     pub tls: Option<(Vec<u8>, Vec<u8>)>,
     /// What one sweep may ask to compute and store.
@@ -75,6 +80,7 @@ impl Default for CoordinatorConfig {
             heartbeat_interval: Duration::from_secs(3),
             git_revision: "unknown".into(),
             token: None,
+            worker_token: None,
             tls: None,
             limits: SweepLimits::default(),
         }
@@ -152,6 +158,19 @@ struct State {
 pub const ATTEMPT_SECRET_BYTES: usize = 16;
 
 impl State {
+    /// Takes back from the job's sweep the samples an attempt had stored
+    /// (`sent`, counted in `samples_received` as they came) that the job's
+    /// next attempt will send again: all of them but those before the
+    /// job's resume point, when it keeps one. Call it after the scheduler
+    /// has ended the attempt (so the resume point is the one in force).
+    fn uncount_resent(&mut self, job: JobId, sent: u64) {
+        let kept = self.sched.job(job).and_then(|e| e.resume).map_or(0, |r| r.samples);
+        let Some(sweep) = self.jobs.get(&job).map(|i| i.sweep) else { return };
+        if let Some(s) = self.sweeps.get_mut(&sweep) {
+            s.samples_received = s.samples_received.saturating_sub(sent.saturating_sub(kept));
+        }
+    }
+
     /// Refuses a call for a live attempt that does not carry its secret. An
     /// attempt without a live lease passes here and is refused by the
     /// scheduler's own checks, as before.
@@ -171,6 +190,9 @@ struct Inner {
     cfg: CoordinatorConfig,
     started: Instant,
     changed: Notify,
+    /// Leasing paused while the data directory cannot be written (a plain
+    /// lock: taken briefly, never across an await).
+    pause: std::sync::Mutex<StoragePause>,
 }
 
 /// The coordinator: cheap to clone, shared by both services.
@@ -276,6 +298,7 @@ impl Coordinator {
                 cfg,
                 started: Instant::now(),
                 changed: Notify::new(),
+                pause: Default::default(),
             }),
         };
         let to_analyze: Vec<PointId> = {
@@ -297,32 +320,106 @@ impl Coordinator {
         self.inner.started.elapsed().as_millis() as u64
     }
 
-    /// Expires overdue leases (called periodically).
+    /// Expires overdue leases (called periodically), and while leasing is
+    /// paused for storage, probes whether the data directory can be written
+    /// again (every [`PROBE_EVERY_MS`]). Leases that expire while paused do
+    /// not count toward their jobs' limits.
     pub async fn tick(&self) -> Result<(), CoordinatorError> {
+        self.probe_storage_if_due().await;
         let now = self.now_ms();
+        let paused = self.storage_paused().is_some();
         let expired = {
             let mut st = self.inner.state.lock().await;
-            let expired = st.sched.expire(now);
-            for (a, j, _) in &expired {
+            let sent = st.sched.lease_samples();
+            let expired: Vec<(AttemptId, JobId, Option<Retry>)> = if paused {
+                st.sched.expire_uncounted(now).into_iter().map(|(a, j)| (a, j, None)).collect()
+            } else {
+                st.sched.expire(now).into_iter().map(|(a, j, r)| (a, j, Some(r))).collect()
+            };
+            for (a, j, retry) in &expired {
+                st.uncount_resent(*j, sent.get(a).copied().unwrap_or(0));
                 st.attempt_collisions.remove(a);
                 st.attempt_secrets.remove(a);
                 let sweep = st.jobs[j].sweep;
-                tracing::warn!("job {j}: lease of attempt {a} expired (no heartbeat)");
+                let msg = match retry {
+                    Some(_) => format!("job {j}: lease of attempt {a} expired (no heartbeat)"),
+                    None => format!(
+                        "job {j}: lease of attempt {a} expired while the data directory could not be written; \
+                         not counted as an attempt"
+                    ),
+                };
+                tracing::warn!("{msg}");
                 if let Some(s) = st.sweeps.get_mut(&sweep) {
-                    push_error(s, format!("job {j}: lease of attempt {a} expired (no heartbeat)"));
+                    push_error(s, msg);
                 }
             }
             expired
         };
         for (a, j, retry) in expired {
-            let job_state = lifecycle::job_status_after(retry);
-            self.inner
-                .store
-                .end_attempt(a, AttemptState::Expired, j, job_state, Some("lease expired"), unix_now())
-                .await?;
+            let stored = match retry {
+                Some(retry) => {
+                    let job_state = lifecycle::job_status_after(retry);
+                    self.inner
+                        .store
+                        .end_attempt(a, AttemptState::Expired, j, job_state, Some("lease expired"), unix_now())
+                        .await
+                }
+                None => {
+                    let attempts = self.inner.state.lock().await.sched.job(j).map_or(0, |e| e.attempts);
+                    let note = "lease expired while the data directory could not be written; not counted";
+                    self.inner.store.hand_back(a, j, attempts, note, unix_now()).await
+                }
+            };
+            // The in-memory state is the one in force; a restart re-derives
+            // the rows (a job stored as running is queued again).
+            stored.map_err(|e| self.storage_failed(e))?;
         }
         self.inner.changed.notify_waiters();
         Ok(())
+    }
+
+    /// Why leasing is paused (the data directory cannot be written), if it is.
+    pub fn storage_paused(&self) -> Option<Paused> {
+        self.inner.pause.lock().unwrap_or_else(|e| e.into_inner()).paused().cloned()
+    }
+
+    /// Notes a failed write: an error saying the data directory cannot be
+    /// written ([`CoordinatorError::cannot_write`]) pauses leasing, logged
+    /// once. Returns the error, for `map_err`.
+    pub(crate) fn storage_failed(&self, e: CoordinatorError) -> CoordinatorError {
+        if e.cannot_write() {
+            let newly =
+                self.inner.pause.lock().unwrap_or_else(|p| p.into_inner()).write_failed(&e.to_string(), self.now_ms());
+            if newly {
+                tracing::warn!(
+                    "storage: the data directory cannot be written ({e}); leasing paused, jobs stay queued; \
+                     probing every {} s and resuming by itself",
+                    PROBE_EVERY_MS / 1000
+                );
+                metrics::counter!("granflux_storage_pauses_total").increment(1);
+            }
+        }
+        e
+    }
+
+    async fn probe_storage_if_due(&self) {
+        let due = self.inner.pause.lock().unwrap_or_else(|e| e.into_inner()).probe_due(self.now_ms());
+        if !due {
+            return;
+        }
+        let probe = self.inner.store.probe_write().await;
+        let mut pause = self.inner.pause.lock().unwrap_or_else(|e| e.into_inner());
+        match probe {
+            Ok(()) => {
+                if let Some(ms) = pause.probe_succeeded(self.now_ms()) {
+                    tracing::info!(
+                        "storage: the data directory can be written again; leasing resumed after {:.1} s paused",
+                        ms as f64 / 1000.0
+                    );
+                }
+            }
+            Err(e) => pause.probe_failed(&e.to_string(), self.now_ms()),
+        }
     }
 
     /// Submits a sweep; returns (id, jobs, points, name).

@@ -87,6 +87,13 @@ impl pb::sweeps_server::Sweeps for Coordinator {
             slots_live: c.slots_live,
             slots_free: c.slots_free,
             workers: live.into_iter().map(wire_live_worker).collect(),
+            leasing_paused: self
+                .storage_paused()
+                .map(|p| {
+                    let secs = self.now_ms().saturating_sub(p.since_ms) as f64 / 1000.0;
+                    format!("for {secs:.0} s: the data directory cannot be written ({})", p.cause)
+                })
+                .unwrap_or_default(),
         }))
     }
 }

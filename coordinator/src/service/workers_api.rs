@@ -127,14 +127,21 @@ impl Coordinator {
         let rows_for_file = rows.clone();
         let rel = tokio::task::spawn_blocking(move || data::write_chunk(&dir, attempt, seq, &rows_for_file))
             .await
-            .map_err(|e| Status::internal(format!("chunk writer: {e}")))??;
-        self.inner.store.insert_chunk(attempt, seq, chunk.first_sample, rows.len() as u64, &rel).await?;
+            .map_err(|e| Status::internal(format!("chunk writer: {e}")))?
+            .map_err(|e| self.storage_failed(e))?;
+        self.inner
+            .store
+            .insert_chunk(attempt, seq, chunk.first_sample, rows.len() as u64, &rel)
+            .await
+            .map_err(|e| self.storage_failed(e))?;
         metrics::counter!("granflux_chunks_ingested_total").increment(1);
         metrics::counter!("granflux_samples_ingested_total").increment(rows.len() as u64);
         metrics::counter!("granflux_bytes_ingested_total")
             .increment(64 * rows.len() as u64 + chunk.checkpoint.len() as u64);
         if checkpoint_ok {
-            self.store_checkpoint(attempt, seq, chunk.first_sample + rows.len() as u64, chunk.checkpoint).await?;
+            self.store_checkpoint(attempt, seq, chunk.first_sample + rows.len() as u64, chunk.checkpoint)
+                .await
+                .map_err(|e| self.storage_failed(e))?;
         }
         let now = self.now_ms();
         let mut st = self.inner.state.lock().await;
@@ -177,7 +184,12 @@ impl Coordinator {
                 )));
             }
         }
-        let id = self.inner.store.insert_worker(&r.hostname, r.slots, &r.version, unix_now()).await?;
+        let id = self
+            .inner
+            .store
+            .insert_worker(&r.hostname, r.slots, &r.version, unix_now())
+            .await
+            .map_err(|e| self.storage_failed(e))?;
         tracing::info!("worker {id} registered: host {}, {} slots, version {}", r.hostname, r.slots, r.version);
         self.inner.state.lock().await.sched.worker_registered(id, r.slots, self.now_ms());
         self.inner.state.lock().await.sched.worker_host(id, &r.hostname);
@@ -229,18 +241,19 @@ impl Coordinator {
             tracing::warn!("job {job}: not reusing job {}'s run: {e}", twin.job);
             return Ok(false);
         }
-        {
+        // The samples before a checkpoint this job had are counted
+        // already: the twin's run adds the rest.
+        let already = {
             let mut st = self.inner.state.lock().await;
-            if st.sched.complete(attempt).is_err() {
-                return Ok(false);
-            }
+            let Ok((_, lease)) = st.sched.complete(attempt) else { return Ok(false) };
             st.attempt_secrets.remove(&attempt);
-        }
+            lease.samples
+        };
         self.inner.store.adopt_twin(job, &twin).await?;
         let (point, done) = {
             let mut st = self.inner.state.lock().await;
             if let Some(s) = st.sweeps.get_mut(&info.sweep) {
-                s.samples_received += info.spec.plan().n_samples();
+                s.samples_received += info.spec.plan().n_samples().saturating_sub(already);
             }
             (info.point, st.sched.point_done(info.point))
         };
@@ -256,6 +269,15 @@ impl Coordinator {
     /// a stored twin (then lease again).
     async fn lease_one(&self, worker: WorkerId) -> Result<Option<pb::LeaseJobReply>, Status> {
         let now = self.now_ms();
+        if let Some(p) = self.storage_paused() {
+            self.inner.state.lock().await.sched.worker_seen(worker, now);
+            return Err(Status::unavailable(crate::error::bounded_message(&format!(
+                "storage: leasing paused for {:.0} s: the data directory cannot be written ({}); jobs stay queued \
+                 and the coordinator resumes by itself when it can write",
+                now.saturating_sub(p.since_ms) as f64 / 1000.0,
+                p.cause
+            ))));
+        }
         let leased = {
             let mut st = self.inner.state.lock().await;
             st.sched.worker_seen(worker, now);
@@ -274,10 +296,14 @@ impl Coordinator {
             let drained = self.inner.state.lock().await.sched.queue_empty();
             return Ok(Some(pb::LeaseJobReply { drained, ..Default::default() }));
         };
-        if self.adopt_stored_twin(job, attempt).await? {
-            return Ok(None);
+        match self.adopt_stored_twin(job, attempt).await {
+            Ok(true) => return Ok(None),
+            Ok(false) => {}
+            Err(e) => return Err(self.lease_not_recorded(job, attempt, e).await),
         }
-        self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await?;
+        if let Err(e) = self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await {
+            return Err(self.lease_not_recorded(job, attempt, e).await);
+        }
         tracing::info!("job {job}: attempt {attempt} leased to worker {worker} (try {attempts})");
         metrics::counter!("granflux_leases_total").increment(1);
         let secret: [u8; ATTEMPT_SECRET_BYTES] = rand::random();
@@ -291,7 +317,17 @@ impl Coordinator {
         if let Some((r, file)) = resume {
             // The chunks before the checkpoint become this attempt's; the
             // dead attempt's later chunks are dropped.
-            let dropped = self.inner.store.hand_over_chunks(job, r, attempt).await?;
+            let dropped = match self.inner.store.hand_over_chunks(job, r, attempt).await {
+                Ok(d) => d,
+                Err(e) => {
+                    // The attempt's row is stored: end it as handed back.
+                    let note = format!("lease not recorded ({e}); not counted as an attempt");
+                    let status = self.lease_not_recorded(job, attempt, e).await;
+                    let _ =
+                        self.inner.store.hand_back(attempt, job, attempts.saturating_sub(1), &note, unix_now()).await;
+                    return Err(status);
+                }
+            };
             data::remove_files(self.inner.store.dir(), &dropped);
             match std::fs::read(self.inner.store.dir().join(&file)) {
                 Ok(bytes) => {
@@ -304,7 +340,11 @@ impl Coordinator {
                 Err(e) => {
                     tracing::warn!("job {job}: checkpoint {file} unreadable ({e}); attempt {attempt} starts from zero");
                     self.drop_checkpoint(job).await?;
-                    self.inner.state.lock().await.sched.restart_from_zero(attempt);
+                    let mut st = self.inner.state.lock().await;
+                    st.sched.restart_from_zero(attempt);
+                    // The checkpointed samples will be sent again.
+                    st.uncount_resent(job, r.samples);
+                    drop(st);
                     let moved = self.inner.store.delete_chunks_of(attempt).await?;
                     data::remove_files(self.inner.store.dir(), &moved);
                 }
@@ -312,6 +352,24 @@ impl Coordinator {
         }
         self.inner.changed.notify_waiters();
         Ok(Some(reply))
+    }
+
+    /// A lease whose write the store refused: taken back (the job queued
+    /// at the front, the attempt not counted), and a storage error pauses
+    /// leasing. The worker gets the storage error (UNAVAILABLE).
+    async fn lease_not_recorded(&self, job: JobId, attempt: AttemptId, e: CoordinatorError) -> Status {
+        {
+            let mut st = self.inner.state.lock().await;
+            st.sched.take_back(job, attempt);
+            st.attempt_secrets.remove(&attempt);
+        }
+        tracing::warn!("job {job}: attempt {attempt} not recorded ({e}); the job stays queued, not counted");
+        self.inner.changed.notify_waiters();
+        let e = self.storage_failed(e);
+        if e.cannot_write() {
+            return e.into();
+        }
+        Status::unavailable(crate::error::bounded_message(&format!("storage: the lease could not be recorded: {e}")))
     }
 
     pub(super) async fn complete_job_body(
@@ -350,7 +408,8 @@ impl Coordinator {
         let sweep = info.sweep;
         let run = tokio::task::spawn_blocking(move || data::assemble_run(&dir, sweep, job, &chunks, &meta))
             .await
-            .map_err(|e| Status::internal(format!("run assembler: {e}")))??;
+            .map_err(|e| Status::internal(format!("run assembler: {e}")))?
+            .map_err(|e| self.storage_failed(e))?;
         let summary = crate::record::JobSummary {
             samples: run.samples,
             temperature_mean: run.temperature_mean,
@@ -371,7 +430,13 @@ impl Coordinator {
             *st.completing.entry(info.point).or_default() += 1;
             info.point
         };
-        let stored = self.inner.store.finish_job(attempt, job, &summary, &run.path, &run.sha256, unix_now()).await;
+        let stored = self
+            .inner
+            .store
+            .finish_job(attempt, job, &summary, &run.path, &run.sha256, unix_now())
+            .await
+            .map_err(|e| self.storage_failed(e));
+        let uncounted = stored.as_ref().is_err_and(CoordinatorError::cannot_write);
         // The point is analysed once its last job's row is stored: two jobs
         // of a point completing together must not let the analysis read the
         // database before the other's run file is recorded.
@@ -380,7 +445,19 @@ impl Coordinator {
             // The database did not take the completion: the job is not
             // done after all. It goes back to the queue (from zero: its
             // chunks stay with this attempt until a completion is stored).
-            let reopened = stored.is_err().then(|| st.sched.reopen(job));
+            // A storage error does not count the attempt (leasing is
+            // paused until the directory can be written).
+            let reopened = stored.is_err().then(|| {
+                let retry = if uncounted {
+                    st.sched.reopen_uncounted(job);
+                    Retry::Requeued
+                } else {
+                    st.sched.reopen(job)
+                };
+                // It starts again from zero: every sample will come again.
+                st.uncount_resent(job, expected);
+                retry
+            });
             let n = st.completing.entry(point).or_default();
             *n = n.saturating_sub(1);
             (*n == 0 && st.sched.point_done(point), reopened)
@@ -440,11 +517,20 @@ impl Coordinator {
         if r.hand_back {
             return self.hand_back(attempt, &r.attempt_secret, &r.message).await;
         }
+        // While the data directory cannot be written, a retryable failure
+        // (a refused completion, say) does not count toward the limit.
+        let uncounted = r.retryable && self.storage_paused().is_some();
         let (job, retry) = {
             let mut st = self.inner.state.lock().await;
             st.check_holder(attempt, &r.attempt_secret)?;
-            let (job, retry) =
-                st.sched.fail(attempt, r.retryable).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            let sent = st.sched.lease_of(attempt).map_or(0, |l| l.samples);
+            let (job, retry) = if uncounted {
+                let job = st.sched.fail_uncounted(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
+                (job, Retry::Requeued)
+            } else {
+                st.sched.fail(attempt, r.retryable).map_err(|e| Status::failed_precondition(e.to_string()))?
+            };
+            st.uncount_resent(job, sent);
             st.attempt_collisions.remove(&attempt);
             st.attempt_secrets.remove(&attempt);
             let sweep = st.jobs[&job].sweep;
@@ -458,7 +544,8 @@ impl Coordinator {
         self.inner
             .store
             .end_attempt(attempt, AttemptState::Failed, job, job_state, Some(&r.message), unix_now())
-            .await?;
+            .await
+            .map_err(|e| self.storage_failed(e))?;
         metrics::counter!("granflux_attempt_failures_total").increment(1);
         self.drop_checkpoint(job).await?;
         if retry == Retry::GaveUp {
@@ -482,7 +569,9 @@ impl Coordinator {
         let job = {
             let mut st = self.inner.state.lock().await;
             st.check_holder(attempt, secret)?;
+            let sent = st.sched.lease_of(attempt).map_or(0, |l| l.samples);
             let job = st.sched.hand_back(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            st.uncount_resent(job, sent);
             st.attempt_collisions.remove(&attempt);
             st.attempt_secrets.remove(&attempt);
             job
