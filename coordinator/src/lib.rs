@@ -24,7 +24,8 @@
 //!
 //! Inside (see ARCHITECTURE.md): `sweep` (the TOML sweep format,
 //! validation, seeds), `sched` (the lease/expire/retry state machine, pure),
-//! `lifecycle` (the stored states and the sweep lifecycle, pure), `target`
+//! `lifecycle` (the stored states and the sweep lifecycle, pure), `pause`
+//! (leasing paused while the data directory cannot be written), `target`
 //! (precision targets, pure), `store` (SQLite via sqlx, migrations in
 //! `migrations/`), `record` (the typed records stored as JSON), `data`
 //! (Parquet chunks and run files, aggregation), `integrity` (run-file
@@ -37,6 +38,7 @@ mod ids;
 mod integrity;
 mod lifecycle;
 mod lock;
+mod pause;
 mod record;
 mod sched;
 mod server;

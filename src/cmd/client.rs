@@ -107,6 +107,8 @@ pub(crate) fn status_err(s: tonic::Status) -> anyhow::Error {
         tonic::Code::Unauthenticated => {
             usage(format!("the coordinator refused the call: {} (check --token-file / GRANFLUX_TOKEN)", s.message()))
         }
+        // The other service's token: the message says which one is needed.
+        tonic::Code::PermissionDenied => usage(format!("the coordinator refused the call: {}", s.message())),
         _ => anyhow::anyhow!("coordinator: {} ({:?})", s.message(), s.code()),
     }
 }

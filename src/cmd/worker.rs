@@ -1,8 +1,10 @@
 //! `granflux worker`: leases jobs from a coordinator and runs them.
 
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
+use granflux_proto::auth::Token;
 
 use crate::cmd::client::{Conn, cores, hostname, runtime};
 use crate::cmd::logs::{self, LogArgs};
@@ -13,6 +15,11 @@ use crate::usage::usage;
 pub(crate) struct WorkerArgs {
     #[command(flatten)]
     conn: Conn,
+    /// File holding the worker token, when the coordinator has one apart
+    /// from the user token (default: $GRANFLUX_WORKER_TOKEN, if set; else
+    /// the --token-file token).
+    #[arg(long, env = "GRANFLUX_WORKER_TOKEN_FILE")]
+    worker_token_file: Option<PathBuf>,
     /// Jobs run at once (default: the number of cores).
     #[arg(long)]
     slots: Option<usize>,
@@ -63,7 +70,13 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         chunk_samples: args.chunk_samples,
         idle_timeout: args.idle_timeout.map(Duration::from_secs_f64),
         hostname: hostname(),
-        token: args.conn.token()?,
+        // The worker token when there is one, else the one token.
+        token: match Token::worker_from_file_or_env(args.worker_token_file.as_deref())
+            .map_err(|e| usage(e.to_string()))?
+        {
+            Some(t) => Some(t),
+            None => args.conn.token()?,
+        },
         ca_cert: args.conn.ca()?,
         checkpoint_interval: Some(Duration::from_secs_f64(args.checkpoint_interval)),
     };
