@@ -986,6 +986,18 @@ impl Store {
         rows.into_iter().map(JobRow::try_from).collect()
     }
 
+    /// The run files of a point's stored jobs, in job id order (what its
+    /// analysis reads; only the point's rows leave the database, not the
+    /// sweep's).
+    pub(crate) async fn point_run_paths(&self, point: PointId) -> Result<Vec<String>, CoordinatorError> {
+        let rows: Vec<(String,)> =
+            sqlx::query_as("SELECT run_path FROM jobs WHERE point_id = ? AND run_path IS NOT NULL ORDER BY id")
+                .bind(point.0 as i64)
+                .fetch_all(&self.pool)
+                .await?;
+        Ok(rows.into_iter().map(|(p,)| p).collect())
+    }
+
     /// Stores a point's analysis (or why it failed).
     pub async fn set_point_analysis(
         &self,

@@ -62,13 +62,7 @@ impl Coordinator {
             let p = &st.points[&point];
             (p.sweep, p.spec.clone(), p.group_key.clone(), p.group.clone(), p.settings)
         };
-        let paths: Vec<String> = store
-            .jobs(Some(sweep))
-            .await?
-            .into_iter()
-            .filter(|j| j.point == point)
-            .filter_map(|j| j.run_path)
-            .collect();
+        let paths = store.point_run_paths(point).await?;
         let dir = store.dir().to_path_buf();
         let spec2 = spec.clone();
         let n_paths = paths.len() as u32;
