@@ -50,6 +50,28 @@ pub(crate) fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the async runtime")
 }
 
+/// Threads of the blocking pool for a coordinator's own work (chunk files,
+/// run-file assembly, checksums, analyses), per core, at least
+/// [`COORDINATOR_BLOCKING_MIN`]. tokio's default pool grows to 512 threads:
+/// under 1,000 workers the coordinator ran ~90, and glibc malloc gave
+/// each its own arena, so its RSS was 2-3x its live heap (BENCHMARKS.md,
+/// "Coordinator at scale"). The work is disk-bound (each file is
+/// fsynced): a few threads per core keep the disk busy.
+const COORDINATOR_BLOCKING_PER_CORE: usize = 2;
+const COORDINATOR_BLOCKING_MIN: usize = 4;
+
+/// The runtime of a coordinator (`granflux coordinator`, and `granflux
+/// run`'s embedded one): the blocking pool bounded as above, plus one
+/// thread for each of `engines` local engine tasks (`run`'s workers).
+pub(crate) fn coordinator_runtime(engines: usize) -> anyhow::Result<tokio::runtime::Runtime> {
+    let own = (COORDINATOR_BLOCKING_PER_CORE * cores()).max(COORDINATOR_BLOCKING_MIN);
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .max_blocking_threads(own + engines)
+        .build()
+        .context("starting the async runtime")
+}
+
 /// The default number of slots or local workers: the cores available.
 pub(crate) fn cores() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)

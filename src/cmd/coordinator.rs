@@ -8,7 +8,7 @@ use granflux_coordinator::{CoordinatorConfig, SweepLimits};
 use granflux_proto::auth::Token;
 use tokio::net::TcpListener;
 
-use crate::cmd::client::runtime;
+use crate::cmd::client::coordinator_runtime;
 use crate::cmd::logs::{self, LogArgs};
 use crate::cmd::simulate::GIT_REVISION;
 use crate::usage::usage;
@@ -139,7 +139,7 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         _ => None,
     };
     let scheme = if tls.is_some() { "https" } else { "http" };
-    runtime()?.block_on(async move {
+    coordinator_runtime(0)?.block_on(async move {
         let listener = TcpListener::bind(addr).await.map_err(|e| usage(format!("--listen {addr}: {e}")))?;
         let local = listener.local_addr()?;
         // Own the data directory before announcing anything: a second

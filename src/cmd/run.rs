@@ -9,7 +9,7 @@ use granflux_proto::v1 as pb;
 use serde_json::json;
 use tokio::net::TcpListener;
 
-use crate::cmd::client::{connect_with, cores, hostname, printable, pull_bytes, runtime, status_err};
+use crate::cmd::client::{connect_with, coordinator_runtime, cores, hostname, printable, pull_bytes, status_err};
 use crate::cmd::coordinator::{coordinator_config, serve_on};
 use crate::cmd::logs::{self, LogArgs};
 use crate::cmd::progress::{finished_ok, follow};
@@ -54,7 +54,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         return Err(usage(format!("--workers {n_workers}: must be 1 to {}", granflux_proto::wire::MAX_WORKER_SLOTS)));
     }
     std::fs::create_dir_all(&args.data).map_err(|e| usage(format!("--data {}: {e}", args.data.display())))?;
-    runtime()?.block_on(async move {
+    coordinator_runtime(n_workers)?.block_on(async move {
         let listener = TcpListener::bind("127.0.0.1:0").await?;
         let url = format!("http://{}", listener.local_addr()?);
         // The embedded coordinator owns the data directory like any other:
