@@ -73,21 +73,19 @@ pub(crate) fn wait_until(url: &str, id: &str, what: &str, timeout: Duration, pre
     }
 }
 
+/// The arguments of a coordinator on `listen` over `data`, writing its
+/// address to `addr_file` (the default lease timeout).
+pub(crate) fn coordinator_args<'a>(data: &'a Path, listen: &'a str, addr_file: &'a Path) -> [&'a str; 7] {
+    ["coordinator", "--listen", listen, "--data", data.to_str().unwrap(), "--address-file", addr_file.to_str().unwrap()]
+}
+
 /// A coordinator on `listen` over `data` with a 2 s lease timeout, writing
 /// its address to `addr_file`.
 pub(crate) fn coordinator(data: &Path, listen: &str, addr_file: &Path) -> Proc {
     let _ = std::fs::remove_file(addr_file);
-    spawn(&[
-        "coordinator",
-        "--listen",
-        listen,
-        "--data",
-        data.to_str().unwrap(),
-        "--address-file",
-        addr_file.to_str().unwrap(),
-        "--lease-timeout",
-        "2",
-    ])
+    let mut args = coordinator_args(data, listen, addr_file).to_vec();
+    args.extend(["--lease-timeout", "2"]);
+    spawn(&args)
 }
 
 /// Submits a sweep text; returns its id.

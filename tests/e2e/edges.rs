@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
-use common::{BIN, Proc, coordinator, run, spawn, status, submit, wait_for_file, wait_until};
+use common::{BIN, Proc, coordinator, coordinator_args, run, spawn, status, submit, wait_for_file, wait_until};
 
 const LONG: Duration = Duration::from_secs(120);
 
@@ -189,15 +189,7 @@ fn a_coordinator_that_cannot_open_its_data_directory_never_announces_itself() {
     std::fs::create_dir_all(data.join("runs/sweep-1")).unwrap();
     std::fs::write(data.join("runs/sweep-1/job-1.parquet"), b"x").unwrap();
     let addr = dir.path().join("addr");
-    let out = run(&[
-        "coordinator",
-        "--listen",
-        "127.0.0.1:0",
-        "--data",
-        data.to_str().unwrap(),
-        "--address-file",
-        addr.to_str().unwrap(),
-    ]);
+    let out = run(&coordinator_args(&data, "127.0.0.1:0", &addr));
     assert!(!out.status.success());
     assert!(stderr(&out).contains("run files are stored"), "{}", stderr(&out));
     assert!(!String::from_utf8_lossy(&out.stdout).contains("listening"), "announced before opening the database");

@@ -8,7 +8,7 @@ use crate::common;
 
 use std::time::Duration;
 
-use common::{coordinator, run, wait_for_file};
+use common::{coordinator, coordinator_args, run, wait_for_file};
 
 fn stderr(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
@@ -25,15 +25,7 @@ fn a_second_owner_of_a_data_directory_is_refused_until_the_first_dies() {
 
     // A second coordinator: refused before it announces an address.
     let addr_b = dir.path().join("b.addr");
-    let out = run(&[
-        "coordinator",
-        "--listen",
-        "127.0.0.1:0",
-        "--data",
-        data.to_str().unwrap(),
-        "--address-file",
-        addr_b.to_str().unwrap(),
-    ]);
+    let out = run(&coordinator_args(&data, "127.0.0.1:0", &addr_b));
     assert!(!out.status.success());
     let err = stderr(&out);
     assert!(err.contains("in use by another granflux coordinator"), "{err}");

@@ -9,7 +9,7 @@ use crate::common;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use common::{run, spawn, wait_for_file};
+use common::{coordinator_args, run, spawn, wait_for_file};
 
 use arrow::array::{Array, Float64Array, Int64Array, StringArray};
 use granflux_format::read_timeseries;
@@ -64,15 +64,7 @@ fn coordinator_and_two_workers_run_a_sweep_reproducibly() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     let addr_file = dir.path().join("addr");
-    let _coordinator = spawn(&[
-        "coordinator",
-        "--listen",
-        "127.0.0.1:0",
-        "--data",
-        data.to_str().unwrap(),
-        "--address-file",
-        addr_file.to_str().unwrap(),
-    ]);
+    let _coordinator = spawn(&coordinator_args(&data, "127.0.0.1:0", &addr_file));
     let url = wait_for_file(&addr_file, Duration::from_secs(30));
     let _w1 = spawn(&["worker", "--coordinator", &url, "--slots", "1", "--chunk-samples", "64"]);
     let _w2 = spawn(&["worker", "--coordinator", &url, "--slots", "1", "--chunk-samples", "64"]);
