@@ -265,3 +265,69 @@ pub fn integrated_time(c: &[f64], sample_interval: f64, fit: &ExpFit) -> f64 {
     let tail = fit.c0_fit * fit.tau0 * (-t_end / fit.tau0).exp();
     (area + tail) / c[0]
 }
+
+/// Decay time from the same window as `fit`, with each lag of ln C weighted
+/// by the inverse of its variance: the route [`crate::pipeline::Estimator::Weighted`].
+///
+/// Why these weights. For a long average over time origins, Bartlett's
+/// formula gives var C^(tau) ~ (1/T) sum_k [C(k)^2 + C(k + tau) C(k - tau)]:
+/// the absolute error of C^ changes by at most a factor 2 across lags (the
+/// second sum falls from sum C^2 to 0 beyond tau0), so the error of ln C^,
+/// var C^ / C^2, grows as 1 / C(tau)^2, a factor 25 across the default
+/// window (0.8 to 0.2 of C(0)). The paper's unweighted fit gives the noisy end
+/// of the window the same say as the precise start; weights w(tau) = C(tau)^2
+/// are the diagonal of the inverse covariance up to that factor 2 (including
+/// it changed nothing measurable: docs/benchmarks-log.md, "A weighted fit of
+/// tau0"). The weights are taken from the unweighted fit's exponential,
+/// w = exp(-2 tau / tau0), not from the noisy C^ itself, so that no weight is
+/// correlated with the noise of the point it weights. The full generalised
+/// least squares (Bartlett's off-diagonal covariance too) was tried and
+/// rejected: C is not exactly exponential at the start of the window, and
+/// GLS then follows the local slope there and moved tau0 by up to 50 % at
+/// N = 1000.
+///
+/// For an exact exponential both fits return the same tau0; on noisy
+/// data they estimate the same decay, the weighted one with ~12 % less
+/// error at alpha = 0.8 (tests: `analysis/tests/estimators.rs`).
+///
+/// ```
+/// use granflux_analysis::fit::{FitWindow, fit_exponential, weighted_decay_time};
+/// let c: Vec<f64> = (0..100).map(|l| 3.0 * (-(l as f64) * 0.1 / 2.0).exp()).collect();
+/// let fit = fit_exponential(&c, 0.1, &FitWindow::default()).unwrap();
+/// assert!((weighted_decay_time(&c, 0.1, &fit).unwrap() - 2.0).abs() < 1e-9);
+/// ```
+pub fn weighted_decay_time(c: &[f64], sample_interval: f64, fit: &ExpFit) -> Result<f64, AnalysisError> {
+    let (first, last) = (fit.first_lag, fit.last_lag.min(c.len() - 1));
+    let mut s = 0.0;
+    let mut sx = 0.0;
+    let mut sy = 0.0;
+    let points: Vec<(f64, f64, f64)> = (first..=last)
+        .filter(|&k| c[k] > 0.0)
+        .map(|k| {
+            let x = k as f64 * sample_interval;
+            let w = (-2.0 * (x - first as f64 * sample_interval) / fit.tau0).exp();
+            (x, c[k].ln(), w)
+        })
+        .collect();
+    if points.len() < MIN_WINDOW_LAGS {
+        return Err(AnalysisError::WindowTooShort {
+            window: "the weighted fit's window".into(),
+            found: points.len(),
+            needed: MIN_WINDOW_LAGS,
+            hint: "C is not positive over the fit window; run longer or use more runs".into(),
+        });
+    }
+    for &(x, y, w) in &points {
+        s += w;
+        sx += w * x;
+        sy += w * y;
+    }
+    let (x_mean, y_mean) = (sx / s, sy / s);
+    let sxx: f64 = points.iter().map(|&(x, _, w)| w * (x - x_mean).powi(2)).sum();
+    let sxy: f64 = points.iter().map(|&(x, y, w)| w * (x - x_mean) * (y - y_mean)).sum();
+    let slope = sxy / sxx;
+    if slope.is_nan() || slope >= 0.0 {
+        return Err(AnalysisError::NotDecaying { slope });
+    }
+    Ok(-1.0 / slope)
+}

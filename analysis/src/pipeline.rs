@@ -20,7 +20,7 @@
 use crate::AnalysisError;
 use crate::correlation::{LagSums, lag_sums};
 use crate::error::lag_text;
-use crate::fit::{ExpFit, FitWindow, MIN_WINDOW_LAGS, fit_exponential, integrated_time};
+use crate::fit::{ExpFit, FitWindow, MIN_WINDOW_LAGS, fit_exponential, integrated_time, weighted_decay_time};
 use crate::jackknife::{Estimate, jackknife_covariance, jackknife_error};
 use crate::transport::{PointParams, transport};
 
@@ -85,7 +85,7 @@ impl Modes {
 }
 
 /// Which route from C to (nu~, c, nu~') feeds the N -> infinity limit.
-/// Every analysis computes all three; the estimator only says which one a
+/// Every analysis computes all four; the estimator only says which one a
 /// sweep extrapolates and reports as its c_inf (the paper's is always
 /// reported beside it).
 ///
@@ -100,15 +100,24 @@ impl Modes {
 /// 1/N up to N = 4000), a bias the c control cannot see (at omega0 = 0 its c is
 /// the raw C(0)'s). `Raw` passes the control (1.003 +- 0.012), keeps the fitted
 /// tau0 (nu~_inf on theory) and needs ~4x less CPU than `Fit` to the same
-/// c_inf error at alpha = 0.8.
+/// c_inf error at alpha = 0.8. `Weighted` is `Raw` with tau0 from the
+/// inverse-variance weighted fit of the same window
+/// ([`crate::fit::weighted_decay_time`]): the same c_inf and control within
+/// a fraction of their errors on every stored Fig. 6 run, with 10-14 % less
+/// error on c_inf at alpha <= 0.85 and on nu~_inf everywhere, so 1.2-1.35x
+/// less CPU to a given error (docs/benchmarks-log.md, "A weighted fit of
+/// tau0"). It is the default.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Estimator {
     /// The paper's: tau0 and C0 from the exponential fit, c from the fitted
     /// C0 (eq. 2.11).
     Fit,
-    /// tau0 from the fit, c from the raw C(0) (lag 0). The default.
-    #[default]
+    /// tau0 from the (unweighted) fit, c from the raw C(0) (lag 0).
     Raw,
+    /// tau0 from the inverse-variance weighted fit over the same window, c
+    /// from the raw C(0). The default.
+    #[default]
+    Weighted,
     /// The integrated correlation time tau_int = int_0^inf C / C(0), the
     /// measured C integrated up to the end of the fit window plus the
     /// fitted exponential's tail beyond it; nu~ and c from tau_int and the
@@ -118,13 +127,14 @@ pub enum Estimator {
 
 impl Estimator {
     /// Every accepted name, for error messages.
-    pub const NAMES: &'static str = "\"fit\" (the paper's fitted C(0), eq. 2.11), \"raw\" (raw C(0), fitted tau0) or \"integral\" (integrated correlation time with a fitted tail, raw C(0))";
+    pub const NAMES: &'static str = "\"weighted\" (raw C(0), tau0 from the inverse-variance weighted fit; the default), \"fit\" (the paper's fitted C(0), eq. 2.11), \"raw\" (raw C(0), fitted tau0) or \"integral\" (integrated correlation time with a fitted tail, raw C(0))";
 
     /// Name used in sweep files, on the command line and in tables.
     pub fn name(&self) -> &'static str {
         match self {
             Estimator::Fit => "fit",
             Estimator::Raw => "raw",
+            Estimator::Weighted => "weighted",
             Estimator::Integral => "integral",
         }
     }
@@ -134,6 +144,7 @@ impl Estimator {
         match s {
             "fit" => Some(Estimator::Fit),
             "raw" => Some(Estimator::Raw),
+            "weighted" => Some(Estimator::Weighted),
             "integral" => Some(Estimator::Integral),
             _ => None,
         }
@@ -184,7 +195,7 @@ pub struct AnalysisConfig {
 
 impl AnalysisConfig {
     /// The defaults: window 0.8:0.2, v_th(0) normalisation, both modes, the
-    /// raw-C(0) estimator (the paper's is computed beside it), automatic max
+    /// weighted estimator (raw C(0), weighted-fit tau0; the paper's route is computed beside it), automatic max
     /// lag, [`DEFAULT_BLOCKS`] blocks.
     pub fn new(sample_interval: f64, params: PointParams) -> Self {
         AnalysisConfig {
@@ -323,6 +334,16 @@ pub struct PointAnalysis {
     pub nu_tilde_prime_int: Estimate,
     /// Jackknife covariance of nu~_int and nu~'_int.
     pub cov_nu_tilde_nu_tilde_prime_int: f64,
+    /// tau0 (t*) of the inverse-variance weighted fit, [`Estimator::Weighted`].
+    pub tau0_w: Estimate,
+    /// nu~ (2.10) with the weighted fit's tau0.
+    pub nu_tilde_w: Estimate,
+    /// c (2.11) with the weighted fit's tau0 and the raw C(0).
+    pub c_w: Estimate,
+    /// nu~' = c_w nu~_w.
+    pub nu_tilde_prime_w: Estimate,
+    /// Jackknife covariance of nu~_w and nu~'_w.
+    pub cov_nu_tilde_nu_tilde_prime_w: f64,
     /// With both modes pooled: each mode alone on the same groups, and how
     /// correlated the two are (`None` for a single mode, or when a
     /// single-mode fit failed; a warning then says why).
@@ -383,6 +404,12 @@ impl PointAnalysis {
                 nu_tilde_prime: self.nu_tilde_prime_raw,
                 cov: self.cov_nu_tilde_nu_tilde_prime_raw,
             },
+            Estimator::Weighted => Route {
+                c: self.c_w,
+                nu_tilde: self.nu_tilde_w,
+                nu_tilde_prime: self.nu_tilde_prime_w,
+                cov: self.cov_nu_tilde_nu_tilde_prime_w,
+            },
             Estimator::Integral => Route {
                 c: self.c_int,
                 nu_tilde: self.nu_tilde_int,
@@ -430,7 +457,11 @@ const TAU_INT: usize = 9;
 const NU_INT: usize = 10;
 const C_INT: usize = 11;
 const NU_PRIME_INT: usize = 12;
-const N_VALUES: usize = 13;
+const TAU0_W: usize = 13;
+const NU_W: usize = 14;
+const C_W: usize = 15;
+const NU_PRIME_W: usize = 16;
+const N_VALUES: usize = 17;
 /// Indices of [`MODE_CHECK_QUANTITIES`] in a pass's values.
 const MODE_CHECK_INDEX: [usize; 4] = [NU, C, C_RAW, C_INT];
 
@@ -520,6 +551,10 @@ fn pass(c: &[f64], t_mean: f64, cfg: &AnalysisConfig) -> Result<Pass, AnalysisEr
     let tau_int = integrated_time(c, cfg.sample_interval, &fit);
     // The integral route: tau_int in place of tau0, and the raw C(0).
     let ti = transport(tau_int, fit.c0_raw, fit.c0_raw, &cfg.params);
+    // The weighted route: tau0 from the inverse-variance weighted fit over
+    // the same window, and the raw C(0).
+    let tau0_w = weighted_decay_time(c, cfg.sample_interval, &fit)?;
+    let tw = transport(tau0_w, fit.c0_raw, fit.c0_raw, &cfg.params);
     Ok(Pass {
         fit,
         values: [
@@ -536,6 +571,10 @@ fn pass(c: &[f64], t_mean: f64, cfg: &AnalysisConfig) -> Result<Pass, AnalysisEr
             ti.nu_tilde,
             ti.c_raw,
             ti.nu_tilde_prime_raw,
+            tau0_w,
+            tw.nu_tilde,
+            tw.c_raw,
+            tw.nu_tilde_prime_raw,
         ],
     })
 }
@@ -730,6 +769,11 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
         c_int: estimate(C_INT)?,
         nu_tilde_prime_int: estimate(NU_PRIME_INT)?,
         cov_nu_tilde_nu_tilde_prime_int: jackknife_covariance(&column(NU_INT), &column(NU_PRIME_INT))?,
+        tau0_w: estimate(TAU0_W)?,
+        nu_tilde_w: estimate(NU_W)?,
+        c_w: estimate(C_W)?,
+        nu_tilde_prime_w: estimate(NU_PRIME_W)?,
+        cov_nu_tilde_nu_tilde_prime_w: jackknife_covariance(&column(NU_W), &column(NU_PRIME_W))?,
         mode_check,
         warnings,
     })

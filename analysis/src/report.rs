@@ -146,6 +146,8 @@ point_report! {
         cov_nu_tilde_nu_tilde_prime_raw,
         /// Covariance of the integral route's nu~ and nu~'.
         cov_nu_tilde_nu_tilde_prime_int,
+        /// Covariance of the weighted route's nu~ and nu~'.
+        cov_nu_tilde_nu_tilde_prime_w,
     }
     estimates {
         /// Decay time of C_perp (t*).
@@ -174,6 +176,14 @@ point_report! {
         c_int, c_int_err,
         /// c nu~ from the integrated correlation.
         nu_tilde_prime_int, nu_tilde_prime_int_err,
+        /// Decay time of the inverse-variance weighted fit (t*).
+        tau0_w, tau0_w_err,
+        /// nu~ from the weighted fit's decay rate.
+        nu_tilde_w, nu_tilde_w_err,
+        /// c from the raw C(0) and the weighted fit's tau0.
+        c_w, c_w_err,
+        /// c nu~ of the weighted route.
+        nu_tilde_prime_w, nu_tilde_prime_w_err,
         /// c by the chosen `estimator`.
         c_estimator, c_estimator_err,
         /// nu~ by the chosen `estimator`.
@@ -285,6 +295,8 @@ impl PointReport {
         let ((tau_int, tau_int_err), (nu_tilde_int, nu_tilde_int_err)) = (e(&a.tau_int), e(&a.nu_tilde_int));
         let ((c_int, c_int_err), (nu_tilde_prime_int, nu_tilde_prime_int_err)) =
             (e(&a.c_int), e(&a.nu_tilde_prime_int));
+        let ((tau0_w, tau0_w_err), (nu_tilde_w, nu_tilde_w_err)) = (e(&a.tau0_w), e(&a.nu_tilde_w));
+        let ((c_w, c_w_err), (nu_tilde_prime_w, nu_tilde_prime_w_err)) = (e(&a.c_w), e(&a.nu_tilde_prime_w));
         PointReport {
             n_runs: a.n_runs,
             error_method: a.error_method.name().to_string(),
@@ -307,6 +319,7 @@ impl PointReport {
             cov_nu_tilde_nu_tilde_prime: a.cov_nu_tilde_nu_tilde_prime,
             cov_nu_tilde_nu_tilde_prime_raw: a.cov_nu_tilde_nu_tilde_prime_raw,
             cov_nu_tilde_nu_tilde_prime_int: a.cov_nu_tilde_nu_tilde_prime_int,
+            cov_nu_tilde_nu_tilde_prime_w: a.cov_nu_tilde_nu_tilde_prime_w,
             n_over_n_critical,
             tau0,
             tau0_err,
@@ -334,6 +347,14 @@ impl PointReport {
             c_int_err,
             nu_tilde_prime_int,
             nu_tilde_prime_int_err,
+            tau0_w,
+            tau0_w_err,
+            nu_tilde_w,
+            nu_tilde_w_err,
+            c_w,
+            c_w_err,
+            nu_tilde_prime_w,
+            nu_tilde_prime_w_err,
             c_estimator: route.c.value,
             c_estimator_err: route.c.err,
             nu_tilde_estimator: route.nu_tilde.value,
@@ -403,7 +424,7 @@ impl PointReport {
         match self.estimator.as_str() {
             "" => Ok(Estimator::Fit),
             name => Estimator::parse(name).ok_or_else(|| {
-                AnalysisError::invalid("estimator", format!("{name:?}"), "must be fit, raw or integral")
+                AnalysisError::invalid("estimator", format!("{name:?}"), "must be weighted, fit, raw or integral")
             }),
         }
     }
@@ -425,6 +446,13 @@ impl PointReport {
                 self.nu_tilde_prime_raw,
                 self.nu_tilde_prime_raw_err,
                 self.cov_nu_tilde_nu_tilde_prime_raw,
+            ),
+            Estimator::Weighted => (
+                self.nu_tilde_w,
+                self.nu_tilde_w_err,
+                self.nu_tilde_prime_w,
+                self.nu_tilde_prime_w_err,
+                self.cov_nu_tilde_nu_tilde_prime_w,
             ),
             Estimator::Integral => (
                 self.nu_tilde_int,
@@ -573,6 +601,10 @@ extrapolation_report! {
     c_inf_integral,
     /// Its error.
     c_inf_integral_err,
+    /// c_inf by the raw C(0) and the weighted fit's tau0.
+    c_inf_weighted,
+    /// Its error.
+    c_inf_weighted_err,
     /// nu~_inf of the fitted route.
     nu_tilde_inf_fit,
     /// Its error.
@@ -585,6 +617,10 @@ extrapolation_report! {
     nu_tilde_inf_integral,
     /// Its error.
     nu_tilde_inf_integral_err,
+    /// nu~_inf of the weighted route.
+    nu_tilde_inf_weighted,
+    /// Its error.
+    nu_tilde_inf_weighted_err,
 }
 
 impl ExtrapolationReport {
@@ -631,7 +667,7 @@ impl ExtrapolationReport {
             cov_intercepts: x.cov_intercepts,
             ..Default::default()
         };
-        for e in [Estimator::Fit, Estimator::Raw, Estimator::Integral] {
+        for e in [Estimator::Fit, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
             let (c, nu) = match route(e) {
                 Ok(r) => ((r.c_inf.value, r.c_inf.err), (r.nu_tilde.intercept.value, r.nu_tilde.intercept.err)),
                 Err(_) => ((nan, nan), (nan, nan)),
@@ -645,6 +681,10 @@ impl ExtrapolationReport {
                 Estimator::Raw => {
                     (out.c_inf_raw, out.c_inf_raw_err) = c;
                     (out.nu_tilde_inf_raw, out.nu_tilde_inf_raw_err) = nu;
+                }
+                Estimator::Weighted => {
+                    (out.c_inf_weighted, out.c_inf_weighted_err) = c;
+                    (out.nu_tilde_inf_weighted, out.nu_tilde_inf_weighted_err) = nu;
                 }
                 Estimator::Integral => {
                     (out.c_inf_integral, out.c_inf_integral_err) = c;

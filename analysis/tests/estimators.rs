@@ -5,7 +5,7 @@
 mod common;
 
 use common::{complex_ou, mean_std};
-use granflux_analysis::fit::{FitWindow, fit_exponential, integrated_time};
+use granflux_analysis::fit::{FitWindow, fit_exponential, integrated_time, weighted_decay_time};
 use granflux_analysis::pipeline::{
     AnalysisConfig, Estimator, MODE_CHECK_QUANTITIES, Modes, PointAnalysis, RunSeries, analyze_point,
 };
@@ -85,7 +85,7 @@ fn check_pooling(rho: f64, seed: u64) {
     let ratio_expected = ((1.0 + r_expected) / 2.0).sqrt();
     // (a) calibration of the pooled error, for each route.
     let tol = calibration_tolerance(e, g);
-    for est in [Estimator::Fit, Estimator::Raw, Estimator::Integral] {
+    for est in [Estimator::Fit, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
         for (name, pick) in [
             ("nu_tilde", (|a: &PointAnalysis, est| a.route(est).nu_tilde) as fn(&PointAnalysis, Estimator) -> _),
             ("c", |a, est| a.route(est).c),
@@ -193,4 +193,64 @@ fn integral_route_is_exact_on_a_flat_start_where_the_fit_is_biased() {
     assert!((fit.tau0 * l2 - 1.0).abs() < 1e-3, "the fit sees the slow tail: tau0 {}", fit.tau0);
     let bias = l1 / (l1 - l2);
     assert!((fit.c0_fit / c0 / bias - 1.0).abs() < 1e-3, "fitted C0 / C(0) {} vs {bias}", fit.c0_fit / c0);
+}
+
+/// The weighted route on an OU process (a pure exponential, so both fits
+/// estimate the same tau0): (a) the mean of its tau0 over 200 experiments
+/// lies within 4 standard errors of the true tau0 (two-sided t_199 tail beyond
+/// 4: 9e-5 for a fresh draw of seeds); (b) its jackknife error is calibrated
+/// against the spread (tolerance as in the pooling checks); (c) it is the
+/// more precise of the two: the ratio of the spreads of the weighted and the
+/// unweighted tau0, with its delete-one jackknife error over the experiments
+/// (the two estimates are paired, so their correlation is in it), is below 1
+/// by more than [`Z`] of those errors. For an exponential the relative error
+/// of ln C grows as 1 / C across the window (Bartlett), which the weights
+/// undo; how much that buys depends on the window and tau0 / dt, so only the
+/// sign is asserted, not a size.
+#[test]
+fn weighted_route_recovers_tau0_with_less_error_than_the_unweighted_fit() {
+    let (e, g) = (EXPERIMENTS, 4);
+    let experiments: Vec<PointAnalysis> = (0..e).map(|k| analyze_pair(g, 20_000, 0.0, 7_000 + k as u64)).collect();
+    let w: Vec<f64> = experiments.iter().map(|a| a.tau0_w.value).collect();
+    let u: Vec<f64> = experiments.iter().map(|a| a.tau0.value).collect();
+    let (mean, spread) = mean_std(&w);
+    let tol = 4.0 * spread / (e as f64).sqrt();
+    eprintln!("weighted tau0 mean {mean:.5} spread {spread:.5} tol {tol:.5}");
+    assert!((mean - TAU0).abs() < tol, "weighted tau0 {mean} vs {TAU0} (tol {tol})");
+    let calibration = rms(experiments.iter().map(|a| a.tau0_w.err)) / spread;
+    let tol_cal = calibration_tolerance(e, g);
+    eprintln!("weighted tau0: jackknife / spread {calibration:.3} (tol {tol_cal:.3})");
+    assert!((calibration - 1.0).abs() < tol_cal, "weighted tau0: jackknife / spread {calibration:.3}");
+    let ratio_of = |skip: Option<usize>| -> f64 {
+        let keep = |xs: &[f64]| -> Vec<f64> {
+            xs.iter().enumerate().filter(|(k, _)| Some(*k) != skip).map(|(_, x)| *x).collect()
+        };
+        mean_std(&keep(&w)).1 / mean_std(&keep(&u)).1
+    };
+    let ratio = ratio_of(None);
+    let loo: Vec<f64> = (0..e).map(|k| ratio_of(Some(k))).collect();
+    let loo_mean = loo.iter().sum::<f64>() / e as f64;
+    let ratio_err = ((e as f64 - 1.0) / e as f64 * loo.iter().map(|r| (r - loo_mean).powi(2)).sum::<f64>()).sqrt();
+    eprintln!("spread weighted / unweighted tau0: {ratio:.4} +- {ratio_err:.4}");
+    assert!(ratio + Z * ratio_err < 1.0, "weighted / unweighted spread {ratio:.4} +- {ratio_err:.4}");
+}
+
+/// The weighted fit on the flat-started correlation of the integral test:
+/// inside the 0.8..0.2 window the fast term is below 3.5e-4 of C, so the
+/// weighted fit sees the slow tail as the unweighted one does: tau0 within
+/// 1e-3 of 1 / l2 (the weights only move the fit towards the start of the
+/// window, where the fast term is largest, and it is still below 3.5e-4).
+#[test]
+fn weighted_fit_sees_the_slow_tail_of_a_flat_start() {
+    let (l1, l2, c0, dt) = (20.0, 1.0, 500.0, 0.01);
+    let c: Vec<f64> = (0..2000)
+        .map(|k| {
+            let t = k as f64 * dt;
+            c0 * (l1 * (-l2 * t).exp() - l2 * (-l1 * t).exp()) / (l1 - l2)
+        })
+        .collect();
+    let fit = fit_exponential(&c, dt, &FitWindow::default()).unwrap();
+    let tau0_w = weighted_decay_time(&c, dt, &fit).unwrap();
+    eprintln!("tau0 weighted {tau0_w:.6}, unweighted {:.6}", fit.tau0);
+    assert!((tau0_w * l2 - 1.0).abs() < 1e-3, "weighted tau0 {tau0_w}");
 }

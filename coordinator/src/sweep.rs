@@ -31,7 +31,7 @@
 //!
 //! ```toml
 //! modes = "both"          # every equivalent mode (default), or "x": the paper's single mode
-//! estimator = "raw"       # route to c_inf: "raw" (raw C(0), default), "fit" (the paper's fitted C(0)), "integral"
+//! estimator = "weighted"  # route to c_inf: "weighted" (raw C(0), weighted-fit tau0; default), "raw", "fit" (the paper's), "integral"
 //! fit_window = "0.8:0.2"  # UPPER:LOWER fractions of C(0) (default), or instead:
 //! # fit_lags = "1.0:5.0"  # START:END lags in t*
 //! ```
@@ -131,7 +131,7 @@ pub struct AnalysisSettings {
 }
 
 impl Default for AnalysisSettings {
-    /// Both modes, the raw-C(0) estimator, window 0.8:0.2.
+    /// Both modes, the weighted estimator (raw C(0), weighted-fit tau0), window 0.8:0.2.
     fn default() -> Self {
         AnalysisSettings { modes: Modes::default(), estimator: Estimator::default(), window: FitWindow::default() }
     }

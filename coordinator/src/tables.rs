@@ -196,11 +196,13 @@ fn column_doc(name: &str) -> (&'static str, String) {
         "started_at" | "ended_at" => ("unix seconds", "when the job's successful attempt started / ended"),
         "group_key" => ("", "the extrapolation group: every setting but N"),
         "n_runs" => ("", "independent runs analysed"),
-        "tau0" => ("t*", "decay time of C_perp"),
+        "tau0" | "tau0_w" => ("t*", "decay time of C_perp (tau0_w: the inverse-variance weighted fit)"),
         "c0_fit" | "c0_raw" => ("v_th^2", "C_perp(0): fitted (the paper's eq. 2.11) or measured at lag 0"),
-        "nu_tilde" | "nu_tilde_int" | "nu_tilde_estimator" => ("", "reduced viscosity nu~ (by route)"),
-        "c" | "c_raw" | "c_int" | "c_estimator" => ("", "FDR-violation coefficient c (by route)"),
-        "nu_tilde_prime" | "nu_tilde_prime_raw" | "nu_tilde_prime_int" => ("", "nu~' = c nu~ (by route)"),
+        "nu_tilde" | "nu_tilde_int" | "nu_tilde_w" | "nu_tilde_estimator" => ("", "reduced viscosity nu~ (by route)"),
+        "c" | "c_raw" | "c_int" | "c_w" | "c_estimator" => ("", "FDR-violation coefficient c (by route)"),
+        "nu_tilde_prime" | "nu_tilde_prime_raw" | "nu_tilde_prime_int" | "nu_tilde_prime_w" => {
+            ("", "nu~' = c nu~ (by route)")
+        }
         "tau_int" => ("t*", "integrated correlation time"),
         "n_over_n_critical" | "max_n_over_n_critical" => ("", "N / N_c, N_c the shear-instability size"),
         "near_critical" => ("", "N / N_c >= 0.8: finite-N fits unreliable"),
@@ -211,15 +213,18 @@ fn column_doc(name: &str) -> (&'static str, String) {
         "c_theory" | "c_theory_white" => ("", "c from theory (coloured noise, white noise)"),
         "n_pairs" => ("", "sample pairs behind the lag"),
         "normalization" => ("", "W_perp normalisation: t0 (v_th(0)^2) or measured (v_th(T)^2)"),
-        "c_inf" | "c_inf_paper" | "c_inf_fit" | "c_inf_raw" | "c_inf_integral" => {
+        "c_inf" | "c_inf_paper" | "c_inf_fit" | "c_inf_raw" | "c_inf_integral" | "c_inf_weighted" => {
             ("", "c at N -> infinity (c_inf: the chosen estimator's; paper: the fitted C(0))")
         }
         "c_inf_elastic_control" | "c_inf_paper_elastic_control" => {
             ("", "c_inf of the same method at alpha = 1 (must be 1: the bias check)")
         }
-        "nu_tilde_inf" | "nu_tilde_prime_inf" | "nu_tilde_inf_fit" | "nu_tilde_inf_raw" | "nu_tilde_inf_integral" => {
-            ("", "intercept at N -> infinity")
-        }
+        "nu_tilde_inf"
+        | "nu_tilde_prime_inf"
+        | "nu_tilde_inf_fit"
+        | "nu_tilde_inf_raw"
+        | "nu_tilde_inf_integral"
+        | "nu_tilde_inf_weighted" => ("", "intercept at N -> infinity"),
         "nu_tilde_slope" | "nu_tilde_prime_slope" => ("", "slope in 1/N"),
         "design" => ("", "c_inf target design per size: N:runs->planned:role:efficiency"),
         "design_planned_runs" => ("", "runs the c_inf design plans at this size"),

@@ -79,11 +79,12 @@ pub fn one_over_n(group: Option<&str>, points: &Table, extrapolations: &Table) -
     let row = group.and_then(|g| (0..extrapolations.len()).find(|&r| extrapolations.text(r, "group_key") == Some(g)));
     // The extrapolation fits the estimator it names; the points drawn are
     // that estimator's columns (fit: the paper's; raw: raw C(0), so nu~'
-    // differs; integral: both differ).
+    // differs; integral and weighted: both differ).
     let estimator = row.and_then(|r| extrapolations.text(r, "estimator")).unwrap_or("fit").to_string();
     let (nu_col, nup_col) = match estimator.as_str() {
         "raw" => ("nu_tilde", "nu_tilde_prime_raw"),
         "integral" => ("nu_tilde_int", "nu_tilde_prime_int"),
+        "weighted" => ("nu_tilde_w", "nu_tilde_prime_w"),
         _ => ("nu_tilde", "nu_tilde_prime"),
     };
     let (nu, nu_prime) = (measured(nu_col), measured(nup_col));

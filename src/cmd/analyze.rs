@@ -81,6 +81,8 @@ pub(crate) enum EstimatorArg {
     Fit,
     /// Fitted tau0, raw C(0).
     Raw,
+    /// tau0 of the inverse-variance weighted fit, raw C(0) (the default).
+    Weighted,
     /// Integrated correlation time with a fitted tail, raw C(0).
     Integral,
 }
@@ -104,9 +106,9 @@ pub(crate) struct AnalyzeArgs {
     /// Modes: both (every equivalent mode, the default) or x (the paper's single mode).
     #[arg(long, value_enum, default_value = "both")]
     modes: ModesArg,
-    /// Estimator reported as `estimator`/`c_estimator`: raw (the default), fit (the paper's) or integral;
-    /// every route is reported in the JSON either way.
-    #[arg(long, value_enum, default_value = "raw")]
+    /// Estimator reported as `estimator`/`c_estimator`: weighted (the default), raw, fit (the paper's) or
+    /// integral; every route is reported in the JSON either way.
+    #[arg(long, value_enum, default_value = "weighted")]
     estimator: EstimatorArg,
     /// Largest lag computed, in t* (default: until C is well below the window's lower end).
     #[arg(long)]
@@ -286,6 +288,7 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
     cfg.estimator = match args.estimator {
         EstimatorArg::Fit => Estimator::Fit,
         EstimatorArg::Raw => Estimator::Raw,
+        EstimatorArg::Weighted => Estimator::Weighted,
         EstimatorArg::Integral => Estimator::Integral,
     };
     cfg.n_blocks = args.blocks;
@@ -410,6 +413,9 @@ fn print_summary(v: &Value) {
     println!("  nu~                 {}  (theory {:.5})", pm("nu_tilde"), f("nu_tilde_theory"));
     println!("  c (fitted C(0))     {}  (the paper's estimator)", pm("c"));
     println!("  c (raw C(0))        {}", pm("c_raw"));
+    println!("  tau0 (weighted fit) {}  t*", pm("tau0_w"));
+    println!("  nu~ (weighted fit)  {}", pm("nu_tilde_w"));
+    println!("  c (weighted fit)    {}", pm("c_w"));
     println!("  tau_int             {}  t*", pm("tau_int"));
     println!("  nu~ (tau_int)       {}", pm("nu_tilde_int"));
     println!("  c (integral)        {}", pm("c_int"));

@@ -41,6 +41,9 @@ pub(crate) enum AmplitudeArg {
     /// The integral route: nu~ and c from the integrated correlation time
     /// and the raw C(0) (`nu_tilde_int`, `nu_tilde_prime_int`).
     Integral,
+    /// The weighted route: nu~ from the inverse-variance weighted fit's
+    /// tau0, c from the raw C(0) (`nu_tilde_w`, `nu_tilde_prime_w`).
+    Weighted,
 }
 
 /// Arguments of `granflux extrapolate`.
@@ -49,8 +52,9 @@ pub(crate) struct ExtrapolateArgs {
     /// Points: JSON (`analyze --json` lines, or an array) or Parquet tables of fits.
     #[arg(required = true)]
     files: Vec<PathBuf>,
-    /// Which route to extrapolate: fit (c from the fitted C(0), the paper's), raw (from the raw C(0)) or
-    /// integral (nu~ and c from the integrated correlation time).
+    /// Which route to extrapolate: fit (c from the fitted C(0), the paper's), raw (from the raw C(0)),
+    /// integral (nu~ and c from the integrated correlation time) or weighted (nu~ from the weighted fit,
+    /// c from the raw C(0)).
     #[arg(long, value_enum, default_value = "fit")]
     amplitude: AmplitudeArg,
     /// Print one JSON object instead of a table.
@@ -111,6 +115,7 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
         AmplitudeArg::Fit => ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime"),
         AmplitudeArg::Raw => ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw"),
         AmplitudeArg::Integral => ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int"),
+        AmplitudeArg::Weighted => ("nu_tilde_w", "nu_tilde_prime_w", "cov_nu_tilde_nu_tilde_prime_w"),
     };
     let estimate = |key: &str| -> anyhow::Result<Estimate> {
         let err_key = format!("{key}_err");
@@ -357,6 +362,7 @@ pub(crate) fn run(args: ExtrapolateArgs) -> anyhow::Result<()> {
         AmplitudeArg::Fit => "fit",
         AmplitudeArg::Raw => "raw",
         AmplitudeArg::Integral => "integral",
+        AmplitudeArg::Weighted => "weighted",
     };
     for v in &values {
         for w in v["warnings"].as_array().into_iter().flatten() {

@@ -172,12 +172,20 @@ fn analyze_recovers_synthetic_parameters_and_writes_the_correlation() {
     // is an independent OU process of the same law, so the answers below
     // hold for the pooled C as well.
     assert_eq!(v["modes"], "both");
-    assert_eq!(v["estimator"], "raw");
-    assert_eq!(v["c_estimator"], v["c_raw"]);
+    assert_eq!(v["estimator"], "weighted");
+    assert_eq!(v["c_estimator"], v["c_w"]);
     assert_eq!(v["fit_window"], "0.8:0.2");
     let f = |k: &str| v[k].as_f64().unwrap();
     let k2 = (2.0 * std::f64::consts::PI / 10f64.sqrt()).powi(2);
-    for (key, truth) in [("tau0", 1.5), ("c", 1.0), ("c_raw", 1.0), ("nu_tilde", 1.0 / (1.5 * k2))] {
+    for (key, truth) in [
+        ("tau0", 1.5),
+        ("tau0_w", 1.5),
+        ("c", 1.0),
+        ("c_raw", 1.0),
+        ("c_w", 1.0),
+        ("nu_tilde", 1.0 / (1.5 * k2)),
+        ("nu_tilde_w", 1.0 / (1.5 * k2)),
+    ] {
         let (x, e) = (f(key), f(&format!("{key}_err")));
         assert!(e > 0.0 && e < 0.1 * truth, "{key} error {e}");
         assert!((x - truth).abs() < 4.0 * e, "{key} {x} +- {e} vs {truth}");

@@ -45,7 +45,7 @@ fn rows(v: &Value, table: &str) -> Vec<Value> {
 #[test]
 fn settings_are_recorded_and_changing_them_reanalyses_stored_runs() {
     let dir = tempfile::tempdir().unwrap();
-    // Defaults: both modes, the raw-C(0) estimator, window 0.8:0.2.
+    // Defaults: both modes, the weighted estimator, window 0.8:0.2.
     let (first, both) = run_sweep(dir.path(), "defaults", "");
     assert_eq!(first["jobs"], 16);
     assert_eq!(first["reused"], 0);
@@ -53,7 +53,7 @@ fn settings_are_recorded_and_changing_them_reanalyses_stored_runs() {
     assert_eq!(points.len(), 4);
     for p in &points {
         assert_eq!(p["modes"], "both", "{p}");
-        assert_eq!(p["estimator"], "raw", "{p}");
+        assert_eq!(p["estimator"], "weighted", "{p}");
         assert_eq!(p["fit_window"], "0.8:0.2", "{p}");
         // The single-mode comparison is in the table beside the pooled value.
         assert!(f(p, "c_x_err") > 0.0 && f(p, "mode_correlation_c").abs() <= 1.0, "{p}");
@@ -63,10 +63,10 @@ fn settings_are_recorded_and_changing_them_reanalyses_stored_runs() {
     let inelastic = extrapolations.iter().find(|x| f(x, "alpha") == 0.9).unwrap();
     let elastic = extrapolations.iter().find(|x| f(x, "alpha") == 1.0).unwrap();
     for x in [inelastic, elastic] {
-        assert_eq!(x["estimator"], "raw");
+        assert_eq!(x["estimator"], "weighted");
         assert_eq!(x["modes"], "both");
-        // c_inf is the raw route's, the paper's beside it (another number).
-        assert_eq!(f(x, "c_inf"), f(x, "c_inf_raw"));
+        // c_inf is the weighted route's, the paper's beside it (another number).
+        assert_eq!(f(x, "c_inf"), f(x, "c_inf_weighted"));
         assert_ne!(f(x, "c_inf"), f(x, "c_inf_paper"));
         assert!(x["c_inf_raw"].is_number() && x["c_inf_integral"].is_number(), "{x}");
     }
@@ -109,7 +109,7 @@ fn bad_analysis_settings_are_refused_naming_the_key() {
     let dir = tempfile::tempdir().unwrap();
     for (line, needle) in [
         ("modes = \"y\"", "modes = \"y\": must be \"both\""),
-        ("estimator = \"median\"", "estimator = \"median\": must be \"fit\""),
+        ("estimator = \"median\"", "estimator = \"median\": must be \"weighted\""),
         ("fit_window = \"0.2:0.8\"", "fit_window = \"0.2:0.8\": must be \"UPPER:LOWER\""),
         ("fit_lags = \"0:0\"", "fit_lags = \"0:0\": must be \"START:END\""),
     ] {
