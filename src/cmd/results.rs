@@ -252,7 +252,7 @@ pub(crate) fn print_results(points: &[Row], extrapolations: &[Row]) {
     println!("points:");
     println!(
         "  {:<5} {:>5} {:>6} {:>6} {:>5} {:>4} {:>16} {:>8} {:>16} {:>16} {:>8} {:>16} {:>6}",
-        "eng", "alpha", "N", "f", "cells", "runs", "nu~", "nu~ th", "c", "c_raw", "c th", "T_g/T0", "N/N_c"
+        "eng", "alpha", "N", "f", "cells", "runs", "nu~", "nu~ th", "c", "c paper", "c th", "T_g/T0", "N/N_c"
     );
     for r in points {
         println!(
@@ -263,17 +263,18 @@ pub(crate) fn print_results(points: &[Row], extrapolations: &[Row]) {
             text(r, "f"),
             text(r, "cells"),
             text(r, "n_runs"),
-            pm(r, "nu_tilde"),
+            pm(r, "nu_tilde_estimator"),
             fixed(r, "nu_tilde_theory", 4),
+            pm(r, "c_estimator"),
             pm(r, "c"),
-            pm(r, "c_raw"),
             fixed(r, "c_theory", 4),
             pm(r, "temperature_mean"),
             fixed(r, "n_over_n_critical", 2),
         );
     }
     println!(
-        "  (nu~ th: kinetic theory, standard Sonine; c th: coloured-noise theory; N/N_c: size over the shear-stability limit)"
+        "  (nu~, c: by the points' estimator, the one each extrapolation names; c paper: the fitted C(0), eq. 2.11; \
+         nu~ th: kinetic theory, standard Sonine; c th: coloured-noise theory; N/N_c: size over the shear-stability limit)"
     );
     println!("extrapolations (N -> infinity):");
     if extrapolations.is_empty() {
