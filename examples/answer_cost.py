@@ -31,6 +31,7 @@ import math
 ROUTES = {
     "fit": ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime", "c"),
     "raw": ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw", "c_raw"),
+    "weighted": ("nu_tilde_w", "nu_tilde_prime_w", "cov_nu_tilde_nu_tilde_prime_w", "c_w"),
     "integral": ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int", "c_int"),
 }
 

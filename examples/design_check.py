@@ -51,7 +51,7 @@ def main():
     ap.add_argument("--db")
     ap.add_argument("--sweep", type=int)
     ap.add_argument("--json")
-    ap.add_argument("--route", default="raw", choices=list(ROUTES))
+    ap.add_argument("--route", default="weighted", choices=list(ROUTES))
     ap.add_argument("--rate", type=float, default=1.75e-6, help="CPU-s per particle-t* (x f for DSMC)")
     ap.add_argument("--goal", type=float, default=0.01)
     args = ap.parse_args()
