@@ -207,19 +207,10 @@ pub fn fit_exponential(c: &[f64], sample_interval: f64, window: &FitWindow) -> R
         return Err(AnalysisError::NonPositiveC0 { c0 });
     }
     let (first, last) = window_lags(c, sample_interval, window)?;
-    // Centred least squares: slope = sum dx dy / sum dx^2.
     let xs: Vec<f64> = (first..=last).map(|k| k as f64 * sample_interval).collect();
     let ys: Vec<f64> = (first..=last).map(|k| c[k].ln()).collect();
+    let (slope, intercept) = decaying_line(&xs, &ys, |_| 1.0)?;
     let m = xs.len() as f64;
-    let x_mean = xs.iter().sum::<f64>() / m;
-    let y_mean = ys.iter().sum::<f64>() / m;
-    let sxx: f64 = xs.iter().map(|x| (x - x_mean).powi(2)).sum();
-    let sxy: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - x_mean) * (y - y_mean)).sum();
-    let slope = sxy / sxx;
-    let intercept = y_mean - slope * x_mean;
-    if slope.is_nan() || slope >= 0.0 {
-        return Err(AnalysisError::NotDecaying { slope });
-    }
     let residual_rms = (xs.iter().zip(&ys).map(|(x, y)| (y - intercept - slope * x).powi(2)).sum::<f64>() / m).sqrt();
     Ok(ExpFit {
         tau0: -1.0 / slope,
@@ -297,37 +288,28 @@ pub fn integrated_time(c: &[f64], sample_interval: f64, fit: &ExpFit) -> f64 {
 /// assert!((weighted_decay_time(&c, 0.1, &fit).unwrap() - 2.0).abs() < 1e-9);
 /// ```
 pub fn weighted_decay_time(c: &[f64], sample_interval: f64, fit: &ExpFit) -> Result<f64, AnalysisError> {
-    let (first, last) = (fit.first_lag, fit.last_lag.min(c.len() - 1));
-    let mut s = 0.0;
-    let mut sx = 0.0;
-    let mut sy = 0.0;
-    let points: Vec<(f64, f64, f64)> = (first..=last)
-        .filter(|&k| c[k] > 0.0)
-        .map(|k| {
-            let x = k as f64 * sample_interval;
-            let w = (-2.0 * (x - first as f64 * sample_interval) / fit.tau0).exp();
-            (x, c[k].ln(), w)
-        })
-        .collect();
-    if points.len() < MIN_WINDOW_LAGS {
-        return Err(AnalysisError::WindowTooShort {
-            window: "the weighted fit's window".into(),
-            found: points.len(),
-            needed: MIN_WINDOW_LAGS,
-            hint: "C is not positive over the fit window; run longer or use more runs".into(),
-        });
-    }
-    for &(x, y, w) in &points {
-        s += w;
-        sx += w * x;
-        sy += w * y;
-    }
-    let (x_mean, y_mean) = (sx / s, sy / s);
-    let sxx: f64 = points.iter().map(|&(x, _, w)| w * (x - x_mean).powi(2)).sum();
-    let sxy: f64 = points.iter().map(|&(x, y, w)| w * (x - x_mean) * (y - y_mean)).sum();
+    // The window's lags all hold C > 0: `fit_exponential` checked them.
+    let xs: Vec<f64> = (fit.first_lag..=fit.last_lag).map(|k| k as f64 * sample_interval).collect();
+    let ys: Vec<f64> = (fit.first_lag..=fit.last_lag).map(|k| c[k].ln()).collect();
+    let x_first = xs[0];
+    let (slope, _) = decaying_line(&xs, &ys, |x| (-2.0 * (x - x_first) / fit.tau0).exp())?;
+    Ok(-1.0 / slope)
+}
+
+/// Weighted least squares of the line y = intercept + slope x, centred
+/// (slope = sum w dx dy / sum w dx^2), with weight `w(x)` at each point;
+/// (slope, intercept), or the error when the slope is not negative. With
+/// unit weights the sums are those of plain least squares, to the bit.
+fn decaying_line(xs: &[f64], ys: &[f64], w: impl Fn(f64) -> f64) -> Result<(f64, f64), AnalysisError> {
+    let ws: Vec<f64> = xs.iter().map(|&x| w(x)).collect();
+    let s: f64 = ws.iter().sum();
+    let x_mean = ws.iter().zip(xs).map(|(w, x)| w * x).sum::<f64>() / s;
+    let y_mean = ws.iter().zip(ys).map(|(w, y)| w * y).sum::<f64>() / s;
+    let sxx: f64 = ws.iter().zip(xs).map(|(w, x)| w * (x - x_mean).powi(2)).sum();
+    let sxy: f64 = ws.iter().zip(xs).zip(ys).map(|((w, x), y)| w * (x - x_mean) * (y - y_mean)).sum();
     let slope = sxy / sxx;
     if slope.is_nan() || slope >= 0.0 {
         return Err(AnalysisError::NotDecaying { slope });
     }
-    Ok(-1.0 / slope)
+    Ok((slope, y_mean - slope * x_mean))
 }

@@ -165,6 +165,21 @@ fn integral_route_recovers_tau0_of_an_exponential() {
     assert!(spread < 3.0 * fit_spread && fit_spread < 3.0 * spread);
 }
 
+/// Rates l1, l2, C(0) and the lag step of the flat-started correlation.
+const FLAT_START: (f64, f64, f64, f64) = (20.0, 1.0, 500.0, 0.01);
+
+/// C(t) = C0 (l1 e^{-l2 t} - l2 e^{-l1 t}) / (l1 - l2) at 2000 lags of
+/// [`FLAT_START`] (see the integral test for what it models).
+fn flat_start_correlation() -> Vec<f64> {
+    let (l1, l2, c0, dt) = FLAT_START;
+    (0..2000)
+        .map(|k| {
+            let t = k as f64 * dt;
+            c0 * (l1 * (-l2 * t).exp() - l2 * (-l1 * t).exp()) / (l1 - l2)
+        })
+        .collect()
+}
+
 /// A correlation with a flat start, as at finite k~ (the short-time decay is
 /// slower than exponential): C(t) = C0 (l1 e^{-l2 t} - l2 e^{-l1 t}) /
 /// (l1 - l2), the correlation of white noise through two low-pass filters of
@@ -178,13 +193,8 @@ fn integral_route_recovers_tau0_of_an_exponential() {
 /// the trapezoid error is O(dt^2) with C'(0) = 0 (dt = 0.01: below 1e-5).
 #[test]
 fn integral_route_is_exact_on_a_flat_start_where_the_fit_is_biased() {
-    let (l1, l2, c0, dt) = (20.0, 1.0, 500.0, 0.01);
-    let c: Vec<f64> = (0..2000)
-        .map(|k| {
-            let t = k as f64 * dt;
-            c0 * (l1 * (-l2 * t).exp() - l2 * (-l1 * t).exp()) / (l1 - l2)
-        })
-        .collect();
+    let (l1, l2, c0, dt) = FLAT_START;
+    let c = flat_start_correlation();
     let fit = fit_exponential(&c, dt, &FitWindow::default()).unwrap();
     let tau_int = integrated_time(&c, dt, &fit);
     let exact = 1.0 / l1 + 1.0 / l2;
@@ -242,13 +252,8 @@ fn weighted_route_recovers_tau0_with_less_error_than_the_unweighted_fit() {
 /// window, where the fast term is largest, and it is still below 3.5e-4).
 #[test]
 fn weighted_fit_sees_the_slow_tail_of_a_flat_start() {
-    let (l1, l2, c0, dt) = (20.0, 1.0, 500.0, 0.01);
-    let c: Vec<f64> = (0..2000)
-        .map(|k| {
-            let t = k as f64 * dt;
-            c0 * (l1 * (-l2 * t).exp() - l2 * (-l1 * t).exp()) / (l1 - l2)
-        })
-        .collect();
+    let (_, l2, _, dt) = FLAT_START;
+    let c = flat_start_correlation();
     let fit = fit_exponential(&c, dt, &FitWindow::default()).unwrap();
     let tau0_w = weighted_decay_time(&c, dt, &fit).unwrap();
     eprintln!("tau0 weighted {tau0_w:.6}, unweighted {:.6}", fit.tau0);
