@@ -224,6 +224,10 @@ pub struct RunSeries<'a> {
     pub wy_im: &'a [f64],
     /// T_g / T0.
     pub temperature: &'a [f64],
+    /// Further modes equivalent to these two, (re, im) each: the other
+    /// vectors of a shell beyond its first two (docs/physics.md 5b; empty
+    /// for shell 1). Pooled with `wy` whenever both modes are.
+    pub extra: &'a [(&'a [f64], &'a [f64])],
 }
 
 impl RunSeries<'_> {
@@ -243,8 +247,16 @@ impl RunSeries<'_> {
                 return Err(AnalysisError::LengthMismatch { what, expected: n, found: len });
             }
         }
+        for (re, im) in self.extra {
+            for (what, len) in [("extra mode re", re.len()), ("extra mode im", im.len())] {
+                if len != n {
+                    return Err(AnalysisError::LengthMismatch { what, expected: n, found: len });
+                }
+            }
+        }
         let finite = |xs: &[f64]| xs.iter().all(|x| x.is_finite());
-        if !(finite(self.w_re) && finite(self.w_im) && finite(self.wy_re) && finite(self.wy_im)) {
+        let extra_finite = self.extra.iter().all(|(re, im)| finite(re) && finite(im));
+        if !(extra_finite && finite(self.w_re) && finite(self.w_im) && finite(self.wy_re) && finite(self.wy_im)) {
             return Err(AnalysisError::NonFinite { what: format!("run {run}: a W sample") });
         }
         if !self.temperature.iter().all(|t| t.is_finite() && *t > 0.0) {
@@ -425,6 +437,8 @@ struct Group {
     x: LagSums,
     /// The y mode's sums (`None` when only x is analysed).
     y: Option<LagSums>,
+    /// The further modes of the shell (empty unless both are analysed).
+    extra: Vec<LagSums>,
     t_sum: f64,
     t_count: usize,
 }
@@ -474,11 +488,14 @@ fn build_groups(
     let mut groups = Vec::new();
     let group = |k: usize, run: &RunSeries<'_>, start: usize, end: usize| -> Result<Group, AnalysisError> {
         let x = lag_sums(run.w_re, run.w_im, start, end, max_lag)?;
-        let y = match modes {
-            Modes::Both => Some(lag_sums(run.wy_re, run.wy_im, start, end, max_lag)?),
-            Modes::X => None,
+        let (y, extra) = match modes {
+            Modes::Both => (
+                Some(lag_sums(run.wy_re, run.wy_im, start, end, max_lag)?),
+                run.extra.iter().map(|(re, im)| lag_sums(re, im, start, end, max_lag)).collect::<Result<_, _>>()?,
+            ),
+            Modes::X => (None, Vec::new()),
         };
-        Ok(Group { run: k, x, y, t_sum: run.temperature[start..end].iter().sum(), t_count: end - start })
+        Ok(Group { run: k, x, y, extra, t_sum: run.temperature[start..end].iter().sum(), t_count: end - start })
     };
     let method = if runs.len() >= 2 {
         for (k, run) in runs.iter().enumerate() {
@@ -530,6 +547,11 @@ fn pooled(
                 && let Some(y) = &group.y
             {
                 total.add_scaled(y, weight);
+            }
+            if take == Take::Both {
+                for sums in &group.extra {
+                    total.add_scaled(sums, weight);
+                }
             }
         }
     }
@@ -646,7 +668,7 @@ fn check_config(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<usize, A
 /// let re: Vec<f64> = (0..n).map(|t| (-(t as f64) * 0.1 / 2.0).exp()).collect();
 /// let zeros = vec![0.0; n];
 /// let temps = vec![1.0; n];
-/// let run = RunSeries { w_re: &re, w_im: &zeros, wy_re: &re, wy_im: &zeros, temperature: &temps };
+/// let run = RunSeries { w_re: &re, w_im: &zeros, wy_re: &re, wy_im: &zeros, temperature: &temps, extra: &[] };
 /// let cfg = AnalysisConfig::new(0.1, PointParams::new(1000, 0.01, 0.0).unwrap());
 /// let a = analyze_point(&[run, run], &cfg).unwrap();
 /// assert_eq!(a.error_method.name(), "jackknife_runs");
@@ -718,7 +740,7 @@ pub fn analyze_point(runs: &[RunSeries<'_>], cfg: &AnalysisConfig) -> Result<Poi
         .collect::<Result<Vec<_>, _>>()?;
     let mut n_pairs = vec![0u64; full.0.len()];
     for group in &groups {
-        for sums in std::iter::once(&group.x).chain(&group.y) {
+        for sums in std::iter::once(&group.x).chain(&group.y).chain(&group.extra) {
             for (total, p) in n_pairs.iter_mut().zip(&sums.pairs) {
                 *total += p;
             }

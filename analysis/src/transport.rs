@@ -16,6 +16,9 @@ pub struct PointParams {
     pub density: f64,
     /// Anti-drag rate omega0 of the run, in 1 / t*.
     pub omega0: f64,
+    /// The wavevector shell m^2 + n^2 analysed (1: the paper's mode),
+    /// docs/physics.md 5b: k~^2 is `shell` times the first shell's.
+    pub shell: u32,
 }
 
 impl PointParams {
@@ -30,12 +33,26 @@ impl PointParams {
         if !(omega0.is_finite() && omega0 >= 0.0) {
             return Err(AnalysisError::invalid("omega0", omega0, "must be a finite number >= 0 (1/t*)"));
         }
-        Ok(PointParams { n_particles, density, omega0 })
+        Ok(PointParams { n_particles, density, omega0, shell: 1 })
     }
 
-    /// k~ = k_m lambda0 for this N and density.
+    /// The same point at shell `shell` (>= 1).
+    pub fn at_shell(self, shell: u32) -> Result<Self, AnalysisError> {
+        if shell == 0 {
+            return Err(AnalysisError::invalid("shell", shell, "must be at least 1 (m^2 + n^2 of a wavevector)"));
+        }
+        Ok(PointParams { shell, ..self })
+    }
+
+    /// k~ = |k| lambda0 for this N, density and shell: sqrt(shell) times
+    /// the first shell's k_m lambda0.
     pub fn k_tilde(&self) -> f64 {
-        theory::k_tilde(self.n_particles as f64, self.density)
+        theory::k_tilde(self.n_particles as f64, self.density) * f64::from(self.shell).sqrt()
+    }
+
+    /// N / shell: the size whose first shell has this k at the same density.
+    pub fn n_equivalent(&self) -> f64 {
+        self.n_particles as f64 / f64::from(self.shell)
     }
 }
 

@@ -35,7 +35,7 @@ fn analyze_pair(n_runs: usize, n: usize, rho: f64, seed: u64) -> PointAnalysis {
     let ones = vec![1.0; n];
     let series: Vec<RunSeries<'_>> = runs
         .iter()
-        .map(|[xr, xi, yr, yi]| RunSeries { w_re: xr, w_im: xi, wy_re: yr, wy_im: yi, temperature: &ones })
+        .map(|[xr, xi, yr, yi]| RunSeries { w_re: xr, w_im: xi, wy_re: yr, wy_im: yi, temperature: &ones, extra: &[] })
         .collect();
     // N = 2 A makes c_raw = C(0) / A: 1 in expectation.
     let params = PointParams::new((2.0 * AMPLITUDE) as usize, 0.01, 0.0).unwrap();

@@ -67,6 +67,7 @@ fn analyze(runs: &Runs, alpha: f64, normalization: Normalization) -> PointAnalys
                 wy_re: &wy_re[s.clone()],
                 wy_im: &wy_im[s.clone()],
                 temperature: &temp[s],
+                extra: &[],
             }
         })
         .collect();

@@ -26,7 +26,7 @@ fn report(n: usize, alpha: f64, modes: Modes) -> PointReport {
     let ones = vec![1.0; 4000];
     let series: Vec<RunSeries<'_>> = runs
         .iter()
-        .map(|[xr, xi, yr, yi]| RunSeries { w_re: xr, w_im: xi, wy_re: yr, wy_im: yi, temperature: &ones })
+        .map(|[xr, xi, yr, yi]| RunSeries { w_re: xr, w_im: xi, wy_re: yr, wy_im: yi, temperature: &ones, extra: &[] })
         .collect();
     let mut cfg = AnalysisConfig::new(DT, PointParams::new(n, 0.01, 0.0).unwrap());
     cfg.modes = modes;

@@ -22,7 +22,7 @@ fn analyze_ou(n_runs: usize, n: usize, tau0: f64, amplitude: f64, seed: u64) -> 
     let ones = vec![1.0; n];
     let runs: Vec<RunSeries<'_>> = series
         .iter()
-        .map(|(re, im)| RunSeries { w_re: re, w_im: im, wy_re: &zeros, wy_im: &zeros, temperature: &ones })
+        .map(|(re, im)| RunSeries { w_re: re, w_im: im, wy_re: &zeros, wy_im: &zeros, temperature: &ones, extra: &[] })
         .collect();
     // N = 2 A makes c0_fit / (N/2) = c: the transport numbers follow too.
     let params = PointParams::new((2.0 * amplitude).round() as usize, 0.01, 0.0).unwrap();

@@ -81,6 +81,7 @@ async fn main() {
                     collisions: (0..len as u64).map(|k| (first + k) * 125).collect(),
                     momentum: vec![1e-17; len],
                     checkpoint: Vec::new(),
+                    modes: Vec::new(),
                 }
             }));
             client.upload_chunks(stream).await.unwrap();

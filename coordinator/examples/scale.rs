@@ -169,6 +169,7 @@ async fn main() {
                     collisions: (0..SAMPLES as u64).collect(),
                     momentum: vec![0.0; SAMPLES],
                     checkpoint: Vec::new(),
+                    modes: Vec::new(),
                 };
                 client.upload_chunks(tokio_stream::iter(vec![chunk])).await.unwrap();
                 client

@@ -14,7 +14,7 @@ use std::path::Path;
 use granflux_analysis::pipeline::{AnalysisConfig, RunSeries, analyze_point};
 use granflux_analysis::report::{ExtrapolationReport, PointRecord, PointReport};
 use granflux_analysis::transport::PointParams;
-use granflux_engine::Sample;
+use granflux_engine::{Sample, Shells};
 use granflux_format::{RunSpec, TimeSeries, TimeSeriesWriter, read_timeseries};
 
 use crate::CoordinatorError;
@@ -27,6 +27,7 @@ pub(crate) fn write_chunk(
     dir: &Path,
     attempt: AttemptId,
     seq: u64,
+    shells: Shells,
     samples: &[Sample],
 ) -> Result<String, CoordinatorError> {
     let rel = format!("chunks/a{attempt}/{seq:08}.parquet");
@@ -37,6 +38,9 @@ pub(crate) fn write_chunk(
     let mut meta = BTreeMap::new();
     meta.insert("attempt".to_string(), attempt.to_string());
     meta.insert("seq".to_string(), seq.to_string());
+    if shells != Shells::ONE {
+        meta.insert("shells".to_string(), shells.get().to_string());
+    }
     let mut w = TimeSeriesWriter::create(&path, &meta)?;
     for s in samples {
         w.push(s)?;
@@ -172,6 +176,7 @@ pub(crate) fn analyze_runs(
             wy_re: &t.wy_re,
             wy_im: &t.wy_im,
             temperature: &t.temperature,
+            extra: &[],
         })
         .collect();
     let params = PointParams::new(spec.n, spec.density, spec.omega0())

@@ -11,6 +11,7 @@
 use std::str::FromStr;
 
 use granflux_analysis::report::ExtrapolationReport;
+use granflux_engine::Shells;
 use granflux_engine::dsmc::CollisionScheme;
 use granflux_format::{DsmcParams, EngineChoice, EngineKind, RunSpec};
 use serde::{Deserialize, Deserializer, Serialize};
@@ -54,6 +55,9 @@ pub(crate) struct SpecRecord {
     /// DSMC: collision scheme.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub collisions_scheme: Option<String>,
+    /// The wavevector shells sampled (absent: 1, as stored before shells).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shells: Option<u32>,
 }
 
 impl From<&RunSpec> for SpecRecord {
@@ -71,6 +75,7 @@ impl From<&RunSpec> for SpecRecord {
             cells: d.map(|d| d.cells),
             dt: d.map(|d| d.dt),
             collisions_scheme: d.map(|d| d.scheme.as_str().to_string()),
+            shells: (spec.shells != Shells::ONE).then(|| spec.shells.get()),
         }
     }
 }
@@ -104,6 +109,7 @@ impl SpecRecord {
             sample_interval: self.sample_interval,
             relax: self.relax,
             seed: 0,
+            shells: Shells::new(self.shells.unwrap_or(1)).map_err(|_| bad("shells"))?,
         })
     }
 }
@@ -260,6 +266,7 @@ mod tests {
             sample_interval: 0.1,
             relax: 20.0,
             seed: 0,
+            shells: Shells::constant(5),
         };
         let text = serde_json::to_string(&SpecRecord::from(&spec)).unwrap();
         let back: SpecRecord = serde_json::from_str(&text).unwrap();

@@ -360,8 +360,15 @@ pub(crate) type SweepIds = (SweepId, Vec<(PointId, Vec<NewJob>)>);
 
 /// What makes two jobs identical: every parameter, the seed and the engine
 /// version (a new engine version recomputes).
+/// The shells sampled are part of it (a shell-1 run file lacks the other
+/// modes), but not of [`crate::sweep::canonical`], so that a job's seed,
+/// and with it its dynamics, does not depend on which modes it samples.
 pub(crate) fn job_key(spec: &RunSpec, seed: u64) -> String {
-    format!("{} seed={seed} engine_version={}", crate::sweep::canonical(spec), granflux_engine::ENGINE_VERSION)
+    let shells = match spec.shells.get() {
+        1 => String::new(),
+        s => format!(" shells={s}"),
+    };
+    format!("{}{shells} seed={seed} engine_version={}", crate::sweep::canonical(spec), granflux_engine::ENGINE_VERSION)
 }
 
 /// The database's file name inside the data directory.

@@ -10,6 +10,7 @@
 //! relax = 50.0            # collisions per particle before measuring (default 50)
 //! seeds = 4               # independent runs per point
 //! seed = 1                # sweep seed: job seeds derive from it (default 0)
+//! shells = 8              # sample every wavevector with m^2 + n^2 <= shells (docs/physics.md 5b)
 //!
 //! [[scan]]
 //! engine = "md"
@@ -111,6 +112,7 @@ struct SweepFile {
     seed: u64,
     #[serde(default)]
     allow_unstable: bool,
+    shells: Option<u32>,
     modes: Option<String>,
     estimator: Option<String>,
     fit_window: Option<String>,
@@ -448,8 +450,9 @@ pub fn parse_sweep(text: &str, source: &str) -> Result<Sweep, CoordinatorError> 
     parse_sweep_limited(text, source, &SweepLimits::default())
 }
 
-/// Bytes one stored sample takes (eight 8-byte columns: tau, both modes'
-/// real and imaginary parts, T_g, collisions, momentum).
+/// Bytes one stored sample of shell 1 takes (eight 8-byte columns: tau,
+/// both modes' real and imaginary parts, T_g, collisions, momentum); each
+/// further vector adds 16.
 pub(crate) const SAMPLE_BYTES: u64 = 64;
 
 /// Fewest samples a run may have: the correlation goes to at most half the
@@ -518,6 +521,15 @@ pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits
     let mut sweep_bytes: u64 = 0;
     let analysis =
         settings(source, file.modes.clone(), file.estimator.clone(), file.fit_window.clone(), file.fit_lags.clone())?;
+    let shells = match file.shells {
+        None => granflux_format::DEFAULT_SHELLS,
+        Some(v) => granflux_engine::Shells::new(v).map_err(|e| match e {
+            granflux_engine::EngineError::InvalidParameter { allowed, .. } => bad(source, "shells", v, &allowed),
+            other => CoordinatorError::InvalidSweep(format!("{source}: {other}")),
+        })?,
+    };
+    // Bytes one stored sample takes with the modes of the sweep's shells.
+    let sample_bytes = SAMPLE_BYTES + 16 * granflux_engine::ModeSet::new(shells).vectors().len() as u64;
     if file.scan.is_empty() {
         return Err(bad(source, "scan", "[]", "needs at least one [[scan]] table"));
     }
@@ -659,6 +671,7 @@ pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits
                     sample_interval: file.sample_interval,
                     relax: file.relax,
                     seed: 0,
+                    shells,
                 };
                 let mut variants = Vec::new();
                 match &dsmc_lists {
@@ -718,14 +731,14 @@ pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits
                         ));
                     }
                     let most_runs = target.map_or(runs, |t| t.max_runs);
-                    sweep_bytes = sweep_bytes.saturating_add(samples * SAMPLE_BYTES * u64::from(most_runs));
+                    sweep_bytes = sweep_bytes.saturating_add(samples * sample_bytes * u64::from(most_runs));
                     if sweep_bytes > limits.max_sweep_bytes {
                         return Err(bad(
                             source,
                             &format!("scan[{si}]"),
                             format!("{:.1} GiB so far", sweep_bytes as f64 / f64::from(1u32 << 30)),
                             &format!(
-                                "a sweep may store at most {:.1} GiB of samples ({SAMPLE_BYTES} bytes a sample, runs x \
+                                "a sweep may store at most {:.1} GiB of samples ({sample_bytes} bytes a sample, runs x \
                                  tau / sample_interval, targets at max_runs); split it, or raise the coordinator's \
                                  --max-sweep-gib",
                                 limits.max_sweep_bytes as f64 / f64::from(1u32 << 30)

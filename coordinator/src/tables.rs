@@ -276,6 +276,7 @@ fn template_spec() -> RunSpec {
         sample_interval: 0.1,
         relax: 0.0,
         seed: 0,
+        shells: granflux_engine::Shells::ONE,
     }
 }
 

@@ -78,6 +78,7 @@ fn chunk(attempt: u64, seq: u64, first: u64, len: usize) -> pb::Chunk {
         collisions: vec![0; len],
         momentum: vec![0.0; len],
         checkpoint: Vec::new(),
+        modes: Vec::new(),
     }
 }
 

@@ -4,6 +4,7 @@ use std::ops::ControlFlow;
 
 use crate::EngineError;
 use crate::checkpoint::{Checkpoint, EngineState, RunState};
+use crate::modes::Modes;
 
 /// One measurement of the system state.
 ///
@@ -30,6 +31,9 @@ pub struct Sample {
     pub collisions: u64,
     /// |total momentum| per particle, in m v_th (rounding diagnostic).
     pub momentum: f64,
+    /// W of every vector of the shells 2..=S that the engine samples
+    /// (empty for shell 1 only), in v_th like `w`.
+    pub modes: Modes,
 }
 
 /// Instantaneous state an engine reports; the driver adds the time origin.
@@ -43,6 +47,8 @@ pub struct StateSample {
     pub temperature: f64,
     /// |total momentum| per particle, in m v_th.
     pub momentum: f64,
+    /// The modes of the shells beyond the first.
+    pub modes: Modes,
 }
 
 /// Receives samples as a run produces them. Returning `ControlFlow::Break`
@@ -301,8 +307,12 @@ fn measure<E: Engine + ?Sized, O: Observer + ?Sized>(
             temperature: state.temperature,
             collisions: engine.collisions() - relax_collisions,
             momentum: state.momentum,
+            modes: state.modes,
         };
-        if ![sample.w_re, sample.w_im, sample.wy_re, sample.wy_im, sample.temperature].iter().all(|x| x.is_finite()) {
+        let modes_finite = sample.modes.as_slice().iter().all(|(re, im)| re.is_finite() && im.is_finite());
+        if !modes_finite
+            || ![sample.w_re, sample.w_im, sample.wy_re, sample.wy_im, sample.temperature].iter().all(|x| x.is_finite())
+        {
             return Err(EngineError::Numerical { tau: engine.tau(), what: "non-finite sample".into() });
         }
         summary.samples += 1;

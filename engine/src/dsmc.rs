@@ -169,7 +169,7 @@ pub(crate) use engine::DsmcState;
 pub use stats::DsmcStats;
 
 use crate::units::Units;
-use crate::{Density, EngineError, Restitution};
+use crate::{Density, EngineError, Restitution, Shells};
 
 /// Largest allowed expected number of collisions per particle per step
 /// (at T = T0) without `force`.
@@ -248,6 +248,8 @@ pub struct DsmcConfig {
     /// Remove the centre-of-mass velocity every step (docs/physics.md 4b);
     /// true unless a test wants to see the drift.
     pub remove_drift: bool,
+    /// The wavevector shells sampled (docs/physics.md 5b); shell 1 by default.
+    pub shells: Shells,
 }
 
 impl DsmcConfig {
@@ -276,6 +278,7 @@ impl DsmcConfig {
             scheme,
             force: false,
             remove_drift: true,
+            shells: Shells::ONE,
         };
         cfg.validate()?;
         Ok(cfg)

@@ -60,6 +60,7 @@
 
 pub mod dsmc;
 pub mod md;
+pub mod modes;
 pub mod units;
 
 mod checkpoint;
@@ -73,6 +74,7 @@ pub use driver::{
     Engine, Observer, RunPlan, RunSummary, Sample, SampleBuffer, StateSample, relax, resume, run, run_checkpointed,
 };
 pub use error::EngineError;
+pub use modes::{MAX_EXTRA_VECTORS, MAX_SHELL, ModeSet, Modes, Shells, WaveVector};
 pub use params::{Density, Restitution};
 
 /// Version of the engine crate, recorded with every result.

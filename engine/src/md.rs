@@ -123,6 +123,7 @@ pub(crate) use snapshot::MdState;
 
 use crate::EngineError;
 use crate::driver::{Engine, StateSample};
+use crate::modes::ModeSet;
 use crate::phase::Phase;
 use crate::units::{Units, V_TH};
 
@@ -162,6 +163,8 @@ pub struct MdEngine {
     inv_side: f64,
     /// e^{i 2 pi x / L} for the samples.
     phase: Phase,
+    /// The vectors beyond shell 1 that the samples carry.
+    modes: ModeSet,
     /// Cells per side.
     m: usize,
     cell_side: f64,
@@ -235,6 +238,7 @@ impl MdEngine {
             side,
             inv_side: 1.0 / side,
             phase: Phase::new(side),
+            modes: ModeSet::new(cfg.shells),
             m,
             cell_side,
             restitution_factor: 0.5 * (1.0 + cfg.alpha.get()),

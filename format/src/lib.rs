@@ -31,7 +31,9 @@ pub mod atomic;
 
 /// The run specification lives in `granflux-spec` (no Arrow, so the worker
 /// need not link it); re-exported here for the file readers' users.
-pub use granflux_spec::{AnyEngine, AnyStats, DsmcParams, EngineChoice, EngineKind, EngineTuning, RunSpec};
+pub use granflux_spec::{
+    AnyEngine, AnyStats, DEFAULT_SHELLS, DsmcParams, EngineChoice, EngineKind, EngineTuning, RunSpec,
+};
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -40,7 +42,7 @@ use std::sync::Arc;
 
 use arrow::array::{Array, ArrayRef, Float64Array, RecordBatch, UInt64Array};
 use arrow::datatypes::{DataType, Field, Schema};
-use granflux_engine::Sample;
+use granflux_engine::{ModeSet, Modes, Sample, Shells, WaveVector};
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::file::metadata::KeyValue;
@@ -97,14 +99,48 @@ pub enum FormatError {
     },
 }
 
-fn schema() -> Arc<Schema> {
-    let fields: Vec<Field> = TIMESERIES_COLUMNS
+/// The shells a file's metadata declares (key `shells`; absent: shell 1,
+/// as in every file written before runs sampled other shells).
+pub fn shells_of(meta: &BTreeMap<String, String>) -> Result<Shells, String> {
+    match meta.get("shells") {
+        None => Ok(Shells::ONE),
+        Some(v) => {
+            let s: u32 = v.parse().map_err(|_| format!("metadata shells = {v:?} is not an integer"))?;
+            Shells::new(s).map_err(|e| format!("metadata {e}"))
+        }
+    }
+}
+
+/// The columns of the vectors beyond shell 1, after [`TIMESERIES_COLUMNS`]:
+/// `w_{m}_{n}_re` and `_im` per vector of [`ModeSet::vectors`], each
+/// field's metadata naming its `shell`, `m` and `n`.
+fn mode_fields(modes: &ModeSet) -> Vec<Field> {
+    modes
+        .vectors()
+        .iter()
+        .flat_map(|k| {
+            ["re", "im"].map(|part| {
+                let meta: std::collections::HashMap<String, String> = [
+                    ("shell".to_string(), k.shell().to_string()),
+                    ("m".to_string(), k.m.to_string()),
+                    ("n".to_string(), k.n.to_string()),
+                ]
+                .into();
+                Field::new(format!("{}_{part}", k.column_stem()), DataType::Float64, false).with_metadata(meta)
+            })
+        })
+        .collect()
+}
+
+fn schema(modes: &ModeSet) -> Arc<Schema> {
+    let mut fields: Vec<Field> = TIMESERIES_COLUMNS
         .iter()
         .map(|(name, _)| {
             let ty = if *name == "collisions" { DataType::UInt64 } else { DataType::Float64 };
             Field::new(*name, ty, false)
         })
         .collect();
+    fields.extend(mode_fields(modes));
     Arc::new(Schema::new(fields))
 }
 
@@ -114,6 +150,7 @@ pub struct TimeSeriesWriter {
     path: PathBuf,
     tmp: PathBuf,
     writer: Option<ArrowWriter<File>>,
+    modes: ModeSet,
     buf: Vec<Sample>,
     rows: u64,
 }
@@ -127,11 +164,15 @@ impl std::fmt::Debug for TimeSeriesWriter {
 impl TimeSeriesWriter {
     /// Creates `path`'s temporary sibling and writes the header. `meta` keys
     /// are stored with the `granflux.` prefix; the schema version is added.
+    /// `meta`'s `shells` (absent: 1) sets the mode columns, and every
+    /// sample pushed must carry exactly those modes.
     pub fn create(path: &Path, meta: &BTreeMap<String, String>) -> Result<Self, FormatError> {
         path.file_name().ok_or_else(|| FormatError::Io {
             path: path.to_path_buf(),
             source: std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path"),
         })?;
+        let shells = shells_of(meta).map_err(|message| FormatError::Schema { path: path.to_path_buf(), message })?;
+        let modes = ModeSet::new(shells);
         let tmp = atomic::partial_path(path);
         let file = File::create(&tmp).map_err(|source| FormatError::Io { path: tmp.clone(), source })?;
         let mut kv: Vec<KeyValue> =
@@ -142,15 +183,27 @@ impl TimeSeriesWriter {
             .set_key_value_metadata(Some(kv))
             .set_compression(parquet::basic::Compression::SNAPPY)
             .build();
-        let writer = ArrowWriter::try_new(file, schema(), Some(props)).map_err(|e| {
+        let writer = ArrowWriter::try_new(file, schema(&modes), Some(props)).map_err(|e| {
             let _ = std::fs::remove_file(&tmp);
             FormatError::Parquet { path: tmp.clone(), message: e.to_string() }
         })?;
-        Ok(TimeSeriesWriter { path: path.to_path_buf(), tmp, writer: Some(writer), buf: Vec::new(), rows: 0 })
+        Ok(TimeSeriesWriter { path: path.to_path_buf(), tmp, writer: Some(writer), modes, buf: Vec::new(), rows: 0 })
     }
 
-    /// Appends one sample.
+    /// Appends one sample (refused when its modes are not the file's).
     pub fn push(&mut self, sample: &Sample) -> Result<(), FormatError> {
+        if sample.modes.len() != self.modes.vectors().len() {
+            return Err(FormatError::Schema {
+                path: self.path.clone(),
+                message: format!(
+                    "sample {} carries {} modes beyond shell 1; this file (shells = {}) has {}",
+                    self.rows,
+                    sample.modes.len(),
+                    self.modes.shells().get(),
+                    self.modes.vectors().len()
+                ),
+            });
+        }
         self.buf.push(*sample);
         self.rows += 1;
         if self.buf.len() >= ROW_GROUP_ROWS {
@@ -168,7 +221,7 @@ impl TimeSeriesWriter {
         if self.buf.is_empty() {
             return Ok(());
         }
-        let batch = samples_to_batch(&self.buf);
+        let batch = samples_to_batch(&self.buf, &self.modes);
         self.buf.clear();
         let writer = self.writer.as_mut().expect("writer present until finish");
         writer.write(&batch).map_err(|e| FormatError::Parquet { path: self.tmp.clone(), message: e.to_string() })
@@ -197,9 +250,9 @@ impl Drop for TimeSeriesWriter {
     }
 }
 
-fn samples_to_batch(samples: &[Sample]) -> RecordBatch {
+fn samples_to_batch(samples: &[Sample], modes: &ModeSet) -> RecordBatch {
     let col = |f: fn(&Sample) -> f64| -> ArrayRef { Arc::new(Float64Array::from_iter_values(samples.iter().map(f))) };
-    let columns: Vec<ArrayRef> = vec![
+    let mut columns: Vec<ArrayRef> = vec![
         col(|s| s.tau),
         col(|s| s.w_re),
         col(|s| s.w_im),
@@ -209,7 +262,11 @@ fn samples_to_batch(samples: &[Sample]) -> RecordBatch {
         Arc::new(UInt64Array::from_iter_values(samples.iter().map(|s| s.collisions))),
         col(|s| s.momentum),
     ];
-    RecordBatch::try_new(schema(), columns).expect("columns match the schema")
+    for j in 0..modes.vectors().len() {
+        columns.push(Arc::new(Float64Array::from_iter_values(samples.iter().map(|s| s.modes.as_slice()[j].0))));
+        columns.push(Arc::new(Float64Array::from_iter_values(samples.iter().map(|s| s.modes.as_slice()[j].1))));
+    }
+    RecordBatch::try_new(schema(modes), columns).expect("columns match the schema")
 }
 
 /// A time series read back, column by column, with its metadata (keys
@@ -234,6 +291,19 @@ pub struct TimeSeries {
     pub collisions: Vec<u64>,
     /// |momentum| per particle.
     pub momentum: Vec<f64>,
+    /// The modes of the vectors beyond shell 1 (none in a shell-1 file).
+    pub modes: Vec<ModeColumn>,
+}
+
+/// The time series of one wavevector beyond shell 1.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModeColumn {
+    /// The vector.
+    pub vector: WaveVector,
+    /// Re W_k, units of v_th.
+    pub re: Vec<f64>,
+    /// Im W_k.
+    pub im: Vec<f64>,
 }
 
 impl TimeSeries {
@@ -258,7 +328,31 @@ impl TimeSeries {
             temperature: self.temperature[k],
             collisions: self.collisions[k],
             momentum: self.momentum[k],
+            modes: Modes::from_slice(&self.modes.iter().map(|c| (c.re[k], c.im[k])).collect::<Vec<_>>())
+                .expect("a file holds at most MAX_EXTRA_VECTORS modes"),
         }
+    }
+
+    /// The shells the file samples (metadata `shells`, absent: 1).
+    pub fn shells(&self) -> Shells {
+        shells_of(&self.meta).unwrap_or_default()
+    }
+
+    /// The occupied shells the file holds (1, 2, 4, 5, 8, ...), in order.
+    pub fn occupied_shells(&self) -> Vec<u32> {
+        let mut s = vec![1];
+        s.extend(self.modes.iter().map(|c| c.vector.shell()));
+        s.dedup();
+        s
+    }
+
+    /// Every mode of shell `shell` as (re, im) columns: for shell 1 `w` then
+    /// `wy`, else its vectors in file order; empty when the file lacks it.
+    pub fn shell_modes(&self, shell: u32) -> Vec<(&[f64], &[f64])> {
+        if shell == 1 {
+            return vec![(&self.w_re, &self.w_im), (&self.wy_re, &self.wy_im)];
+        }
+        self.modes.iter().filter(|c| c.vector.shell() == shell).map(|c| (&c.re[..], &c.im[..])).collect()
     }
 }
 
@@ -285,6 +379,8 @@ pub fn read_timeseries(path: &Path) -> Result<TimeSeries, FormatError> {
             return Err(schema_err("not a granflux time series (no granflux.schema_version metadata)".into()));
         }
     }
+    let modes = ModeSet::new(shells_of(&ts.meta).map_err(schema_err)?);
+    ts.modes = modes.vectors().iter().map(|&vector| ModeColumn { vector, re: Vec::new(), im: Vec::new() }).collect();
     let reader = builder.build().map_err(|e| perr(&e))?;
     for batch in reader {
         let batch = batch.map_err(|e| perr(&e))?;
@@ -302,6 +398,11 @@ pub fn read_timeseries(path: &Path) -> Result<TimeSeries, FormatError> {
         ts.wy_im.extend(f64_col("wy_im")?.values().iter());
         ts.temperature.extend(f64_col("temperature")?.values().iter());
         ts.momentum.extend(f64_col("momentum")?.values().iter());
+        for column in &mut ts.modes {
+            let stem = column.vector.column_stem();
+            column.re.extend(f64_col(&format!("{stem}_re"))?.values().iter());
+            column.im.extend(f64_col(&format!("{stem}_im"))?.values().iter());
+        }
         let c = batch.column_by_name("collisions").ok_or_else(|| schema_err("missing column `collisions`".into()))?;
         let c = c
             .as_any()
@@ -336,6 +437,7 @@ mod tests {
                 temperature: 0.97 + k as f64 * 1e-9,
                 collisions: k as u64 * 1_000_000_007,
                 momentum: 1e-17,
+                modes: Default::default(),
             })
             .collect();
         for s in &samples {
@@ -353,6 +455,41 @@ mod tests {
             assert_eq!(ts.collisions[k], s.collisions);
         }
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file left");
+    }
+
+    /// A file of shells 1..=5 keeps every mode bit for bit, names each
+    /// column's shell, and refuses a sample without its modes; a file
+    /// without the `shells` key (every file written before) reads as
+    /// shell 1.
+    #[test]
+    fn modes_round_trip_with_their_shells() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.parquet");
+        let meta: BTreeMap<String, String> = [("shells".to_string(), "5".to_string())].into();
+        let mut w = TimeSeriesWriter::create(&path, &meta).unwrap();
+        let values: Vec<(f64, f64)> = (0..8).map(|j| (j as f64 + 0.5, -(j as f64) / 3.0)).collect();
+        let sample = Sample { tau: 0.0, modes: Modes::from_slice(&values).unwrap(), ..Default::default() };
+        w.push(&sample).unwrap();
+        let err = w.push(&Sample::default()).unwrap_err().to_string();
+        assert!(err.contains("0 modes") && err.contains("shells = 5") && err.contains("has 8"), "{err}");
+        w.finish().unwrap();
+        let ts = read_timeseries(&path).unwrap();
+        assert_eq!(ts.shells().get(), 5);
+        assert_eq!(ts.occupied_shells(), vec![1, 2, 4, 5]);
+        assert_eq!(ts.sample(0), sample);
+        assert_eq!(ts.shell_modes(5).len(), 4);
+        assert_eq!(ts.shell_modes(2)[1].0, &[values[1].0]);
+        let file = File::open(&path).unwrap();
+        let schema = ParquetRecordBatchReaderBuilder::try_new(file).unwrap().schema().clone();
+        let f = schema.field_with_name("w_2_-1_im").unwrap();
+        assert_eq!((f.metadata()["shell"].as_str(), f.metadata()["n"].as_str()), ("5", "-1"));
+
+        let old = dir.path().join("old.parquet");
+        let mut w = TimeSeriesWriter::create(&old, &BTreeMap::new()).unwrap();
+        w.push(&Sample::default()).unwrap();
+        w.finish().unwrap();
+        let ts = read_timeseries(&old).unwrap();
+        assert_eq!((ts.shells(), ts.occupied_shells(), ts.modes.len()), (Shells::ONE, vec![1], 0));
     }
 
     #[test]

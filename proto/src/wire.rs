@@ -3,8 +3,8 @@
 //! and the chunk of samples in both directions. Everything a peer sends is
 //! validated here before it becomes a domain value.
 
-use granflux_engine::Sample;
 use granflux_engine::dsmc::CollisionScheme;
+use granflux_engine::{MAX_EXTRA_VECTORS, Modes, Sample, Shells};
 use granflux_spec::{DsmcParams, EngineChoice, EngineKind, RunSpec};
 
 use crate::v1 as pb;
@@ -63,6 +63,7 @@ pub fn spec_to_pb(place: JobPlace, s: &RunSpec) -> pb::JobSpec {
         sweep_id: place.sweep,
         point_id: place.point,
         replica: place.replica,
+        shells: s.shells.get(),
     }
 }
 
@@ -87,6 +88,8 @@ pub fn spec_from_pb(j: &pb::JobSpec) -> Result<RunSpec, String> {
         sample_interval: j.sample_interval,
         relax: j.relax,
         seed: j.seed,
+        // 0: a coordinator that predates shells (shell 1 only).
+        shells: Shells::new(j.shells.max(1)).map_err(|e| e.to_string())?,
     })
 }
 
@@ -108,13 +111,15 @@ pub fn chunk_from_samples(attempt: u64, secret: &[u8], seq: u64, first: u64, s: 
         collisions: s.iter().map(|x| x.collisions).collect(),
         momentum: s.iter().map(|x| x.momentum).collect(),
         checkpoint: Vec::new(),
+        modes: s.iter().flat_map(|x| x.modes.as_slice().iter().flat_map(|&(re, im)| [re, im])).collect(),
     }
 }
 
 /// The samples of a chunk (the coordinator's side): at least one and at most
-/// [`MAX_CHUNK_SAMPLES`], every column as long as `tau`, every value finite.
-/// The error names the chunk, the attempt and what is wrong.
-pub fn samples_from_chunk(c: &pb::Chunk) -> Result<Vec<Sample>, String> {
+/// [`MAX_CHUNK_SAMPLES`], every column as long as `tau`, `modes` holding
+/// `vectors` modes a sample (the job's [`granflux_engine::ModeSet`]), every
+/// value finite. The error names the chunk, the attempt and what is wrong.
+pub fn samples_from_chunk(c: &pb::Chunk, vectors: usize) -> Result<Vec<Sample>, String> {
     let n = c.tau.len();
     if n == 0 {
         return Err(format!("chunk {} of attempt {}: no samples", c.seq, c.attempt_id));
@@ -138,8 +143,23 @@ pub fn samples_from_chunk(c: &pb::Chunk) -> Result<Vec<Sample>, String> {
             ));
         }
     }
+    if vectors > MAX_EXTRA_VECTORS || c.modes.len() != 2 * vectors * n {
+        return Err(format!(
+            "chunk {} of attempt {}: {} mode values for {n} samples; the job's shells need {} ({vectors} vectors a sample)",
+            c.seq,
+            c.attempt_id,
+            c.modes.len(),
+            2 * vectors * n
+        ));
+    }
     let mut out = Vec::with_capacity(n);
     for k in 0..n {
+        let row = &c.modes[2 * vectors * k..2 * vectors * (k + 1)];
+        let pairs: Vec<(f64, f64)> = row.chunks_exact(2).map(|p| (p[0], p[1])).collect();
+        let modes = Modes::from_slice(&pairs).expect("vectors checked against the capacity");
+        if !row.iter().all(|x| x.is_finite()) {
+            return Err(format!("chunk {} of attempt {}: a mode of sample {k} is not finite", c.seq, c.attempt_id));
+        }
         let s = Sample {
             tau: c.tau[k],
             w_re: c.w_re[k],
@@ -149,6 +169,7 @@ pub fn samples_from_chunk(c: &pb::Chunk) -> Result<Vec<Sample>, String> {
             temperature: c.temperature[k],
             collisions: c.collisions[k],
             momentum: c.momentum[k],
+            modes,
         };
         if ![s.tau, s.w_re, s.w_im, s.wy_re, s.wy_im, s.temperature, s.momentum].iter().all(|x| x.is_finite()) {
             return Err(format!("chunk {} of attempt {}: sample {k} is not finite", c.seq, c.attempt_id));
@@ -214,6 +235,7 @@ mod tests {
             sample_interval: 0.1,
             relax: 5.0,
             seed: 7,
+            shells: Shells::ONE,
         }
     }
 
@@ -267,16 +289,16 @@ mod tests {
         let samples: Vec<Sample> =
             (0..5).map(|k| Sample { tau: k as f64, temperature: 1.0, collisions: k, ..Default::default() }).collect();
         let c = chunk_from_samples(9, b"secret", 2, 100, &samples);
-        assert_eq!(samples_from_chunk(&c).unwrap(), samples);
+        assert_eq!(samples_from_chunk(&c, 0).unwrap(), samples);
         assert_eq!(c.attempt_secret, b"secret");
         let mut short = c.clone();
         short.w_im.pop();
-        assert!(samples_from_chunk(&short).unwrap_err().contains("column w_im has 4 values, tau has 5"));
+        assert!(samples_from_chunk(&short, 0).unwrap_err().contains("column w_im has 4 values, tau has 5"));
         let mut nan = c.clone();
         nan.momentum[3] = f64::NAN;
-        assert!(samples_from_chunk(&nan).unwrap_err().contains("sample 3 is not finite"));
+        assert!(samples_from_chunk(&nan, 0).unwrap_err().contains("sample 3 is not finite"));
         let empty = chunk_from_samples(9, b"secret", 2, 100, &[]);
-        assert!(samples_from_chunk(&empty).unwrap_err().contains("no samples"));
+        assert!(samples_from_chunk(&empty, 0).unwrap_err().contains("no samples"));
     }
 }
 
@@ -303,8 +325,8 @@ mod fuzz {
             collisions in proptest::collection::vec(any::<u64>(), 0..8),
             seq in any::<u64>(), attempt in any::<u64>(),
         ) {
-            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum, checkpoint: Vec::new(), attempt_secret: Vec::new() };
-            if let Ok(samples) = samples_from_chunk(&c) {
+            let c = pb::Chunk { attempt_id: attempt, seq, first_sample: 0, tau, w_re, w_im, wy_re, wy_im, temperature, collisions, momentum, checkpoint: Vec::new(), attempt_secret: Vec::new(), modes: Vec::new() };
+            if let Ok(samples) = samples_from_chunk(&c, 0) {
                 prop_assert_eq!(samples.len(), c.tau.len());
                 prop_assert!(!samples.is_empty());
                 prop_assert!(samples.iter().all(|s| s.tau.is_finite() && s.w_re.is_finite() && s.temperature.is_finite()));
@@ -326,6 +348,6 @@ mod fuzz {
             momentum: vec![0.0; n],
             ..Default::default()
         };
-        assert!(samples_from_chunk(&c).unwrap_err().contains("at most"));
+        assert!(samples_from_chunk(&c, 0).unwrap_err().contains("at most"));
     }
 }

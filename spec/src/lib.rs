@@ -10,7 +10,11 @@ use std::str::FromStr;
 use granflux_analysis::theory;
 use granflux_engine::dsmc::{CollisionScheme, DsmcConfig, DsmcEngine, DsmcStats};
 use granflux_engine::md::{MdConfig, MdEngine, MdStats};
-use granflux_engine::{Engine, EngineError, RunPlan, StateSample};
+use granflux_engine::{Engine, EngineError, RunPlan, Shells, StateSample};
+
+/// The shells a run samples when its sweep or `simulate` does not say
+/// (`shells`): chosen by measurement, BENCHMARKS.md "Every small wavevector".
+pub const DEFAULT_SHELLS: Shells = Shells::constant(1);
 
 /// Which simulation method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -127,6 +131,8 @@ pub struct RunSpec {
     pub relax: f64,
     /// Seed.
     pub seed: u64,
+    /// The wavevector shells sampled (docs/physics.md 5b).
+    pub shells: Shells,
 }
 
 /// Either engine, behind one type (so callers keep access to each one's
@@ -273,6 +279,7 @@ impl RunSpec {
         match &self.engine {
             EngineChoice::Md => {
                 let mut cfg = MdConfig::new(self.n, self.density, self.alpha, self.omega0(), self.seed)?;
+                cfg.shells = self.shells;
                 let EngineTuning { md_cell_occupancy } = *tuning;
                 if let Some(occupancy) = md_cell_occupancy {
                     cfg.cell_occupancy = occupancy;
@@ -304,6 +311,7 @@ impl RunSpec {
             scheme: d.scheme,
             force: d.force,
             remove_drift: true,
+            shells: self.shells,
         })
     }
 
@@ -337,6 +345,12 @@ impl RunSpec {
         put("git_revision", git_revision.into());
         put("time_unit", "t* = lambda0 / v_th".into());
         put("velocity_unit", "v_th(0) = sqrt(2 T0 / m)".into());
+        // Written only beyond shell 1, so that a shell-1 run's metadata is
+        // what it was before runs sampled other shells (files without the
+        // key read as shell 1).
+        if self.shells != Shells::ONE {
+            put("shells", self.shells.get().to_string());
+        }
         if let EngineChoice::Dsmc(d) = &self.engine {
             put("f", d.f.to_string());
             put("cells", d.cells.to_string());
@@ -361,6 +375,7 @@ mod tests {
             sample_interval: 0.1,
             relax: 1.0,
             seed: 3,
+            shells: Shells::ONE,
         }
     }
 

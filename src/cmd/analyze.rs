@@ -306,6 +306,7 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
             wy_re: &r.wy_re,
             wy_im: &r.wy_im,
             temperature: &r.temperature,
+            extra: &[],
         })
         .collect();
     let analysis = analyze_point(&series, &cfg).map_err(analysis_usage)?;

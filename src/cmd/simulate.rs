@@ -53,6 +53,10 @@ pub(crate) struct SimulateArgs {
     /// Relaxation before measuring, in collisions per particle.
     #[arg(long, default_value_t = 50.0)]
     pub(crate) relax: f64,
+    /// Sample every wavevector with m^2 + n^2 <= SHELLS (1..=18; default:
+    /// the sweeps' default).
+    #[arg(long)]
+    pub(crate) shells: Option<u32>,
     /// Parquet file for the time series (written atomically).
     #[arg(long)]
     pub(crate) out: Option<PathBuf>,
@@ -131,6 +135,12 @@ pub(crate) fn spec_of(args: &SimulateArgs) -> anyhow::Result<RunSpec> {
         sample_interval: args.sample_interval,
         relax: args.relax,
         seed: args.seed,
+        shells: match args.shells {
+            None => granflux_format::DEFAULT_SHELLS,
+            Some(s) => granflux_engine::Shells::new(s).map_err(|_| {
+                usage(format!("--shells {s}: must be an integer in 1..={}", granflux_engine::MAX_SHELL))
+            })?,
+        },
     })
 }
 

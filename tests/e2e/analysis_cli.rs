@@ -106,6 +106,7 @@ fn write_ou_run(
                 temperature: 1.0,
                 collisions: k as u64,
                 momentum: 0.0,
+                modes: Default::default(),
             })
             .unwrap();
         for x in &mut w {

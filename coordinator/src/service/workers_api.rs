@@ -87,8 +87,18 @@ impl Coordinator {
     /// duplicate of a chunk already stored.
     pub(super) async fn store_chunk(&self, chunk: pb::Chunk) -> Result<Option<u64>, Status> {
         let attempt = AttemptId(chunk.attempt_id);
-        self.inner.state.lock().await.check_holder(attempt, &chunk.attempt_secret)?;
-        let rows = wire::samples_from_chunk(&chunk).map_err(CoordinatorError::InvalidData)?;
+        let shells = {
+            let st = self.inner.state.lock().await;
+            st.check_holder(attempt, &chunk.attempt_secret)?;
+            // The job's shells fix how many modes each sample carries (an
+            // attempt without a lease is refused by the scheduler below).
+            st.sched
+                .lease_of(attempt)
+                .and_then(|l| st.jobs.get(&l.job))
+                .map_or(granflux_engine::Shells::ONE, |j| j.spec.shells)
+        };
+        let vectors = granflux_engine::ModeSet::new(shells).vectors().len();
+        let rows = wire::samples_from_chunk(&chunk, vectors).map_err(CoordinatorError::InvalidData)?;
         // A checkpoint must decode and resume exactly after this chunk.
         let checkpoint_ok = if chunk.checkpoint.is_empty() {
             false
@@ -125,7 +135,7 @@ impl Coordinator {
         let seq = chunk.seq;
         let dir = self.inner.store.dir().to_path_buf();
         let rows_for_file = rows.clone();
-        let rel = tokio::task::spawn_blocking(move || data::write_chunk(&dir, attempt, seq, &rows_for_file))
+        let rel = tokio::task::spawn_blocking(move || data::write_chunk(&dir, attempt, seq, shells, &rows_for_file))
             .await
             .map_err(|e| Status::internal(format!("chunk writer: {e}")))?
             .map_err(|e| self.storage_failed(e))?;

@@ -8,6 +8,7 @@ use super::collide::{Cell, CellTally, paper_target};
 use super::{CollisionScheme, DsmcConfig, DsmcStats, G_MAX_INITIAL, STEP_TOLERANCE};
 use crate::EngineError;
 use crate::driver::{Engine, StateSample};
+use crate::modes::ModeSet;
 use crate::phase::{BATCH, Phase};
 use crate::units::{Units, V_TH};
 
@@ -92,6 +93,8 @@ pub struct DsmcEngine {
     drift: (f64, f64),
     rng: Xoshiro256PlusPlus,
     phase: Phase,
+    /// The vectors beyond shell 1 that the samples carry.
+    modes: ModeSet,
     stats: DsmcStats,
 }
 
@@ -134,6 +137,7 @@ impl DsmcEngine {
             drift: (0.0, 0.0),
             rng: Xoshiro256PlusPlus::seed_from_u64(cfg.seed),
             phase: Phase::new(side),
+            modes: ModeSet::new(cfg.shells),
             stats: DsmcStats { n_fictive: n_fictive as u64, ..DsmcStats::default() },
         };
         let rng = &mut engine.rng;
@@ -421,6 +425,7 @@ impl DsmcEngine {
         let Flight { displacement: d, growth } = self.pending();
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
+        let mut sums = self.modes.zero();
         // Phases a block at a time (vectorised, the same values as one at a
         // time); the sums stay in particle order, so the samples are the
         // same bits as with `Phase::cis` per particle.
@@ -442,6 +447,7 @@ impl DsmcEngine {
                 px += vx;
                 py += vy;
                 v2 += vx * vx + vy * vy;
+                self.modes.add(&mut sums, [cxs[k], sxs[k], cys[k], sys[k]], vx, vy);
             }
         }
         let nf = self.n_fictive as f64;
@@ -455,6 +461,7 @@ impl DsmcEngine {
             wy: (wyr * w_scale, wyi * w_scale),
             temperature,
             momentum: (px * px + py * py).sqrt(),
+            modes: self.modes.finish(&sums, w_scale),
         }
     }
 }

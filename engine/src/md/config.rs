@@ -1,7 +1,7 @@
 //! The parameters of an MD run and their validation.
 
 use crate::units::Units;
-use crate::{Density, EngineError, Restitution};
+use crate::{Density, EngineError, Restitution, Shells};
 
 /// Default mean number of disks per MD cell (cell side = sqrt(occupancy / n)).
 pub const DEFAULT_CELL_OCCUPANCY: f64 = 1.0;
@@ -29,6 +29,8 @@ pub struct MdConfig {
     /// Remove the centre-of-mass velocity at every rebase (docs/physics.md 4b).
     /// Only conservation tests turn this off.
     pub remove_drift: bool,
+    /// The wavevector shells sampled (docs/physics.md 5b); shell 1 by default.
+    pub shells: Shells,
 }
 
 impl MdConfig {
@@ -43,6 +45,7 @@ impl MdConfig {
             cell_occupancy: DEFAULT_CELL_OCCUPANCY,
             rebase_interval: DEFAULT_REBASE_INTERVAL,
             remove_drift: true,
+            shells: Shells::ONE,
         };
         cfg.validate()?;
         Ok(cfg)

@@ -16,6 +16,7 @@ impl MdEngine {
         let g = (1.0 + self.omega * self.s_now) / V_TH;
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
+        let mut sums = self.modes.zero();
         for d in &self.flights {
             let (x, y) = d.at(self.s_now);
             let (cx, sx) = self.phase.cis(x);
@@ -28,12 +29,19 @@ impl MdEngine {
             px += vx;
             py += vy;
             v2 += vx * vx + vy * vy;
+            self.modes.add(&mut sums, [cx, sx, cy, sy], vx, vy);
         }
         let n = self.disks.len() as f64;
         // T = m <|v - v_mean|^2> / 2 in 2D; v is in v_th = sqrt(2 T0), so
         // T / T0 = <|v - v_mean|^2>_{v_th units}.
         let temperature = v2 / n - (px * px + py * py) / (n * n);
-        StateSample { w: (wr, wi), wy: (wyr, wyi), temperature, momentum: (px * px + py * py).sqrt() / n }
+        StateSample {
+            w: (wr, wi),
+            wy: (wyr, wyi),
+            temperature,
+            momentum: (px * px + py * py).sqrt() / n,
+            modes: self.modes.finish(&sums, 1.0),
+        }
     }
 
     /// [`crate::Engine::sample`] with the phases of [`BATCH`] disks at a time,
@@ -45,6 +53,7 @@ impl MdEngine {
         let g = (1.0 + self.omega * self.s_now) / V_TH;
         let (mut wr, mut wi, mut wyr, mut wyi) = (0.0, 0.0, 0.0, 0.0);
         let (mut px, mut py, mut v2) = (0.0, 0.0, 0.0);
+        let mut sums = self.modes.zero();
         let (mut xs, mut ys) = ([0.0; BATCH], [0.0; BATCH]);
         let (mut cxs, mut sxs, mut cys, mut sys) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
         for block in self.flights.chunks(BATCH) {
@@ -62,10 +71,17 @@ impl MdEngine {
                 px += vx;
                 py += vy;
                 v2 += vx * vx + vy * vy;
+                self.modes.add(&mut sums, [cxs[k], sxs[k], cys[k], sys[k]], vx, vy);
             }
         }
         let n = self.disks.len() as f64;
         let temperature = v2 / n - (px * px + py * py) / (n * n);
-        StateSample { w: (wr, wi), wy: (wyr, wyi), temperature, momentum: (px * px + py * py).sqrt() / n }
+        StateSample {
+            w: (wr, wi),
+            wy: (wyr, wyi),
+            temperature,
+            momentum: (px * px + py * py).sqrt() / n,
+            modes: self.modes.finish(&sums, 1.0),
+        }
     }
 }

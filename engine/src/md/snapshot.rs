@@ -121,6 +121,9 @@ impl MdState {
             cell_occupancy: r.f64("cell occupancy")?,
             rebase_interval: r.f64("rebase interval")?,
             remove_drift: r.bool("remove drift")?,
+            // Which modes are sampled is not dynamics: a checkpoint restores
+            // into an engine that keeps its own.
+            shells: crate::Shells::ONE,
         };
         cfg.validate().map_err(|e| bad("MD configuration", format!("a valid configuration: {e}")))?;
         Ok(MdState {

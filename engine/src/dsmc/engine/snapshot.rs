@@ -124,6 +124,9 @@ impl DsmcState {
             scheme,
             force: r.bool("force")?,
             remove_drift: r.bool("remove drift")?,
+            // Which modes are sampled is not dynamics: a checkpoint restores
+            // into an engine that keeps its own.
+            shells: crate::Shells::ONE,
         };
         cfg.validate().map_err(|e| bad("DSMC configuration", format!("a valid configuration: {e}")))?;
         Ok(DsmcState {
