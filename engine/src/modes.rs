@@ -21,6 +21,36 @@
 //! `sin_cos` of the whole angle in `engine/tests/modes.rs`).
 
 use crate::EngineError;
+use crate::phase::BATCH;
+
+/// Lanes of each vector's partial sums within a block (4: one AVX2
+/// register of f64).
+const LANES: usize = 4;
+
+/// The shell-1 phases and velocities of a block of [`BATCH`] particles, as
+/// [`ModeSet::add_block`] takes them.
+#[derive(Debug, Clone)]
+pub(crate) struct PhaseBlock {
+    /// cos 2 pi x / L.
+    pub cx: [f64; BATCH],
+    /// sin 2 pi x / L.
+    pub sx: [f64; BATCH],
+    /// cos 2 pi y / L.
+    pub cy: [f64; BATCH],
+    /// sin 2 pi y / L.
+    pub sy: [f64; BATCH],
+    /// v_x (zero past the block's particles).
+    pub vx: [f64; BATCH],
+    /// v_y (zero past the block's particles).
+    pub vy: [f64; BATCH],
+}
+
+impl Default for PhaseBlock {
+    fn default() -> Self {
+        let z = [0.0; BATCH];
+        PhaseBlock { cx: z, sx: z, cy: z, sy: z, vx: z, vy: z }
+    }
+}
 
 /// The largest shell a run may sample (k~^2 up to 18 times the first:
 /// k lambda0 ~ 5 at the paper's sizes, far past hydrodynamics already).
@@ -194,33 +224,54 @@ impl ModeSet {
         [(0.0, 0.0); MAX_EXTRA_VECTORS]
     }
 
-    /// Adds one particle at shell-1 phases (cx, sx) = e^{i 2 pi x / L},
-    /// (cy, sy) = e^{i 2 pi y / L} with velocity (vx, vy) to every vector's
-    /// sum. The engines call it in particle order, so the sums are the same
-    /// bits on every code path.
+    /// Adds a block of [`BATCH`] particles, at shell-1 phases
+    /// (cx, sx) = e^{i 2 pi x / L} and (cy, sy) = e^{i 2 pi y / L} with
+    /// velocities (vx, vy), to every vector's sum. Entries of a short last
+    /// block past its particles must have vx = vy = 0 (they then add
+    /// exact zeros). The powers are formed for the whole block and each
+    /// vector's sum is kept in four lanes (particle k in lane k mod 4,
+    /// folded at the end of the block), so the loops vectorise; every code
+    /// path calls this in particle order, so the sums are the same bits on
+    /// each.
     #[inline(always)]
-    pub(crate) fn add(&self, sums: &mut [(f64, f64); MAX_EXTRA_VECTORS], phase: [f64; 4], vx: f64, vy: f64) {
+    pub(crate) fn add_block(&self, sums: &mut [(f64, f64); MAX_EXTRA_VECTORS], block: &PhaseBlock) {
         if self.vectors.is_empty() {
             return;
         }
-        let [cx, sx, cy, sy] = phase;
-        // Powers 0..=order of each shell-1 phase.
-        let mut px = [(1.0, 0.0); MAX_ORDER + 1];
-        let mut py = [(1.0, 0.0); MAX_ORDER + 1];
+        let PhaseBlock { cx, sx, cy, sy, vx, vy } = block;
+        // Powers 0..=order of each shell-1 phase, per particle.
+        let mut pxr = [[1.0; BATCH]; MAX_ORDER + 1];
+        let mut pxi = [[0.0; BATCH]; MAX_ORDER + 1];
+        let mut pyr = [[1.0; BATCH]; MAX_ORDER + 1];
+        let mut pyi = [[0.0; BATCH]; MAX_ORDER + 1];
         for p in 1..=self.order {
-            let (xr, xi) = px[p - 1];
-            px[p] = (xr * cx - xi * sx, xr * sx + xi * cx);
-            let (yr, yi) = py[p - 1];
-            py[p] = (yr * cy - yi * sy, yr * sy + yi * cy);
+            for k in 0..BATCH {
+                let (xr, xi) = (pxr[p - 1][k], pxi[p - 1][k]);
+                pxr[p][k] = xr * cx[k] - xi * sx[k];
+                pxi[p][k] = xr * sx[k] + xi * cx[k];
+                let (yr, yi) = (pyr[p - 1][k], pyi[p - 1][k]);
+                pyr[p][k] = yr * cy[k] - yi * sy[k];
+                pyi[p][k] = yr * sy[k] + yi * cy[k];
+            }
         }
-        for (j, (k, &(tx, ty))) in self.vectors.iter().zip(&self.transverse).enumerate() {
-            let (xr, xi) = px[k.m as usize];
-            let (yr, yi0) = py[k.n.unsigned_abs() as usize];
-            let yi = if k.n < 0 { -yi0 } else { yi0 };
-            let amplitude = tx * vx + ty * vy;
-            let (re, im) = (xr * yr - xi * yi, xr * yi + xi * yr);
-            sums[j].0 += amplitude * re;
-            sums[j].1 += amplitude * im;
+        for (j, (vector, &(tx, ty))) in self.vectors.iter().zip(&self.transverse).enumerate() {
+            let (xr, xi) = (&pxr[vector.m as usize], &pxi[vector.m as usize]);
+            let q = vector.n.unsigned_abs() as usize;
+            let (yr, yi) = (&pyr[q], &pyi[q]);
+            // e^{-i theta} = conj(e^{i theta}) for n < 0.
+            let sign = if vector.n < 0 { -1.0 } else { 1.0 };
+            let (mut lane_re, mut lane_im) = ([0.0; LANES], [0.0; LANES]);
+            for k0 in (0..BATCH).step_by(LANES) {
+                for l in 0..LANES {
+                    let k = k0 + l;
+                    let amplitude = tx * vx[k] + ty * vy[k];
+                    let yik = sign * yi[k];
+                    lane_re[l] += amplitude * (xr[k] * yr[k] - xi[k] * yik);
+                    lane_im[l] += amplitude * (xr[k] * yik + xi[k] * yr[k]);
+                }
+            }
+            sums[j].0 += (lane_re[0] + lane_re[1]) + (lane_re[2] + lane_re[3]);
+            sums[j].1 += (lane_im[0] + lane_im[1]) + (lane_im[2] + lane_im[3]);
         }
     }
 

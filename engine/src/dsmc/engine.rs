@@ -8,7 +8,7 @@ use super::collide::{Cell, CellTally, paper_target};
 use super::{CollisionScheme, DsmcConfig, DsmcStats, G_MAX_INITIAL, STEP_TOLERANCE};
 use crate::EngineError;
 use crate::driver::{Engine, StateSample};
-use crate::modes::ModeSet;
+use crate::modes::{ModeSet, PhaseBlock};
 use crate::phase::{BATCH, Phase};
 use crate::units::{Units, V_TH};
 
@@ -430,25 +430,28 @@ impl DsmcEngine {
         // time); the sums stay in particle order, so the samples are the
         // same bits as with `Phase::cis` per particle.
         let (mut xs, mut ys) = ([0.0; BATCH], [0.0; BATCH]);
-        let (mut cxs, mut sxs, mut cys, mut sys) = ([0.0; BATCH], [0.0; BATCH], [0.0; BATCH], [0.0; BATCH]);
+        let mut b = PhaseBlock::default();
         for block in self.p.chunks(BATCH) {
             for (k, p) in block.iter().enumerate() {
                 xs[k] = p.x + p.vx * d;
                 ys[k] = p.y + p.vy * d;
             }
-            self.phase.cis_batch(&xs, &mut cxs, &mut sxs);
-            self.phase.cis_batch(&ys, &mut cys, &mut sys);
+            self.phase.cis_batch(&xs, &mut b.cx, &mut b.sx);
+            self.phase.cis_batch(&ys, &mut b.cy, &mut b.sy);
             for (k, p) in block.iter().enumerate() {
                 let (vx, vy) = (p.vx, p.vy);
-                wr += vy * cxs[k];
-                wi += vy * sxs[k];
-                wyr += vx * cys[k];
-                wyi += vx * sys[k];
+                wr += vy * b.cx[k];
+                wi += vy * b.sx[k];
+                wyr += vx * b.cy[k];
+                wyi += vx * b.sy[k];
                 px += vx;
                 py += vy;
                 v2 += vx * vx + vy * vy;
-                self.modes.add(&mut sums, [cxs[k], sxs[k], cys[k], sys[k]], vx, vy);
+                (b.vx[k], b.vy[k]) = (vx, vy);
             }
+            b.vx[block.len()..].fill(0.0);
+            b.vy[block.len()..].fill(0.0);
+            self.modes.add_block(&mut sums, &b);
         }
         let nf = self.n_fictive as f64;
         // Velocities to v_th, and the f^{-1/2} weight of docs/physics.md 4.
