@@ -10,7 +10,8 @@
 //! Modules, in pipeline order: [`correlation`] (lag sums by FFT), [`fit`]
 //! (ln C straight line), [`transport`] ((2.10), (2.11)), [`jackknife`],
 //! [`pipeline`] (all of it for the runs of one point), [`extrapolate`]
-//! (1/N fits and c_inf), and [`theory`].
+//! (1/N fits and c_inf), [`klimit`] (the k -> 0 limit over (N, shell)
+//! points with its model error), and [`theory`].
 //!
 //! ```
 //! use granflux_analysis::theory::Theory;
@@ -38,6 +39,7 @@ pub mod correlation;
 pub mod extrapolate;
 pub mod fit;
 pub mod jackknife;
+pub mod klimit;
 pub mod pipeline;
 pub mod report;
 pub mod theory;
