@@ -113,6 +113,11 @@ pub(crate) struct AnalyzeArgs {
     /// Largest lag computed, in t* (default: until C is well below the window's lower end).
     #[arg(long)]
     max_lag: Option<f64>,
+    /// The wavevector shell m^2 + n^2 analysed (1: the paper's mode and its
+    /// twin); the files must sample it (`simulate --shells`). k~ and nu~ are
+    /// those of the shell, and the JSON gives `n_equivalent` = N / shell.
+    #[arg(long, default_value_t = 1)]
+    shell: u32,
     /// Blocks of the block jackknife, used when a single run is given.
     #[arg(long, default_value_t = DEFAULT_BLOCKS)]
     blocks: usize,
@@ -274,7 +279,19 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
         sample_interval(p, r)?;
     }
     let params = PointParams::new(n_particles, density, omega0)
+        .and_then(|p| p.at_shell(args.shell))
         .map_err(|e| usage(format!("{}: metadata {e}", path0.display())))?;
+    for (path, r) in args.files.iter().zip(&runs) {
+        if r.shell_modes(args.shell).len() < 2 {
+            return Err(usage(format!(
+                "--shell {}: {} samples the shells {:?} (simulate --shells sets them; shells 3, 6 and 7 hold no \
+                 wavevector)",
+                args.shell,
+                path.display(),
+                r.occupied_shells()
+            )));
+        }
+    }
     let mut cfg = AnalysisConfig::new(dt, params);
     cfg.window = window;
     cfg.normalization = match args.normalize {
@@ -298,15 +315,17 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
         }
         cfg.max_lag = MaxLag::Samples((max_lag / dt).round() as usize);
     }
+    let shell_modes: Vec<Vec<(&[f64], &[f64])>> = runs.iter().map(|r| r.shell_modes(args.shell)).collect();
     let series: Vec<RunSeries<'_>> = runs
         .iter()
-        .map(|r| RunSeries {
-            w_re: &r.w_re,
-            w_im: &r.w_im,
-            wy_re: &r.wy_re,
-            wy_im: &r.wy_im,
+        .zip(&shell_modes)
+        .map(|(r, modes)| RunSeries {
+            w_re: modes[0].0,
+            w_im: modes[0].1,
+            wy_re: modes[1].0,
+            wy_im: modes[1].1,
             temperature: &r.temperature,
-            extra: &[],
+            extra: &modes[2..],
         })
         .collect();
     let analysis = analyze_point(&series, &cfg).map_err(analysis_usage)?;
@@ -373,6 +392,8 @@ fn to_json(
     m.insert("density".into(), json!(cfg.params.density));
     m.insert("omega0".into(), json!(cfg.params.omega0));
     m.insert("k_tilde".into(), json!(cfg.params.k_tilde()));
+    m.insert("shell".into(), json!(cfg.params.shell));
+    m.insert("n_equivalent".into(), json!(cfg.params.n_equivalent()));
     m.insert("sample_interval".into(), json!(cfg.sample_interval));
     m.insert("samples_per_run".into(), json!(runs.iter().map(|r| r.tau.len()).min().unwrap_or(0)));
     m.insert("fit_window_kind".into(), json!(window_kind));

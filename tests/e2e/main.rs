@@ -26,5 +26,6 @@ mod reliability;
 mod retries;
 mod runner;
 mod security;
+mod shells;
 mod targets;
 mod workflow;
