@@ -30,6 +30,8 @@ enum Command {
     Analyze(cmd::analyze::AnalyzeArgs),
     /// N -> infinity extrapolation of nu~ and nu~' and c_inf.
     Extrapolate(cmd::extrapolate::ExtrapolateArgs),
+    /// The k -> 0 limit of c, nu~ and nu~' over (N, shell) points, with its model error.
+    Klimit(cmd::klimit::KlimitArgs),
     /// Run a whole sweep on this machine: embedded coordinator plus local workers.
     Run(cmd::run::RunArgs),
     /// Serve sweeps to workers and clients over gRPC.
@@ -66,6 +68,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => cmd::simulate::run(args),
         Command::Analyze(args) => cmd::analyze::run(args),
         Command::Extrapolate(args) => cmd::extrapolate::run(args),
+        Command::Klimit(args) => cmd::klimit::run(args),
         Command::Run(args) => cmd::run::run(args),
         Command::Coordinator(args) => cmd::coordinator::coordinator(args),
         Command::Worker(args) => cmd::worker::worker(args),

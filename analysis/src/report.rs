@@ -499,6 +499,29 @@ pub struct PointRecord {
     /// Sample pairs behind each lag.
     #[serde(default)]
     pub n_pairs: Vec<u64>,
+    /// The shells beyond the first that the runs sample, each analysed alike
+    /// (docs/physics.md 5b); empty for runs of shell 1 only.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shells: Vec<ShellRecord>,
+}
+
+/// One wavevector shell of a point: its analysis (by the point's settings),
+/// or why it has none.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShellRecord {
+    /// m^2 + n^2.
+    pub shell: u32,
+    /// k~ = |k| lambda0 of the shell.
+    pub k_tilde: f64,
+    /// N / shell: the size whose first shell has this k.
+    pub n_equivalent: f64,
+    /// The analysis (None when it failed; `error` says why).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub report: Option<PointReport>,
+    /// Why the shell has no analysis (e.g. a fit window too short for its
+    /// faster decay at this sampling interval).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 impl PointRecord {
@@ -510,6 +533,7 @@ impl PointRecord {
             c_lag: a.correlation.clone(),
             c_lag_err: a.correlation_err.clone(),
             n_pairs: a.n_pairs.clone(),
+            shells: Vec::new(),
         }
     }
 }

@@ -3,9 +3,10 @@
 //! included (issue 28, control 5a).
 //!
 //! The design is the one the sweeps use: N = 1000, 2000, 3000 at
-//! n sigma^2 = 0.01 (k~^2 = 4 pi^2 / (0.01 N) = 3.95, 1.97, 1.32 for shell
-//! 1) times the occupied shells 1, 2, 4, 5, 8, cut at k~^2 <= 12. Each point
-//! gets Gaussian noise of a known error; 2000 experiments per truth.
+//! n sigma^2 = 0.01 (k~^2 = 4 pi^2 / (0.01 N) = 3.95, 1.97, 1.32 for the
+//! first shell) times the occupied shells 1, 2, 4, 5, 8, cut at
+//! k~^2 <= 12. Each point gets Gaussian noise of a known error; 2000
+//! experiments per truth.
 
 use granflux_analysis::klimit::{KModel, KPoint, k_limit};
 use rand::SeedableRng;

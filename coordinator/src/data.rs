@@ -11,8 +11,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use granflux_analysis::pipeline::{AnalysisConfig, RunSeries, analyze_point};
-use granflux_analysis::report::{ExtrapolationReport, PointRecord, PointReport};
+use granflux_analysis::pipeline::{AnalysisConfig, PointAnalysis, RunSeries, analyze_point};
+use granflux_analysis::report::{ExtrapolationReport, PointRecord, PointReport, ShellRecord};
 use granflux_analysis::transport::PointParams;
 use granflux_engine::{Sample, Shells};
 use granflux_format::{RunSpec, TimeSeries, TimeSeriesWriter, read_timeseries};
@@ -168,25 +168,53 @@ pub(crate) fn analyze_runs(
     run_paths: &[String],
 ) -> Result<PointRecord, CoordinatorError> {
     let series: Vec<TimeSeries> = run_paths.iter().map(|p| read_timeseries(&dir.join(p))).collect::<Result<_, _>>()?;
-    let runs: Vec<RunSeries<'_>> = series
-        .iter()
-        .map(|t| RunSeries {
-            w_re: &t.w_re,
-            w_im: &t.w_im,
-            wy_re: &t.wy_re,
-            wy_im: &t.wy_im,
-            temperature: &t.temperature,
-            extra: &[],
-        })
-        .collect();
     let params = PointParams::new(spec.n, spec.density, spec.omega0())
         .map_err(|e| CoordinatorError::InvalidData(e.to_string()))?;
-    let mut cfg = AnalysisConfig::new(spec.sample_interval, params);
-    cfg.modes = settings.modes;
-    cfg.estimator = settings.estimator;
-    cfg.window = settings.window;
-    let a = analyze_point(&runs, &cfg).map_err(|e| CoordinatorError::InvalidData(format!("analysis: {e}")))?;
-    Ok(PointRecord::new(&a, &cfg, spec.alpha))
+    let analyse = |shell: u32| -> Result<(PointAnalysis, AnalysisConfig), String> {
+        let modes: Vec<Vec<(&[f64], &[f64])>> = series.iter().map(|t| t.shell_modes(shell)).collect();
+        if modes.iter().any(|m| m.len() < 2) {
+            return Err(format!("a run of the point does not sample shell {shell}"));
+        }
+        let runs: Vec<RunSeries<'_>> = series
+            .iter()
+            .zip(&modes)
+            .map(|(t, m)| RunSeries {
+                w_re: m[0].0,
+                w_im: m[0].1,
+                wy_re: m[1].0,
+                wy_im: m[1].1,
+                temperature: &t.temperature,
+                extra: &m[2..],
+            })
+            .collect();
+        let mut cfg = AnalysisConfig::new(spec.sample_interval, params.at_shell(shell).map_err(|e| e.to_string())?);
+        cfg.modes = settings.modes;
+        cfg.estimator = settings.estimator;
+        cfg.window = settings.window;
+        let a = analyze_point(&runs, &cfg).map_err(|e| format!("analysis: {e}"))?;
+        Ok((a, cfg))
+    };
+    let (a, cfg) = analyse(1).map_err(CoordinatorError::InvalidData)?;
+    let mut record = PointRecord::new(&a, &cfg, spec.alpha);
+    // Every further shell that every run samples, analysed alike; a shell
+    // whose analysis fails (its faster decay can leave the fit window too
+    // few lags) keeps the reason instead of failing the point.
+    let common: Vec<u32> = series.first().map(TimeSeries::occupied_shells).unwrap_or_default();
+    for shell in common.into_iter().filter(|&s| s > 1) {
+        let at = params.at_shell(shell).map_err(|e| CoordinatorError::InvalidData(e.to_string()))?;
+        let (report, error) = match analyse(shell) {
+            Ok((a, cfg)) => (Some(PointReport::new(&a, &cfg, spec.alpha)), None),
+            Err(e) => (None, Some(e)),
+        };
+        record.shells.push(ShellRecord {
+            shell,
+            k_tilde: at.k_tilde(),
+            n_equivalent: at.n_equivalent(),
+            report,
+            error,
+        });
+    }
+    Ok(record)
 }
 
 /// The N -> infinity fit of one group from its points' `(N, analysis)`

@@ -28,7 +28,7 @@ use crate::record::{DesignEntry, GroupRecord};
 use crate::store::{JobRow, PointRow, Store};
 
 /// Table names accepted by [`build_table_with`].
-pub(crate) const TABLES: [&str; 5] = ["runs", "points", "correlations", "extrapolations", "timeseries"];
+pub(crate) const TABLES: [&str; 6] = ["runs", "points", "correlations", "extrapolations", "timeseries", "shells"];
 
 /// The version of the pulled tables' layout. 2: signed integers, Boolean
 /// flags, seeds as text, field units, schema metadata in the Arrow schema,
@@ -208,7 +208,10 @@ fn column_doc(name: &str) -> (&'static str, String) {
         "near_critical" => ("", "N / N_c >= 0.8: finite-N fits unreliable"),
         "fit_first_lag_tau" | "fit_last_lag_tau" | "max_lag_tau" | "lag_tau" => ("t*", "lag"),
         "omega0" => ("1/t*", "the stationary representation's omega0"),
-        "k_tilde" => ("", "k lambda0 of the transverse mode"),
+        "k_tilde" => ("", "k lambda0 of the transverse mode (shells: of the row's shell)"),
+        "k_tilde_sq" => ("", "(k lambda0)^2 of the row's shell: the abscissa of the k -> 0 limit"),
+        "shell" => ("", "wavevector shell m^2 + n^2 (1: the paper's mode and its twin)"),
+        "n_equivalent" => ("", "N / shell: the box whose first shell has this k at the same density"),
         "nu_tilde_theory" | "nu_tilde_theory_modified" => ("", "nu~ from kinetic theory (Sonine, modified Sonine)"),
         "c_theory" | "c_theory_white" => ("", "c from theory (coloured noise, white noise)"),
         "n_pairs" => ("", "sample pairs behind the lag"),
@@ -315,6 +318,12 @@ pub async fn build_table_with(
                 point_row(&mut t, p, design);
             }
             t.typed_if_empty(|t| point_row(t, &template_point(), None));
+        }
+        "shells" => {
+            for p in &points {
+                shell_rows(&mut t, p);
+            }
+            t.typed_if_empty(|t| shell_rows(t, &template_point_with_shell()));
         }
         "correlations" => {
             for p in &points {
@@ -457,6 +466,12 @@ fn template_point() -> PointRow {
     }
 }
 
+/// A point with an (empty) analysis, for the columns of an empty `shells`
+/// table.
+fn template_point_with_shell() -> PointRow {
+    PointRow { analysis: Some(PointRecord::default()), ..template_point() }
+}
+
 fn run_row(t: &mut Table, j: &JobRow, spec: &RunSpec, host: Option<&crate::store::JobHost>) {
     t.n("job_id", Some(j.id.0));
     t.n("sweep_id", Some(j.sweep.0));
@@ -517,6 +532,39 @@ fn point_row(t: &mut Table, p: &PointRow, design: Option<&DesignEntry>) {
     t.n("design_planned_runs", design.map(|d| u64::from(d.planned_runs)));
     t.f("design_efficiency", design.map(|d| d.efficiency));
     t.s("design_role", design.map(|d| d.role.clone()));
+}
+
+/// One row per (point, shell): shell 1 from the point's own analysis, then
+/// every further shell its runs sample (docs/physics.md 5b), with the
+/// numbers of the same analysis settings. The `points` table keeps one row
+/// per point (shell 1) for the 1/N figures and printouts.
+fn shell_rows(t: &mut Table, p: &PointRow) {
+    let th = granflux_analysis::theory::Theory::new(p.spec.alpha, p.spec.n, p.spec.density);
+    let first =
+        p.analysis.as_ref().map(|a| (1, th.k_tilde, p.spec.n as f64, Some(&a.report), p.analysis_error.clone()));
+    let rest = p
+        .analysis
+        .iter()
+        .flat_map(|a| &a.shells)
+        .map(|s| (s.shell, s.k_tilde, s.n_equivalent, s.report.as_ref(), s.error.clone()));
+    for (shell, k_tilde, n_equivalent, report, error) in first.into_iter().chain(rest) {
+        t.n("point_id", Some(p.id.0));
+        t.n("sweep_id", Some(p.sweep.0));
+        params(t, &p.spec);
+        t.s("group_key", Some(p.group_key.clone()));
+        t.n("shell", Some(u64::from(shell)));
+        t.f("k_tilde", Some(k_tilde));
+        t.f("k_tilde_sq", Some(k_tilde * k_tilde));
+        t.f("n_equivalent", Some(n_equivalent));
+        t.n("n_runs", report.map(|a| a.n_runs as u64));
+        let numbers = report.map(PointReport::numbers).unwrap_or_default();
+        for name in PointReport::number_names() {
+            t.f(name, numbers.iter().find(|(k, _)| *k == name).map(|(_, v)| *v));
+        }
+        t.s("estimator", report.map(|a| a.estimator.clone()).filter(|x| !x.is_empty()));
+        t.s("analysis_error", error);
+        t.b("near_critical", Some(p.spec.n as f64 / th.n_critical >= granflux_analysis::report::NEAR_CRITICAL));
+    }
 }
 
 fn correlation_rows(t: &mut Table, point: PointId, spec: &RunSpec, a: &PointRecord) {
@@ -655,6 +703,13 @@ mod tests {
                 "timeseries" => {
                     assert_eq!(field("tau_total").unwrap(), DataType::Float64);
                     assert_eq!(field("alpha").unwrap(), DataType::Float64);
+                }
+                "shells" => {
+                    assert_eq!(field("shell").unwrap(), DataType::Int64);
+                    assert_eq!(field("k_tilde_sq").unwrap(), DataType::Float64);
+                    assert_eq!(field("c_w_err").unwrap(), DataType::Float64);
+                    let rows: usize = builder.build().unwrap().map(|b| b.unwrap().num_rows()).sum();
+                    assert_eq!(rows, 0, "nothing analysed, no shell rows");
                 }
                 "extrapolations" => {
                     assert_eq!(field("c_inf_paper").unwrap(), DataType::Float64);

@@ -279,8 +279,8 @@ impl ModeSet {
     #[inline(always)]
     pub(crate) fn finish(&self, sums: &[(f64, f64); MAX_EXTRA_VECTORS], scale: f64) -> Modes {
         let mut m = Modes { len: self.vectors.len() as u8, ..Modes::default() };
-        for j in 0..self.vectors.len() {
-            m.values[j] = (sums[j].0 * scale, sums[j].1 * scale);
+        for (value, sum) in m.values.iter_mut().zip(sums).take(self.vectors.len()) {
+            *value = (sum.0 * scale, sum.1 * scale);
         }
         m
     }

@@ -67,14 +67,20 @@ const DSMC_KEYS: [&str; 3] = ["f", "dt", "collisions_scheme"];
 
 /// One point after validation.
 #[derive(Debug, Clone)]
-struct Point {
-    source: String,
-    group: BTreeMap<&'static str, String>,
-    alpha: f64,
+pub(crate) struct Point {
+    pub(crate) source: String,
+    pub(crate) group: BTreeMap<&'static str, String>,
+    pub(crate) alpha: f64,
     density: Option<f64>,
-    n: f64,
+    pub(crate) n: f64,
     cells: Option<f64>,
-    size: SizePoint,
+    pub(crate) size: SizePoint,
+    /// k~ of the point (`analyze` gives its shell's), when present.
+    pub(crate) k_tilde: Option<f64>,
+    /// The wavevector shell (absent: 1).
+    pub(crate) shell: f64,
+    /// c of the route, when present with its error.
+    pub(crate) c: Option<Estimate>,
 }
 
 fn lookup<'a>(obj: &'a Map<String, Value>, key: &str) -> Option<&'a Value> {
@@ -111,11 +117,11 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
     if n < 2.0 {
         return Err(usage(format!("{source}: field `n` = {n}: must be at least 2")));
     }
-    let (nu_key, nup_key, cov_key) = match amplitude {
-        AmplitudeArg::Fit => ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime"),
-        AmplitudeArg::Raw => ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw"),
-        AmplitudeArg::Integral => ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int"),
-        AmplitudeArg::Weighted => ("nu_tilde_w", "nu_tilde_prime_w", "cov_nu_tilde_nu_tilde_prime_w"),
+    let (nu_key, nup_key, cov_key, c_key) = match amplitude {
+        AmplitudeArg::Fit => ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime", "c"),
+        AmplitudeArg::Raw => ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw", "c_raw"),
+        AmplitudeArg::Integral => ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int", "c_int"),
+        AmplitudeArg::Weighted => ("nu_tilde_w", "nu_tilde_prime_w", "cov_nu_tilde_nu_tilde_prime_w", "c_w"),
     };
     let estimate = |key: &str| -> anyhow::Result<Estimate> {
         let err_key = format!("{key}_err");
@@ -146,10 +152,26 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
             group.insert(key, v.map_or("?".into(), as_text));
         }
     }
-    Ok(Point { source, group, alpha, density, n, cells: optional("cells"), size })
+    let c = match (optional(c_key), optional(&format!("{c_key}_err"))) {
+        (Some(value), Some(err)) if err > 0.0 => Some(Estimate { value, err }),
+        _ => None,
+    };
+    let shell = optional("shell").unwrap_or(1.0);
+    Ok(Point {
+        source,
+        group,
+        alpha,
+        density,
+        n,
+        cells: optional("cells"),
+        size,
+        k_tilde: optional("k_tilde"),
+        shell,
+        c,
+    })
 }
 
-fn read_json(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<Vec<Point>> {
+pub(crate) fn read_json(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<Vec<Point>> {
     let text = std::fs::read_to_string(path).map_err(|e| usage(format!("{}: cannot read ({e})", path.display())))?;
     let mut points = Vec::new();
     let stream = serde_json::Deserializer::from_str(&text).into_iter::<Value>();
@@ -171,7 +193,7 @@ fn read_json(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<Vec<Point>>
     Ok(points)
 }
 
-fn read_parquet(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<Vec<Point>> {
+pub(crate) fn read_parquet(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<Vec<Point>> {
     let bad = |e: &dyn std::fmt::Display| usage(format!("{}: cannot read as Parquet ({e})", path.display()));
     let file = File::open(path).map_err(|e| bad(&e))?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| bad(&e))?.build().map_err(|e| bad(&e))?;
@@ -216,7 +238,7 @@ fn read_parquet(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<Vec<Poin
     Ok(points)
 }
 
-fn is_parquet(path: &Path) -> bool {
+pub(crate) fn is_parquet(path: &Path) -> bool {
     let mut magic = [0u8; 4];
     use std::io::Read;
     File::open(path).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && &magic == b"PAR1"

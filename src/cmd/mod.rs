@@ -10,6 +10,7 @@ pub(crate) mod coordinator;
 pub(crate) mod extrapolate;
 pub(crate) mod figures;
 pub(crate) mod http;
+pub(crate) mod klimit;
 pub(crate) mod logs;
 pub(crate) mod progress;
 pub(crate) mod pull;

@@ -18,7 +18,7 @@ pub(crate) struct PullArgs {
     #[arg(long)]
     data: Option<PathBuf>,
     /// Which table (repeat for several).
-    #[arg(long, required = true, value_parser = ["runs", "points", "correlations", "extrapolations", "timeseries"])]
+    #[arg(long, required = true, value_parser = ["runs", "points", "correlations", "extrapolations", "timeseries", "shells"])]
     table: Vec<String>,
     /// Output file, written atomically: Parquet for `.parquet`, CSV for
     /// `.csv`, `-` for CSV on stdout; with several tables the path holds

@@ -54,3 +54,60 @@ fn every_shell_is_at_equipartition_in_the_elastic_gas() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--shell 3") && err.contains("[1, 2, 4, 5, 8]"), "{err}");
 }
+
+/// A sweep with `shells = 5` analyses every occupied shell (1, 2, 4, 5) of
+/// every point and serves them as the `shells` table, one row per (point,
+/// shell) with k~^2 = shell k~_1^2 and n_equivalent = N / shell; the
+/// `points` table keeps one row per point; a shell-1 sweep has one row per
+/// point there too. Small, real runs (MD, alpha = 0.9, N = 300 and 500).
+#[test]
+fn a_sweep_serves_one_row_per_point_and_shell() {
+    let dir = tempfile::tempdir().unwrap();
+    let sweep = dir.path().join("s.toml");
+    std::fs::write(
+        &sweep,
+        "name = \"shells\"\ntau = 200.0\nsample_interval = 0.05\nrelax = 5.0\nseeds = 3\nshells = 5\n\
+         [[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [300, 500]\n",
+    )
+    .unwrap();
+    let data = dir.path().join("data");
+    let (sweep, data_s) = (sweep.to_str().unwrap(), data.to_str().unwrap());
+    let run = granflux(&["run", sweep, "--workers", "2", "--data", data_s, "--json"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // `run --json` prints one JSON object per line, the submission first.
+    let first: Value = serde_json::from_str(String::from_utf8_lossy(&run.stdout).lines().next().unwrap()).unwrap();
+    let id = first["sweep_id"].to_string();
+    // A table's numeric columns by name, as f64.
+    let pull = |table: &str| -> std::collections::BTreeMap<String, Vec<f64>> {
+        let path = dir.path().join(format!("{table}.parquet"));
+        let out = granflux(&["pull", &id, "--data", data_s, "--table", table, "--out", path.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let file = std::fs::File::open(&path).unwrap();
+        let reader =
+            parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
+        let mut cols = std::collections::BTreeMap::<String, Vec<f64>>::new();
+        for batch in reader {
+            let batch = batch.unwrap();
+            for (field, column) in batch.schema().fields().iter().zip(batch.columns()) {
+                if let Ok(c) = arrow::compute::cast(column, &arrow::datatypes::DataType::Float64) {
+                    let c = c.as_any().downcast_ref::<arrow::array::Float64Array>().unwrap();
+                    cols.entry(field.name().clone()).or_default().extend((0..c.len()).map(|i| c.value(i)));
+                }
+            }
+        }
+        cols
+    };
+    let t = pull("shells");
+    assert_eq!(t["shell"].len(), 2 * 4, "two points x shells 1, 2, 4, 5");
+    for (r, (&s, &n)) in t["shell"].iter().zip(&t["n"]).enumerate() {
+        let k1_sq = 4.0 * std::f64::consts::PI.powi(2) / (n * 0.01);
+        assert!((t["k_tilde_sq"][r] - s * k1_sq).abs() < 1e-9 * k1_sq * s, "row {r}");
+        assert!((t["n_equivalent"][r] - n / s).abs() < 1e-9);
+        assert!(t["c_w"][r].is_finite() && t["c_w_err"][r] > 0.0, "c_w of shell {s} at N = {n}");
+    }
+    let mut shells: Vec<u32> = t["shell"].iter().map(|&s| s as u32).collect();
+    shells.sort_unstable();
+    shells.dedup();
+    assert_eq!(shells, [1, 2, 4, 5]);
+    assert_eq!(pull("points")["n"].len(), 2, "the points table keeps one row per point");
+}
