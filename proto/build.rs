@@ -9,6 +9,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let fds = protox::compile([proto], ["proto"])?;
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
     std::fs::write(out.join("granflux_descriptor.bin"), fds.encode_to_vec())?;
-    tonic_prost_build::configure().compile_fds(fds)?;
+    // Undecodable input is the sender's fault: INVALID_ARGUMENT (src/codec.rs).
+    tonic_prost_build::configure().codec_path("crate::codec::GranfluxCodec").compile_fds(fds)?;
     Ok(())
 }

@@ -57,17 +57,22 @@ async fn main() {
                 })
                 .await
                 .unwrap()
-                .into_inner()
-                .worker_id;
-            let lease = client.lease_job(pb::LeaseJobRequest { worker_id: id }).await.unwrap().into_inner();
+                .into_inner();
+            let lease = client
+                .lease_job(pb::LeaseJobRequest { worker_id: id.worker_id, worker_secret: id.worker_secret })
+                .await
+                .unwrap()
+                .into_inner();
             let attempt = lease.attempt_id;
             let secret = lease.attempt_secret.clone();
             let n_chunks = samples_per_job.div_ceil(chunk);
+            let digest = std::sync::Arc::new(std::sync::Mutex::new(granflux_proto::wire::SampleDigest::new()));
+            let digest_of_sent = digest.clone();
             let stream = tokio_stream::iter((0..n_chunks).map(move |seq| {
                 let first = seq * chunk;
                 let len = chunk.min(samples_per_job - first) as usize;
                 let x: Vec<f64> = (0..len).map(|k| ((first as usize + k) as f64 * 0.37).sin()).collect();
-                pb::Chunk {
+                let c = pb::Chunk {
                     attempt_id: attempt,
                     attempt_secret: secret.clone(),
                     seq,
@@ -81,14 +86,19 @@ async fn main() {
                     collisions: (0..len as u64).map(|k| (first + k) * 125).collect(),
                     momentum: vec![1e-17; len],
                     checkpoint: Vec::new(),
-                }
+                };
+                let mut d = digest_of_sent.lock().unwrap();
+                granflux_proto::wire::samples_from_chunk(&c).unwrap().iter().for_each(|s| d.push(s));
+                c
             }));
             client.upload_chunks(stream).await.unwrap();
+            let samples_sha256 = std::mem::take(&mut *digest.lock().unwrap()).finish().to_vec();
             client
                 .complete_job(pb::CompleteJobRequest {
                     attempt_id: attempt,
                     attempt_secret: lease.attempt_secret.clone(),
                     samples: samples_per_job,
+                    samples_sha256,
                     ..Default::default()
                 })
                 .await

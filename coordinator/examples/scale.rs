@@ -140,12 +140,12 @@ async fn main() {
                 })
                 .await
                 .unwrap()
-                .into_inner()
-                .worker_id;
+                .into_inner();
             let mut latencies = Vec::new();
             loop {
                 let t = Instant::now();
-                let lease = client.lease_job(pb::LeaseJobRequest { worker_id: id }).await.unwrap().into_inner();
+                let req = pb::LeaseJobRequest { worker_id: id.worker_id, worker_secret: id.worker_secret.clone() };
+                let lease = client.lease_job(req).await.unwrap().into_inner();
                 latencies.push(t.elapsed().as_secs_f64());
                 if lease.job.is_none() {
                     if lease.drained {
@@ -170,6 +170,8 @@ async fn main() {
                     momentum: vec![0.0; SAMPLES],
                     checkpoint: Vec::new(),
                 };
+                let samples = granflux_proto::wire::samples_from_chunk(&chunk).unwrap();
+                let samples_sha256 = granflux_proto::wire::SampleDigest::of(&samples).to_vec();
                 client.upload_chunks(tokio_stream::iter(vec![chunk])).await.unwrap();
                 client
                     .complete_job(pb::CompleteJobRequest {
@@ -177,6 +179,7 @@ async fn main() {
                         attempt_secret: lease.attempt_secret,
                         samples: SAMPLES as u64,
                         chunks: 1,
+                        samples_sha256,
                         ..Default::default()
                     })
                     .await

@@ -63,17 +63,21 @@ pub(crate) struct AssembledRun {
     pub samples: u64,
     /// SHA-256 of the file (lowercase hex), stored with the job.
     pub sha256: String,
+    /// The digest ([`granflux_proto::wire::SampleDigest`]) of the samples
+    /// from index `digest_from` on, as read back from the stored chunks.
+    pub samples_digest: [u8; granflux_proto::wire::SAMPLES_DIGEST_BYTES],
 }
 
 /// Assembles a finished attempt's chunks into the job's run file, placed
 /// with create-new semantics ([`crate::integrity::place_new`]: a stored run
-/// file is never replaced by other contents).
+/// file is never replaced by other contents), with the digest of the stored
+/// samples from index `digest_from` on (those the attempt computed).
 pub(crate) fn assemble_run(
     dir: &Path,
-    sweep: SweepId,
-    job: JobId,
+    (sweep, job): (SweepId, JobId),
     chunks: &[ChunkRow],
     meta: &BTreeMap<String, String>,
+    digest_from: u64,
 ) -> Result<AssembledRun, CoordinatorError> {
     let rel = format!("runs/sweep-{sweep}/job-{job}.parquet");
     let path = dir.join(&rel);
@@ -83,6 +87,7 @@ pub(crate) fn assemble_run(
     let tmp = dir.join(format!("runs/sweep-{sweep}/.job-{job}.assembling.parquet"));
     let mut w = TimeSeriesWriter::create(&tmp, meta)?;
     let (mut t_sum, mut rows) = (0.0, 0u64);
+    let mut digest = granflux_proto::wire::SampleDigest::new();
     for (k, c) in chunks.iter().enumerate() {
         if c.seq != k as u64 || c.first_sample != rows {
             return Err(CoordinatorError::Storage(format!(
@@ -91,6 +96,19 @@ pub(crate) fn assemble_run(
             )));
         }
         let ts = read_timeseries(&dir.join(&c.path))?;
+        if ts.tau.len() as u64 != c.rows {
+            return Err(CoordinatorError::Corrupt(format!(
+                "job {job}: chunk file {} holds {} samples, {} were recorded",
+                c.path,
+                ts.tau.len(),
+                c.rows
+            )));
+        }
+        for k in 0..ts.len() {
+            if rows + k as u64 >= digest_from {
+                digest.push(&ts.sample(k));
+            }
+        }
         t_sum += ts.temperature.iter().sum::<f64>();
         rows += ts.tau.len() as u64;
         push_all(&mut w, &ts)?;
@@ -102,6 +120,7 @@ pub(crate) fn assemble_run(
         temperature_mean: if rows > 0 { t_sum / rows as f64 } else { f64::NAN },
         samples: rows,
         sha256,
+        samples_digest: digest.finish(),
     })
 }
 

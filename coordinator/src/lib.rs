@@ -13,7 +13,7 @@
 //!
 //! - serving: [`serve`], [`serve_locked`], [`serve_announced`] with a
 //!   [`CoordinatorConfig`] ([`SchedConfig`] and its defaults
-//!   [`DEFAULT_LEASE_TIMEOUT_MS`], [`DEFAULT_MAX_ATTEMPTS`];
+//!   [`DEFAULT_LEASE_TIMEOUT_MS`], [`DEFAULT_MAX_ATTEMPTS`], [`DEFAULT_MAX_EXPIRIES`];
 //!   [`SweepLimits`]), on a data directory owned through [`DataDirLock`];
 //! - checking a sweep file before submitting it: [`parse_sweep`],
 //!   [`MAX_SWEEP_FILE_BYTES`], [`sweep_file_too_big`];
@@ -39,6 +39,7 @@ mod integrity;
 mod lifecycle;
 mod lock;
 mod pause;
+mod reader;
 mod record;
 mod sched;
 mod server;
@@ -52,7 +53,7 @@ pub use error::CoordinatorError;
 pub use ids::SweepId;
 pub use lifecycle::SweepState;
 pub use lock::DataDirLock;
-pub use sched::{DEFAULT_LEASE_TIMEOUT_MS, DEFAULT_MAX_ATTEMPTS, SchedConfig};
+pub use sched::{DEFAULT_LEASE_TIMEOUT_MS, DEFAULT_MAX_ATTEMPTS, DEFAULT_MAX_EXPIRIES, SchedConfig};
 pub use server::{serve, serve_announced, serve_locked};
 pub use service::CoordinatorConfig;
 pub use store::{DB_FILE, PointRow, Store, SweepRow};

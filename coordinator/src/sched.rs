@@ -12,20 +12,57 @@ use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 pub struct SchedConfig {
     /// A lease without heartbeat or chunk for this long expires.
     pub lease_timeout_ms: u64,
-    /// Attempts before a job is failed for good.
+    /// Attempts that end in a failure (reported by the worker, or a
+    /// completion refused) before a job is failed for good. An expired
+    /// lease (its worker died or lost the network) is not one.
     pub max_attempts: u32,
+    /// Expired leases before a job is failed for good: a job whose workers
+    /// keep dying (it kills them: memory, a node's time limit) is given up
+    /// eventually, but many crashes are needed, since a worker's death is
+    /// not the job's failure.
+    pub max_expiries: u32,
 }
 
 /// The default lease timeout (ms): with heartbeats every 3 s, four may be
 /// lost or late before a live worker's lease expires.
 pub const DEFAULT_LEASE_TIMEOUT_MS: u64 = 15_000;
 
-/// The default number of attempts before a job fails for good.
+/// The default number of failed attempts before a job fails for good.
 pub const DEFAULT_MAX_ATTEMPTS: u32 = 5;
+
+/// The default number of expired leases before a job fails for good.
+pub const DEFAULT_MAX_EXPIRIES: u32 = 100;
 
 impl Default for SchedConfig {
     fn default() -> Self {
-        SchedConfig { lease_timeout_ms: DEFAULT_LEASE_TIMEOUT_MS, max_attempts: DEFAULT_MAX_ATTEMPTS }
+        SchedConfig {
+            lease_timeout_ms: DEFAULT_LEASE_TIMEOUT_MS,
+            max_attempts: DEFAULT_MAX_ATTEMPTS,
+            max_expiries: DEFAULT_MAX_EXPIRIES,
+        }
+    }
+}
+
+/// Bytes of an attempt secret and of a worker credential (128 bits).
+pub(crate) const SECRET_BYTES: usize = 16;
+
+/// An unguessable capability: an attempt's secret, shown with every call
+/// for the attempt, or a worker's credential, shown with every call naming
+/// the worker. The service draws it from the operating system's CSPRNG;
+/// the scheduler only stores and compares it (in constant time).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Secret(pub [u8; SECRET_BYTES]);
+
+impl Secret {
+    /// Whether `shown` is this secret, compared in constant time.
+    pub(crate) fn matches(&self, shown: &[u8]) -> bool {
+        granflux_proto::wire::same_secret(&self.0, shown)
+    }
+}
+
+impl std::fmt::Debug for Secret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Secret(..)")
     }
 }
 
@@ -66,8 +103,11 @@ pub(crate) struct JobEntry {
     pub point: PointId,
     /// State.
     pub state: JobState,
-    /// Attempts started so far.
+    /// Attempts counted toward [`SchedConfig::max_attempts`]: those
+    /// started, less those that expired or were handed back.
     pub attempts: u32,
+    /// Leases that expired (in this process: a restart forgets them).
+    pub expiries: u32,
     /// Where the next attempt resumes, when a checkpoint is stored.
     pub resume: Option<Resume>,
 }
@@ -97,6 +137,12 @@ pub(crate) struct Lease {
     pub next_seq: u64,
     /// Samples accepted so far.
     pub samples: u64,
+    /// The sample this attempt computes from (its resume point's, or 0):
+    /// the samples before it were computed by an earlier attempt.
+    pub first_sample: u64,
+    /// The attempt's secret: a lease exists only together with it, so no
+    /// call for the attempt is accepted without it.
+    pub secret: Secret,
 }
 
 /// What to do with an incoming chunk.
@@ -122,6 +168,18 @@ pub(crate) enum Refusal {
         /// Received sequence number.
         got: u64,
     },
+    /// The caller named a live attempt without its secret.
+    NotHolder(AttemptId),
+    /// The caller named a worker id without that worker's credential (or
+    /// one this coordinator process never registered).
+    NotWorker(WorkerId),
+    /// The attempt is held by another worker than the caller.
+    OtherWorker {
+        /// The attempt.
+        attempt: AttemptId,
+        /// The worker that called.
+        caller: WorkerId,
+    },
     /// The chunk's first sample does not continue the stored ones.
     Gap {
         /// The attempt.
@@ -139,6 +197,17 @@ impl std::fmt::Display for Refusal {
             Refusal::NoLease(a) => write!(f, "attempt {a} holds no lease (expired, cancelled or finished)"),
             Refusal::OutOfOrder { attempt, expected, got } => {
                 write!(f, "attempt {attempt}: chunk seq {got} out of order (expected {expected})")
+            }
+            Refusal::NotHolder(a) => {
+                write!(f, "attempt {a}: missing or wrong attempt secret; this caller does not hold the attempt")
+            }
+            Refusal::NotWorker(w) => write!(
+                f,
+                "worker {w}: not registered with this coordinator process, or the worker credential is missing or \
+                 wrong; register again"
+            ),
+            Refusal::OtherWorker { attempt, caller } => {
+                write!(f, "attempt {attempt} is not held by worker {caller}")
             }
             Refusal::Gap { attempt, stored, first } => {
                 write!(f, "attempt {attempt}: chunk starts at sample {first} but {stored} are stored")
@@ -196,6 +265,13 @@ pub(crate) struct ClusterCounts {
     pub slots_free: u64,
 }
 
+/// A registered worker: its credential and slot count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Registered {
+    credential: Secret,
+    slots: u32,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct WorkerSeen {
     slots: u32,
@@ -229,6 +305,9 @@ pub(crate) struct Scheduler {
     workers: BTreeMap<WorkerId, WorkerSeen>,
     /// Host names of registered workers (descriptive only; never scheduled on).
     hostnames: BTreeMap<WorkerId, String>,
+    /// Every worker registered with this process and not unregistered
+    /// (kept when it falls silent: its credential stays valid).
+    registered: BTreeMap<WorkerId, Registered>,
 }
 
 impl Scheduler {
@@ -244,7 +323,7 @@ impl Scheduler {
         if state == JobState::Queued {
             self.queue.push_back(id);
         }
-        self.jobs.insert(id, JobEntry { sweep, point, state, attempts, resume: None });
+        self.jobs.insert(id, JobEntry { sweep, point, state, attempts, expiries: 0, resume: None });
     }
 
     /// Records a checkpoint a job's next attempt may resume from.
@@ -260,6 +339,7 @@ impl Scheduler {
         if let Some(l) = self.leases.get_mut(&attempt) {
             l.next_seq = 0;
             l.samples = 0;
+            l.first_sample = 0;
             if let Some(e) = self.jobs.get_mut(&l.job) {
                 e.resume = None;
             }
@@ -276,9 +356,31 @@ impl Scheduler {
         self.leases.get(&attempt)
     }
 
-    /// Gives the next queued job to `worker`. A job with a resume point
-    /// starts its chunks at the point's sequence number and sample index.
-    pub(crate) fn lease(&mut self, worker: WorkerId, now_ms: u64) -> Option<(JobId, AttemptId)> {
+    /// The live lease of `attempt`, if the caller shows its secret:
+    /// [`Refusal::NoLease`] without a lease, [`Refusal::NotHolder`] with a
+    /// missing or wrong secret. Every worker call about an attempt passes
+    /// here first and changes nothing when refused.
+    pub(crate) fn holder(&self, attempt: AttemptId, secret: &[u8]) -> Result<&Lease, Refusal> {
+        let lease = self.leases.get(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        if !lease.secret.matches(secret) {
+            return Err(Refusal::NotHolder(attempt));
+        }
+        Ok(lease)
+    }
+
+    /// Checks that a caller naming `worker` shows its credential.
+    pub(crate) fn check_worker(&self, worker: WorkerId, credential: &[u8]) -> Result<(), Refusal> {
+        match self.registered.get(&worker) {
+            Some(r) if r.credential.matches(credential) => Ok(()),
+            _ => Err(Refusal::NotWorker(worker)),
+        }
+    }
+
+    /// Gives the next queued job to `worker`, as an attempt that exists
+    /// only together with `secret` (the caller draws it). A job with a
+    /// resume point starts its chunks at the point's sequence number and
+    /// sample index.
+    pub(crate) fn lease(&mut self, worker: WorkerId, now_ms: u64, secret: Secret) -> Option<(JobId, AttemptId)> {
         while let Some(job) = self.queue.pop_front() {
             let Some(entry) = self.jobs.get_mut(&job) else { continue };
             if entry.state != JobState::Queued {
@@ -291,7 +393,15 @@ impl Scheduler {
             let (next_seq, samples) = entry.resume.map_or((0, 0), |r| (r.next_seq, r.samples));
             self.leases.insert(
                 attempt,
-                Lease { job, worker, deadline_ms: now_ms + self.cfg.lease_timeout_ms, next_seq, samples },
+                Lease {
+                    job,
+                    worker,
+                    deadline_ms: now_ms + self.cfg.lease_timeout_ms,
+                    next_seq,
+                    samples,
+                    first_sample: samples,
+                    secret,
+                },
             );
             return Some((job, attempt));
         }
@@ -322,8 +432,10 @@ impl Scheduler {
         abandon
     }
 
-    /// Expires overdue leases; their jobs are requeued (at the front) or
-    /// failed after too many attempts.
+    /// Expires overdue leases. An expiry is counted apart from failures
+    /// (the attempt is not counted toward `max_attempts`): the job goes
+    /// back to the front of the queue, and is failed only after
+    /// `max_expiries` expiries.
     pub(crate) fn expire(&mut self, now_ms: u64) -> Vec<(AttemptId, JobId, Retry)> {
         let overdue: Vec<AttemptId> =
             self.leases.iter().filter(|(_, l)| l.deadline_ms <= now_ms).map(|(a, _)| *a).collect();
@@ -331,7 +443,17 @@ impl Scheduler {
             .into_iter()
             .map(|a| {
                 let lease = self.leases.remove(&a).expect("listed above");
-                let retry = self.retry(lease.job, true);
+                let entry = self.jobs.get_mut(&lease.job).expect("leased jobs exist");
+                entry.expiries += 1;
+                entry.attempts = entry.attempts.saturating_sub(1);
+                let retry = if entry.expiries >= self.cfg.max_expiries {
+                    entry.state = JobState::Failed;
+                    Retry::GaveUp
+                } else {
+                    entry.state = JobState::Queued;
+                    self.queue.push_front(lease.job);
+                    Retry::Requeued
+                };
                 (a, lease.job, retry)
             })
             .collect()
@@ -364,7 +486,26 @@ impl Scheduler {
         Ok(ChunkVerdict::Accept)
     }
 
-    /// Records a stored chunk (and renews the lease: data is liveness).
+    /// Takes back the reservation of chunk `seq` (`rows` samples) whose file
+    /// or row could not be stored, so the attempt expects it again and
+    /// nothing of it counts. Returns false when a later chunk of the
+    /// attempt was reserved meanwhile (a second stream): then the attempt
+    /// keeps a hole, and its completion, checked against the store, is
+    /// refused.
+    pub(crate) fn chunk_not_stored(&mut self, attempt: AttemptId, seq: u64, rows: u64) -> bool {
+        match self.leases.get_mut(&attempt) {
+            Some(l) if l.next_seq == seq + 1 && l.samples >= rows => {
+                l.next_seq = seq;
+                l.samples -= rows;
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Reserves an accepted chunk's sequence number and samples before it
+    /// is stored (and renews the lease: data is liveness); see
+    /// [`Scheduler::chunk_not_stored`] for a store that fails.
     pub(crate) fn chunk_stored(&mut self, attempt: AttemptId, rows: u64, now_ms: u64) {
         if let Some(l) = self.leases.get_mut(&attempt) {
             l.next_seq += 1;
@@ -478,6 +619,7 @@ impl Scheduler {
             }
             e.state = JobState::Queued;
             e.attempts = 0;
+            e.expiries = 0;
             e.resume = None;
             self.queue.push_back(*id);
             queued.push(*id);
@@ -507,22 +649,27 @@ impl Scheduler {
         cancelled
     }
 
-    /// Records a worker's registration with its slot count.
-    pub(crate) fn worker_registered(&mut self, worker: WorkerId, slots: u32, now_ms: u64) {
+    /// Records a worker's registration with its slot count and the
+    /// credential its calls must show from now on.
+    pub(crate) fn worker_registered(&mut self, worker: WorkerId, slots: u32, now_ms: u64, credential: Secret) {
         self.workers.insert(worker, WorkerSeen { slots, last_seen_ms: now_ms });
+        self.registered.insert(worker, Registered { credential, slots });
     }
 
-    /// Records that a worker called in (lease request or heartbeat). A worker
-    /// registered with an earlier coordinator process is counted with one slot
-    /// until it registers again.
+    /// Records that a registered worker called in (lease request or
+    /// heartbeat); a worker id never registered with this process is not
+    /// counted (callers check the credential first).
     pub(crate) fn worker_seen(&mut self, worker: WorkerId, now_ms: u64) {
-        self.workers.entry(worker).or_insert(WorkerSeen { slots: 1, last_seen_ms: now_ms }).last_seen_ms = now_ms;
+        let Some(r) = self.registered.get(&worker) else { return };
+        self.workers.entry(worker).or_insert(WorkerSeen { slots: r.slots, last_seen_ms: now_ms }).last_seen_ms = now_ms;
     }
 
-    /// Forgets a worker that said goodbye (its leases expire as usual).
+    /// Forgets a worker that said goodbye (its leases expire as usual); its
+    /// credential stops being valid.
     pub(crate) fn worker_gone(&mut self, worker: WorkerId) {
         self.workers.remove(&worker);
         self.hostnames.remove(&worker);
+        self.registered.remove(&worker);
     }
 
     /// Records the host name a worker registered with, for listings.
@@ -594,21 +741,23 @@ impl Scheduler {
 mod tests {
     use super::*;
 
+    const SECRET: Secret = Secret([7; SECRET_BYTES]);
+
     #[test]
     fn a_handed_back_attempt_does_not_count_and_a_retry_resets_failed_jobs() {
-        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 1 }, 0);
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 1, max_expiries: 1 }, 0);
         s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
         s.add_job(JobId(2), SweepId(1), PointId(1), JobState::Queued, 0);
         // Handed back three times, and still runnable with a limit of one.
         for _ in 0..3 {
-            let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+            let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
             assert_eq!(j, JobId(1), "a handed-back job goes first");
             assert_eq!(s.hand_back(a), Ok(JobId(1)));
             assert_eq!(s.job(j).unwrap().attempts, 0);
             assert_eq!(s.hand_back(a), Err(Refusal::NoLease(a)));
         }
         // Failing uses the one attempt; a retry queues the job afresh.
-        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         assert_eq!(s.fail(a, true), Ok((j, Retry::GaveUp)));
         assert_eq!(s.retry_failed(SweepId(2), None), vec![]);
         assert_eq!(s.retry_failed(SweepId(1), Some(&[JobId(2)])), vec![], "job 2 is not failed");
@@ -622,36 +771,57 @@ mod tests {
     /// count, so no job is failed for good however long the pause lasts.
     #[test]
     fn nothing_counts_while_storage_cannot_be_written() {
-        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 1 }, 0);
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 1, max_expiries: 1 }, 0);
         s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
         s.add_job(JobId(2), SweepId(1), PointId(1), JobState::Queued, 0);
         for round in 0..3u64 {
-            let (j, a) = s.lease(WorkerId(1), round * 10_000).unwrap();
+            let (j, a) = s.lease(WorkerId(1), round * 10_000, SECRET).unwrap();
             assert_eq!(j, JobId(1), "a taken-back job goes first");
             s.take_back(j, a);
             assert_eq!((s.job(j).unwrap().state, s.job(j).unwrap().attempts), (JobState::Queued, 0));
             assert!(s.lease_of(a).is_none());
-            let (j, a) = s.lease(WorkerId(1), round * 10_000).unwrap();
+            let (j, a) = s.lease(WorkerId(1), round * 10_000, SECRET).unwrap();
             assert_eq!(s.expire_uncounted(round * 10_000 + 1000), vec![(a, j)]);
             assert_eq!(s.job(j).unwrap().attempts, 0);
-            let (j, a) = s.lease(WorkerId(1), round * 10_000 + 1000).unwrap();
+            let (j, a) = s.lease(WorkerId(1), round * 10_000 + 1000, SECRET).unwrap();
             s.set_resume(j, Some(Resume { attempt: a, next_seq: 1, samples: 8 }));
             assert_eq!(s.fail_uncounted(a), Ok(j));
             assert_eq!((s.job(j).unwrap().attempts, s.job(j).unwrap().resume), (0, None));
-            let (j, a) = s.lease(WorkerId(1), round * 10_000 + 2000).unwrap();
+            let (j, a) = s.lease(WorkerId(1), round * 10_000 + 2000, SECRET).unwrap();
             s.complete(a).unwrap();
             s.reopen_uncounted(j);
             assert_eq!((s.job(j).unwrap().state, s.job(j).unwrap().attempts), (JobState::Queued, 0));
         }
         assert_eq!(s.counts(SweepId(1)).failed, 0);
-        // Once storage is back, an expiry counts again: the one attempt is used up.
-        let (j, _) = s.lease(WorkerId(1), 100_000).unwrap();
+        // Once storage is back, an expiry counts again (toward max_expiries = 1).
+        let (j, _) = s.lease(WorkerId(1), 100_000, SECRET).unwrap();
         assert_eq!(s.expire(101_000)[0].2, Retry::GaveUp);
         assert_eq!(s.job(j).unwrap().state, JobState::Failed);
     }
 
+    /// A worker dying is not the job failing: expiries are counted apart
+    /// and do not use up its attempts; only `max_expiries` of them fail it.
+    #[test]
+    fn expiries_are_counted_apart_from_failures() {
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 1, max_expiries: 5 }, 0);
+        s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
+        for k in 1..5u64 {
+            let (j, _) = s.lease(WorkerId(1), k * 10_000, SECRET).unwrap();
+            assert_eq!(s.expire(k * 10_000 + 1000)[0].2, Retry::Requeued, "expiry {k}");
+            assert_eq!((s.job(j).unwrap().attempts, s.job(j).unwrap().expiries), (0, k as u32));
+        }
+        // The fifth expiry gives up; a user's retry resets both counts.
+        let (j, _) = s.lease(WorkerId(1), 100_000, SECRET).unwrap();
+        assert_eq!(s.expire(101_000)[0].2, Retry::GaveUp);
+        assert_eq!(s.retry_failed(SweepId(1), None), vec![j]);
+        assert_eq!((s.job(j).unwrap().attempts, s.job(j).unwrap().expiries), (0, 0));
+        // A reported failure still uses the one attempt.
+        let (_, a) = s.lease(WorkerId(1), 200_000, SECRET).unwrap();
+        assert_eq!(s.fail(a, true), Ok((j, Retry::GaveUp)));
+    }
+
     fn sched() -> Scheduler {
-        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 2 }, 0);
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 2, max_expiries: 2 }, 0);
         for j in 1..=3 {
             s.add_job(JobId(j), SweepId(1), PointId(1), JobState::Queued, 0);
         }
@@ -661,7 +831,7 @@ mod tests {
     #[test]
     fn lease_complete_in_order() {
         let mut s = sched();
-        let (j, a) = s.lease(WorkerId(7), 0).unwrap();
+        let (j, a) = s.lease(WorkerId(7), 0, SECRET).unwrap();
         assert_eq!((j, a), (JobId(1), AttemptId(1)));
         assert_eq!(s.counts(SweepId(1)).running, 1);
         assert_eq!(s.check_chunk(a, 0, 0), Ok(ChunkVerdict::Accept));
@@ -678,24 +848,68 @@ mod tests {
     #[test]
     fn expired_lease_requeues_at_front_then_gives_up() {
         let mut s = sched();
-        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         assert!(s.heartbeat(WorkerId(1), &[a], 900).is_empty());
         assert!(s.expire(1500).is_empty(), "heartbeat at 900 extends to 1900");
         assert_eq!(s.expire(1900), vec![(a, j, Retry::Requeued)]);
         // The dead attempt is gone: its chunks and heartbeats are refused.
         assert_eq!(s.heartbeat(WorkerId(1), &[a], 2000), vec![a]);
         assert!(s.check_chunk(a, 0, 0).is_err());
-        let (j2, a2) = s.lease(WorkerId(2), 2000).unwrap();
+        let (j2, a2) = s.lease(WorkerId(2), 2000, SECRET).unwrap();
         assert_eq!(j2, j, "requeued job goes first");
         assert_ne!(a2, a);
         assert_eq!(s.expire(3000), vec![(a2, j, Retry::GaveUp)], "max_attempts = 2");
         assert_eq!(s.job(j).unwrap().state, JobState::Failed);
     }
 
+    /// A lease exists only with its secret: the secret it was created with
+    /// is the only one accepted, and none is accepted once it has ended. A
+    /// worker's credential is checked the same way, and stops working once
+    /// the worker unregisters.
+    #[test]
+    fn a_lease_and_a_worker_are_held_only_with_their_secrets() {
+        let mut s = sched();
+        let other = Secret([8; SECRET_BYTES]);
+        let (_, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
+        assert_eq!(s.holder(a, &SECRET.0).map(|l| l.worker), Ok(WorkerId(1)));
+        assert_eq!(s.holder(a, &other.0), Err(Refusal::NotHolder(a)));
+        assert_eq!(s.holder(a, &[]), Err(Refusal::NotHolder(a)));
+        assert_eq!(s.holder(a, &SECRET.0[..15]), Err(Refusal::NotHolder(a)));
+        assert_eq!(s.holder(AttemptId(a.0 + 1), &SECRET.0), Err(Refusal::NoLease(AttemptId(a.0 + 1))));
+        s.complete(a).unwrap();
+        assert_eq!(s.holder(a, &SECRET.0), Err(Refusal::NoLease(a)));
+
+        assert_eq!(s.check_worker(WorkerId(3), &SECRET.0), Err(Refusal::NotWorker(WorkerId(3))));
+        s.worker_registered(WorkerId(3), 1, 0, other);
+        assert_eq!(s.check_worker(WorkerId(3), &other.0), Ok(()));
+        assert_eq!(s.check_worker(WorkerId(3), &SECRET.0), Err(Refusal::NotWorker(WorkerId(3))));
+        s.worker_gone(WorkerId(3));
+        assert_eq!(s.check_worker(WorkerId(3), &other.0), Err(Refusal::NotWorker(WorkerId(3))));
+    }
+
+    /// A chunk whose storing failed is taken back: the same chunk is
+    /// accepted again; once a later chunk is reserved it cannot be.
+    #[test]
+    fn a_chunk_not_stored_is_expected_again() {
+        let mut s = sched();
+        let (_, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
+        assert_eq!(s.check_chunk(a, 0, 0), Ok(ChunkVerdict::Accept));
+        s.chunk_stored(a, 5, 1);
+        assert_eq!(s.check_chunk(a, 1, 5), Ok(ChunkVerdict::Accept));
+        s.chunk_stored(a, 5, 2);
+        assert!(s.chunk_not_stored(a, 1, 5));
+        assert_eq!((s.lease_of(a).unwrap().next_seq, s.lease_of(a).unwrap().samples), (1, 5));
+        assert_eq!(s.check_chunk(a, 1, 5), Ok(ChunkVerdict::Accept));
+        s.chunk_stored(a, 5, 3);
+        s.chunk_stored(a, 5, 4);
+        assert!(!s.chunk_not_stored(a, 1, 5), "chunk 2 was reserved after it");
+        assert_eq!(s.lease_of(a).unwrap().samples, 15);
+    }
+
     #[test]
     fn heartbeat_from_wrong_worker_is_refused() {
         let mut s = sched();
-        let (_, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (_, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         assert_eq!(s.heartbeat(WorkerId(2), &[a], 10), vec![a]);
     }
 
@@ -704,12 +918,12 @@ mod tests {
     #[test]
     fn reopened_job_is_leased_again() {
         let mut s = sched();
-        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         s.complete(a).unwrap();
         assert_eq!(s.job(j).unwrap().state, JobState::Done);
         assert_eq!(s.reopen(j), Retry::Requeued);
         assert_eq!(s.job(j).unwrap().state, JobState::Queued);
-        let (j2, a2) = s.lease(WorkerId(1), 10).unwrap();
+        let (j2, a2) = s.lease(WorkerId(1), 10, SECRET).unwrap();
         assert_eq!((j2, s.job(j).unwrap().resume), (j, None));
         assert_ne!(a2, a);
         s.complete(a2).unwrap();
@@ -719,9 +933,9 @@ mod tests {
     #[test]
     fn fail_retryable_or_not() {
         let mut s = sched();
-        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         assert_eq!(s.fail(a, true).unwrap(), (j, Retry::Requeued));
-        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         assert_eq!(s.fail(a, false).unwrap(), (j, Retry::GaveUp));
     }
 
@@ -729,13 +943,13 @@ mod tests {
     fn cancel_stops_queued_and_running() {
         let mut s = sched();
         s.add_job(JobId(9), SweepId(2), PointId(2), JobState::Queued, 0);
-        let (_, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (_, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         let cancelled = s.cancel_sweep(SweepId(1));
         assert_eq!(cancelled.len(), 3);
         assert_eq!(s.heartbeat(WorkerId(1), &[a], 1), vec![a]);
-        let (j, _) = s.lease(WorkerId(1), 0).unwrap();
+        let (j, _) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         assert_eq!(j, JobId(9), "other sweeps continue");
-        assert!(s.lease(WorkerId(1), 0).is_none());
+        assert!(s.lease(WorkerId(1), 0, SECRET).is_none());
         let c = s.counts(SweepId(1));
         assert_eq!((c.cancelled, c.running, c.queued), (3, 0, 0));
         assert!(c.finished());
@@ -744,32 +958,36 @@ mod tests {
     #[test]
     fn cluster_counts_live_workers_and_free_slots() {
         let mut s = sched();
-        s.worker_registered(WorkerId(1), 2, 0);
-        s.worker_registered(WorkerId(2), 4, 0);
-        let _ = s.lease(WorkerId(1), 10).unwrap();
+        s.worker_registered(WorkerId(1), 2, 0, SECRET);
+        s.worker_registered(WorkerId(2), 4, 0, SECRET);
+        let _ = s.lease(WorkerId(1), 10, SECRET).unwrap();
         let c = s.cluster(100);
         assert_eq!(c, ClusterCounts { jobs_queued: 2, jobs_running: 1, workers_live: 2, slots_live: 6, slots_free: 5 });
         // Worker 2 goes silent; worker 1 keeps calling in.
         s.worker_seen(WorkerId(1), 900);
         let c = s.cluster(1500);
         assert_eq!((c.workers_live, c.slots_live, c.slots_free), (1, 2, 1));
-        // A worker known only from a heartbeat counts one slot.
+        // A worker id never registered does not count, even if it calls in.
         s.worker_seen(WorkerId(7), 1500);
-        assert_eq!(s.cluster(1600).slots_live, 3);
+        assert_eq!(s.cluster(1600).slots_live, 2);
+        // A registered worker that falls silent and calls in again counts
+        // its registered slots.
+        s.worker_seen(WorkerId(2), 1600);
+        assert_eq!(s.cluster(1600).slots_live, 6);
         // One that unregisters stops counting at once.
-        s.worker_gone(WorkerId(7));
+        s.worker_gone(WorkerId(2));
         assert_eq!(s.cluster(1600).slots_live, 2);
     }
 
     #[test]
     fn live_workers_list_host_slots_running_and_silence() {
         let mut s = sched();
-        s.worker_registered(WorkerId(1), 2, 0);
+        s.worker_registered(WorkerId(1), 2, 0, SECRET);
         s.worker_host(WorkerId(1), "node-a");
-        s.worker_registered(WorkerId(2), 4, 0);
+        s.worker_registered(WorkerId(2), 4, 0, SECRET);
         s.worker_host(WorkerId(2), "node-b");
-        let _ = s.lease(WorkerId(1), 10).unwrap();
-        let _ = s.lease(WorkerId(1), 20).unwrap();
+        let _ = s.lease(WorkerId(1), 10, SECRET).unwrap();
+        let _ = s.lease(WorkerId(1), 20, SECRET).unwrap();
         let live = s.live_workers(100);
         assert_eq!(
             live,
@@ -778,22 +996,22 @@ mod tests {
                 LiveWorker { id: WorkerId(2), hostname: "node-b".into(), slots: 4, running: 0, last_seen_ms_ago: 100 },
             ]
         );
-        // Worker 2 goes silent past the lease timeout and is no longer listed;
-        // one known only from a heartbeat has no host name.
+        // Worker 2 goes silent past the lease timeout and is no longer
+        // listed; an id never registered is not listed although it called.
         s.worker_seen(WorkerId(1), 900);
         s.worker_seen(WorkerId(7), 1400);
         let live = s.live_workers(1500);
         let ids: Vec<_> = live.iter().map(|w| (w.id, w.hostname.as_str(), w.slots)).collect();
-        assert_eq!(ids, vec![(WorkerId(1), "node-a", 2), (WorkerId(7), "", 1)]);
+        assert_eq!(ids, vec![(WorkerId(1), "node-a", 2)]);
         s.worker_gone(WorkerId(1));
-        assert_eq!(s.live_workers(1500).len(), 1);
+        assert_eq!(s.live_workers(1500).len(), 0);
     }
 
     #[test]
     fn expired_job_resumes_from_its_checkpoint_and_a_failure_drops_it() {
-        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 10 }, 0);
+        let mut s = Scheduler::new(SchedConfig { lease_timeout_ms: 1000, max_attempts: 10, max_expiries: 10 }, 0);
         s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
-        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         for seq in 0..3 {
             assert_eq!(s.check_chunk(a, seq, seq * 10), Ok(ChunkVerdict::Accept));
             s.chunk_stored(a, 10, 10);
@@ -801,7 +1019,7 @@ mod tests {
         // A checkpoint after the second chunk (20 samples).
         s.set_resume(j, Some(Resume { attempt: a, next_seq: 2, samples: 20 }));
         assert_eq!(s.expire(5_000).len(), 1);
-        let (j2, b) = s.lease(WorkerId(2), 5_000).unwrap();
+        let (j2, b) = s.lease(WorkerId(2), 5_000, SECRET).unwrap();
         assert_eq!(j2, j);
         // The new attempt continues at chunk 2, sample 20.
         assert!(matches!(s.check_chunk(b, 0, 0), Ok(ChunkVerdict::Duplicate)));
@@ -811,12 +1029,12 @@ mod tests {
         assert_eq!(s.lease_of(b).unwrap().samples, 50);
         // A reported failure starts the next attempt from zero.
         assert_eq!(s.fail(b, true).unwrap(), (j, Retry::Requeued));
-        let (_, c) = s.lease(WorkerId(2), 6_000).unwrap();
+        let (_, c) = s.lease(WorkerId(2), 6_000, SECRET).unwrap();
         assert_eq!((s.lease_of(c).unwrap().next_seq, s.lease_of(c).unwrap().samples), (0, 0));
         // So does a checkpoint that cannot be read.
         s.set_resume(j, Some(Resume { attempt: c, next_seq: 1, samples: 10 }));
         assert_eq!(s.expire(60_000).len(), 1);
-        let (_, d) = s.lease(WorkerId(2), 60_000).unwrap();
+        let (_, d) = s.lease(WorkerId(2), 60_000, SECRET).unwrap();
         assert_eq!(s.lease_of(d).unwrap().next_seq, 1);
         s.restart_from_zero(d);
         assert_eq!((s.lease_of(d).unwrap().next_seq, s.job(j).unwrap().resume), (0, None));
@@ -827,7 +1045,7 @@ mod tests {
         let mut s = Scheduler::new(SchedConfig::default(), 41);
         s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Running(AttemptId(40)), 1);
         s.add_job(JobId(2), SweepId(1), PointId(1), JobState::Done, 1);
-        let (j, a) = s.lease(WorkerId(1), 0).unwrap();
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
         assert_eq!((j, a), (JobId(1), AttemptId(42)));
         assert_eq!(s.job(j).unwrap().attempts, 2);
     }

@@ -147,6 +147,9 @@ struct SweepSql {
 pub struct Store {
     pool: SqlitePool,
     dir: PathBuf,
+    /// A reader's private copy of the database, when it reads one
+    /// ([`Store::open_reader`]); kept as long as the pool.
+    _snapshot: Option<std::sync::Arc<crate::reader::Snapshot>>,
 }
 
 /// A job row as loaded at start-up or for tables.
@@ -418,7 +421,18 @@ impl Store {
         if sweeps == 0 && runs > 0 {
             return Err(lost_database(dir, runs, "holds no sweeps"));
         }
-        Ok(Store { pool, dir: dir.to_path_buf() })
+        Ok(Store { pool, dir: dir.to_path_buf(), _snapshot: None })
+    }
+
+    /// Opens a data directory's database for reading only, writing nothing
+    /// to the directory (`crate::reader`): beside a live coordinator, after
+    /// a clean stop, and after a coordinator was killed with transactions
+    /// left in its write-ahead log. Applies no migration: check
+    /// [`crate::schema_versions`] first.
+    pub async fn open_reader(dir: &Path) -> Result<Self, CoordinatorError> {
+        let (opts, snapshot) = crate::reader::reader_options(dir)?;
+        let pool = SqlitePoolOptions::new().max_connections(2).connect_with(opts).await?;
+        Ok(Store { pool, dir: dir.to_path_buf(), _snapshot: snapshot.map(std::sync::Arc::new) })
     }
 
     /// The data directory.
@@ -655,6 +669,17 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         tx.commit().await?;
+        Ok(())
+    }
+
+    /// Sets the attempts a job has counted (after an expiry, which is not
+    /// counted).
+    pub async fn set_attempts(&self, job: JobId, attempts: u32) -> Result<(), CoordinatorError> {
+        sqlx::query("UPDATE jobs SET attempts = ? WHERE id = ?")
+            .bind(attempts as i64)
+            .bind(job.0 as i64)
+            .execute(&self.pool)
+            .await?;
         Ok(())
     }
 

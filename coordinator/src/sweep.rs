@@ -458,6 +458,32 @@ pub(crate) const SAMPLE_BYTES: u64 = 64;
 /// never be analysed (a run that short would only fail after computing).
 pub(crate) const MIN_SAMPLES_PER_RUN: u64 = 2 * (granflux_analysis::fit::MIN_WINDOW_LAGS as u64 + 1);
 
+/// The transverse mode's decay time tau0 = 1 / (nu~ k~^2 - omega0) that
+/// kinetic theory expects at the point (t*); None where theory says the
+/// mode does not decay (a size at or beyond shear instability).
+pub(crate) fn expected_tau0(spec: &RunSpec) -> Option<f64> {
+    let theory = granflux_analysis::theory::Theory::new(spec.alpha, spec.n, spec.density);
+    (theory.decay_rate > 0.0).then(|| 1.0 / theory.decay_rate)
+}
+
+/// The shortest run (tau, t*) whose correlation can reach the end of the
+/// fit window: the analysis looks at lags up to half a run, and the window
+/// ends where C falls below `lower` C(0), at tau0 ln(1 / lower) for the
+/// expected tau0 (a `fit_lags` window ends at its given lag). None where
+/// theory gives no tau0.
+pub(crate) fn tau_needed_for_window(spec: &RunSpec, window: FitWindow) -> Option<f64> {
+    let last_lag = match window {
+        FitWindow::Fractions { lower, .. } => expected_tau0(spec)? * (1.0 / lower).ln(),
+        FitWindow::Lags { end, .. } => end,
+    };
+    Some(2.0 * last_lag)
+}
+
+/// "md alpha=0.8 n=1000", for messages about one point.
+fn point_label(spec: &RunSpec) -> String {
+    format!("{} alpha={} n={} density={}", spec.engine.kind(), spec.alpha, spec.n, spec.density)
+}
+
 /// Most relaxation a run may ask for, in collisions per particle (the
 /// sweeps of the paper relax 50; 1e5 is already hours of CPU at N = 1e4).
 pub(crate) const MAX_RELAX: f64 = 1e5;
@@ -714,6 +740,25 @@ pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits
                                  to {} samples (the analysis needs {MIN_SAMPLES_PER_RUN}; the coordinator's \
                                  --max-samples-per-run sets the most)",
                                 spec.sample_interval, limits.max_samples_per_run
+                            ),
+                        ));
+                    }
+                    if let Some(needed) = tau_needed_for_window(&spec, analysis.window)
+                        && spec.tau < needed
+                    {
+                        return Err(bad(
+                            source,
+                            "tau",
+                            spec.tau,
+                            &format!(
+                                "too short for the fit window at {}: a run needs tau >= {needed:.3} t* \
+                                 ({} samples at sample_interval = {}), twice the window's last lag (the \
+                                 analysis reaches lags up to half a run); the expected tau0 from theory is {:.3} \
+                                 t*",
+                                point_label(&spec),
+                                (needed / spec.sample_interval).ceil() as u64,
+                                spec.sample_interval,
+                                expected_tau0(&spec).unwrap_or(f64::NAN)
                             ),
                         ));
                     }
@@ -989,6 +1034,28 @@ collisions = ["paper", "ntc"]
         assert!(parse_sweep(&long, "b.toml").is_err());
         let raised = SweepLimits { max_samples_per_run: 4_000_000, ..SweepLimits::default() };
         assert!(parse_sweep_limited(&long, "b.toml", &raised).is_ok());
+    }
+
+    /// A run must reach the end of the fit window: at alpha = 0.8, N = 1000
+    /// theory expects tau0 = 1.646 t*, the default window ends at tau0 ln 5
+    /// = 2.65 t*, so a run needs 5.297 t*; a fit_lags window ending at 4 t*
+    /// needs 8 t*.
+    #[test]
+    fn runs_too_short_for_the_fit_window_are_refused_naming_the_length_needed() {
+        let sweep = |head: &str| {
+            format!("name = \"w\"\nseeds = 2\n{head}\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [1000]\n")
+        };
+        let e = parse_sweep(&sweep("tau = 5.0"), "w.toml").unwrap_err().to_string();
+        assert!(e.contains("w.toml: tau = 5: too short for the fit window at md alpha=0.8 n=1000"), "{e}");
+        assert!(e.contains("tau >= 5.297 t* (53 samples at sample_interval = 0.1)"), "{e}");
+        assert!(e.contains("expected tau0 from theory is 1.646 t*"), "{e}");
+        assert!(parse_sweep(&sweep("tau = 5.4"), "w.toml").is_ok());
+        let e = parse_sweep(&sweep("tau = 7.0\nfit_lags = \"1:4\""), "w.toml").unwrap_err().to_string();
+        assert!(e.contains("tau >= 8.000 t*"), "{e}");
+        assert!(parse_sweep(&sweep("tau = 8.0\nfit_lags = \"1:4\""), "w.toml").is_ok());
+        // A wider window (down to 0.05 C(0)) needs longer runs.
+        let e = parse_sweep(&sweep("tau = 8.0\nfit_window = \"0.8:0.05\""), "w.toml").unwrap_err().to_string();
+        assert!(e.contains("tau >= 9.859 t*"), "{e}");
     }
 
     #[test]

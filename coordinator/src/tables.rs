@@ -570,19 +570,17 @@ fn extrapolation_row(t: &mut Table, key: &str, v: &GroupRecord, control: Option<
 }
 
 /// The migration versions recorded in `dir`'s database and those this build
-/// applies, `(applied, known)`, read over a read-only connection. A reader
-/// such as `granflux figures` checks them before [`Store::open`], which
-/// would otherwise migrate a database written by an older granflux (perhaps
-/// under a live coordinator of that version).
+/// applies, `(applied, known)`, read as [`Store::open_reader`] reads
+/// (nothing in `dir` is written). A reader such as `granflux figures`
+/// checks them before opening the store: a database at another version is
+/// not its to read (and [`Store::open`] would migrate it, perhaps under a
+/// live coordinator of that version).
 pub async fn schema_versions(dir: &std::path::Path) -> Result<(Vec<i64>, Vec<i64>), CoordinatorError> {
     use sqlx::ConnectOptions;
     use sqlx::Connection;
-    let mut conn = sqlx::sqlite::SqliteConnectOptions::new()
-        .filename(dir.join(crate::store::DB_FILE))
-        .read_only(true)
-        .busy_timeout(std::time::Duration::from_secs(10))
-        .connect()
-        .await?;
+    // Read as a reader does: nothing in the directory is written.
+    let (opts, _snapshot) = crate::reader::reader_options(dir)?;
+    let mut conn = opts.connect().await?;
     let applied: Vec<i64> = sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success ORDER BY version")
         .fetch_all(&mut conn)
         .await?;

@@ -6,6 +6,7 @@
 //! them into validated domain types.
 
 pub mod auth;
+pub mod codec;
 pub mod wire;
 
 /// An error and its chain of causes on one line, each cause once (tonic's
@@ -23,6 +24,19 @@ pub fn error_chain(e: &dyn std::error::Error) -> String {
         source = s.source();
     }
     text
+}
+
+/// Whether an error's cause chain holds a refused TCP connection (nothing
+/// listens at the address: not a scheme or certificate problem).
+pub fn connection_refused(e: &(dyn std::error::Error + 'static)) -> bool {
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(c) = cause {
+        if c.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::ConnectionRefused) {
+            return true;
+        }
+        cause = c.source();
+    }
+    false
 }
 
 /// Generated code of package `granflux.v1`.

@@ -30,6 +30,77 @@ pub const MAX_WORKER_SLOTS: u32 = 1024;
 /// name is at most 253).
 pub const MAX_WORKER_NAME_BYTES: usize = 255;
 
+/// Bytes of a samples digest (SHA-256).
+pub const SAMPLES_DIGEST_BYTES: usize = 32;
+
+/// The digest of a sequence of samples, computed the same way by a worker
+/// (over the samples it computed) and by the coordinator (over the rows it
+/// stored): SHA-256 over each sample's eight values in the order of
+/// [`Sample`]'s fields, each as its 8 little-endian bytes (a float's IEEE
+/// bits, so two digests agree exactly when every bit of every sample does).
+#[derive(Clone, Default)]
+pub struct SampleDigest {
+    hasher: sha2::Sha256,
+    samples: u64,
+}
+
+impl SampleDigest {
+    /// A digest of no samples yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds one sample.
+    pub fn push(&mut self, s: &Sample) {
+        use sha2::Digest;
+        let mut bytes = [0u8; 64];
+        let words = [
+            s.tau.to_bits(),
+            s.w_re.to_bits(),
+            s.w_im.to_bits(),
+            s.wy_re.to_bits(),
+            s.wy_im.to_bits(),
+            s.temperature.to_bits(),
+            s.collisions,
+            s.momentum.to_bits(),
+        ];
+        for (k, w) in words.iter().enumerate() {
+            bytes[8 * k..8 * k + 8].copy_from_slice(&w.to_le_bytes());
+        }
+        self.hasher.update(bytes);
+        self.samples += 1;
+    }
+
+    /// The digest of `samples`, in one call.
+    pub fn of(samples: &[Sample]) -> [u8; SAMPLES_DIGEST_BYTES] {
+        let mut d = SampleDigest::new();
+        samples.iter().for_each(|s| d.push(s));
+        d.finish()
+    }
+
+    /// Samples added so far.
+    pub fn samples(&self) -> u64 {
+        self.samples
+    }
+
+    /// The digest.
+    pub fn finish(self) -> [u8; SAMPLES_DIGEST_BYTES] {
+        use sha2::Digest;
+        self.hasher.finalize().into()
+    }
+}
+
+/// Whether two secrets (or digests) are equal, in time that depends only
+/// on their lengths, never on where they first differ (a caller timing
+/// refusals learns nothing about a secret). Lengths are not secret.
+pub fn same_secret(a: &[u8], b: &[u8]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    let diff = a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y));
+    std::hint::black_box(diff) == 0
+}
+
 /// Where a job sits in its sweep, carried with its specification.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct JobPlace {
@@ -215,6 +286,64 @@ mod tests {
             relax: 5.0,
             seed: 7,
         }
+    }
+
+    fn sample(k: u64) -> Sample {
+        let x = k as f64;
+        Sample {
+            tau: 0.1 * x,
+            w_re: x.sin(),
+            w_im: x.cos(),
+            wy_re: -x,
+            wy_im: 2.0 * x,
+            temperature: 1.0,
+            collisions: 10 * k,
+            momentum: 1e-15,
+        }
+    }
+
+    /// The digest depends on every bit of every sample and on their order,
+    /// and not on how the samples were split into chunks.
+    #[test]
+    fn the_samples_digest_sees_every_bit_and_the_order() {
+        let digest = |s: &[Sample]| {
+            let mut d = SampleDigest::new();
+            s.iter().for_each(|x| d.push(x));
+            d.finish()
+        };
+        let run: Vec<Sample> = (0..50).map(sample).collect();
+        let whole = digest(&run);
+        let mut split = SampleDigest::new();
+        run[..20].iter().chain(&run[20..]).for_each(|x| split.push(x));
+        assert_eq!(split.samples(), 50);
+        assert_eq!(split.finish(), whole);
+        for field in 0..8 {
+            let mut odd = run.clone();
+            let s = &mut odd[33];
+            match field {
+                0 => s.tau = f64::from_bits(s.tau.to_bits() ^ 1),
+                1 => s.w_re = f64::from_bits(s.w_re.to_bits() ^ 1),
+                2 => s.w_im = f64::from_bits(s.w_im.to_bits() ^ 1),
+                3 => s.wy_re = f64::from_bits(s.wy_re.to_bits() ^ 1),
+                4 => s.wy_im = f64::from_bits(s.wy_im.to_bits() ^ 1),
+                5 => s.temperature = f64::from_bits(s.temperature.to_bits() ^ 1),
+                6 => s.collisions ^= 1,
+                _ => s.momentum = f64::from_bits(s.momentum.to_bits() ^ 1),
+            }
+            assert_ne!(digest(&odd), whole, "one bit of field {field} flipped");
+        }
+        let mut swapped = run.clone();
+        swapped.swap(3, 4);
+        assert_ne!(digest(&swapped), whole);
+        assert_ne!(digest(&run[..49]), whole);
+    }
+
+    #[test]
+    fn secrets_compare_equal_only_when_identical() {
+        assert!(same_secret(&[1, 2, 3], &[1, 2, 3]));
+        assert!(!same_secret(&[1, 2, 3], &[1, 2, 4]));
+        assert!(!same_secret(&[1, 2, 3], &[1, 2]));
+        assert!(!same_secret(&[], &[0]));
     }
 
     #[test]

@@ -25,10 +25,15 @@ pub(crate) struct CoordinatorArgs {
     /// Seconds without heartbeat before a lease expires.
     #[arg(long, default_value_t = granflux_coordinator::DEFAULT_LEASE_TIMEOUT_MS as f64 / 1000.0)]
     lease_timeout: f64,
-    /// Attempts a job gets before it fails for good (a lease that expired
-    /// because its worker died counts as one).
+    /// Failed attempts a job gets before it fails for good (reported
+    /// failures and refused completions; a lease that expired because its
+    /// worker died is not one: see --max-expiries).
     #[arg(long, default_value_t = granflux_coordinator::DEFAULT_MAX_ATTEMPTS)]
     max_attempts: u32,
+    /// Expired leases (workers dead or cut off) a job may have before it
+    /// fails for good.
+    #[arg(long, default_value_t = granflux_coordinator::DEFAULT_MAX_EXPIRIES)]
+    max_expiries: u32,
     /// Write the listening address to this file once bound (for scripts).
     #[arg(long)]
     address_file: Option<PathBuf>,
@@ -70,6 +75,14 @@ pub(crate) struct CoordinatorArgs {
     http_address_file: Option<PathBuf>,
 }
 
+/// The shortest lease timeout accepted, in seconds: workers heartbeat at a
+/// third of it, at least every 100 ms.
+const MIN_LEASE_TIMEOUT_S: f64 = 0.3;
+
+/// The longest lease timeout accepted, in seconds (a day): a dead worker's
+/// job waits this long before it is leased again.
+const MAX_LEASE_TIMEOUT_S: f64 = 86_400.0;
+
 /// The coordinator's configuration: what the flags set, the rest default.
 pub(crate) fn coordinator_config(
     sched: granflux_coordinator::SchedConfig,
@@ -98,11 +111,17 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         .listen
         .parse()
         .map_err(|_| usage(format!("--listen {}: expected HOST:PORT, e.g. 127.0.0.1:7070", args.listen)))?;
-    if !(args.lease_timeout.is_finite() && args.lease_timeout > 0.0) {
-        return Err(usage(format!("--lease-timeout {}: must be > 0 seconds", args.lease_timeout)));
+    if !(args.lease_timeout.is_finite() && (MIN_LEASE_TIMEOUT_S..=MAX_LEASE_TIMEOUT_S).contains(&args.lease_timeout)) {
+        return Err(usage(format!(
+            "--lease-timeout {}: must be {MIN_LEASE_TIMEOUT_S} to {MAX_LEASE_TIMEOUT_S} seconds",
+            args.lease_timeout
+        )));
     }
     if !(1..=100).contains(&args.max_attempts) {
         return Err(usage(format!("--max-attempts {}: must be 1 to 100", args.max_attempts)));
+    }
+    if !(1..=100_000).contains(&args.max_expiries) {
+        return Err(usage(format!("--max-expiries {}: must be 1 to 100000", args.max_expiries)));
     }
     if args.max_samples_per_run == 0 {
         return Err(usage("--max-samples-per-run 0: must be at least 1"));
@@ -151,8 +170,9 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         let sched = granflux_coordinator::SchedConfig {
             lease_timeout_ms: (args.lease_timeout * 1000.0) as u64,
             max_attempts: args.max_attempts,
+            max_expiries: args.max_expiries,
         };
-        if let Some(listen) = &args.http {
+        let dashboard = if let Some(listen) = &args.http {
             let http = crate::cmd::http::Http {
                 listen,
                 address_file: args.http_address_file.as_deref(),
@@ -162,18 +182,25 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
                 allow_no_token: args.allow_no_token,
                 data_dir: args.data.clone(),
             };
-            crate::cmd::http::start(http).await?;
-        }
+            Some(crate::cmd::http::bind(http).await?)
+        } else {
+            None
+        };
         let token_note = match (&token, &worker_token) {
             (Some(_), Some(_)) => "required: a user token and a worker token",
             (Some(_), None) => "required",
             _ => "not required",
         };
         let cfg = CoordinatorConfig { worker_token, ..coordinator_config(sched, limits, token, tls) };
-        // Announced once the database is open and the state rebuilt: a
-        // script that waits for the address file finds a coordinator that
-        // answers (or none, with the reason on stderr).
+        // Announced once the database is open and the state rebuilt (the
+        // dashboard too, bound but silent until then): a script that waits
+        // for the address file finds a coordinator that answers (or none,
+        // with the reason on stderr).
         let announce = || {
+            if let Some(d) = dashboard {
+                d.announce_and_serve()
+                    .map_err(|e| granflux_coordinator::CoordinatorError::Storage(format!("--http: {e:#}")))?;
+            }
             println!(
                 "granflux coordinator listening on {scheme}://{local} (data: {}, token {token_note})",
                 args.data.display()

@@ -98,7 +98,8 @@ fn tables_of_data_dir(dir: &Path, choice: Option<&str>) -> anyhow::Result<(Table
                 last(&known)
             )));
         }
-        let store = Store::open(dir).await.with_context(|| format!("opening the data directory {}", dir.display()))?;
+        let store =
+            Store::open_reader(dir).await.with_context(|| format!("opening the data directory {}", dir.display()))?;
         let sweeps = store.sweeps().await?;
         if sweeps.is_empty() {
             return Err(usage(format!("{}: no sweeps stored in this data directory", dir.display())));

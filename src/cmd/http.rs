@@ -60,9 +60,40 @@ pub(crate) fn parse_listen(listen: &str, token: bool, allow_no_token: bool) -> a
 /// Binds `--http`, announces the URL (stdout and the address file) and
 /// serves in the background until the process ends.
 pub(crate) async fn start(h: Http<'_>) -> anyhow::Result<()> {
+    bind(h).await?.announce_and_serve()
+}
+
+/// A dashboard bound to its address, not yet announced nor serving (the
+/// coordinator announces it with its own address, once every start-up
+/// check has passed).
+pub(crate) struct BoundDashboard {
+    listener: TcpListener,
+    serve: Box<dyn FnOnce(TcpListener) -> ServeFuture + Send>,
+    address_file: Option<PathBuf>,
+}
+
+type ServeFuture = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>>;
+
+impl BoundDashboard {
+    /// Prints the URL, writes the address file and serves in the
+    /// background until the process ends.
+    pub(crate) fn announce_and_serve(self) -> anyhow::Result<()> {
+        let local = self.listener.local_addr()?;
+        eprintln!("granflux dashboard on http://{local} (read-only; /metrics for Prometheus)");
+        if let Some(f) = &self.address_file {
+            std::fs::write(f, format!("http://{local}\n"))
+                .with_context(|| format!("--http-address-file {}", f.display()))?;
+        }
+        tokio::spawn((self.serve)(self.listener));
+        Ok(())
+    }
+}
+
+/// Binds `--http` and builds the dashboard, checking everything that can
+/// be checked before serving.
+pub(crate) async fn bind(h: Http<'_>) -> anyhow::Result<BoundDashboard> {
     let addr = parse_listen(h.listen, h.token.is_some(), h.allow_no_token)?;
     let listener = TcpListener::bind(addr).await.map_err(|e| usage(format!("--http {addr}: {e}")))?;
-    let local = listener.local_addr()?;
     // The dashboard reaches gRPC on loopback; with TLS under the name
     // `localhost`, trusting the served certificate chain.
     let port = h.grpc.port();
@@ -79,15 +110,12 @@ pub(crate) async fn start(h: Http<'_>) -> anyhow::Result<()> {
     };
     let cfg = DashboardConfig { coordinator, token: h.token, ca_cert, metrics: recorder(), data_dir: Some(h.data_dir) };
     let app = granflux_dashboard::router(cfg).map_err(|e| usage(format!("--http: {e}")))?;
-    eprintln!("granflux dashboard on http://{local} (read-only; /metrics for Prometheus)");
-    if let Some(f) = h.address_file {
-        std::fs::write(f, format!("http://{local}\n"))
-            .with_context(|| format!("--http-address-file {}", f.display()))?;
-    }
-    tokio::spawn(async move {
-        if let Err(e) = granflux_dashboard::serve(listener, app, std::future::pending()).await {
-            tracing::error!("dashboard: {e}");
-        }
-    });
-    Ok(())
+    let serve = move |listener: TcpListener| -> ServeFuture {
+        Box::pin(async move {
+            if let Err(e) = granflux_dashboard::serve(listener, app, std::future::pending()).await {
+                tracing::error!("dashboard: {e}");
+            }
+        })
+    };
+    Ok(BoundDashboard { listener, serve: Box::new(serve), address_file: h.address_file.map(Path::to_path_buf) })
 }

@@ -39,11 +39,11 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the async runtime")
 }
 
-/// Opens a data directory for reading. A directory without a database is
-/// refused before anything is created there, and so is a database at
-/// another schema version (opening it would migrate it, perhaps under a
-/// live coordinator of another version); at the same version opening
-/// applies nothing, and reads go beside a live coordinator's writes.
+/// Opens a data directory for reading, writing nothing to it
+/// (`Store::open_reader`: no migration, no directory, no WAL or SHM file
+/// created, changed or removed, also after a coordinator was killed). A
+/// directory without a database is refused, and so is a database at
+/// another schema version; reads go beside a live coordinator's writes.
 pub(crate) async fn open_data_dir(dir: &Path) -> anyhow::Result<Store> {
     if !dir.is_dir() {
         return Err(usage(format!("{}: no such data directory", dir.display())));
@@ -64,7 +64,7 @@ pub(crate) async fn open_data_dir(dir: &Path) -> anyhow::Result<Store> {
             last(&known)
         )));
     }
-    Store::open(dir).await.with_context(|| format!("opening the data directory {}", dir.display()))
+    Store::open_reader(dir).await.with_context(|| format!("opening the data directory {}", dir.display()))
 }
 
 /// The sweep `choice` names (an id or a name); by default the newest sweep

@@ -55,6 +55,19 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.data).map_err(|e| usage(format!("--data {}: {e}", args.data.display())))?;
     coordinator_runtime(n_workers)?.block_on(async move {
+        // Ctrl-C is caught from here on, whenever it comes (while the
+        // coordinator starts, while the sweep is submitted, while it runs):
+        // never the default exit, which would leave a submitted sweep
+        // running in the data directory for the next coordinator to compute.
+        let (interrupt_tx, mut interrupted) = tokio::sync::watch::channel(false);
+        tokio::spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                let _ = interrupt_tx.send(true);
+            }
+            // The sender lives on: a dropped one would read as a change.
+            std::future::pending::<()>().await
+        });
+        tokio::task::yield_now().await;
         let listener = TcpListener::bind("127.0.0.1:0").await?;
         let url = format!("http://{}", listener.local_addr()?);
         // The embedded coordinator owns the data directory like any other:
@@ -102,6 +115,14 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
             crate::cmd::http::start(http).await?;
         }
         let mut client = connect_with(&url, None, None).await?;
+        if *interrupted.borrow() {
+            let _ = stop_tx.send(true);
+            for w in workers {
+                let _ = w.await;
+            }
+            let _ = server.await;
+            return Err(anyhow::anyhow!("interrupted before the sweep was submitted; nothing was stored"));
+        }
         let reply = submit_text(&mut client, text, &args.sweep, args.force).await?;
         if args.json {
             let mut v = submitted_json(&reply);
@@ -117,9 +138,13 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         // Ctrl-C cancels the sweep (its finished runs are analysed and kept:
         // running the same file again reuses them) and stops.
         let mut watcher = client.clone();
-        let followed = tokio::select! {
-            last = follow(&mut watcher, reply.sweep_id, args.json) => Some(last?),
-            _ = tokio::signal::ctrl_c() => None,
+        let followed = if *interrupted.borrow_and_update() {
+            None
+        } else {
+            tokio::select! {
+                last = follow(&mut watcher, reply.sweep_id, args.json) => Some(last?),
+                _ = interrupted.changed() => None,
+            }
         };
         let last = match followed {
             Some(last) => last,

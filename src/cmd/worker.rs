@@ -10,6 +10,10 @@ use crate::cmd::client::{Conn, cores, hostname, runtime};
 use crate::cmd::logs::{self, LogArgs};
 use crate::usage::usage;
 
+/// The longest duration a worker flag takes (30 days): beyond it a value
+/// is a mistake (and 1e300 s is no `Duration` at all).
+const MAX_SECONDS: f64 = 2_592_000.0;
+
 /// Arguments of `granflux worker`.
 #[derive(Debug, clap::Args)]
 pub(crate) struct WorkerArgs {
@@ -53,16 +57,16 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
             granflux_proto::wire::MAX_CHUNK_SAMPLES
         )));
     }
-    if !(args.checkpoint_interval.is_finite() && args.checkpoint_interval >= 0.0) {
+    if !(args.checkpoint_interval.is_finite() && (0.0..=MAX_SECONDS).contains(&args.checkpoint_interval)) {
         return Err(usage(format!(
-            "--checkpoint-interval {}: must be a number of seconds >= 0",
+            "--checkpoint-interval {}: must be 0 to {MAX_SECONDS} seconds",
             args.checkpoint_interval
         )));
     }
     if let Some(t) = args.idle_timeout
-        && !(t.is_finite() && t >= 0.0)
+        && !(t.is_finite() && (0.0..=MAX_SECONDS).contains(&t))
     {
-        return Err(usage(format!("--idle-timeout {t}: must be a number of seconds >= 0")));
+        return Err(usage(format!("--idle-timeout {t}: must be 0 to {MAX_SECONDS} seconds")));
     }
     let cfg = granflux_worker::WorkerConfig {
         coordinator: args.conn.coordinator.clone(),

@@ -198,6 +198,25 @@ fn worker_and_coordinator_bounds_are_refused_with_exit_code_2() {
         (vec!["worker", "--coordinator", "http://127.0.0.1:9", "--slots", "0"], "--slots 0: must be 1 to 1024"),
         (vec!["coordinator", "--listen", "127.0.0.1:0", "--max-attempts", "0"], "--max-attempts 0: must be 1 to 100"),
         (vec!["coordinator", "--listen", "127.0.0.1:0", "--max-attempts", "1000"], "--max-attempts 1000"),
+        (
+            vec!["coordinator", "--listen", "127.0.0.1:0", "--lease-timeout", "1e12"],
+            "--lease-timeout 1000000000000: must be 0.3 to 86400 seconds",
+        ),
+        (vec!["coordinator", "--listen", "127.0.0.1:0", "--lease-timeout", "0.01"], "must be 0.3 to 86400 seconds"),
+        (vec!["coordinator", "--listen", "127.0.0.1:0", "--lease-timeout", "NaN"], "--lease-timeout NaN"),
+        (
+            vec!["coordinator", "--listen", "127.0.0.1:0", "--max-expiries", "0"],
+            "--max-expiries 0: must be 1 to 100000",
+        ),
+        (
+            vec!["worker", "--coordinator", "http://127.0.0.1:9", "--idle-timeout", "1e9"],
+            "--idle-timeout 1000000000: must be 0 to 2592000 seconds",
+        ),
+        (
+            vec!["worker", "--coordinator", "http://127.0.0.1:9", "--checkpoint-interval=-1"],
+            "--checkpoint-interval -1: must be 0 to 2592000 seconds",
+        ),
+        (vec!["coordinator", "--listen", "127.0.0.1:0", "--bogus-flag"], "unexpected argument"),
     ] {
         let out = granflux(&args);
         let stderr = String::from_utf8_lossy(&out.stderr);

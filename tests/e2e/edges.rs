@@ -162,6 +162,7 @@ fn a_worker_that_never_connects_exits_non_zero_with_the_cause() {
     let err = stderr(&out);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("never reached the coordinator") && err.to_lowercase().contains("refused"), "{err}");
+    assert!(!err.contains("serve TLS"), "no scheme hint for a refused connection: {err}");
 
     // A TLS coordinator, and a CA that did not sign its certificate.
     readme_certificate(dir.path());
@@ -179,6 +180,20 @@ fn a_worker_that_never_connects_exits_non_zero_with_the_cause() {
     let err = stderr(&out);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("never reached the coordinator") && err.contains("certificate"), "{err}");
+    assert!(err.contains("--ca-cert must name the CA"), "{err}");
+
+    // Plain HTTP/2 to the TLS port: the cause and the hint on the scheme;
+    // a refused connection (above) has no such hint.
+    let plain = format!("http://localhost:{port}");
+    let out = Command::new(BIN)
+        .args(["worker", "--coordinator", &plain, "--token-file", "token", "--idle-timeout", "1"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("never reached the coordinator"), "{err}");
+    assert!(err.contains("does the coordinator serve TLS? then use https:// with --ca-cert"), "{err}");
 }
 
 #[test]

@@ -173,3 +173,129 @@ fn a_job_queued_before_its_twin_was_stored_takes_the_twins_run_instead_of_runnin
     }
     assert_eq!(files_under(&data.join("runs/sweep-2")), Vec::<String>::new());
 }
+
+/// One row of a sweep's runs table: (seed, state, attempts, run_path).
+type RunRow = (String, String, i64, String);
+
+/// The runs table of sweep `id`, read from the data directory (a reader:
+/// nothing in it is written), or None when there is no such sweep.
+fn runs_of(dir: &Path, data: &Path, id: u64) -> Option<Vec<RunRow>> {
+    let out = dir.join(format!("runs-{id}.parquet"));
+    let r =
+        run(&["pull", &id.to_string(), "--data", data.to_str().unwrap(), "--table", "runs", "--out", out.to_str()?]);
+    if !r.status.success() {
+        assert!(String::from_utf8_lossy(&r.stderr).contains("no such sweep"), "{}", String::from_utf8_lossy(&r.stderr));
+        return None;
+    }
+    let file = std::fs::File::open(&out).unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
+    let mut rows = Vec::new();
+    for batch in reader {
+        let batch = batch.unwrap();
+        let s = |name: &str| {
+            batch.column_by_name(name).unwrap().as_any().downcast_ref::<arrow::array::StringArray>().unwrap().clone()
+        };
+        let attempts = batch
+            .column_by_name("attempts")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<arrow::array::Int64Array>()
+            .unwrap()
+            .clone();
+        let (seeds, states, paths) = (s("seed"), s("state"), s("run_path"));
+        for i in 0..batch.num_rows() {
+            let path = if arrow::array::Array::is_null(&paths, i) { String::new() } else { paths.value(i).to_string() };
+            rows.push((seeds.value(i).to_string(), states.value(i).to_string(), attempts.value(i), path));
+        }
+    }
+    Some(rows)
+}
+
+/// Every sweep's runs table, by sweep id.
+fn all_runs(dir: &Path, data: &Path) -> Vec<Vec<RunRow>> {
+    (1..).map_while(|id| runs_of(dir, data, id)).collect()
+}
+
+/// Ctrl-C on `granflux run` at 20 moments drawn at random (from a fixed
+/// seed, printed on failure) between its start and its end, on one data
+/// directory: after each, no job of any sweep is `running` or `queued`,
+/// the sweeps interrupted before stay exactly as they were (nothing of a
+/// cancelled sweep is computed later), no finished run is computed twice
+/// (each seed's run is computed once and then reused), every run file
+/// belongs to a job stored done, and a last uninterrupted `run` finishes.
+#[test]
+fn ctrl_c_on_run_at_random_moments_leaves_nothing_running_and_recomputes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let sweep = dir.path().join("short.toml");
+    // Eight jobs of well under a second each.
+    std::fs::write(
+        &sweep,
+        "name = \"short\"\ntau = 300.0\nseeds = 8\nrelax = 0.0\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n",
+    )
+    .unwrap();
+    let run_args = ["run", sweep.to_str().unwrap(), "--workers", "2", "--json", "--data", data.to_str().unwrap()];
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    let mut delays = Vec::new();
+    let mut before: Vec<Vec<RunRow>> = Vec::new();
+    for round in 0..20 {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        let delay = Duration::from_millis(rng % 2500);
+        delays.push(delay.as_millis());
+        let mut child = Command::new(BIN).args(run_args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+        std::thread::sleep(delay);
+        let kill = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+        assert!(kill.success());
+        let start = Instant::now();
+        let exit = loop {
+            if let Some(e) = child.try_wait().unwrap() {
+                break e;
+            }
+            assert!(start.elapsed() < LONG, "round {round}: run did not stop after Ctrl-C (delays {delays:?})");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut err = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+        let ctx = format!("round {round}, delays {delays:?}, exit {exit:?}: {err}");
+        let now = all_runs(dir.path(), &data);
+        // It finished, or it says it was interrupted; or the signal came
+        // before `run` caught it, when it had submitted nothing.
+        let killed_early = std::os::unix::process::ExitStatusExt::signal(&exit).is_some() && now.len() == before.len();
+        assert!(exit.success() || err.contains("interrupted") || killed_early, "{ctx}");
+        for (id, rows) in now.iter().enumerate() {
+            for r in rows {
+                assert!(r.1 != "running" && r.1 != "queued", "sweep {}: {r:?} ({ctx})", id + 1);
+            }
+        }
+        assert!(now.len() >= before.len(), "{ctx}");
+        assert_eq!(&now[..before.len()], &before[..], "a sweep interrupted before changed ({ctx})");
+        // Each seed's run computed once: a done job has its own run file
+        // (under its sweep's directory) for one sweep only, the others reuse it.
+        let mut computed: std::collections::BTreeMap<&str, usize> = Default::default();
+        let mut files = std::collections::BTreeSet::new();
+        for (id, rows) in now.iter().enumerate() {
+            for (seed, state, _, path) in rows {
+                if state == "done" {
+                    files.insert(path.clone());
+                    if path.starts_with(&format!("runs/sweep-{}/", id + 1)) {
+                        *computed.entry(seed).or_default() += 1;
+                    }
+                }
+            }
+        }
+        assert!(computed.values().all(|n| *n == 1), "a finished run was computed again: {computed:?} ({ctx})");
+        let on_disk: std::collections::BTreeSet<String> = files_under(&data.join("runs"))
+            .into_iter()
+            .map(|p| Path::new(&p).strip_prefix(&data).unwrap().display().to_string())
+            .collect();
+        assert_eq!(on_disk, files, "run files without a done job, or done jobs without one ({ctx})");
+        before = now;
+    }
+    let out = run(&run_args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let now = all_runs(dir.path(), &data);
+    assert_eq!(&now[..before.len()], &before[..], "the last run changed an earlier sweep");
+    assert!(now.last().unwrap().iter().all(|r| r.1 == "done"), "{:?}", now.last());
+}

@@ -22,6 +22,7 @@ mod figures;
 mod integrity;
 mod interrupted;
 mod ownership;
+mod readers;
 mod reliability;
 mod retries;
 mod runner;

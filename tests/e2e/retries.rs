@@ -25,14 +25,15 @@ struct Cluster {
 }
 
 impl Cluster {
-    /// A coordinator with a token, a 2 s lease and one attempt per job.
+    /// A coordinator with a token, a 2 s lease, one attempt and one expiry
+    /// per job.
     fn start() -> Cluster {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("token"), TOKEN).unwrap();
         let c = Proc(
             Command::new(BIN)
                 .args(["coordinator", "--listen", "127.0.0.1:0", "--data", "data", "--address-file", "addr"])
-                .args(["--lease-timeout", "2", "--max-attempts", "1", "--token-file", "token"])
+                .args(["--lease-timeout", "2", "--max-attempts", "1", "--max-expiries", "1", "--token-file", "token"])
                 .current_dir(dir.path())
                 .env_remove("GRANFLUX_TOKEN")
                 .stdout(Stdio::null())

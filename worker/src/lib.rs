@@ -37,12 +37,16 @@ pub enum WorkerError {
     Refused(String),
     /// The worker stopped (idle timeout or shutdown) without ever
     /// registering: nothing listening, a TLS failure, a wrong scheme.
-    #[error("never reached the coordinator at {url}: {cause}")]
+    #[error("never reached the coordinator at {url}: {cause}{hint}")]
     NeverConnected {
         /// The URL given.
         url: String,
         /// The last connection or registration error, with its causes.
         cause: String,
+        /// What to check when the failure may be the scheme (HTTP/2 spoken
+        /// to a TLS port, or TLS to a plain one); empty when the connection
+        /// was refused (nothing listens there).
+        hint: &'static str,
     },
 }
 
@@ -92,6 +96,14 @@ pub struct WorkerReport {
 /// The attempts this worker runs: (id) -> (abandon flag, the attempt's secret).
 type Active = Arc<Mutex<HashMap<u64, (Arc<AtomicBool>, Vec<u8>)>>>;
 
+/// This worker as the coordinator registered it: its id and the credential
+/// every call naming the id must show.
+#[derive(Clone)]
+struct Me {
+    id: u64,
+    credential: Vec<u8>,
+}
+
 /// A leased attempt: its id and the secret that proves this worker holds it
 /// (sent with every chunk, heartbeat, completion and failure).
 #[derive(Clone)]
@@ -128,8 +140,9 @@ pub async fn run_worker_handing_back(
     let report = Arc::new(Mutex::new(WorkerReport::default()));
     let mut backoff = Duration::from_millis(100);
     let last_work = Arc::new(Mutex::new(Instant::now()));
-    // Why the worker has not registered yet (None once it has).
-    let mut never_connected: Option<String> = Some("stopped before the first attempt".into());
+    // Why the worker has not registered yet (None once it has), and
+    // whether the scheme may be the reason.
+    let mut never_connected: Option<(String, &'static str)> = Some(("stopped before the first attempt".into(), ""));
     loop {
         if *shutdown.borrow() {
             break;
@@ -140,7 +153,8 @@ pub async fn run_worker_handing_back(
                 let cause = granflux_proto::error_chain(&e);
                 tracing::warn!("coordinator {} unreachable ({cause}); retrying in {backoff:?}", cfg.coordinator);
                 if never_connected.is_some() {
-                    never_connected = Some(cause);
+                    let hint = if granflux_proto::connection_refused(&e) { "" } else { scheme_hint(&cfg.coordinator) };
+                    never_connected = Some((cause, hint));
                 }
                 if wait_or_shutdown(&mut shutdown, backoff).await {
                     break;
@@ -169,7 +183,16 @@ pub async fn run_worker_handing_back(
                 let cause = granflux_proto::error_chain(&e);
                 tracing::warn!("registration failed ({cause}); retrying in {backoff:?}");
                 if never_connected.is_some() {
-                    never_connected = Some(cause);
+                    // A status made on this side from an HTTP/2 or
+                    // connection failure has a source (one the coordinator
+                    // sent has none): the scheme may be wrong.
+                    let below_grpc = std::error::Error::source(&e).is_some();
+                    let hint = if below_grpc && !granflux_proto::connection_refused(&e) {
+                        scheme_hint(&cfg.coordinator)
+                    } else {
+                        ""
+                    };
+                    never_connected = Some((cause, hint));
                 }
                 if idle_expired(&cfg, &last_work).await {
                     break;
@@ -183,12 +206,13 @@ pub async fn run_worker_handing_back(
         };
         backoff = Duration::from_millis(100);
         never_connected = None;
-        let worker_id = reg.worker_id;
+        let me = Me { id: reg.worker_id, credential: reg.worker_secret };
+        let worker_id = me.id;
         tracing::info!("registered with {} as worker {worker_id} ({} slots)", cfg.coordinator, cfg.slots);
         let active: Active = Arc::new(Mutex::new(HashMap::new()));
         let hb = tokio::spawn(heartbeat_loop(
             client.clone(),
-            worker_id,
+            me.clone(),
             Duration::from_millis(reg.heartbeat_interval_ms.max(100)),
             active.clone(),
         ));
@@ -196,7 +220,7 @@ pub async fn run_worker_handing_back(
         for _ in 0..cfg.slots.max(1) {
             slots.push(tokio::spawn(slot_loop(
                 client.clone(),
-                worker_id,
+                me.clone(),
                 cfg.clone(),
                 active.clone(),
                 report.clone(),
@@ -214,21 +238,33 @@ pub async fn run_worker_handing_back(
         if !lost {
             // Say goodbye, so allocators stop counting this worker's slots
             // at once (best effort: a lease timeout does it otherwise).
-            let _ = client.unregister_worker(pb::UnregisterWorkerRequest { worker_id }).await;
+            let _ = client
+                .unregister_worker(pb::UnregisterWorkerRequest { worker_id, worker_secret: me.credential.clone() })
+                .await;
             break;
         }
         tracing::warn!("lost the coordinator; reconnecting");
     }
-    if let Some(cause) = never_connected
+    if let Some((cause, hint)) = never_connected
         && !*shutdown.borrow()
     {
-        return Err(WorkerError::NeverConnected { url: cfg.coordinator.clone(), cause });
+        return Err(WorkerError::NeverConnected { url: cfg.coordinator.clone(), cause, hint });
     }
     let r = *report.lock().await;
     Ok(r)
 }
 
 type Client = WorkersClient<InterceptedService<Channel, BearerToken>>;
+
+/// What to check when a connection to `url` fails below gRPC.
+fn scheme_hint(url: &str) -> &'static str {
+    if url.starts_with("https://") {
+        " (does the coordinator serve TLS? a plain one needs http://; and --ca-cert must name the CA that signed \
+         its certificate)"
+    } else {
+        " (does the coordinator serve TLS? then use https:// with --ca-cert)"
+    }
+}
 
 fn client_of(channel: Channel, bearer: BearerToken) -> Client {
     WorkersClient::with_interceptor(channel, bearer)
@@ -250,7 +286,7 @@ async fn idle_expired(cfg: &WorkerConfig, last_work: &Mutex<Instant>) -> bool {
     }
 }
 
-async fn heartbeat_loop(mut client: Client, worker_id: u64, every: Duration, active: Active) {
+async fn heartbeat_loop(mut client: Client, me: Me, every: Duration, active: Active) {
     let mut interval = tokio::time::interval(every);
     loop {
         interval.tick().await;
@@ -259,7 +295,13 @@ async fn heartbeat_loop(mut client: Client, worker_id: u64, every: Duration, act
         if ids.is_empty() {
             continue;
         }
-        match client.heartbeat(pb::HeartbeatRequest { worker_id, attempt_ids: ids, attempt_secrets: secrets }).await {
+        let req = pb::HeartbeatRequest {
+            worker_id: me.id,
+            attempt_ids: ids,
+            attempt_secrets: secrets,
+            worker_secret: me.credential.clone(),
+        };
+        match client.heartbeat(req).await {
             Ok(r) => {
                 let map = active.lock().await;
                 for a in r.into_inner().abandon_attempt_ids {
@@ -282,7 +324,7 @@ enum SlotEnd {
 
 async fn slot_loop(
     mut client: Client,
-    worker_id: u64,
+    me: Me,
     cfg: WorkerConfig,
     active: Active,
     report: Arc<Mutex<WorkerReport>>,
@@ -295,7 +337,8 @@ async fn slot_loop(
         if *shutdown.borrow() {
             return SlotEnd::Shutdown;
         }
-        let reply = match client.lease_job(pb::LeaseJobRequest { worker_id }).await {
+        let req = pb::LeaseJobRequest { worker_id: me.id, worker_secret: me.credential.clone() };
+        let reply = match client.lease_job(req).await {
             Ok(r) => r.into_inner(),
             // The coordinator cannot write its data directory (disk full):
             // it leases nothing until it can, and says so. Wait and ask again.
@@ -345,7 +388,7 @@ async fn slot_loop(
             checkpoint_interval: cfg.checkpoint_interval,
             hand_back: hand_back.clone(),
         };
-        let outcome = run_job(&mut client, &attempt, &job, abandon, opts, resume).await;
+        let outcome = run_job(&mut client, (&me, &attempt), &job, abandon, opts, resume).await;
         active.lock().await.remove(&attempt.id);
         *last_work.lock().await = Instant::now();
         let mut r = report.lock().await;
@@ -379,6 +422,7 @@ struct EngineResult {
     overlaps: u64,
     wall: f64,
     overhead: f64,
+    digest: [u8; wire::SAMPLES_DIGEST_BYTES],
 }
 
 /// Where a re-leased job resumes: the coordinator's stored checkpoint.
@@ -418,6 +462,8 @@ struct ChunkObserver {
     hand_back: Arc<AtomicBool>,
     /// The final checkpoint went (handing back): stop at the next sample.
     handed_back: bool,
+    /// The digest of every sample computed, sent with the completion.
+    digest: wire::SampleDigest,
 }
 
 impl ChunkObserver {
@@ -447,6 +493,7 @@ impl granflux_engine::Observer for ChunkObserver {
             return ControlFlow::Break(());
         }
         self.buf.push(*s);
+        self.digest.push(s);
         ControlFlow::Continue(())
     }
 
@@ -472,7 +519,7 @@ impl granflux_engine::Observer for ChunkObserver {
 
 async fn run_job(
     client: &mut Client,
-    attempt: &Attempt,
+    (me, attempt): (&Me, &Attempt),
     job: &pb::JobSpec,
     abandon: Arc<AtomicBool>,
     opts: JobOptions,
@@ -519,6 +566,7 @@ async fn run_job(
             closed: false,
             hand_back: opts.hand_back.clone(),
             handed_back: false,
+            digest: wire::SampleDigest::new(),
         };
         // Offer checkpoints about once per chunk; the observer keeps one per
         // checkpoint interval.
@@ -535,6 +583,7 @@ async fn run_job(
             overlaps: engine.overlaps(),
             wall: started.elapsed().as_secs_f64(),
             overhead: observer.overhead.as_secs_f64(),
+            digest: observer.digest.finish(),
         })
     });
     let mut upload_client = client.clone();
@@ -555,6 +604,8 @@ async fn run_job(
             message: "worker stopping (SIGTERM)".into(),
             retryable: true,
             hand_back: true,
+            worker_id: me.id,
+            worker_secret: me.credential.clone(),
         };
         return match client.fail_job(req).await {
             Ok(_) => {
@@ -596,6 +647,7 @@ async fn run_job(
         overlaps: result.overlaps,
         overhead_seconds: result.overhead,
         resumed_from_sample: first_sample,
+        samples_sha256: result.digest.to_vec(),
     };
     match client.complete_job(req).await {
         Ok(_) => {
@@ -662,6 +714,7 @@ async fn fail(client: &mut Client, attempt: &Attempt, message: String, retryable
         message,
         retryable,
         hand_back: false,
+        ..Default::default()
     };
     match client.fail_job(req).await {
         Ok(_) => JobOutcome::Failed,

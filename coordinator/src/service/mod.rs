@@ -28,7 +28,7 @@ use crate::data;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::lifecycle::{self, AttemptState, JobStatus, SweepFacts, SweepState};
 use crate::pause::{PROBE_EVERY_MS, Paused, StoragePause};
-use crate::sched::{ChunkVerdict, JobState, Resume, Retry, SchedConfig, Scheduler};
+use crate::sched::{ChunkVerdict, JobState, Refusal, Resume, Retry, SchedConfig, Scheduler, Secret};
 use crate::store::Store;
 use crate::sweep::{AnalysisSettings, GroupKey, SweepLimits, job_seed, parse_sweep_limited};
 mod analysis;
@@ -151,16 +151,20 @@ struct State {
     checkpoint_files: HashMap<JobId, String>,
     /// Completions whose job row is still being stored, per point.
     completing: HashMap<PointId, u32>,
-    /// The secret handed out with each live lease: the capability a worker
-    /// shows with every call for that attempt (the token only admits a
-    /// caller; it does not say which attempts it holds). In memory only: no
-    /// lease survives a restart.
-    attempt_secrets: HashMap<AttemptId, [u8; ATTEMPT_SECRET_BYTES]>,
 }
 
-/// Bytes of an attempt secret (128 bits from the thread's CSPRNG, seeded
-/// by the operating system).
-pub(crate) const ATTEMPT_SECRET_BYTES: usize = 16;
+/// A fresh secret (an attempt's or a worker's credential): 128 bits from
+/// the thread's CSPRNG (ChaCha, seeded by the operating system), so no
+/// caller can guess one from the ids or from other secrets.
+fn fresh_secret() -> Secret {
+    Secret(rand::random())
+}
+
+/// A refusal of the scheduler as the caller sees it: nothing changed,
+/// FAILED_PRECONDITION with the reason.
+fn refused(r: Refusal) -> Status {
+    Status::failed_precondition(r.to_string())
+}
 
 impl State {
     /// Takes back from the job's sweep the samples an attempt had stored
@@ -176,16 +180,16 @@ impl State {
         }
     }
 
-    /// Refuses a call for a live attempt that does not carry its secret. An
-    /// attempt without a live lease passes here and is refused by the
-    /// scheduler's own checks, as before.
-    fn check_holder(&self, attempt: AttemptId, secret: &[u8]) -> Result<(), Status> {
-        match self.attempt_secrets.get(&attempt) {
-            Some(s) if s.as_slice() != secret => Err(Status::failed_precondition(format!(
-                "attempt {attempt}: missing or wrong attempt secret; this caller does not hold the attempt"
-            ))),
-            _ => Ok(()),
-        }
+    /// Refuses a call for an attempt that is not leased, or whose caller
+    /// does not show the attempt's secret (the lease and its secret exist
+    /// only together, so there is no moment when a lease lacks one).
+    fn check_holder(&self, attempt: AttemptId, secret: &[u8]) -> Result<&crate::sched::Lease, Status> {
+        self.sched.holder(attempt, secret).map_err(refused)
+    }
+
+    /// Refuses a call naming a worker id without that worker's credential.
+    fn check_worker(&self, worker: WorkerId, credential: &[u8]) -> Result<(), Status> {
+        self.sched.check_worker(worker, credential).map_err(refused)
     }
 }
 
@@ -344,10 +348,19 @@ impl Coordinator {
             for (a, j, retry) in &expired {
                 st.uncount_resent(*j, sent.get(a).copied().unwrap_or(0));
                 st.attempt_collisions.remove(a);
-                st.attempt_secrets.remove(a);
                 let sweep = st.jobs[j].sweep;
+                let expiries = st.sched.job(*j).map_or(0, |e| e.expiries);
                 let msg = match retry {
-                    Some(_) => format!("job {j}: lease of attempt {a} expired (no heartbeat)"),
+                    Some(Retry::Requeued) => format!(
+                        "job {j}: lease of attempt {a} expired (no heartbeat): expiry {expiries} of at most {}; \
+                         queued again, not counted as a failed attempt",
+                        self.inner.cfg.sched.max_expiries
+                    ),
+                    Some(Retry::GaveUp) => format!(
+                        "job {j}: lease of attempt {a} expired (no heartbeat): {expiries} expiries reached \
+                         --max-expiries {}: the job is failed",
+                        self.inner.cfg.sched.max_expiries
+                    ),
                     None => format!(
                         "job {j}: lease of attempt {a} expired while the data directory could not be written; \
                          not counted as an attempt"
@@ -364,10 +377,22 @@ impl Coordinator {
             let stored = match retry {
                 Some(retry) => {
                     let job_state = lifecycle::job_status_after(retry);
-                    self.inner
+                    let attempts = self.inner.state.lock().await.sched.job(j).map_or(0, |e| e.attempts);
+                    let r = self
+                        .inner
                         .store
                         .end_attempt(a, AttemptState::Expired, j, job_state, Some("lease expired"), unix_now())
-                        .await
+                        .await;
+                    let r = match r {
+                        Ok(()) => self.inner.store.set_attempts(j, attempts).await,
+                        Err(e) => Err(e),
+                    };
+                    if retry == Retry::GaveUp {
+                        metrics::counter!("granflux_jobs_failed_total").increment(1);
+                        let point = self.inner.state.lock().await.jobs[&j].point;
+                        self.finish_sweep_if_done(point).await;
+                    }
+                    r
                 }
                 None => {
                     let attempts = self.inner.state.lock().await.sched.job(j).map_or(0, |e| e.attempts);

@@ -106,7 +106,6 @@ impl Coordinator {
                 })
                 .collect();
             for a in &running {
-                st.attempt_secrets.remove(a);
                 st.attempt_collisions.remove(a);
             }
             (st.sched.cancel_sweep(sweep), running)

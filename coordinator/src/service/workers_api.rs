@@ -23,8 +23,10 @@ impl pb::workers_server::Workers for Coordinator {
     async fn heartbeat(&self, req: Request<pb::HeartbeatRequest>) -> Result<Response<pb::HeartbeatReply>, Status> {
         let r = req.into_inner();
         let now = self.now_ms();
+        let worker = WorkerId(r.worker_id);
         let abandon = {
             let mut st = self.inner.state.lock().await;
+            st.check_worker(worker, &r.worker_secret)?;
             // Only attempts shown with their secret are kept alive; the
             // others are the caller's to abandon (it does not hold them).
             let (mut held, mut foreign) = (Vec::new(), Vec::new());
@@ -33,8 +35,8 @@ impl pb::workers_server::Workers for Coordinator {
                 let secret = r.attempt_secrets.get(i).map_or(&[][..], Vec::as_slice);
                 if st.check_holder(a, secret).is_ok() { held.push(a) } else { foreign.push(a) }
             }
-            st.sched.worker_seen(WorkerId(r.worker_id), now);
-            let mut abandon = st.sched.heartbeat(WorkerId(r.worker_id), &held, now);
+            st.sched.worker_seen(worker, now);
+            let mut abandon = st.sched.heartbeat(worker, &held, now);
             abandon.extend(foreign);
             abandon
         };
@@ -69,8 +71,11 @@ impl pb::workers_server::Workers for Coordinator {
         &self,
         req: Request<pb::UnregisterWorkerRequest>,
     ) -> Result<Response<pb::UnregisterWorkerReply>, Status> {
-        let worker = WorkerId(req.into_inner().worker_id);
-        self.inner.state.lock().await.sched.worker_gone(worker);
+        let r = req.into_inner();
+        let worker = WorkerId(r.worker_id);
+        let mut st = self.inner.state.lock().await;
+        st.check_worker(worker, &r.worker_secret)?;
+        st.sched.worker_gone(worker);
         Ok(Response::new(pb::UnregisterWorkerReply {}))
     }
 
@@ -78,6 +83,23 @@ impl pb::workers_server::Workers for Coordinator {
         let this = self.clone();
         detached(async move { this.fail_job_body(req).await }).await
     }
+}
+
+/// The samples a run's recorded chunks hold when they are numbered 0, 1,
+/// ... and each starts where the one before ended; None when they do not.
+fn chunks_cover(chunks: &[crate::store::ChunkRow]) -> Option<u64> {
+    let mut rows = 0u64;
+    for (k, c) in chunks.iter().enumerate() {
+        if c.seq != k as u64 || c.first_sample != rows {
+            return None;
+        }
+        rows += c.rows;
+    }
+    Some(rows)
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// The bodies of the calls that change state, run by [`detached`].
@@ -89,6 +111,7 @@ impl Coordinator {
         let attempt = AttemptId(chunk.attempt_id);
         self.inner.state.lock().await.check_holder(attempt, &chunk.attempt_secret)?;
         let rows = wire::samples_from_chunk(&chunk).map_err(CoordinatorError::InvalidData)?;
+        let rows_n = rows.len() as u64;
         // A checkpoint must decode and resume exactly after this chunk.
         let checkpoint_ok = if chunk.checkpoint.is_empty() {
             false
@@ -105,35 +128,72 @@ impl Coordinator {
             }
             true
         };
-        // Check and reserve the sequence number in one step, so two
-        // streams replaying the same attempt cannot both store a chunk.
-        // If storing then fails, the attempt has a hole and its
-        // completion is refused (the job is retried).
-        let verdict = {
+        // Check the holder, the job's length and the sequence number and
+        // reserve the number in one step, so two streams replaying the same
+        // attempt cannot both store a chunk. If storing then fails, the
+        // reservation is taken back (nothing of the chunk counts) and the
+        // call fails; the completion is checked against the store anyway.
+        let (verdict, job_of_chunk) = {
             let mut st = self.inner.state.lock().await;
+            let job = st.check_holder(attempt, &chunk.attempt_secret)?.job;
+            let n_samples = st.jobs[&job].spec.plan().n_samples();
+            let end = chunk.first_sample.saturating_add(rows_n);
+            if end > n_samples {
+                return Err(Status::invalid_argument(format!(
+                    "chunk {} of attempt {attempt}: samples {}..{end} run past the job's {n_samples} samples \
+                     (first_sample + the chunk's length must be at most {n_samples})",
+                    chunk.seq, chunk.first_sample
+                )));
+            }
             let v = st.sched.check_chunk(attempt, chunk.seq, chunk.first_sample);
             if v == Ok(ChunkVerdict::Accept) {
-                st.sched.chunk_stored(attempt, rows.len() as u64, self.now_ms());
+                st.sched.chunk_stored(attempt, rows_n, self.now_ms());
             }
-            v
+            (v, job)
         };
         match verdict {
-            Err(refusal) => return Err(Status::failed_precondition(refusal.to_string())),
+            Err(refusal) => return Err(refused(refusal)),
             Ok(ChunkVerdict::Duplicate) => return Ok(None),
             Ok(ChunkVerdict::Accept) => {}
         }
         let seq = chunk.seq;
         let dir = self.inner.store.dir().to_path_buf();
         let rows_for_file = rows.clone();
-        let rel = tokio::task::spawn_blocking(move || data::write_chunk(&dir, attempt, seq, &rows_for_file))
+        let written = tokio::task::spawn_blocking(move || data::write_chunk(&dir, attempt, seq, &rows_for_file))
             .await
-            .map_err(|e| Status::internal(format!("chunk writer: {e}")))?
-            .map_err(|e| self.storage_failed(e))?;
-        self.inner
-            .store
-            .insert_chunk(attempt, seq, chunk.first_sample, rows.len() as u64, &rel)
-            .await
-            .map_err(|e| self.storage_failed(e))?;
+            .map_err(|e| CoordinatorError::Storage(format!("chunk writer: {e}")))
+            .and_then(|r| r);
+        let recorded = match written {
+            Ok(rel) => match self.inner.store.insert_chunk(attempt, seq, chunk.first_sample, rows_n, &rel).await {
+                Ok(()) => Ok(()),
+                Err(e) => {
+                    // Not recorded: the file is nobody's.
+                    data::remove_files(self.inner.store.dir(), &[rel]);
+                    Err(e)
+                }
+            },
+            Err(e) => Err(e),
+        };
+        if let Err(e) = recorded {
+            let taken_back = self.inner.state.lock().await.sched.chunk_not_stored(attempt, seq, rows_n);
+            tracing::warn!(
+                "attempt {attempt}: chunk {seq} not stored ({e}); {}",
+                if taken_back {
+                    "nothing of it counts and it may be sent again"
+                } else {
+                    "the attempt has a hole and cannot complete"
+                }
+            );
+            return Err(self.storage_failed(e).into());
+        }
+        // A cancel that came while the chunk was written removed the
+        // attempt's chunks before this one was recorded: remove it too.
+        if self.job_cancelled(job_of_chunk).await {
+            let paths = self.inner.store.delete_chunks_of(attempt).await?;
+            data::remove_files(self.inner.store.dir(), &paths);
+            data::remove_chunks(self.inner.store.dir(), attempt);
+            return Err(refused(Refusal::NoLease(attempt)));
+        }
         metrics::counter!("granflux_chunks_ingested_total").increment(1);
         metrics::counter!("granflux_samples_ingested_total").increment(rows.len() as u64);
         metrics::counter!("granflux_bytes_ingested_total")
@@ -191,13 +251,18 @@ impl Coordinator {
             .await
             .map_err(|e| self.storage_failed(e))?;
         tracing::info!("worker {id} registered: host {}, {} slots, version {}", r.hostname, r.slots, r.version);
-        self.inner.state.lock().await.sched.worker_registered(id, r.slots, self.now_ms());
-        self.inner.state.lock().await.sched.worker_host(id, &r.hostname);
+        let credential = fresh_secret();
+        {
+            let mut st = self.inner.state.lock().await;
+            st.sched.worker_registered(id, r.slots, self.now_ms(), credential);
+            st.sched.worker_host(id, &r.hostname);
+        }
         metrics::counter!("granflux_workers_registered_total").increment(1);
         Ok(Response::new(pb::RegisterWorkerReply {
             worker_id: id.0,
             heartbeat_interval_ms: self.inner.cfg.heartbeat_interval_for_workers().as_millis() as u64,
             lease_timeout_ms: self.inner.cfg.sched.lease_timeout_ms,
+            worker_secret: credential.0.to_vec(),
         }))
     }
 
@@ -205,7 +270,9 @@ impl Coordinator {
         &self,
         req: Request<pb::LeaseJobRequest>,
     ) -> Result<Response<pb::LeaseJobReply>, Status> {
-        let worker = WorkerId(req.into_inner().worker_id);
+        let r = req.into_inner();
+        let worker = WorkerId(r.worker_id);
+        self.inner.state.lock().await.check_worker(worker, &r.worker_secret)?;
         loop {
             let reply = self.lease_one(worker).await?;
             // A job whose identical twin is stored done meanwhile (queued
@@ -246,7 +313,6 @@ impl Coordinator {
         let already = {
             let mut st = self.inner.state.lock().await;
             let Ok((_, lease)) = st.sched.complete(attempt) else { return Ok(false) };
-            st.attempt_secrets.remove(&attempt);
             lease.samples
         };
         self.inner.store.adopt_twin(job, &twin).await?;
@@ -266,7 +332,8 @@ impl Coordinator {
     }
 
     /// One lease: the reply, or None when the job taken was done by reusing
-    /// a stored twin (then lease again).
+    /// a stored twin, or its lease was taken back while it was recorded
+    /// (then lease again).
     async fn lease_one(&self, worker: WorkerId) -> Result<Option<pb::LeaseJobReply>, Status> {
         let now = self.now_ms();
         if let Some(p) = self.storage_paused() {
@@ -278,10 +345,14 @@ impl Coordinator {
                 p.cause
             ))));
         }
+        // The lease and its secret come into being together, in memory and
+        // before anything is written: no call for the attempt can pass
+        // without the secret, which only this reply carries.
+        let secret = fresh_secret();
         let leased = {
             let mut st = self.inner.state.lock().await;
             st.sched.worker_seen(worker, now);
-            match st.sched.lease(worker, now) {
+            match st.sched.lease(worker, now, secret) {
                 Some((job, attempt)) => {
                     let entry = st.sched.job(job);
                     let attempts = entry.map(|e| e.attempts).unwrap_or(1);
@@ -304,14 +375,35 @@ impl Coordinator {
         if let Err(e) = self.inner.store.start_attempt(attempt, job, worker, attempts, unix_now()).await {
             return Err(self.lease_not_recorded(job, attempt, e).await);
         }
+        // A cancel (or an expiry) that took the lease while it was being
+        // written has stored the job's new state already, and the row just
+        // written says running: store the state in force again, so no
+        // cancelled job stays `running` in the database (a restart would
+        // queue it and compute it for a cancelled sweep).
+        let taken = {
+            let st = self.inner.state.lock().await;
+            if st.sched.lease_of(attempt).is_none() {
+                st.sched.job(job).map(|e| JobStatus::from(e.state))
+            } else {
+                None
+            }
+        };
+        if let Some(now_state) = taken {
+            let note = "the lease was taken back while it was recorded (sweep cancelled or lease expired)";
+            self.inner
+                .store
+                .end_attempt(attempt, AttemptState::Lost, job, now_state, Some(note), unix_now())
+                .await
+                .map_err(|e| self.storage_failed(e))?;
+            tracing::info!("job {job}: attempt {attempt}: {note}; the job is {}", now_state.as_str());
+            return Ok(None);
+        }
         tracing::info!("job {job}: attempt {attempt} leased to worker {worker} (try {attempts})");
         metrics::counter!("granflux_leases_total").increment(1);
-        let secret: [u8; ATTEMPT_SECRET_BYTES] = rand::random();
-        self.inner.state.lock().await.attempt_secrets.insert(attempt, secret);
         let mut reply = pb::LeaseJobReply {
             job: Some(spec),
             attempt_id: attempt.0,
-            attempt_secret: secret.to_vec(),
+            attempt_secret: secret.0.to_vec(),
             ..Default::default()
         };
         if let Some((r, file)) = resume {
@@ -361,7 +453,6 @@ impl Coordinator {
         {
             let mut st = self.inner.state.lock().await;
             st.sched.take_back(job, attempt);
-            st.attempt_secrets.remove(&attempt);
         }
         tracing::warn!("job {job}: attempt {attempt} not recorded ({e}); the job stays queued, not counted");
         self.inner.changed.notify_waiters();
@@ -378,24 +469,31 @@ impl Coordinator {
     ) -> Result<Response<pb::CompleteJobReply>, Status> {
         let r = req.into_inner();
         let attempt = AttemptId(r.attempt_id);
-        let (job, info, stored) = {
+        let (job, info, first_sample) = {
             let st = self.inner.state.lock().await;
-            st.check_holder(attempt, &r.attempt_secret)?;
-            let lease = st.sched.lease_of(attempt).ok_or_else(|| {
-                Status::failed_precondition(format!(
-                    "attempt {attempt} holds no lease (expired, cancelled or finished)"
-                ))
-            })?;
-            (lease.job, st.jobs[&lease.job].clone(), lease.samples)
+            let lease = st.check_holder(attempt, &r.attempt_secret)?;
+            (lease.job, st.jobs[&lease.job].clone(), lease.first_sample)
         };
+        let worker_digest: [u8; wire::SAMPLES_DIGEST_BYTES] = r.samples_sha256.as_slice().try_into().map_err(|_| {
+            Status::invalid_argument(format!(
+                "samples_sha256: {} bytes; must be the {}-byte SHA-256 of the attempt's samples",
+                r.samples_sha256.len(),
+                wire::SAMPLES_DIGEST_BYTES
+            ))
+        })?;
         let expected = info.spec.plan().n_samples();
-        if stored != expected || r.samples != expected {
+        // What counts is what the store holds, not what the scheduler
+        // reserved: the attempt's recorded chunks must hold exactly the
+        // job's samples, in order and without a hole.
+        let chunks = self.inner.store.chunks_of(attempt).await?;
+        let stored = chunks_cover(&chunks);
+        if stored != Some(expected) || r.samples != expected {
+            let stored = stored.map_or_else(|| "chunks with a hole are".to_string(), |n| format!("{n} samples are"));
             return Err(Status::failed_precondition(format!(
-                "attempt {attempt}: {stored} samples stored, worker reports {}, the job needs {expected}",
+                "attempt {attempt}: {stored} stored, the worker reports {}, the job needs {expected}",
                 r.samples
             )));
         }
-        let chunks = self.inner.store.chunks_of(attempt).await?;
         let meta = {
             let mut m = info.spec.metadata(&self.inner.cfg.git_revision);
             m.insert("job_id".into(), job.to_string());
@@ -406,10 +504,27 @@ impl Coordinator {
         };
         let dir = self.inner.store.dir().to_path_buf();
         let sweep = info.sweep;
-        let run = tokio::task::spawn_blocking(move || data::assemble_run(&dir, sweep, job, &chunks, &meta))
-            .await
-            .map_err(|e| Status::internal(format!("run assembler: {e}")))?
-            .map_err(|e| self.storage_failed(e))?;
+        let run =
+            tokio::task::spawn_blocking(move || data::assemble_run(&dir, (sweep, job), &chunks, &meta, first_sample))
+                .await
+                .map_err(|e| Status::internal(format!("run assembler: {e}")))?
+                .map_err(|e| self.storage_failed(e))?;
+        // The samples the worker says it computed must be, bit for bit,
+        // those stored; otherwise the run is not kept (it is recorded
+        // nowhere yet) and the job is not done.
+        if run.samples_digest != worker_digest {
+            data::remove_files(self.inner.store.dir(), std::slice::from_ref(&run.path));
+            tracing::warn!(
+                "job {job}: attempt {attempt}: the worker's samples digest differs from the stored samples'"
+            );
+            return Err(Status::failed_precondition(format!(
+                "attempt {attempt}: samples_sha256 {} is not the digest of the {} stored samples from sample \
+                 {first_sample} on ({}); the job is not done",
+                hex(&worker_digest),
+                expected - first_sample,
+                hex(&run.samples_digest)
+            )));
+        }
         let summary = crate::record::JobSummary {
             samples: run.samples,
             temperature_mean: run.temperature_mean,
@@ -424,9 +539,14 @@ impl Coordinator {
         };
         let point = {
             let mut st = self.inner.state.lock().await;
-            st.sched.complete(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            if let Err(e) = st.sched.complete(attempt) {
+                // The lease went (expired or cancelled) while the run was
+                // assembled: the file is recorded nowhere.
+                drop(st);
+                data::remove_files(self.inner.store.dir(), std::slice::from_ref(&run.path));
+                return Err(refused(e));
+            }
             st.attempt_collisions.remove(&attempt);
-            st.attempt_secrets.remove(&attempt);
             *st.completing.entry(info.point).or_default() += 1;
             info.point
         };
@@ -515,24 +635,24 @@ impl Coordinator {
         let r = req.into_inner();
         let attempt = AttemptId(r.attempt_id);
         if r.hand_back {
-            return self.hand_back(attempt, &r.attempt_secret, &r.message).await;
+            return self
+                .hand_back(attempt, (WorkerId(r.worker_id), &r.worker_secret), &r.attempt_secret, &r.message)
+                .await;
         }
         // While the data directory cannot be written, a retryable failure
         // (a refused completion, say) does not count toward the limit.
         let uncounted = r.retryable && self.storage_paused().is_some();
         let (job, retry) = {
             let mut st = self.inner.state.lock().await;
-            st.check_holder(attempt, &r.attempt_secret)?;
-            let sent = st.sched.lease_of(attempt).map_or(0, |l| l.samples);
+            let sent = st.check_holder(attempt, &r.attempt_secret)?.samples;
             let (job, retry) = if uncounted {
-                let job = st.sched.fail_uncounted(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
+                let job = st.sched.fail_uncounted(attempt).map_err(refused)?;
                 (job, Retry::Requeued)
             } else {
-                st.sched.fail(attempt, r.retryable).map_err(|e| Status::failed_precondition(e.to_string()))?
+                st.sched.fail(attempt, r.retryable).map_err(refused)?
             };
             st.uncount_resent(job, sent);
             st.attempt_collisions.remove(&attempt);
-            st.attempt_secrets.remove(&attempt);
             let sweep = st.jobs[&job].sweep;
             if let Some(s) = st.sweeps.get_mut(&sweep) {
                 push_error(s, format!("job {job}: {}", r.message));
@@ -560,20 +680,26 @@ impl Coordinator {
     /// at the front, keeping its checkpoint, and the attempt does not count
     /// toward the limit. The attempt's chunks after the checkpoint are
     /// dropped by the next lease, as for any resumed job.
+    /// The caller must show the attempt's secret and be the worker holding
+    /// it, with that worker's credential.
     async fn hand_back(
         &self,
         attempt: AttemptId,
+        (worker, credential): (WorkerId, &[u8]),
         secret: &[u8],
         message: &str,
     ) -> Result<Response<pb::FailJobReply>, Status> {
         let job = {
             let mut st = self.inner.state.lock().await;
-            st.check_holder(attempt, secret)?;
-            let sent = st.sched.lease_of(attempt).map_or(0, |l| l.samples);
-            let job = st.sched.hand_back(attempt).map_err(|e| Status::failed_precondition(e.to_string()))?;
+            st.check_worker(worker, credential)?;
+            let lease = st.check_holder(attempt, secret)?;
+            if lease.worker != worker {
+                return Err(refused(Refusal::OtherWorker { attempt, caller: worker }));
+            }
+            let sent = lease.samples;
+            let job = st.sched.hand_back(attempt).map_err(refused)?;
             st.uncount_resent(job, sent);
             st.attempt_collisions.remove(&attempt);
-            st.attempt_secrets.remove(&attempt);
             job
         };
         let attempts = self.inner.state.lock().await.sched.job(job).map_or(0, |e| e.attempts);
@@ -604,6 +730,13 @@ impl Coordinator {
             .map_err(|e| CoordinatorError::Storage(format!("checkpoint writer: {e}")))??;
         let resume = Resume { attempt, next_seq: seq + 1, samples };
         self.inner.store.set_checkpoint(job, resume, &rel).await?;
+        if self.job_cancelled(job).await {
+            // Cancelled while it was written: cancel dropped the job's
+            // checkpoint before this one was recorded.
+            self.inner.store.clear_checkpoint(job).await?;
+            data::remove_files(self.inner.store.dir(), &[rel]);
+            return Ok(());
+        }
         let old = {
             let mut st = self.inner.state.lock().await;
             st.sched.set_resume(job, Some(resume));
@@ -613,6 +746,11 @@ impl Coordinator {
             data::remove_files(self.inner.store.dir(), &[old]);
         }
         Ok(())
+    }
+
+    /// Whether a job was cancelled (with its sweep).
+    async fn job_cancelled(&self, job: JobId) -> bool {
+        self.inner.state.lock().await.sched.job(job).is_some_and(|e| e.state == JobState::Cancelled)
     }
 
     /// Forgets a job's checkpoint (memory, database and file).
