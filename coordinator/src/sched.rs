@@ -112,6 +112,15 @@ pub(crate) struct JobEntry {
     pub resume: Option<Resume>,
 }
 
+impl JobEntry {
+    /// Attempts that ran (counted ones and expired ones; hand-backs and
+    /// attempts not counted while storage was paused excluded): what the
+    /// database's `jobs.attempts` and the runs table say.
+    pub(crate) fn attempts_run(&self) -> u32 {
+        self.attempts.saturating_add(self.expiries)
+    }
+}
+
 /// A stored checkpoint a job's next attempt resumes from: the attempt whose
 /// chunks `0..next_seq` hold the samples `0..samples` before it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -324,6 +333,16 @@ impl Scheduler {
             self.queue.push_back(id);
         }
         self.jobs.insert(id, JobEntry { sweep, point, state, attempts, expiries: 0, resume: None });
+    }
+
+    /// Sets the expiries of a job loaded from the store: `expired` of its
+    /// `attempts_run` ended in an expiry (at most all of them; the rest
+    /// count toward `max_attempts`).
+    pub(crate) fn set_expiries(&mut self, job: JobId, expired: u32) {
+        if let Some(e) = self.jobs.get_mut(&job) {
+            e.expiries = expired.min(e.attempts);
+            e.attempts -= e.expiries;
+        }
     }
 
     /// Records a checkpoint a job's next attempt may resume from.
@@ -809,7 +828,17 @@ mod tests {
             let (j, _) = s.lease(WorkerId(1), k * 10_000, SECRET).unwrap();
             assert_eq!(s.expire(k * 10_000 + 1000)[0].2, Retry::Requeued, "expiry {k}");
             assert_eq!((s.job(j).unwrap().attempts, s.job(j).unwrap().expiries), (0, k as u32));
+            assert_eq!(s.job(j).unwrap().attempts_run(), k as u32, "the runs table counts the attempt");
         }
+        // Loaded from the store with 6 attempts run, 4 of them expired: 2
+        // count toward max_attempts; more expiries than attempts are capped.
+        let mut t = Scheduler::new(SchedConfig::default(), 0);
+        t.add_job(JobId(7), SweepId(1), PointId(1), JobState::Queued, 6);
+        t.set_expiries(JobId(7), 4);
+        assert_eq!((t.job(JobId(7)).unwrap().attempts, t.job(JobId(7)).unwrap().expiries), (2, 4));
+        t.add_job(JobId(8), SweepId(1), PointId(1), JobState::Queued, 1);
+        t.set_expiries(JobId(8), 9);
+        assert_eq!((t.job(JobId(8)).unwrap().attempts, t.job(JobId(8)).unwrap().attempts_run()), (0, 1));
         // The fifth expiry gives up; a user's retry resets both counts.
         let (j, _) = s.lease(WorkerId(1), 100_000, SECRET).unwrap();
         assert_eq!(s.expire(101_000)[0].2, Retry::GaveUp);

@@ -672,15 +672,14 @@ impl Store {
         Ok(())
     }
 
-    /// Sets the attempts a job has counted (after an expiry, which is not
-    /// counted).
-    pub async fn set_attempts(&self, job: JobId, attempts: u32) -> Result<(), CoordinatorError> {
-        sqlx::query("UPDATE jobs SET attempts = ? WHERE id = ?")
-            .bind(attempts as i64)
-            .bind(job.0 as i64)
-            .execute(&self.pool)
+    /// The attempts of each job that ended in an expired lease (a job
+    /// retried by a user keeps those of before the retry here; the
+    /// scheduler counts at most its `attempts` of them).
+    pub async fn expired_attempts(&self) -> Result<HashMap<JobId, u32>, CoordinatorError> {
+        let rows = sqlx::query("SELECT job_id, COUNT(*) FROM attempts WHERE state = 'expired' GROUP BY job_id")
+            .fetch_all(&self.pool)
             .await?;
-        Ok(())
+        Ok(rows.iter().map(|r| (JobId(r.get::<i64, _>(0) as u64), r.get::<i64, _>(1) as u32)).collect())
     }
 
     /// Ends an attempt and sets its job's state (and error, if any).

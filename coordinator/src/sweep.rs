@@ -906,7 +906,7 @@ mod tests {
 
     const BASE: &str = r#"
 name = "t"
-tau = 10.0
+tau = 20.0
 seeds = 2
 seed = 5
 "#;
@@ -1056,6 +1056,25 @@ collisions = ["paper", "ntc"]
         // A wider window (down to 0.05 C(0)) needs longer runs.
         let e = parse_sweep(&sweep("tau = 8.0\nfit_window = \"0.8:0.05\""), "w.toml").unwrap_err().to_string();
         assert!(e.contains("tau >= 9.859 t*"), "{e}");
+    }
+
+    /// The sweep files shipped in examples/ pass every check of submission
+    /// (the fit-window length among them).
+    #[test]
+    fn every_example_sweep_is_accepted() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let mut checked = 0;
+        for e in std::fs::read_dir(&dir).unwrap().flatten() {
+            let path = e.path();
+            if path.extension().is_some_and(|x| x == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                if let Err(e) = parse_sweep(&text, &path.display().to_string()) {
+                    panic!("{e}");
+                }
+                checked += 1;
+            }
+        }
+        assert!(checked >= 10, "{checked} example sweeps");
     }
 
     #[test]

@@ -273,6 +273,7 @@ impl Coordinator {
                 },
             );
         }
+        let expired = store.expired_attempts().await?;
         for j in store.jobs(None).await? {
             let Some(point) = state.points.get_mut(&j.point) else { continue };
             point.jobs.push(j.id);
@@ -287,6 +288,8 @@ impl Coordinator {
                 }
             }
             state.sched.add_job(j.id, j.sweep, j.point, js, j.attempts);
+            // Its expiries count apart from its failed attempts.
+            state.sched.set_expiries(j.id, expired.get(&j.id).copied().unwrap_or(0));
             if js == JobState::Queued
                 && let Some((resume, path)) = j.checkpoint.clone()
             {
@@ -377,16 +380,11 @@ impl Coordinator {
             let stored = match retry {
                 Some(retry) => {
                     let job_state = lifecycle::job_status_after(retry);
-                    let attempts = self.inner.state.lock().await.sched.job(j).map_or(0, |e| e.attempts);
                     let r = self
                         .inner
                         .store
                         .end_attempt(a, AttemptState::Expired, j, job_state, Some("lease expired"), unix_now())
                         .await;
-                    let r = match r {
-                        Ok(()) => self.inner.store.set_attempts(j, attempts).await,
-                        Err(e) => Err(e),
-                    };
                     if retry == Retry::GaveUp {
                         metrics::counter!("granflux_jobs_failed_total").increment(1);
                         let point = self.inner.state.lock().await.jobs[&j].point;
@@ -395,7 +393,7 @@ impl Coordinator {
                     r
                 }
                 None => {
-                    let attempts = self.inner.state.lock().await.sched.job(j).map_or(0, |e| e.attempts);
+                    let attempts = self.inner.state.lock().await.sched.job(j).map_or(0, |e| e.attempts_run());
                     let note = "lease expired while the data directory could not be written; not counted";
                     self.inner.store.hand_back(a, j, attempts, note, unix_now()).await
                 }

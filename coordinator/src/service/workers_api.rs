@@ -355,7 +355,7 @@ impl Coordinator {
             match st.sched.lease(worker, now, secret) {
                 Some((job, attempt)) => {
                     let entry = st.sched.job(job);
-                    let attempts = entry.map(|e| e.attempts).unwrap_or(1);
+                    let attempts = entry.map(|e| e.attempts_run()).unwrap_or(1);
                     let resume = entry.and_then(|e| e.resume);
                     let file = st.checkpoint_files.get(&job).cloned();
                     Some((job, attempt, attempts, job_spec_pb(job, &st.jobs[&job]), resume.zip(file)))
@@ -702,7 +702,7 @@ impl Coordinator {
             st.attempt_collisions.remove(&attempt);
             job
         };
-        let attempts = self.inner.state.lock().await.sched.job(job).map_or(0, |e| e.attempts);
+        let attempts = self.inner.state.lock().await.sched.job(job).map_or(0, |e| e.attempts_run());
         let note = format!("handed back by its worker ({message}); not counted as an attempt");
         self.inner.store.hand_back(attempt, job, attempts, &note, unix_now()).await?;
         tracing::info!("job {job}: attempt {attempt} {note}");
