@@ -129,6 +129,16 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
     if !(args.max_sweep_gib.is_finite() && args.max_sweep_gib > 0.0) {
         return Err(usage(format!("--max-sweep-gib {}: must be a number of GiB > 0", args.max_sweep_gib)));
     }
+    // The address files are written once the coordinator can answer; a
+    // directory that is not there would fail only then, after "listening".
+    for (flag, file) in [("--address-file", &args.address_file), ("--http-address-file", &args.http_address_file)] {
+        if let Some(f) = file {
+            let parent = f.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            if !parent.is_dir() {
+                return Err(usage(format!("{flag} {}: no such directory {}", f.display(), parent.display())));
+            }
+        }
+    }
     let limits = SweepLimits {
         max_samples_per_run: args.max_samples_per_run,
         max_sweep_bytes: (args.max_sweep_gib * f64::from(1u32 << 30)).min(u64::MAX as f64) as u64,
@@ -201,16 +211,17 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
                 d.announce_and_serve()
                     .map_err(|e| granflux_coordinator::CoordinatorError::Storage(format!("--http: {e:#}")))?;
             }
+            if let Some(f) = &args.address_file {
+                std::fs::write(f, format!("{scheme}://{local}\n")).map_err(|e| {
+                    granflux_coordinator::CoordinatorError::Storage(format!("--address-file {}: {e}", f.display()))
+                })?;
+            }
+            // Last: "listening" only once nothing can fail any more.
             println!(
                 "granflux coordinator listening on {scheme}://{local} (data: {}, token {token_note})",
                 args.data.display()
             );
-            match &args.address_file {
-                Some(f) => std::fs::write(f, format!("{scheme}://{local}\n")).map_err(|e| {
-                    granflux_coordinator::CoordinatorError::Storage(format!("--address-file {}: {e}", f.display()))
-                }),
-                None => Ok(()),
-            }
+            Ok(())
         };
         granflux_coordinator::serve_announced(lock, &args.data, cfg, listener, shutdown, announce)
             .await

@@ -79,11 +79,11 @@ impl BoundDashboard {
     /// background until the process ends.
     pub(crate) fn announce_and_serve(self) -> anyhow::Result<()> {
         let local = self.listener.local_addr()?;
-        eprintln!("granflux dashboard on http://{local} (read-only; /metrics for Prometheus)");
         if let Some(f) = &self.address_file {
             std::fs::write(f, format!("http://{local}\n"))
                 .with_context(|| format!("--http-address-file {}", f.display()))?;
         }
+        eprintln!("granflux dashboard on http://{local} (read-only; /metrics for Prometheus)");
         tokio::spawn((self.serve)(self.listener));
         Ok(())
     }

@@ -209,6 +209,28 @@ fn a_coordinator_that_cannot_open_its_data_directory_never_announces_itself() {
     assert!(stderr(&out).contains("run files are stored"), "{}", stderr(&out));
     assert!(!String::from_utf8_lossy(&out.stdout).contains("listening"), "announced before opening the database");
     assert!(!addr.exists(), "wrote its address file before opening the database");
+
+    // An address file in a directory that does not exist is a usage error
+    // found before anything listens (it failed after "listening", exit 1).
+    for flag in ["--address-file", "--http-address-file"] {
+        let missing = dir.path().join("no-such-dir/addr");
+        let fresh = dir.path().join("fresh");
+        let out = run(&[
+            "coordinator",
+            "--listen",
+            "127.0.0.1:0",
+            "--data",
+            fresh.to_str().unwrap(),
+            "--http",
+            "127.0.0.1:0",
+            flag,
+            missing.to_str().unwrap(),
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{flag}: {}", stderr(&out));
+        assert!(stderr(&out).contains(&format!("{flag} {}: no such directory", missing.display())), "{}", stderr(&out));
+        assert!(!String::from_utf8_lossy(&out.stdout).contains("listening"), "{flag}: announced");
+        assert!(!stderr(&out).contains("dashboard on"), "{flag}: the dashboard announced");
+    }
 }
 
 #[test]
