@@ -38,6 +38,12 @@ fn contents(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     out
 }
 
+/// The entries of two snapshots that differ (added, removed or changed).
+fn changed(before: &BTreeMap<String, Vec<u8>>, after: &BTreeMap<String, Vec<u8>>) -> Vec<String> {
+    let names: std::collections::BTreeSet<&String> = before.keys().chain(after.keys()).collect();
+    names.into_iter().filter(|n| before.get(*n) != after.get(*n)).cloned().collect()
+}
+
 /// Runs the three readers on `data` (outputs go to `out`, outside it) and
 /// checks each succeeds and sees the sweep's two finished runs.
 fn read_everything(data: &Path, out: &Path) {
@@ -77,7 +83,7 @@ fn readers_leave_the_data_directory_byte_identical_also_after_a_coordinator_sigk
     assert!(wal.metadata().is_ok_and(|m| m.len() > 0), "the killed coordinator left its WAL");
     let before = contents(&data);
     read_everything(&data, dir.path());
-    assert_eq!(contents(&data), before, "a reader changed the data directory after a SIGKILL");
+    assert_eq!(changed(&before, &contents(&data)), Vec::<String>::new(), "a reader changed these after a SIGKILL");
     assert!(wal.exists() && shm.exists());
 
     // After a clean stop (SIGINT) of a coordinator that recovered the log,
@@ -92,5 +98,5 @@ fn readers_leave_the_data_directory_byte_identical_also_after_a_coordinator_sigk
     }
     let before = contents(&data);
     read_everything(&data, dir.path());
-    assert_eq!(contents(&data), before, "a reader changed the data directory after a clean stop");
+    assert_eq!(changed(&before, &contents(&data)), Vec::<String>::new(), "a reader changed these after a clean stop");
 }
