@@ -140,12 +140,12 @@ async fn main() {
                 })
                 .await
                 .unwrap()
-                .into_inner()
-                .worker_id;
+                .into_inner();
             let mut latencies = Vec::new();
             loop {
                 let t = Instant::now();
-                let lease = client.lease_job(pb::LeaseJobRequest { worker_id: id }).await.unwrap().into_inner();
+                let req = pb::LeaseJobRequest { worker_id: id.worker_id, worker_secret: id.worker_secret.clone() };
+                let lease = client.lease_job(req).await.unwrap().into_inner();
                 latencies.push(t.elapsed().as_secs_f64());
                 if lease.job.is_none() {
                     if lease.drained {
@@ -171,6 +171,8 @@ async fn main() {
                     checkpoint: Vec::new(),
                     modes: Vec::new(),
                 };
+                let samples = granflux_proto::wire::samples_from_chunk(&chunk, 0).unwrap();
+                let samples_sha256 = granflux_proto::wire::SampleDigest::of(&samples).to_vec();
                 client.upload_chunks(tokio_stream::iter(vec![chunk])).await.unwrap();
                 client
                     .complete_job(pb::CompleteJobRequest {
@@ -178,6 +180,7 @@ async fn main() {
                         attempt_secret: lease.attempt_secret,
                         samples: SAMPLES as u64,
                         chunks: 1,
+                        samples_sha256,
                         ..Default::default()
                     })
                     .await

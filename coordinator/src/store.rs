@@ -147,6 +147,9 @@ struct SweepSql {
 pub struct Store {
     pool: SqlitePool,
     dir: PathBuf,
+    /// A reader's private copy of the database, when it reads one
+    /// ([`Store::open_reader`]); kept as long as the pool.
+    _snapshot: Option<std::sync::Arc<crate::reader::Snapshot>>,
 }
 
 /// A job row as loaded at start-up or for tables.
@@ -425,7 +428,18 @@ impl Store {
         if sweeps == 0 && runs > 0 {
             return Err(lost_database(dir, runs, "holds no sweeps"));
         }
-        Ok(Store { pool, dir: dir.to_path_buf() })
+        Ok(Store { pool, dir: dir.to_path_buf(), _snapshot: None })
+    }
+
+    /// Opens a data directory's database for reading only, writing nothing
+    /// to the directory (`crate::reader`): beside a live coordinator, after
+    /// a clean stop, and after a coordinator was killed with transactions
+    /// left in its write-ahead log. Applies no migration: check
+    /// [`crate::schema_versions`] first.
+    pub async fn open_reader(dir: &Path) -> Result<Self, CoordinatorError> {
+        let (opts, snapshot) = crate::reader::reader_options(dir)?;
+        let pool = SqlitePoolOptions::new().max_connections(2).connect_with(opts).await?;
+        Ok(Store { pool, dir: dir.to_path_buf(), _snapshot: snapshot.map(std::sync::Arc::new) })
     }
 
     /// The data directory.
@@ -663,6 +677,16 @@ impl Store {
             .await?;
         tx.commit().await?;
         Ok(())
+    }
+
+    /// The attempts of each job that ended in an expired lease (a job
+    /// retried by a user keeps those of before the retry here; the
+    /// scheduler counts at most its `attempts` of them).
+    pub async fn expired_attempts(&self) -> Result<HashMap<JobId, u32>, CoordinatorError> {
+        let rows = sqlx::query("SELECT job_id, COUNT(*) FROM attempts WHERE state = 'expired' GROUP BY job_id")
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.iter().map(|r| (JobId(r.get::<i64, _>(0) as u64), r.get::<i64, _>(1) as u32)).collect())
     }
 
     /// Ends an attempt and sets its job's state (and error, if any).

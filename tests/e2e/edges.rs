@@ -162,6 +162,7 @@ fn a_worker_that_never_connects_exits_non_zero_with_the_cause() {
     let err = stderr(&out);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("never reached the coordinator") && err.to_lowercase().contains("refused"), "{err}");
+    assert!(!err.contains("serve TLS"), "no scheme hint for a refused connection: {err}");
 
     // A TLS coordinator, and a CA that did not sign its certificate.
     readme_certificate(dir.path());
@@ -179,6 +180,20 @@ fn a_worker_that_never_connects_exits_non_zero_with_the_cause() {
     let err = stderr(&out);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("never reached the coordinator") && err.contains("certificate"), "{err}");
+    assert!(err.contains("--ca-cert must name the CA"), "{err}");
+
+    // Plain HTTP/2 to the TLS port: the cause and the hint on the scheme;
+    // a refused connection (above) has no such hint.
+    let plain = format!("http://localhost:{port}");
+    let out = Command::new(BIN)
+        .args(["worker", "--coordinator", &plain, "--token-file", "token", "--idle-timeout", "1"])
+        .current_dir(dir.path())
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("never reached the coordinator"), "{err}");
+    assert!(err.contains("does the coordinator serve TLS? then use https:// with --ca-cert"), "{err}");
 }
 
 #[test]
@@ -194,6 +209,28 @@ fn a_coordinator_that_cannot_open_its_data_directory_never_announces_itself() {
     assert!(stderr(&out).contains("run files are stored"), "{}", stderr(&out));
     assert!(!String::from_utf8_lossy(&out.stdout).contains("listening"), "announced before opening the database");
     assert!(!addr.exists(), "wrote its address file before opening the database");
+
+    // An address file in a directory that does not exist is a usage error
+    // found before anything listens (it failed after "listening", exit 1).
+    for flag in ["--address-file", "--http-address-file"] {
+        let missing = dir.path().join("no-such-dir/addr");
+        let fresh = dir.path().join("fresh");
+        let out = run(&[
+            "coordinator",
+            "--listen",
+            "127.0.0.1:0",
+            "--data",
+            fresh.to_str().unwrap(),
+            "--http",
+            "127.0.0.1:0",
+            flag,
+            missing.to_str().unwrap(),
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{flag}: {}", stderr(&out));
+        assert!(stderr(&out).contains(&format!("{flag} {}: no such directory", missing.display())), "{}", stderr(&out));
+        assert!(!String::from_utf8_lossy(&out.stdout).contains("listening"), "{flag}: announced");
+        assert!(!stderr(&out).contains("dashboard on"), "{flag}: the dashboard announced");
+    }
 }
 
 #[test]
