@@ -119,7 +119,8 @@ pub struct KLimit {
     pub stat_err: f64,
     /// What the other passing forms add: sqrt(total_err^2 - stat_err^2).
     pub model_err: f64,
-    /// The largest err_m (+) |a_m - value| over the passing forms.
+    /// The largest err_m (+) |a_m - value| over the passing forms with a
+    /// leave-one-out score.
     pub total_err: f64,
     /// True when no form passed chi^2 (the choice is then by score alone
     /// and the model error spans every form).
@@ -162,10 +163,21 @@ pub fn k_limit(points: &[KPoint], k2_max: f64) -> Result<KLimit, AnalysisError> 
         .copied()
         .expect("the linear form is fitted with 3 or more points");
     // The total error reaches every passing form's interval: the largest
-    // of err_m (+) |a_m - a_chosen| over them (the chosen form included);
-    // the model error is what it adds to the chosen form's own.
-    let total_err =
-        pool.iter().map(|f| f.intercept.err.hypot(f.intercept.value - chosen.intercept.value)).fold(0.0, f64::max);
+    // of err_m (+) |a_m - a_chosen| over them (the chosen form included).
+    // A form that cannot predict a left-out point (its fit without one
+    // point is not determined: no finite score) is left out of it when
+    // another form has a score, so that a form the data barely determine
+    // cannot swamp the error. The model error is what the total adds to
+    // the chosen form's own.
+    let spanned: Vec<&&ModelFit> = if pool.iter().any(|f| score(f).is_finite()) {
+        pool.iter().filter(|f| score(f).is_finite()).collect()
+    } else {
+        pool.iter().collect()
+    };
+    let total_err = spanned
+        .iter()
+        .map(|f| f.intercept.err.hypot(f.intercept.value - chosen.intercept.value))
+        .fold(chosen.intercept.err, f64::max);
     let model_err = (total_err * total_err - chosen.intercept.err * chosen.intercept.err).max(0.0).sqrt();
     Ok(KLimit {
         n_points: used.len(),

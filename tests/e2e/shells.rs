@@ -1,13 +1,11 @@
 //! Every small wavevector from `simulate --shells` to `analyze --shell`
 //! (docs/physics.md 5b), on a real elastic MD run.
 
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::Value;
 
-fn granflux(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_granflux")).args(args).output().expect("binary runs")
-}
+use crate::common::run as granflux;
 
 fn json_of(out: &Output) -> Value {
     assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
