@@ -19,7 +19,7 @@
 #
 #   examples/peer_bench.sh 7 total_collisions \
 #     "target/release/examples/md_rate 1000 0.8 1 300" \
-#     "/tmp/peers/edmd2d-wrapper.sh 1000 300"
+#     "$PEERS/edmd2d-wrapper.sh 1000 300"   # PEERS: where the peer codes were built
 set -euo pipefail
 if [ $# -ne 4 ]; then
   sed -n '2,22p' "$0" >&2

@@ -32,12 +32,14 @@ distinct seeds) and blocks much longer than tau0. CPU to reach eps:
 import argparse
 import json
 import pathlib
+import os
 import subprocess
 
 import numpy as np
 import pandas as pd
 
-BIN = "/work/repro-bin/granflux"
+# The granflux binary: $GRANFLUX_BIN, else `granflux` on the PATH.
+BIN = os.environ.get("GRANFLUX_BIN", "granflux")
 PAPER_GROUPS = {
     "MD": lambda p: p.engine == "md",
     "DSMC f=10 N~c=25": lambda p: (p.engine == "dsmc") & (p.f == 10) & (p.fictive_per_cell == 25)
