@@ -108,4 +108,13 @@ fn a_sweep_serves_one_row_per_point_and_shell() {
     shells.dedup();
     assert_eq!(shells, [1, 2, 4, 5]);
     assert_eq!(pull("points")["n"].len(), 2, "the points table keeps one row per point");
+    // The table is what `klimit` reads: one series, its 8 points, every form.
+    let table = dir.path().join("shells.parquet");
+    let k = json_of(&granflux(&["klimit", table.to_str().unwrap(), "--k2-max", "100", "--json"]));
+    let series = k["series"].as_array().unwrap();
+    assert_eq!(series.len(), 1);
+    assert_eq!(series[0]["points"].as_array().unwrap().len(), 8);
+    let c = &series[0]["c_inf"];
+    assert!(c["value"].as_f64().unwrap().is_finite() && c["total_err"].as_f64().unwrap() > 0.0, "{c}");
+    assert_eq!(c["models"].as_array().unwrap().len(), 3);
 }
