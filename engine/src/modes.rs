@@ -39,7 +39,7 @@ pub(crate) struct PhaseBlock {
     pub cy: [f64; BATCH],
     /// sin 2 pi y / L.
     pub sy: [f64; BATCH],
-    /// v_x (zero past the block's particles).
+    /// v_x (zeroed past the block's particles by `add_block`).
     pub vx: [f64; BATCH],
     /// v_y (zero past the block's particles).
     pub vy: [f64; BATCH],
@@ -226,19 +226,21 @@ impl ModeSet {
 
     /// Adds a block of [`BATCH`] particles, at shell-1 phases
     /// (cx, sx) = e^{i 2 pi x / L} and (cy, sy) = e^{i 2 pi y / L} with
-    /// velocities (vx, vy), to every vector's sum. Entries of a short last
-    /// block past its particles must have vx = vy = 0 (they then add
-    /// exact zeros). The powers are formed for the whole block and each
+    /// velocities (vx, vy), to every vector's sum: the first `len` entries
+    /// hold particles; the velocities past them are zeroed here, so a short
+    /// last block's stale entries add exact zeros. The powers are formed for the whole block and each
     /// vector's sum is kept in four lanes (particle k in lane k mod 4,
     /// folded at the end of the block), so the loops vectorise; every code
     /// path calls this in particle order, so the sums are the same bits on
     /// each.
     #[inline(always)]
-    pub(crate) fn add_block(&self, sums: &mut [(f64, f64); MAX_EXTRA_VECTORS], block: &PhaseBlock) {
+    pub(crate) fn add_block(&self, sums: &mut [(f64, f64); MAX_EXTRA_VECTORS], block: &mut PhaseBlock, len: usize) {
         if self.vectors.is_empty() {
             return;
         }
-        let PhaseBlock { cx, sx, cy, sy, vx, vy } = block;
+        block.vx[len..].fill(0.0);
+        block.vy[len..].fill(0.0);
+        let PhaseBlock { cx, sx, cy, sy, vx, vy } = &*block;
         // Powers 0..=order of each shell-1 phase, per particle.
         let mut pxr = [[1.0; BATCH]; MAX_ORDER + 1];
         let mut pxi = [[0.0; BATCH]; MAX_ORDER + 1];

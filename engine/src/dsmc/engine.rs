@@ -449,9 +449,7 @@ impl DsmcEngine {
                 v2 += vx * vx + vy * vy;
                 (b.vx[k], b.vy[k]) = (vx, vy);
             }
-            b.vx[block.len()..].fill(0.0);
-            b.vy[block.len()..].fill(0.0);
-            self.modes.add_block(&mut sums, &b);
+            self.modes.add_block(&mut sums, &mut b, block.len());
         }
         let nf = self.n_fictive as f64;
         // Velocities to v_th, and the f^{-1/2} weight of docs/physics.md 4.

@@ -35,14 +35,12 @@ impl MdEngine {
             (b.vx[in_block], b.vy[in_block]) = (vx, vy);
             in_block += 1;
             if in_block == BATCH {
-                self.modes.add_block(&mut sums, &b);
+                self.modes.add_block(&mut sums, &mut b, BATCH);
                 in_block = 0;
             }
         }
         if in_block > 0 {
-            b.vx[in_block..].fill(0.0);
-            b.vy[in_block..].fill(0.0);
-            self.modes.add_block(&mut sums, &b);
+            self.modes.add_block(&mut sums, &mut b, in_block);
         }
         let n = self.disks.len() as f64;
         // T = m <|v - v_mean|^2> / 2 in 2D; v is in v_th = sqrt(2 T0), so
@@ -86,9 +84,7 @@ impl MdEngine {
                 v2 += vx * vx + vy * vy;
                 (b.vx[k], b.vy[k]) = (vx, vy);
             }
-            b.vx[block.len()..].fill(0.0);
-            b.vy[block.len()..].fill(0.0);
-            self.modes.add_block(&mut sums, &b);
+            self.modes.add_block(&mut sums, &mut b, block.len());
         }
         let n = self.disks.len() as f64;
         let temperature = v2 / n - (px * px + py * py) / (n * n);
