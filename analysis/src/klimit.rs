@@ -24,10 +24,21 @@
 //! the synthetic calibration (`analysis/tests/klimit.rs`) checks the errors
 //! that result.
 
+use serde::{Deserialize, Serialize};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use crate::AnalysisError;
 use crate::jackknife::Estimate;
+use crate::pipeline::Estimator;
+use crate::report::{PointReport, nan_if_null};
+
+/// The default cutoff in k~^2 = (|k| lambda0)^2 of the points fitted
+/// (`k2_max`). Hydrodynamics of the transverse mode holds while k lambda0
+/// is small; in the measured spectra (REPRODUCTION.md) the forms pass
+/// chi^2 up to k~^2 = 12 (k lambda0 = 3.5) with 1-2 % points, and a
+/// cutoff near the first shells of the largest stable box would leave a
+/// series too few points to choose between forms.
+pub const DEFAULT_K2_MAX: f64 = 12.0;
 
 /// A form passes when the probability of a larger chi^2 is at least this.
 pub const P_PASS: f64 = 0.05;
@@ -190,6 +201,138 @@ pub fn k_limit(points: &[KPoint], k2_max: f64) -> Result<KLimit, AnalysisError> 
         none_passed,
         fits,
     })
+}
+
+/// One form's fit as stored and printed (JSON; NaN reads back from `null`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelRecord {
+    /// `linear`, `quadratic` or `bounded`.
+    pub model: String,
+    /// The value at k = 0.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub intercept: f64,
+    /// Its statistical error.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub intercept_err: f64,
+    /// The parameters after the intercept.
+    pub params: Vec<f64>,
+    /// chi^2.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub chi2: f64,
+    /// Degrees of freedom.
+    pub dof: usize,
+    /// Probability of a larger chi^2.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub p_value: f64,
+    /// Whether chi^2 passes ([`P_PASS`]).
+    pub passes: bool,
+    /// Leave-one-out score (NaN: none).
+    #[serde(deserialize_with = "nan_if_null")]
+    pub cv_score: f64,
+}
+
+/// A [`KLimit`] as stored with a group and printed by `granflux klimit`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KLimitRecord {
+    /// The chosen form's value at k = 0.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub value: f64,
+    /// Its statistical error.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub stat_err: f64,
+    /// The model error (sqrt(total^2 - stat^2)).
+    #[serde(deserialize_with = "nan_if_null")]
+    pub model_err: f64,
+    /// The total error.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub total_err: f64,
+    /// The chosen form's name.
+    pub chosen: String,
+    /// No form passed chi^2.
+    pub none_passed: bool,
+    /// Points used.
+    pub n_points: usize,
+    /// The cutoff in k~^2.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub k2_max: f64,
+    /// Every form fitted, in [`KModel::ALL`] order.
+    pub models: Vec<ModelRecord>,
+}
+
+impl From<&KLimit> for KLimitRecord {
+    fn from(l: &KLimit) -> Self {
+        KLimitRecord {
+            value: l.value,
+            stat_err: l.stat_err,
+            model_err: l.model_err,
+            total_err: l.total_err,
+            chosen: l.chosen.name().to_string(),
+            none_passed: l.none_passed,
+            n_points: l.n_points,
+            k2_max: l.k2_max,
+            models: l
+                .fits
+                .iter()
+                .map(|f| ModelRecord {
+                    model: f.model.name().to_string(),
+                    intercept: f.intercept.value,
+                    intercept_err: f.intercept.err,
+                    params: f.params.clone(),
+                    chi2: f.chi2,
+                    dof: f.dof,
+                    p_value: f.p_value,
+                    passes: f.passes(),
+                    cv_score: f.cv_score,
+                })
+                .collect(),
+        }
+    }
+}
+
+impl KLimitRecord {
+    /// The record of form `model`, when it was fitted.
+    pub fn model(&self, model: KModel) -> Option<&ModelRecord> {
+        self.models.iter().find(|m| m.model == model.name())
+    }
+}
+
+/// The k -> 0 limits of c, nu~ and nu~' of one series, each or why not.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeriesLimits {
+    /// c_inf.
+    pub c: Result<KLimit, AnalysisError>,
+    /// nu~_inf.
+    pub nu_tilde: Result<KLimit, AnalysisError>,
+    /// nu~'_inf.
+    pub nu_tilde_prime: Result<KLimit, AnalysisError>,
+}
+
+/// The (c, nu~, nu~') points of one analysed (N, shell) on `estimator`'s
+/// route: c by the route ([`PointReport::c_estimator`] when it is the
+/// report's own estimator), nu~ and nu~' from the route's size point.
+pub fn route_points(k2: f64, report: &PointReport, estimator: Estimator) -> [KPoint; 3] {
+    let size = report.size_point(0, estimator);
+    let c = if report.estimator().ok() == Some(estimator) {
+        Estimate { value: report.c_estimator, err: report.c_estimator_err }
+    } else {
+        let (nu, nup) = (size.nu_tilde, size.nu_tilde_prime);
+        let value = nup.value / nu.value;
+        let rel = (nup.err / nup.value).hypot(nu.err / nu.value);
+        Estimate { value, err: (value * rel).abs() }
+    };
+    [
+        KPoint { k2, value: c.value, err: c.err },
+        KPoint { k2, value: size.nu_tilde.value, err: size.nu_tilde.err },
+        KPoint { k2, value: size.nu_tilde_prime.value, err: size.nu_tilde_prime.err },
+    ]
+}
+
+/// The three limits of a series from its analysed `(k~^2, report)` points
+/// (every shell of every size) on `estimator`'s route.
+pub fn series_limits(points: &[(f64, &PointReport)], estimator: Estimator, k2_max: f64) -> SeriesLimits {
+    let all: Vec<[KPoint; 3]> = points.iter().map(|(k2, r)| route_points(*k2, r, estimator)).collect();
+    let of = |i: usize| k_limit(&all.iter().map(|p| p[i]).collect::<Vec<_>>(), k2_max);
+    SeriesLimits { c: of(0), nu_tilde: of(1), nu_tilde_prime: of(2) }
 }
 
 fn score(f: &ModelFit) -> f64 {

@@ -22,7 +22,7 @@ use crate::theory::Theory;
 pub const NEAR_CRITICAL: f64 = 0.8;
 
 /// Reads a number that JSON may hold as `null` (NaN when written).
-fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+pub(crate) fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
@@ -525,6 +525,14 @@ pub struct ShellRecord {
 }
 
 impl PointRecord {
+    /// `(k~^2, analysis)` of every analysed shell, shell 1 first; `k_tilde_1`
+    /// is shell 1's k~ (the record holds neither N nor the density).
+    pub fn shell_reports(&self, k_tilde_1: f64) -> Vec<(f64, &PointReport)> {
+        std::iter::once((k_tilde_1 * k_tilde_1, &self.report))
+            .chain(self.shells.iter().filter_map(|s| s.report.as_ref().map(|r| (s.k_tilde * s.k_tilde, r))))
+            .collect()
+    }
+
     /// The record of `a` (see [`PointReport::new`]) with its correlation.
     pub fn new(a: &PointAnalysis, cfg: &AnalysisConfig, alpha: f64) -> Self {
         PointRecord {

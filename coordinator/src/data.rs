@@ -11,7 +11,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use granflux_analysis::pipeline::{AnalysisConfig, PointAnalysis, RunSeries, analyze_point};
+use granflux_analysis::klimit::{KLimit, k_limit, route_points, series_limits};
+use granflux_analysis::pipeline::{AnalysisConfig, Estimator, PointAnalysis, RunSeries, analyze_point};
 use granflux_analysis::report::{ExtrapolationReport, PointRecord, PointReport, ShellRecord};
 use granflux_analysis::transport::PointParams;
 use granflux_engine::{Sample, Shells};
@@ -19,8 +20,10 @@ use granflux_format::{RunSpec, TimeSeries, TimeSeriesWriter, read_timeseries};
 
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, SweepId};
+use crate::record::GroupKLimit;
 use crate::store::ChunkRow;
 use crate::sweep::AnalysisSettings;
+use crate::target::ShellAnalyses;
 
 /// Writes one chunk file; returns its path relative to `dir`.
 pub(crate) fn write_chunk(
@@ -241,4 +244,110 @@ pub(crate) fn analyze_runs(
 /// the paper's and every other route beside it).
 pub(crate) fn extrapolate_group(points: &[(usize, &PointReport)]) -> Result<ExtrapolationReport, CoordinatorError> {
     ExtrapolationReport::from_points(points).map_err(|e| CoordinatorError::InvalidData(format!("extrapolation: {e}")))
+}
+
+/// Shell 1's k~ of a point of `spec` (k lambda0 of the box's longest wave).
+fn k_tilde_1(spec: &RunSpec) -> f64 {
+    granflux_analysis::theory::Theory::new(spec.alpha, spec.n, spec.density).k_tilde
+}
+
+/// A point's analysis at every analysed shell, as the k -> 0 limit reads it.
+pub(crate) fn shell_analyses(spec: &RunSpec, record: &PointRecord) -> ShellAnalyses {
+    ShellAnalyses(record.shell_reports(k_tilde_1(spec)).into_iter().map(|(k2, r)| (k2, r.clone())).collect())
+}
+
+/// The k -> 0 limits of a group ([`series_limits`]) over every analysed
+/// (N, shell) point of its `(spec, analysis)` pairs, on `settings`' route
+/// and cutoff; `None` for a group without points.
+pub(crate) fn k_limit_group(points: &[(&RunSpec, &PointRecord)], settings: &AnalysisSettings) -> Option<GroupKLimit> {
+    let all: Vec<(f64, &PointReport)> = points.iter().flat_map(|(s, r)| r.shell_reports(k_tilde_1(s))).collect();
+    if all.is_empty() {
+        return None;
+    }
+    let limits = series_limits(&all, settings.estimator, settings.k2_max);
+    Some(GroupKLimit::new(&limits, settings.k2_max, all.len()))
+}
+
+/// The c_inf a `c_inf` target reads from a group's points: the k -> 0
+/// limit of c with its total error (statistical and model) when the points
+/// below the cutoff let at least two forms be fitted (4 or more points);
+/// otherwise the 1/N line of the shell-1 points with its statistical error
+/// (with 2 or 3 sizes of shell 1 no second form can test the line).
+pub(crate) fn target_c_inf(
+    points: &[(usize, &ShellAnalyses)],
+    estimator: Estimator,
+    k2_max: f64,
+) -> Option<(f64, f64)> {
+    let all: Vec<_> =
+        points.iter().flat_map(|(_, s)| s.0.iter().map(|(k2, r)| route_points(*k2, r, estimator)[0])).collect();
+    if let Ok(KLimit { value, total_err, fits, .. }) = k_limit(&all, k2_max)
+        && fits.len() >= 2
+    {
+        return Some((value, total_err)).filter(|(v, e)| v.is_finite() && e.is_finite());
+    }
+    let first: Vec<(usize, &PointReport)> =
+        points.iter().filter_map(|(n, s)| s.0.first().map(|(_, r)| (*n, r))).collect();
+    let mut distinct: Vec<usize> = first.iter().map(|(n, _)| *n).collect();
+    distinct.sort_unstable();
+    distinct.dedup();
+    if distinct.len() < 2 {
+        return None;
+    }
+    let x = extrapolate_group(&first).ok()?;
+    Some((x.c_inf, x.c_inf_err)).filter(|(v, e)| v.is_finite() && e.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A weighted-route report with c and nu~, nu~' on the line
+    /// nu~ = 0.2 + 0.01 k~^2, c = c0 + b k~^2 + q k~^4 (nu~' = c nu~).
+    fn report(k2: f64, c: f64, err: f64) -> PointReport {
+        let nu = 0.2 + 0.01 * k2;
+        PointReport {
+            estimator: "weighted".into(),
+            c_estimator: c,
+            c_estimator_err: err,
+            nu_tilde_w: nu,
+            nu_tilde_w_err: 0.002,
+            nu_tilde_prime_w: c * nu,
+            nu_tilde_prime_w_err: 0.002 * c,
+            ..Default::default()
+        }
+    }
+
+    /// A target reads the k -> 0 limit with its total error once the points
+    /// let a second form be fitted (4 or more), and the 1/N line of shell 1
+    /// before. Exact curved data (no noise): the line misses the intercept
+    /// and fails chi^2, the quadratic recovers it exactly, so the value is
+    /// the quadratic's and the error at least its statistical one; with
+    /// three shell-1 points only the line is possible and the target falls
+    /// back to the shell-1 line of nu~ and nu~' (`extrapolate_group`).
+    #[test]
+    fn a_target_reads_the_k_limit_when_two_forms_can_be_fitted() {
+        let c = |k2: f64| 1.10 + 0.02 * k2 - 0.001 * k2 * k2;
+        let shells =
+            |k1: f64, s: &[f64]| ShellAnalyses(s.iter().map(|&m| (m * k1, report(m * k1, c(m * k1), 0.002))).collect());
+        // Two sizes (k~_1^2 = 4 and 2) with shells 1, 2, 4, 5: 8 points.
+        let (a, b) = (shells(4.0, &[1.0, 2.0, 4.0, 5.0]), shells(2.0, &[1.0, 2.0, 4.0, 5.0]));
+        let (v, e) = target_c_inf(&[(1000, &a), (2000, &b)], Estimator::Weighted, 100.0).unwrap();
+        assert!((v - 1.10).abs() < 1e-9, "the quadratic's intercept, got {v}");
+        let quad = k_limit(
+            &a.0.iter().chain(&b.0).map(|(k2, r)| route_points(*k2, r, Estimator::Weighted)[0]).collect::<Vec<_>>(),
+            100.0,
+        )
+        .unwrap();
+        assert_eq!(quad.chosen, granflux_analysis::klimit::KModel::Quadratic);
+        assert_eq!(e, quad.total_err);
+        assert!(e >= quad.stat_err);
+        // Shell 1 only, three sizes: the 1/N line of nu~ and nu~'.
+        let one: Vec<ShellAnalyses> = [4.0, 2.0, 1.0].iter().map(|&k1| shells(k1, &[1.0])).collect();
+        let pts: Vec<(usize, &ShellAnalyses)> = [1000, 2000, 4000].into_iter().zip(&one).collect();
+        let (v1, e1) = target_c_inf(&pts, Estimator::Weighted, 100.0).unwrap();
+        let line = extrapolate_group(&pts.iter().map(|(n, s)| (*n, &s.0[0].1)).collect::<Vec<_>>()).unwrap();
+        assert_eq!((v1, e1), (line.c_inf, line.c_inf_err));
+        // One size of shell 1: nothing to extrapolate.
+        assert_eq!(target_c_inf(&pts[..1], Estimator::Weighted, 100.0), None);
+    }
 }

@@ -10,6 +10,7 @@
 
 use std::str::FromStr;
 
+use granflux_analysis::klimit::{KLimit, KLimitRecord, SeriesLimits};
 use granflux_analysis::report::ExtrapolationReport;
 use granflux_engine::Shells;
 use granflux_engine::dsmc::CollisionScheme;
@@ -211,6 +212,66 @@ pub struct GroupRecord {
     /// Cost of the planned runs not yet done.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub design_added_cost: Option<f64>,
+    /// The limit k -> 0 over every analysed (N, shell) point of the group.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k_limit: Option<GroupKLimit>,
+}
+
+/// One quantity's k -> 0 limit, or why it has none.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KLimitOutcome {
+    /// The limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limit: Option<KLimitRecord>,
+    /// Why there is none (too few points below the cutoff, ...).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+impl KLimitOutcome {
+    fn of(r: &Result<KLimit, granflux_analysis::AnalysisError>) -> Self {
+        match r {
+            Ok(l) => KLimitOutcome { limit: Some(KLimitRecord::from(l)), error: None },
+            Err(e) => KLimitOutcome { limit: None, error: Some(e.to_string()) },
+        }
+    }
+}
+
+/// A group's k -> 0 limits (`granflux_analysis::klimit`) of c, nu~ and
+/// nu~' on the points' route, from every analysed (N, shell) point with
+/// k~^2 <= `k2_max`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroupKLimit {
+    /// The cutoff in k~^2.
+    #[serde(default = "nan", deserialize_with = "nan_if_null")]
+    pub k2_max: f64,
+    /// Analysed (N, shell) points of the group, below the cutoff or not.
+    #[serde(default)]
+    pub n_candidates: usize,
+    /// c_inf.
+    pub c_inf: KLimitOutcome,
+    /// nu~_inf.
+    pub nu_tilde_inf: KLimitOutcome,
+    /// nu~'_inf.
+    pub nu_tilde_prime_inf: KLimitOutcome,
+}
+
+impl GroupKLimit {
+    /// The record of `limits`, fitted with cutoff `k2_max` over `n_candidates` points.
+    pub fn new(limits: &SeriesLimits, k2_max: f64, n_candidates: usize) -> Self {
+        GroupKLimit {
+            k2_max,
+            n_candidates,
+            c_inf: KLimitOutcome::of(&limits.c),
+            nu_tilde_inf: KLimitOutcome::of(&limits.nu_tilde),
+            nu_tilde_prime_inf: KLimitOutcome::of(&limits.nu_tilde_prime),
+        }
+    }
+
+    /// `(name, outcome)` of each quantity, in table order.
+    pub fn quantities(&self) -> [(&'static str, &KLimitOutcome); 3] {
+        [("c_inf", &self.c_inf), ("nu_tilde_inf", &self.nu_tilde_inf), ("nu_tilde_prime_inf", &self.nu_tilde_prime_inf)]
+    }
 }
 
 impl GroupRecord {
@@ -239,6 +300,7 @@ impl GroupRecord {
             design_projected_err: None,
             design_meets_goal: None,
             design_added_cost: None,
+            k_limit: None,
         }
     }
 }

@@ -35,6 +35,7 @@
 //! estimator = "weighted"  # route to c_inf: "weighted" (raw C(0), weighted-fit tau0; default), "raw", "fit" (the paper's), "integral"
 //! fit_window = "0.8:0.2"  # UPPER:LOWER fractions of C(0) (default), or instead:
 //! # fit_lags = "1.0:5.0"  # START:END lags in t*
+//! k2_max = 12.0           # the k -> 0 limit fits the (N, shell) points with k~^2 <= this (default 12)
 //! ```
 //!
 //! They are recorded with every point's analysis and every extrapolation.
@@ -78,6 +79,10 @@ use crate::target::{Goal, Quantity, Target};
 /// Largest number of jobs one sweep may expand to.
 pub(crate) const MAX_JOBS: u64 = 100_000;
 
+/// Largest `k2_max`: past k lambda0 = 10 a mode is no longer
+/// hydrodynamic in any sense the limit k -> 0 could use.
+pub(crate) const MAX_K2: f64 = 100.0;
+
 /// Largest number of runs per point.
 pub(crate) const MAX_SEEDS: u32 = 10_000;
 
@@ -117,6 +122,7 @@ struct SweepFile {
     estimator: Option<String>,
     fit_window: Option<String>,
     fit_lags: Option<String>,
+    k2_max: Option<f64>,
     scan: Vec<ScanFile>,
 }
 
@@ -130,12 +136,20 @@ pub struct AnalysisSettings {
     pub estimator: Estimator,
     /// Fit window.
     pub window: FitWindow,
+    /// The cutoff in k~^2 of the k -> 0 limit (`analysis::klimit`).
+    pub k2_max: f64,
 }
 
 impl Default for AnalysisSettings {
-    /// Both modes, the weighted estimator (raw C(0), weighted-fit tau0), window 0.8:0.2.
+    /// Both modes, the weighted estimator (raw C(0), weighted-fit tau0),
+    /// window 0.8:0.2, k~^2 <= 12 in the k -> 0 limit.
     fn default() -> Self {
-        AnalysisSettings { modes: Modes::default(), estimator: Estimator::default(), window: FitWindow::default() }
+        AnalysisSettings {
+            modes: Modes::default(),
+            estimator: Estimator::default(),
+            window: FitWindow::default(),
+            k2_max: granflux_analysis::klimit::DEFAULT_K2_MAX,
+        }
     }
 }
 
@@ -143,7 +157,7 @@ impl AnalysisSettings {
     /// What points stored before the settings existed were analysed with:
     /// the x mode only, the fitted C(0), window 0.8:0.2.
     pub fn legacy() -> Self {
-        AnalysisSettings { modes: Modes::X, estimator: Estimator::Fit, window: FitWindow::default() }
+        AnalysisSettings { modes: Modes::X, estimator: Estimator::Fit, ..AnalysisSettings::default() }
     }
 
     /// JSON as stored with a point: `{"modes", "estimator", "fit_window"}`
@@ -158,6 +172,7 @@ impl AnalysisSettings {
             estimator: Some(self.estimator.name().to_string()),
             fit_window,
             fit_lags,
+            k2_max: Some(self.k2_max).filter(|k| *k != granflux_analysis::klimit::DEFAULT_K2_MAX),
         };
         serde_json::to_string(&record).expect("settings serialise")
     }
@@ -166,7 +181,7 @@ impl AnalysisSettings {
     pub fn from_json(text: &str, source: &str) -> Result<Self, CoordinatorError> {
         let r: SettingsRecord =
             serde_json::from_str(text).map_err(|e| CoordinatorError::Storage(format!("{source}: {e}")))?;
-        settings(source, r.modes, r.estimator, r.fit_window, r.fit_lags)
+        settings(source, r.modes, r.estimator, (r.fit_window, r.fit_lags), r.k2_max)
     }
 }
 
@@ -181,6 +196,8 @@ struct SettingsRecord {
     fit_window: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     fit_lags: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    k2_max: Option<f64>,
 }
 
 fn pair(text: &str) -> Option<(f64, f64)> {
@@ -193,8 +210,8 @@ fn settings(
     source: &str,
     modes: Option<String>,
     estimator: Option<String>,
-    fit_window: Option<String>,
-    fit_lags: Option<String>,
+    (fit_window, fit_lags): (Option<String>, Option<String>),
+    k2_max: Option<f64>,
 ) -> Result<AnalysisSettings, CoordinatorError> {
     let mut out = AnalysisSettings::default();
     if let Some(m) = modes {
@@ -221,6 +238,17 @@ fn settings(
             out.window = FitWindow::lags(a, b).map_err(|_| bad(source, "fit_lags", format!("{w:?}"), allowed))?;
         }
         (None, None) => {}
+    }
+    if let Some(k) = k2_max {
+        if !(k.is_finite() && k > 0.0 && k <= MAX_K2) {
+            return Err(bad(
+                source,
+                "k2_max",
+                k,
+                &format!("must be a number > 0 and at most {MAX_K2} (units of k~^2 = (|k| lambda0)^2)"),
+            ));
+        }
+        out.k2_max = k;
     }
     Ok(out)
 }
@@ -545,8 +573,13 @@ pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits
         return Err(bad(source, "relax", file.relax, &format!("must be at most {MAX_RELAX} collisions per particle")));
     }
     let mut sweep_bytes: u64 = 0;
-    let analysis =
-        settings(source, file.modes.clone(), file.estimator.clone(), file.fit_window.clone(), file.fit_lags.clone())?;
+    let analysis = settings(
+        source,
+        file.modes.clone(),
+        file.estimator.clone(),
+        (file.fit_window.clone(), file.fit_lags.clone()),
+        file.k2_max,
+    )?;
     let shells = match file.shells {
         None => granflux_format::DEFAULT_SHELLS,
         Some(v) => granflux_engine::Shells::new(v).map_err(|e| match e {
@@ -1136,8 +1169,9 @@ collisions = ["paper", "ntc"]
         assert_eq!(s.analysis.modes, Modes::X);
         assert_eq!(s.analysis.estimator, Estimator::Integral);
         assert_eq!(s.analysis.window, FitWindow::Fractions { upper: 0.9, lower: 0.1 });
-        let s = parse(&format!("fit_lags = \"1:5\"\n{scan}")).unwrap();
+        let s = parse(&format!("fit_lags = \"1:5\"\nk2_max = 6.5\n{scan}")).unwrap();
         assert_eq!(s.analysis.window, FitWindow::Lags { start: 1.0, end: 5.0 });
+        assert_eq!(s.analysis.k2_max, 6.5);
         // Round trip through the stored JSON.
         for a in [s.analysis, AnalysisSettings::default(), AnalysisSettings::legacy()] {
             assert_eq!(AnalysisSettings::from_json(&a.to_json(), "stored").unwrap(), a);
@@ -1151,6 +1185,8 @@ collisions = ["paper", "ntc"]
             ("fit_lags = \"5:1\"", ["fit_lags = \"5:1\"", "START:END", "START < END"]),
             ("fit_lags = \"1:5\"\nfit_window = \"0.8:0.2\"", ["fit_lags", "not both", "fit_window"]),
             ("modes = 2", ["modes", "string", ""]),
+            ("k2_max = 0.0", ["k2_max = 0", "> 0", "k~^2"]),
+            ("k2_max = 1e3", ["k2_max = 1000", "at most 100", "k~^2"]),
         ] {
             let e = err(&format!("{line}\n{scan}"));
             for n in needles {

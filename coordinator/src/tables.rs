@@ -159,6 +159,9 @@ impl Table {
 
 /// The unit and description of a column, by name (shared by every table).
 fn column_doc(name: &str) -> (&'static str, String) {
+    if let Some(what) = k_column_doc(name) {
+        return ("", what);
+    }
     let stem = name.strip_suffix("_err").unwrap_or(name);
     let err = stem.len() != name.len();
     let (unit, what): (&str, &str) = match stem {
@@ -234,6 +237,8 @@ fn column_doc(name: &str) -> (&'static str, String) {
         "design_efficiency" => ("", "information per CPU relative to the group's best size"),
         "design_role" => ("", "grow, hold or costly"),
         "design_projected_err" => ("", "projected c_inf error of the design"),
+        "k2_max" => ("", "the cutoff in (k lambda0)^2 of the k -> 0 limit's points"),
+        "k_candidates" => ("", "analysed (N, shell) points of the group, below the cutoff or not"),
         _ => ("", ""),
     };
     let what = if what.is_empty() { name.replace('_', " ") } else { what.to_string() };
@@ -616,6 +621,77 @@ fn extrapolation_row(t: &mut Table, key: &str, v: &GroupRecord, control: Option<
     let alpha = Some(v.alpha).filter(|a| !a.is_nan());
     t.f("c_theory", alpha.map(granflux_analysis::theory::c_coloured_noise));
     t.f("c_theory_white", alpha.map(granflux_analysis::theory::c_white_noise));
+    k_limit_columns(t, v.k_limit.as_ref());
+}
+
+/// The quantities of the k -> 0 limit, in column order.
+const K_QUANTITIES: [&str; 3] = ["c_inf", "nu_tilde_inf", "nu_tilde_prime_inf"];
+
+/// The limit k -> 0 of a group (`GroupRecord::k_limit`): per quantity the
+/// chosen form's value with its total, statistical and model errors, the
+/// form, and every form's intercept, chi^2 and leave-one-out score.
+fn k_limit_columns(t: &mut Table, k: Option<&crate::record::GroupKLimit>) {
+    use granflux_analysis::klimit::KModel;
+    t.f("k2_max", k.map(|k| k.k2_max));
+    t.n("k_candidates", k.map(|k| k.n_candidates as u64));
+    for q in K_QUANTITIES {
+        let outcome = k.and_then(|k| k.quantities().into_iter().find(|(name, _)| *name == q).map(|(_, o)| o));
+        let l = outcome.and_then(|o| o.limit.as_ref());
+        t.f(&format!("{q}_k"), l.map(|l| l.value));
+        t.f(&format!("{q}_k_err"), l.map(|l| l.total_err));
+        t.f(&format!("{q}_k_stat_err"), l.map(|l| l.stat_err));
+        t.f(&format!("{q}_k_model_err"), l.map(|l| l.model_err));
+        t.s(&format!("{q}_k_form"), l.map(|l| l.chosen.clone()));
+        t.b(&format!("{q}_k_none_passed"), l.map(|l| l.none_passed));
+        t.n(&format!("{q}_k_n_points"), l.map(|l| l.n_points as u64));
+        t.s(&format!("{q}_k_error"), outcome.and_then(|o| o.error.clone()));
+        for m in KModel::ALL {
+            let f = l.and_then(|l| l.model(m));
+            let name = m.name();
+            t.f(&format!("{q}_k_{name}"), f.map(|f| f.intercept));
+            t.f(&format!("{q}_k_{name}_err"), f.map(|f| f.intercept_err));
+            t.f(&format!("{q}_k_{name}_chi2"), f.map(|f| f.chi2));
+            t.n(&format!("{q}_k_{name}_dof"), f.map(|f| f.dof as u64));
+            t.f(&format!("{q}_k_{name}_p"), f.map(|f| f.p_value));
+            t.f(&format!("{q}_k_{name}_cv"), f.map(|f| f.cv_score));
+        }
+    }
+}
+
+/// The description of a k -> 0 limit column (`{quantity}_k...`), if `name` is one.
+fn k_column_doc(name: &str) -> Option<String> {
+    let (q, rest) =
+        K_QUANTITIES.iter().find_map(|q| name.strip_prefix(q).and_then(|r| r.strip_prefix("_k")).map(|r| (*q, r)))?;
+    let what = match q {
+        "c_inf" => "c",
+        "nu_tilde_inf" => "nu~",
+        _ => "nu~'",
+    };
+    let limit = format!("the limit k -> 0 of {what} over every (N, shell) point with k~^2 <= k2_max");
+    let form = |m: &str| format!("the {m} form's intercept (of {limit})");
+    Some(match rest {
+        "" => format!("{limit}: the chosen form's value (the answer with a total error)"),
+        "_err" => format!("total error of {limit}: statistical and model (the spread of the forms that pass chi^2)"),
+        "_stat_err" => format!("statistical error of the chosen form of {limit}"),
+        "_model_err" => format!("model error of {limit}: what the other passing forms add to the statistical"),
+        "_form" => format!("the form chosen by leave-one-out for {limit}: linear, quadratic or bounded"),
+        "_none_passed" => format!("no form passed chi^2 (p >= 0.05) in {limit}"),
+        "_n_points" => format!("points fitted in {limit}"),
+        "_error" => format!("why there is no {limit}"),
+        other => {
+            let other = other.strip_prefix('_')?;
+            let (m, field) = other.split_once('_').map_or((other, ""), |(m, f)| (m, f));
+            match field {
+                "" => form(m),
+                "err" => format!("one standard error of {}", form(m)),
+                "chi2" => format!("chi^2 of the {m} form in {limit}"),
+                "dof" => format!("degrees of freedom of the {m} form in {limit}"),
+                "p" => format!("probability of a larger chi^2 for the {m} form in {limit}"),
+                "cv" => format!("leave-one-out score (sum of squared pulls) of the {m} form in {limit}"),
+                _ => return None,
+            }
+        }
+    })
 }
 
 /// The migration versions recorded in `dir`'s database and those this build
@@ -712,6 +788,12 @@ mod tests {
                 "extrapolations" => {
                     assert_eq!(field("c_inf_paper").unwrap(), DataType::Float64);
                     assert_eq!(field("n_points").unwrap(), DataType::Int64);
+                    assert_eq!(field("c_inf_k_err").unwrap(), DataType::Float64);
+                    assert_eq!(field("nu_tilde_inf_k_form").unwrap(), DataType::Utf8);
+                    assert_eq!(field("c_inf_k_bounded_chi2").unwrap(), DataType::Float64);
+                    assert_eq!(field("nu_tilde_prime_inf_k_quadratic_dof").unwrap(), DataType::Int64);
+                    let d = schema.field_with_name("c_inf_k_err").unwrap().metadata()["description"].clone();
+                    assert!(d.starts_with("total error of the limit k -> 0 of c"), "{d}");
                 }
                 _ => {}
             }

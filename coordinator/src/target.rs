@@ -250,9 +250,33 @@ pub(crate) fn point_decision(target: &Target, runs: u32, value: f64, err: f64) -
     Decision::More { index: 0, total }
 }
 
+/// An analysis a design can project to another run count (every error
+/// as 1/sqrt(runs), every covariance as 1/runs).
+pub(crate) trait Projectable: Clone {
+    /// The analysis as it would read from `runs_then` runs instead of `runs_now`.
+    fn projected(&self, runs_now: u32, runs_then: u32) -> Self;
+}
+
+impl Projectable for PointReport {
+    fn projected(&self, runs_now: u32, runs_then: u32) -> Self {
+        self.scaled(runs_now, runs_then)
+    }
+}
+
+/// A point's analysis at every shell, as the k -> 0 limit of a `c_inf`
+/// target reads it: `(k~^2, analysis)`, shell 1 first.
+#[derive(Debug, Clone)]
+pub(crate) struct ShellAnalyses(pub Vec<(f64, PointReport)>);
+
+impl Projectable for ShellAnalyses {
+    fn projected(&self, runs_now: u32, runs_then: u32) -> Self {
+        ShellAnalyses(self.0.iter().map(|(k2, r)| (*k2, r.scaled(runs_now, runs_then))).collect())
+    }
+}
+
 /// One point of a group for the `c_inf` decision.
 #[derive(Debug, Clone)]
-pub(crate) struct GroupPoint {
+pub(crate) struct GroupPoint<A = PointReport> {
     /// Its N.
     pub n: usize,
     /// Runs analysed.
@@ -262,7 +286,7 @@ pub(crate) struct GroupPoint {
     pub run_cost: f64,
     /// Its analysis (nu~, nu~', their errors and covariance on every
     /// route), when it has one.
-    pub analysis: Option<PointReport>,
+    pub analysis: Option<A>,
 }
 
 /// The cost of one run in particle-t* (times f for DSMC's f N fictive
@@ -338,24 +362,24 @@ pub(crate) struct Design {
 
 /// The points' analyses, or `None` while one of them has none (then no
 /// extrapolation is usable).
-fn bases(points: &[GroupPoint]) -> Option<Vec<PointReport>> {
+fn bases<A: Clone>(points: &[GroupPoint<A>]) -> Option<Vec<A>> {
     points.iter().map(|p| p.analysis.clone()).collect()
 }
 
 /// The c_inf error projected with point i at `totals[i]` runs.
-fn projected_err(
-    points: &[GroupPoint],
-    bases: &[PointReport],
+fn projected_err<A: Projectable>(
+    points: &[GroupPoint<A>],
+    bases: &[A],
     totals: &[u32],
-    extrapolate: &impl Fn(&[(usize, &PointReport)]) -> Option<(f64, f64)>,
+    extrapolate: &impl Fn(&[(usize, &A)]) -> Option<(f64, f64)>,
 ) -> Option<f64> {
-    let trials: Vec<PointReport> = points
+    let trials: Vec<A> = points
         .iter()
         .zip(bases)
         .zip(totals)
-        .map(|((p, b), t)| if *t == p.runs { b.clone() } else { b.scaled(p.runs, *t) })
+        .map(|((p, b), t)| if *t == p.runs { b.clone() } else { b.projected(p.runs, *t) })
         .collect();
-    let pairs: Vec<(usize, &PointReport)> = points.iter().zip(&trials).map(|(p, a)| (p.n, a)).collect();
+    let pairs: Vec<(usize, &A)> = points.iter().zip(&trials).map(|(p, a)| (p.n, a)).collect();
     extrapolate(&pairs).map(|(_, e)| e).filter(|e| e.is_finite())
 }
 
@@ -369,13 +393,13 @@ fn step(runs: u32) -> u32 {
 /// within `max_runs`) with the largest projected reduction of Var(c_inf)
 /// per unit cost, until the projected error meets the goal or no step
 /// helps. `None` without a usable extrapolation.
-pub(crate) fn design(
+pub(crate) fn design<A: Projectable>(
     target: &Target,
-    points: &[GroupPoint],
-    extrapolate: impl Fn(&[(usize, &PointReport)]) -> Option<(f64, f64)>,
+    points: &[GroupPoint<A>],
+    extrapolate: impl Fn(&[(usize, &A)]) -> Option<(f64, f64)>,
 ) -> Option<Design> {
     let bases = bases(points)?;
-    let pairs: Vec<(usize, &PointReport)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
+    let pairs: Vec<(usize, &A)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
     let (value, err0) = extrapolate(&pairs)?;
     if !err0.is_finite() || points.iter().any(|p| p.runs == 0 || p.run_cost.is_nan() || p.run_cost <= 0.0) {
         return None;
@@ -438,13 +462,13 @@ pub(crate) fn design(
 /// The decision for a group-level (`c_inf`) target. `extrapolate` maps
 /// (N, analysis) pairs to the c_inf estimate (value, err); it is passed in so
 /// this stays a pure function testable with any fit.
-pub(crate) fn group_decision(
+pub(crate) fn group_decision<A: Projectable>(
     target: &Target,
-    points: &[GroupPoint],
-    extrapolate: impl Fn(&[(usize, &PointReport)]) -> Option<(f64, f64)>,
+    points: &[GroupPoint<A>],
+    extrapolate: impl Fn(&[(usize, &A)]) -> Option<(f64, f64)>,
 ) -> Decision {
     let bases = bases(points).unwrap_or_default();
-    let pairs: Vec<(usize, &PointReport)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
+    let pairs: Vec<(usize, &A)> = points.iter().zip(&bases).map(|(p, a)| (p.n, a)).collect();
     let usable = if bases.len() == points.len() { extrapolate(&pairs) } else { None };
     let Some((value, err)) = usable else {
         // No usable extrapolation: grow the smallest point that may grow.

@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use granflux_analysis::klimit::{KLimit, KPoint, k_limit};
+use granflux_analysis::klimit::{KLimit, KLimitRecord, KPoint, k_limit};
 use serde_json::{Value, json};
 
 use crate::cmd::extrapolate::{AmplitudeArg, Point, is_parquet, read_json, read_parquet};
@@ -23,7 +23,7 @@ pub(crate) struct KlimitArgs {
     #[arg(required = true)]
     files: Vec<PathBuf>,
     /// Points with k~^2 above this are left out (units of k~^2 = (|k| lambda0)^2).
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, default_value_t = granflux_analysis::klimit::DEFAULT_K2_MAX)]
     k2_max: f64,
     /// Which route: weighted (the default), raw, fit (the paper's) or integral.
     #[arg(long, value_enum, default_value = "weighted")]
@@ -34,34 +34,7 @@ pub(crate) struct KlimitArgs {
 }
 
 fn limit_json(l: &KLimit) -> Value {
-    let fits: Vec<Value> = l
-        .fits
-        .iter()
-        .map(|f| {
-            json!({
-                "model": f.model.name(),
-                "intercept": f.intercept.value,
-                "intercept_err": f.intercept.err,
-                "params": f.params,
-                "chi2": f.chi2,
-                "dof": f.dof,
-                "p_value": f.p_value,
-                "passes": f.passes(),
-                "cv_score": f.cv_score,
-            })
-        })
-        .collect();
-    json!({
-        "value": l.value,
-        "stat_err": l.stat_err,
-        "model_err": l.model_err,
-        "total_err": l.total_err,
-        "chosen": l.chosen.name(),
-        "none_passed": l.none_passed,
-        "n_points": l.n_points,
-        "k2_max": l.k2_max,
-        "models": fits,
-    })
+    serde_json::to_value(KLimitRecord::from(l)).expect("a k-limit record serialises")
 }
 
 pub(crate) fn run(args: KlimitArgs) -> anyhow::Result<()> {

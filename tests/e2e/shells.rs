@@ -64,7 +64,7 @@ fn a_sweep_serves_one_row_per_point_and_shell() {
     let sweep = dir.path().join("s.toml");
     std::fs::write(
         &sweep,
-        "name = \"shells\"\ntau = 200.0\nsample_interval = 0.05\nrelax = 5.0\nseeds = 3\nshells = 5\n\
+        "name = \"shells\"\ntau = 200.0\nsample_interval = 0.05\nrelax = 5.0\nseeds = 3\nshells = 5\nk2_max = 100.0\n\
          [[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [300, 500]\n",
     )
     .unwrap();
@@ -117,4 +117,24 @@ fn a_sweep_serves_one_row_per_point_and_shell() {
     let c = &series[0]["c_inf"];
     assert!(c["value"].as_f64().unwrap().is_finite() && c["total_err"].as_f64().unwrap() > 0.0, "{c}");
     assert_eq!(c["models"].as_array().unwrap().len(), 3);
+    // The sweep's extrapolations table carries the same limits: the
+    // coordinator fits the stored analyses, klimit the pulled table, so
+    // agreement to rounding checks that table and store hold the same
+    // points and route, and that the sweep's k2_max reached the fit.
+    let x = pull("extrapolations");
+    assert_eq!(x["k2_max"], [100.0]);
+    assert_eq!(x["k_candidates"], [8.0]);
+    for (q, col) in
+        [("c_inf", "c_inf_k"), ("nu_tilde_inf", "nu_tilde_inf_k"), ("nu_tilde_prime_inf", "nu_tilde_prime_inf_k")]
+    {
+        let l = &series[0][q];
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1e-12);
+        assert!(close(x[col][0], l["value"].as_f64().unwrap()), "{q}: table {} vs klimit {l}", x[col][0]);
+        assert!(close(x[&format!("{col}_err")][0], l["total_err"].as_f64().unwrap()), "{q} total error");
+        assert!(close(x[&format!("{col}_stat_err")][0], l["stat_err"].as_f64().unwrap()), "{q} stat error");
+        assert_eq!(x[&format!("{col}_n_points")], [8.0]);
+        assert!(x[&format!("{col}_err")][0] >= x[&format!("{col}_stat_err")][0]);
+        let linear = l["models"][0]["intercept"].as_f64().unwrap();
+        assert!(close(x[&format!("{col}_linear")][0], linear), "{q} linear form");
+    }
 }

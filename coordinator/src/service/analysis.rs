@@ -3,7 +3,9 @@
 
 use super::*;
 use crate::record::{DesignEntry, GroupRecord};
-use granflux_analysis::report::PointReport;
+use crate::target::ShellAnalyses;
+use granflux_analysis::report::{ExtrapolationReport, PointRecord, PointReport};
+use granflux_format::RunSpec;
 
 impl Coordinator {
     /// Counts a pending analysis and runs it in the background. Returns a
@@ -95,33 +97,44 @@ impl Coordinator {
             };
             self.enact(point, point_decision(&t, runs, value, err)).await?;
         }
-        // The group's extrapolation, once every point of it is analysed.
+        // The group's extrapolation, once every point of it is analysed:
+        // the 1/N line of shell 1 (two sizes or more) and the limit k -> 0
+        // over every (N, shell) point.
         let group: Vec<_> = store.points(Some(sweep)).await?.into_iter().filter(|p| p.group_key == group_key).collect();
-        let analysed: Vec<(usize, &PointReport)> =
-            group.iter().filter_map(|p| p.analysis.as_ref().map(|a| (p.spec.n, &a.report))).collect();
-        let mut distinct: Vec<usize> = analysed.iter().map(|(n, _)| *n).collect();
-        distinct.dedup();
-        if analysed.len() == group.len() && distinct.len() >= 2 {
-            match data::extrapolate_group(&analysed) {
-                Ok(fit) => {
-                    let max_ratio = analysed.iter().map(|(_, a)| a.n_over_n_critical).fold(0.0f64, f64::max);
-                    let v = GroupRecord::new(
-                        fit,
-                        &spec,
-                        group_typed.cells.is_some(),
-                        group_typed.fictive_per_cell,
-                        max_ratio,
-                    );
-                    store.set_extrapolation(sweep, &group_key, &v).await?;
-                    if let Some(s) = self.inner.state.lock().await.sweeps.get_mut(&sweep) {
-                        s.extrapolated.insert(group_key.clone());
+        let records: Vec<(&RunSpec, &PointRecord)> =
+            group.iter().filter_map(|p| p.analysis.as_ref().map(|a| (&p.spec, a))).collect();
+        if records.len() == group.len() {
+            let analysed: Vec<(usize, &PointReport)> = records.iter().map(|(s, a)| (s.n, &a.report)).collect();
+            let mut distinct: Vec<usize> = analysed.iter().map(|(n, _)| *n).collect();
+            distinct.sort_unstable();
+            distinct.dedup();
+            let k_limit = data::k_limit_group(&records, &settings);
+            let has_k_limit = k_limit.as_ref().is_some_and(|k| k.c_inf.limit.is_some());
+            let fit = if distinct.len() >= 2 {
+                match data::extrapolate_group(&analysed) {
+                    Ok(fit) => Some(fit),
+                    Err(e) => {
+                        let mut st = self.inner.state.lock().await;
+                        if let Some(s) = st.sweeps.get_mut(&sweep) {
+                            push_error(s, format!("extrapolation of {group_key}: {e}"));
+                        }
+                        None
                     }
                 }
-                Err(e) => {
-                    let mut st = self.inner.state.lock().await;
-                    if let Some(s) = st.sweeps.get_mut(&sweep) {
-                        push_error(s, format!("extrapolation of {group_key}: {e}"));
-                    }
+            } else if has_k_limit {
+                // One size with shells: no 1/N line, the k -> 0 limit alone.
+                Some(ExtrapolationReport { estimator: settings.estimator.name().to_string(), ..Default::default() })
+            } else {
+                None
+            };
+            if let Some(fit) = fit {
+                let max_ratio = analysed.iter().map(|(_, a)| a.n_over_n_critical).fold(0.0f64, f64::max);
+                let mut v =
+                    GroupRecord::new(fit, &spec, group_typed.cells.is_some(), group_typed.fictive_per_cell, max_ratio);
+                v.k_limit = k_limit;
+                store.set_extrapolation(sweep, &group_key, &v).await?;
+                if let Some(s) = self.inner.state.lock().await.sweeps.get_mut(&sweep) {
+                    s.extrapolated.insert(group_key.clone());
                 }
             }
         }
@@ -159,26 +172,23 @@ impl Coordinator {
             (sweep, group_key, t, members)
         };
         let rows = self.inner.store.points(Some(sweep)).await?;
-        let group: Vec<GroupPoint> = members
+        let settings = rows.iter().find(|r| r.group_key == group_key).map(|r| r.settings).unwrap_or_default();
+        let group: Vec<GroupPoint<ShellAnalyses>> = members
             .iter()
             .map(|(id, n, runs, cost)| GroupPoint {
                 n: *n,
                 runs: *runs,
                 run_cost: *cost,
-                analysis: rows.iter().find(|r| r.id == *id).and_then(|r| r.analysis.as_ref().map(|a| a.report.clone())),
+                analysis: rows
+                    .iter()
+                    .find(|r| r.id == *id)
+                    .and_then(|r| r.analysis.as_ref().map(|a| data::shell_analyses(&r.spec, a))),
             })
             .collect();
-        let fit = |pts: &[(usize, &PointReport)]| {
-            let mut distinct: Vec<usize> = pts.iter().map(|(n, _)| *n).collect();
-            distinct.sort_unstable();
-            distinct.dedup();
-            if distinct.len() < 2 {
-                return None;
-            }
-            let x = data::extrapolate_group(pts).ok()?;
-            Some((x.c_inf, x.c_inf_err)).filter(|(v, e)| v.is_finite() && e.is_finite())
-        };
-        let analysed: Option<Vec<(usize, &PointReport)>> =
+        // The k -> 0 limit with its total error where the group's (N, shell)
+        // points allow it, else the 1/N line (`data::target_c_inf`).
+        let fit = |pts: &[(usize, &ShellAnalyses)]| data::target_c_inf(pts, settings.estimator, settings.k2_max);
+        let analysed: Option<Vec<(usize, &ShellAnalyses)>> =
             group.iter().map(|g| g.analysis.as_ref().map(|a| (g.n, a))).collect();
         let progress = analysed.and_then(|pts| fit(&pts));
         if let Some(plan) = design(&target, &group, fit) {
@@ -212,7 +222,7 @@ impl Coordinator {
         &self,
         sweep: SweepId,
         group_key: &str,
-        group: &[GroupPoint],
+        group: &[GroupPoint<ShellAnalyses>],
         plan: &Design,
     ) -> Result<(), CoordinatorError> {
         let rows = self.inner.store.extrapolations(sweep).await?;
