@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Tables and plots of REPRODUCTION.md and of the "Run time against error"
+"""Tables and plots of docs/reproduction-log.md (sections 1-5) and of the "Run time against error"
 section of docs/benchmarks-log.md (summary in BENCHMARKS.md), from one sweep
 of examples/paper-2h.toml.
 

@@ -12,6 +12,17 @@
 //!   stays finite at large k (d profiled on a grid, then refined; the
 //!   errors from the full three-parameter curvature at the optimum).
 //!
+//! and each of them jointly in (N, k) (`linear_box`, `linear_box2`, ...):
+//! plus e (N / N_c)^p, p = 1 or 2, the box's distance to the shear
+//! instability. Shell s of a box of N and shell 1 of N / s have the same k
+//! but not the same box: measured at alpha = 0.8 (REPRODUCTION.md), c at
+//! fixed k grows with N / N_c, the longest waves of a box near the
+//! instability being strongly enhanced and coupled to the others. The
+//! joint forms take that out, so the intercept a is the limit k -> 0 of a
+//! box far from the instability. Where every point has the same N / N_c
+//! (one size, or alpha = 1 where N_c is infinite) the box term is not
+//! determined and the joint forms are not fitted.
+//!
 //! Each form's leave-one-out score is the sum over points of the squared
 //! pull of the point against the fit made without it. The chosen form has
 //! the lowest score among those whose chi^2 passes (p >= [`P_PASS`]); the
@@ -52,9 +63,12 @@ pub struct KPoint {
     pub value: f64,
     /// Its standard error (> 0).
     pub err: f64,
+    /// N / N_c of the point's box (0 at alpha = 1, where N_c is infinite).
+    pub box_ratio: f64,
 }
 
-/// The forms fitted.
+/// The forms fitted: a shape in k~^2, alone or with a box term
+/// e (N / N_c)^p (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KModel {
     /// y = a + b k~^2.
@@ -63,25 +77,88 @@ pub enum KModel {
     Quadratic,
     /// y = a + b k~^2 / (1 + d k~^2).
     Bounded,
+    /// Linear plus e N / N_c.
+    LinearBox,
+    /// Quadratic plus e N / N_c.
+    QuadraticBox,
+    /// Bounded plus e N / N_c.
+    BoundedBox,
+    /// Linear plus e (N / N_c)^2.
+    LinearBox2,
+    /// Quadratic plus e (N / N_c)^2.
+    QuadraticBox2,
+    /// Bounded plus e (N / N_c)^2.
+    BoundedBox2,
+}
+
+/// The shape in k~^2 of a form.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shape {
+    Linear,
+    Quadratic,
+    Bounded,
 }
 
 impl KModel {
-    /// Every form, in order of complexity.
-    pub const ALL: [KModel; 3] = [KModel::Linear, KModel::Quadratic, KModel::Bounded];
+    /// Every form, the shapes alone first.
+    pub const ALL: [KModel; 9] = [
+        KModel::Linear,
+        KModel::Quadratic,
+        KModel::Bounded,
+        KModel::LinearBox,
+        KModel::QuadraticBox,
+        KModel::BoundedBox,
+        KModel::LinearBox2,
+        KModel::QuadraticBox2,
+        KModel::BoundedBox2,
+    ];
 
-    /// `linear`, `quadratic` or `bounded` (table values and column prefixes).
+    /// `linear`, `quadratic`, `bounded`, with `_box` or `_box2` for the
+    /// joint forms (table values and column names).
     pub fn name(self) -> &'static str {
         match self {
             KModel::Linear => "linear",
             KModel::Quadratic => "quadratic",
             KModel::Bounded => "bounded",
+            KModel::LinearBox => "linear_box",
+            KModel::QuadraticBox => "quadratic_box",
+            KModel::BoundedBox => "bounded_box",
+            KModel::LinearBox2 => "linear_box2",
+            KModel::QuadraticBox2 => "quadratic_box2",
+            KModel::BoundedBox2 => "bounded_box2",
+        }
+    }
+
+    fn shape(self) -> Shape {
+        match self {
+            KModel::Linear | KModel::LinearBox | KModel::LinearBox2 => Shape::Linear,
+            KModel::Quadratic | KModel::QuadraticBox | KModel::QuadraticBox2 => Shape::Quadratic,
+            KModel::Bounded | KModel::BoundedBox | KModel::BoundedBox2 => Shape::Bounded,
+        }
+    }
+
+    /// The power p of the box term, 0 for none.
+    pub fn box_power(self) -> i32 {
+        match self {
+            KModel::Linear | KModel::Quadratic | KModel::Bounded => 0,
+            KModel::LinearBox | KModel::QuadraticBox | KModel::BoundedBox => 1,
+            _ => 2,
         }
     }
 
     fn n_params(self) -> usize {
-        match self {
-            KModel::Linear => 2,
-            KModel::Quadratic | KModel::Bounded => 3,
+        let shape = match self.shape() {
+            Shape::Linear => 2,
+            Shape::Quadratic | Shape::Bounded => 3,
+        };
+        shape + usize::from(self.box_power() > 0)
+    }
+
+    /// The box term's regressor of a point (0 without one).
+    fn box_of(self, p: &KPoint) -> f64 {
+        match self.box_power() {
+            0 => 0.0,
+            k => p.box_ratio.powi(k),
         }
     }
 }
@@ -93,7 +170,8 @@ pub struct ModelFit {
     pub model: KModel,
     /// The value at k = 0 and its statistical error.
     pub intercept: Estimate,
-    /// The parameters after the intercept (b, then q or d).
+    /// The parameters after the intercept (b, then q or d, then the box
+    /// term's e).
     pub params: Vec<f64>,
     /// chi^2 of the fit.
     pub chi2: f64,
@@ -147,7 +225,14 @@ pub fn k_limit(points: &[KPoint], k2_max: f64) -> Result<KLimit, AnalysisError> 
     }
     let used: Vec<KPoint> = points.iter().copied().filter(|p| p.k2 <= k2_max).collect();
     for p in &used {
-        if !(p.k2.is_finite() && p.k2 >= 0.0 && p.value.is_finite() && p.err.is_finite() && p.err > 0.0) {
+        if !(p.k2.is_finite()
+            && p.k2 >= 0.0
+            && p.value.is_finite()
+            && p.err.is_finite()
+            && p.err > 0.0
+            && p.box_ratio.is_finite()
+            && p.box_ratio >= 0.0)
+        {
             return Err(AnalysisError::invalid(
                 "point",
                 format!("k2 = {}, value = {}, err = {}", p.k2, p.value, p.err),
@@ -320,10 +405,11 @@ pub fn route_points(k2: f64, report: &PointReport, estimator: Estimator) -> [KPo
         let rel = (nup.err / nup.value).hypot(nu.err / nu.value);
         Estimate { value, err: (value * rel).abs() }
     };
+    let box_ratio = if report.n_over_n_critical.is_finite() { report.n_over_n_critical } else { 0.0 };
     [
-        KPoint { k2, value: c.value, err: c.err },
-        KPoint { k2, value: size.nu_tilde.value, err: size.nu_tilde.err },
-        KPoint { k2, value: size.nu_tilde_prime.value, err: size.nu_tilde_prime.err },
+        KPoint { k2, value: c.value, err: c.err, box_ratio },
+        KPoint { k2, value: size.nu_tilde.value, err: size.nu_tilde.err, box_ratio },
+        KPoint { k2, value: size.nu_tilde_prime.value, err: size.nu_tilde_prime.err, box_ratio },
     ]
 }
 
@@ -340,10 +426,14 @@ fn score(f: &ModelFit) -> f64 {
 }
 
 /// The fit of one form with its chi^2 and leave-one-out score, or None when
-/// there are not more points than parameters.
+/// the points do not determine it (see the first lines).
 fn fit_model(model: KModel, points: &[KPoint]) -> Option<ModelFit> {
     let p = model.n_params();
-    if points.len() <= p {
+    // The line from 3 points; a form of more parameters only with 2 degrees
+    // of freedom or more: with one, its leave-one-out fits interpolate and
+    // an undetermined form (measured: a 4-parameter joint form through 5
+    // points, intercept error 2.6e5) can win the choice.
+    if points.len() <= p || (p > 2 && points.len() < p + 2) {
         return None;
     }
     let (params, cov, chi2) = solve(model, points)?;
@@ -357,7 +447,7 @@ fn fit_model(model: KModel, points: &[KPoint]) -> Option<ModelFit> {
             break;
         }
         match solve(model, &rest) {
-            Some((q, _, _)) => cv += ((points[i].value - eval(model, &q, points[i].k2)) / points[i].err).powi(2),
+            Some((q, _, _)) => cv += ((points[i].value - eval(model, &q, &points[i])) / points[i].err).powi(2),
             None => {
                 cv = f64::NAN;
                 break;
@@ -375,34 +465,42 @@ fn fit_model(model: KModel, points: &[KPoint]) -> Option<ModelFit> {
     })
 }
 
-fn eval(model: KModel, q: &[f64], k2: f64) -> f64 {
-    match model {
-        KModel::Linear => q[0] + q[1] * k2,
-        KModel::Quadratic => q[0] + q[1] * k2 + q[2] * k2 * k2,
-        KModel::Bounded => q[0] + q[1] * k2 / (1.0 + q[2] * k2),
-    }
+fn eval(model: KModel, q: &[f64], p: &KPoint) -> f64 {
+    let k2 = p.k2;
+    let (shape, used) = match model.shape() {
+        Shape::Linear => (q[0] + q[1] * k2, 2),
+        Shape::Quadratic => (q[0] + q[1] * k2 + q[2] * k2 * k2, 3),
+        Shape::Bounded => (q[0] + q[1] * k2 / (1.0 + q[2] * k2), 3),
+    };
+    if model.box_power() > 0 { shape + q[used] * model.box_of(p) } else { shape }
 }
 
 /// (parameters, covariance, chi^2), or None when the system is singular.
 fn solve(model: KModel, points: &[KPoint]) -> Option<(Vec<f64>, Vec<Vec<f64>>, f64)> {
-    match model {
-        KModel::Linear => linear_lsq(points, &|k2| vec![1.0, k2]),
-        KModel::Quadratic => linear_lsq(points, &|k2| vec![1.0, k2, k2 * k2]),
-        KModel::Bounded => bounded(points),
+    let with_box = |mut row: Vec<f64>, p: &KPoint| {
+        if model.box_power() > 0 {
+            row.push(model.box_of(p));
+        }
+        row
+    };
+    match model.shape() {
+        Shape::Linear => linear_lsq(points, &|p| with_box(vec![1.0, p.k2], p)),
+        Shape::Quadratic => linear_lsq(points, &|p| with_box(vec![1.0, p.k2, p.k2 * p.k2], p)),
+        Shape::Bounded => bounded(model, points),
     }
 }
 
 fn chi2_of(model: KModel, q: &[f64], points: &[KPoint]) -> f64 {
-    points.iter().map(|p| ((p.value - eval(model, q, p.k2)) / p.err).powi(2)).sum()
+    points.iter().map(|p| ((p.value - eval(model, q, p)) / p.err).powi(2)).sum()
 }
 
-/// Weighted linear least squares in the basis `basis(k2)`.
-fn linear_lsq(points: &[KPoint], basis: &dyn Fn(f64) -> Vec<f64>) -> Option<(Vec<f64>, Vec<Vec<f64>>, f64)> {
-    let p = basis(0.0).len();
+/// Weighted linear least squares in the basis `basis(point)`.
+fn linear_lsq(points: &[KPoint], basis: &dyn Fn(&KPoint) -> Vec<f64>) -> Option<(Vec<f64>, Vec<Vec<f64>>, f64)> {
+    let p = basis(&points[0]).len();
     let mut a = vec![vec![0.0; p]; p];
     let mut rhs = vec![0.0; p];
     for pt in points {
-        let f = basis(pt.k2);
+        let f = basis(pt);
         let w = 1.0 / (pt.err * pt.err);
         for i in 0..p {
             rhs[i] += w * f[i] * pt.value;
@@ -416,7 +514,7 @@ fn linear_lsq(points: &[KPoint], basis: &dyn Fn(f64) -> Vec<f64>) -> Option<(Vec
     let chi2: f64 = points
         .iter()
         .map(|pt| {
-            let f = basis(pt.k2);
+            let f = basis(pt);
             let y: f64 = f.iter().zip(&q).map(|(x, c)| x * c).sum();
             ((pt.value - y) / pt.err).powi(2)
         })
@@ -428,9 +526,19 @@ fn linear_lsq(points: &[KPoint], basis: &dyn Fn(f64) -> Vec<f64>) -> Option<(Vec
 /// over a log grid, refined by golden-section search, and the covariance of
 /// (a, b, d) is the inverse of J^T W J at the optimum (d held at 0 when the
 /// optimum sits there, where the form is the line).
-fn bounded(points: &[KPoint]) -> Option<(Vec<f64>, Vec<Vec<f64>>, f64)> {
+fn bounded(model: KModel, points: &[KPoint]) -> Option<(Vec<f64>, Vec<Vec<f64>>, f64)> {
     let k2_max = points.iter().map(|p| p.k2).fold(0.0, f64::max).max(1e-12);
-    let at = |d: f64| linear_lsq(points, &|k2| vec![1.0, k2 / (1.0 + d * k2)]).map(|(q, _, c)| (q, c));
+    let boxed = model.box_power() > 0;
+    let at = |d: f64| {
+        linear_lsq(points, &|p| {
+            let mut row = vec![1.0, p.k2 / (1.0 + d * p.k2)];
+            if boxed {
+                row.push(model.box_of(p));
+            }
+            row
+        })
+        .map(|(q, _, c)| (q, c))
+    };
     // d from 0 to 1e3 / k2_max: past that the form is flat over the data.
     let grid: Vec<f64> =
         std::iter::once(0.0).chain((0..=60).map(|i| 1e-3 * 10f64.powf(i as f64 / 10.0) / k2_max)).collect();
@@ -458,26 +566,31 @@ fn bounded(points: &[KPoint]) -> Option<(Vec<f64>, Vec<Vec<f64>>, f64)> {
     }
     let d = if best.0 == 0 && at(0.0)?.1 <= at(0.5 * (lo + hi))?.1 { 0.0 } else { 0.5 * (lo + hi) };
     let (ab, _) = at(d)?;
-    let q = vec![ab[0], ab[1], d];
-    let chi2 = chi2_of(KModel::Bounded, &q, points);
-    // Curvature: J rows (1, k2 / (1 + d k2), -b k2^2 / (1 + d k2)^2).
-    let n_free = if d > 0.0 { 3 } else { 2 };
-    let mut jtj = vec![vec![0.0; n_free]; n_free];
+    // Parameters (a, b, d[, e]).
+    let mut q = vec![ab[0], ab[1], d];
+    if boxed {
+        q.push(ab[2]);
+    }
+    let chi2 = chi2_of(model, &q, points);
+    // Curvature: J rows (1, k2 / (1 + d k2), -b k2^2 / (1 + d k2)^2[, box]),
+    // without the d column when d sits at its bound 0 (the form is then the line).
+    let free: Vec<usize> = (0..q.len()).filter(|&j| j != 2 || d > 0.0).collect();
+    let mut jtj = vec![vec![0.0; free.len()]; free.len()];
     for p in points {
         let g = 1.0 + d * p.k2;
-        let row = [1.0, p.k2 / g, -q[1] * p.k2 * p.k2 / (g * g)];
+        let full = [1.0, p.k2 / g, -q[1] * p.k2 * p.k2 / (g * g), model.box_of(p)];
         let w = 1.0 / (p.err * p.err);
-        for r in 0..n_free {
-            for c in 0..n_free {
-                jtj[r][c] += w * row[r] * row[c];
+        for (r, &jr) in free.iter().enumerate() {
+            for (c, &jc) in free.iter().enumerate() {
+                jtj[r][c] += w * full[jr] * full[jc];
             }
         }
     }
     let inv = invert(&jtj)?;
-    let mut cov = vec![vec![0.0; 3]; 3];
-    for r in 0..n_free {
-        for c in 0..n_free {
-            cov[r][c] = inv[r][c];
+    let mut cov = vec![vec![0.0; q.len()]; q.len()];
+    for (r, &jr) in free.iter().enumerate() {
+        for (c, &jc) in free.iter().enumerate() {
+            cov[jr][jc] = inv[r][c];
         }
     }
     Some((q, cov, chi2))
@@ -527,7 +640,7 @@ mod tests {
     use super::*;
 
     fn points(f: impl Fn(f64) -> f64, k2: &[f64], err: f64) -> Vec<KPoint> {
-        k2.iter().map(|&k| KPoint { k2: k, value: f(k), err }).collect()
+        k2.iter().map(|&k| KPoint { k2: k, value: f(k), err, box_ratio: 0.0 }).collect()
     }
 
     /// Exact data of each form is recovered by that form (chi^2 ~ 0), and

@@ -230,6 +230,16 @@ pub struct RunSeries<'a> {
     pub extra: &'a [(&'a [f64], &'a [f64])],
 }
 
+impl<'a> RunSeries<'a> {
+    /// A run's series from the modes of one shell, its first two vectors
+    /// as `w` and `wy` and the rest as `extra` (the order
+    /// `TimeSeries::shell_modes` gives); `None` with fewer than two modes.
+    pub fn from_modes(modes: &'a [(&'a [f64], &'a [f64])], temperature: &'a [f64]) -> Option<Self> {
+        let [(w_re, w_im), (wy_re, wy_im), extra @ ..] = modes else { return None };
+        Some(RunSeries { w_re, w_im, wy_re, wy_im, temperature, extra })
+    }
+}
+
 impl RunSeries<'_> {
     fn len(&self) -> usize {
         self.w_re.len()

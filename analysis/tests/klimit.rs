@@ -16,32 +16,47 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 const EXPERIMENTS: usize = 2000;
 const K2_MAX: f64 = 12.0;
 
-fn design() -> Vec<f64> {
-    let mut k2 = Vec::new();
+/// N_c at alpha = 0.8, n sigma^2 = 0.01 (first Sonine; `granflux theory`).
+const N_CRITICAL: f64 = 3704.8;
+
+/// (k~^2, N / N_c) of every point of the design.
+fn design() -> Vec<(f64, f64)> {
+    let mut points = Vec::new();
     for n in [1000.0, 2000.0, 3000.0] {
         for s in [1.0, 2.0, 4.0, 5.0, 8.0] {
-            k2.push(4.0 * std::f64::consts::PI.powi(2) / (0.01 * n) * s);
+            points.push((4.0 * std::f64::consts::PI.powi(2) / (0.01 * n) * s, n / N_CRITICAL));
         }
     }
-    k2
+    points
 }
 
 /// (coverage of the total error, coverage of twice the total error,
-/// coverage of the linear form's statistical error alone).
+/// coverage of the linear form's statistical error alone), for a truth
+/// y(k~^2, N / N_c) whose limit is y(0, 0).
+/// Points without their box (N / N_c = 0): the forms in k alone.
 fn run(truth: impl Fn(f64) -> f64, seed: u64) -> (f64, f64, f64) {
+    run_with(|k, _| truth(k), seed, false)
+}
+
+/// Points with their box: the joint (N, k) forms are fitted too.
+fn run_joint(truth: impl Fn(f64, f64) -> f64, seed: u64) -> (f64, f64, f64) {
+    run_with(truth, seed, true)
+}
+
+fn run_with(truth: impl Fn(f64, f64) -> f64, seed: u64, with_box: bool) -> (f64, f64, f64) {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    let k2 = design();
+    let design: Vec<(f64, f64)> = design().into_iter().map(|(k, b)| (k, if with_box { b } else { 0.0 })).collect();
     let (mut covered, mut pull2, mut line_covered) = (0usize, 0.0, 0usize);
-    let a = truth(0.0);
+    let a = truth(0.0, 0.0);
     for _ in 0..EXPERIMENTS {
-        let points: Vec<KPoint> = k2
+        let points: Vec<KPoint> = design
             .iter()
-            .map(|&k| {
+            .map(|&(k, box_ratio)| {
                 // Errors grow with k~^2 as the real ones do (fewer pairs in
                 // a faster-decaying correlation's window).
                 let err = 0.008 * (1.0 + 0.05 * k);
                 let noise: f64 = StandardNormal.sample(&mut rng);
-                KPoint { k2: k, value: truth(k) + err * noise, err }
+                KPoint { k2: k, value: truth(k, box_ratio) + err * noise, err, box_ratio }
             })
             .collect();
         let limit = k_limit(&points, K2_MAX).unwrap();
@@ -86,4 +101,26 @@ fn a_curved_truth_is_recovered_within_the_total_error() {
 #[test]
 fn a_saturating_truth_is_recovered_within_the_total_error() {
     assert_calibrated("bounded", run(|k| 1.08 + 0.06 * k / (1.0 + 0.25 * k), 3));
+}
+
+/// A truth that depends on the box as well as on k (c at fixed k growing
+/// with N / N_c, as measured at alpha = 0.8 in MD: e = 0.05 for
+/// (N / N_c)^2; REPRODUCTION.md): the joint forms recover the limit with
+/// calibrated errors, and the forms in k alone, which the same data would
+/// otherwise leave to choose, fail chi^2 or miss.
+#[test]
+fn a_box_dependent_truth_is_recovered_by_the_joint_forms() {
+    let truth = |k: f64, b: f64| 1.12 - 0.0077 * k + 0.05 * b * b;
+    let result = run_joint(truth, 4);
+    assert_calibrated("box", result);
+    assert!(result.2 < 0.5, "the line in k alone covers {} of the experiments", result.2);
+}
+
+/// Truths without a box term keep their calibration when the points carry
+/// their box (the joint forms are then fitted too and widen the model error
+/// only as far as the data allow them).
+#[test]
+fn truths_in_k_alone_stay_calibrated_with_the_joint_forms_fitted() {
+    assert_calibrated("line, joint forms fitted", run_joint(|k, _| 1.05 + 0.02 * k, 5));
+    assert_calibrated("quadratic, joint forms fitted", run_joint(|k, _| 1.10 + 0.04 * k - 0.0025 * k * k, 6));
 }

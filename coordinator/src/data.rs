@@ -194,21 +194,12 @@ pub(crate) fn analyze_runs(
         .map_err(|e| CoordinatorError::InvalidData(e.to_string()))?;
     let analyse = |shell: u32| -> Result<(PointAnalysis, AnalysisConfig), String> {
         let modes: Vec<Vec<(&[f64], &[f64])>> = series.iter().map(|t| t.shell_modes(shell)).collect();
-        if modes.iter().any(|m| m.len() < 2) {
-            return Err(format!("a run of the point does not sample shell {shell}"));
-        }
         let runs: Vec<RunSeries<'_>> = series
             .iter()
             .zip(&modes)
-            .map(|(t, m)| RunSeries {
-                w_re: m[0].0,
-                w_im: m[0].1,
-                wy_re: m[1].0,
-                wy_im: m[1].1,
-                temperature: &t.temperature,
-                extra: &m[2..],
-            })
-            .collect();
+            .map(|(t, m)| RunSeries::from_modes(m, &t.temperature))
+            .collect::<Option<_>>()
+            .ok_or_else(|| format!("a run of the point does not sample shell {shell}"))?;
         let mut cfg = AnalysisConfig::new(spec.sample_interval, params.at_shell(shell).map_err(|e| e.to_string())?);
         cfg.modes = settings.modes;
         cfg.estimator = settings.estimator;
@@ -270,7 +261,7 @@ pub(crate) fn k_limit_group(points: &[(&RunSpec, &PointRecord)], settings: &Anal
 
 /// The c_inf a `c_inf` target reads from a group's points: the k -> 0
 /// limit of c with its total error (statistical and model) when the points
-/// below the cutoff let at least two forms be fitted (4 or more points);
+/// below the cutoff let at least two forms be fitted (5 or more points: a second form needs 2 degrees of freedom);
 /// otherwise the 1/N line of the shell-1 points with its statistical error
 /// (with 2 or 3 sizes of shell 1 no second form can test the line).
 pub(crate) fn target_c_inf(
@@ -318,7 +309,7 @@ mod tests {
     }
 
     /// A target reads the k -> 0 limit with its total error once the points
-    /// let a second form be fitted (4 or more), and the 1/N line of shell 1
+    /// let a second form be fitted (5 or more), and the 1/N line of shell 1
     /// before. Exact curved data (no noise): the line misses the intercept
     /// and fails chi^2, the quadratic recovers it exactly, so the value is
     /// the quadratic's and the error at least its statistical one; with

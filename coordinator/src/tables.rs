@@ -667,23 +667,33 @@ fn k_column_doc(name: &str) -> Option<String> {
         "nu_tilde_inf" => "nu~",
         _ => "nu~'",
     };
+    use granflux_analysis::klimit::KModel;
     let limit = format!("the limit k -> 0 of {what} over every (N, shell) point with k~^2 <= k2_max");
-    let form = |m: &str| format!("the {m} form's intercept (of {limit})");
     Some(match rest {
         "" => format!("{limit}: the chosen form's value (the answer with a total error)"),
         "_err" => format!("total error of {limit}: statistical and model (the spread of the forms that pass chi^2)"),
         "_stat_err" => format!("statistical error of the chosen form of {limit}"),
         "_model_err" => format!("model error of {limit}: what the other passing forms add to the statistical"),
-        "_form" => format!("the form chosen by leave-one-out for {limit}: linear, quadratic or bounded"),
+        "_form" => format!(
+            "the form chosen by leave-one-out for {limit}: linear, quadratic or bounded in k~^2, with _box or _box2 \
+             when joint in (N, k) (plus e N/N_c or e (N/N_c)^2)"
+        ),
         "_none_passed" => format!("no form passed chi^2 (p >= 0.05) in {limit}"),
         "_n_points" => format!("points fitted in {limit}"),
         "_error" => format!("why there is no {limit}"),
         other => {
             let other = other.strip_prefix('_')?;
-            let (m, field) = other.split_once('_').map_or((other, ""), |(m, f)| (m, f));
+            // The longest form name that prefixes the rest (`linear_box2` before `linear`).
+            let m = KModel::ALL.iter().map(|m| m.name()).filter(|m| other.starts_with(m)).max_by_key(|m| m.len())?;
+            let field = other[m.len()..].strip_prefix('_').unwrap_or("");
+            if !other[m.len()..].is_empty() && !other[m.len()..].starts_with('_') {
+                return None;
+            }
+            let m = m.replace('_', " + ").replace("box2", "(N/N_c)^2 box term").replace("box", "N/N_c box term");
+            let form = |m: &str| format!("the {m} form's intercept (of {limit})");
             match field {
-                "" => form(m),
-                "err" => format!("one standard error of {}", form(m)),
+                "" => form(&m),
+                "err" => format!("one standard error of {}", form(&m)),
                 "chi2" => format!("chi^2 of the {m} form in {limit}"),
                 "dof" => format!("degrees of freedom of the {m} form in {limit}"),
                 "p" => format!("probability of a larger chi^2 for the {m} form in {limit}"),

@@ -319,15 +319,11 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
     let series: Vec<RunSeries<'_>> = runs
         .iter()
         .zip(&shell_modes)
-        .map(|(r, modes)| RunSeries {
-            w_re: modes[0].0,
-            w_im: modes[0].1,
-            wy_re: modes[1].0,
-            wy_im: modes[1].1,
-            temperature: &r.temperature,
-            extra: &modes[2..],
+        .map(|(r, modes)| {
+            RunSeries::from_modes(modes, &r.temperature)
+                .ok_or_else(|| usage(format!("--shell {}: a run does not sample this shell", args.shell)))
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let analysis = analyze_point(&series, &cfg).map_err(analysis_usage)?;
 
     let report = PointReport::new(&analysis, &cfg, alpha);

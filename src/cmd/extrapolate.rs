@@ -81,6 +81,8 @@ pub(crate) struct Point {
     pub(crate) shell: f64,
     /// c of the route, when present with its error.
     pub(crate) c: Option<Estimate>,
+    /// N / N_c of the point's box, when present (the joint (N, k) forms of `klimit`).
+    pub(crate) n_over_n_critical: Option<f64>,
 }
 
 fn lookup<'a>(obj: &'a Map<String, Value>, key: &str) -> Option<&'a Value> {
@@ -168,6 +170,7 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
         k_tilde: optional("k_tilde"),
         shell,
         c,
+        n_over_n_critical: optional("n_over_n_critical"),
     })
 }
 

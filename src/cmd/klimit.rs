@@ -64,9 +64,16 @@ pub(crate) fn run(args: KlimitArgs) -> anyhow::Result<()> {
             let k = p.k_tilde.ok_or_else(|| usage(format!("{}: field `k_tilde` is missing", p.source)))?;
             let c = p.c.ok_or_else(|| usage(format!("{}: the route's c and its error are missing", p.source)))?;
             let k2 = k * k;
-            c_points.push(KPoint { k2, value: c.value, err: c.err });
-            nu_points.push(KPoint { k2, value: p.size.nu_tilde.value, err: p.size.nu_tilde.err });
-            nup_points.push(KPoint { k2, value: p.size.nu_tilde_prime.value, err: p.size.nu_tilde_prime.err });
+            // Without N / N_c (older files) the joint (N, k) forms are not fitted.
+            let box_ratio = p.n_over_n_critical.unwrap_or(0.0);
+            c_points.push(KPoint { k2, value: c.value, err: c.err, box_ratio });
+            nu_points.push(KPoint { k2, value: p.size.nu_tilde.value, err: p.size.nu_tilde.err, box_ratio });
+            nup_points.push(KPoint {
+                k2,
+                value: p.size.nu_tilde_prime.value,
+                err: p.size.nu_tilde_prime.err,
+                box_ratio,
+            });
         }
         let fit = |what: &str, pts: &[KPoint]| {
             k_limit(pts, args.k2_max).map_err(|e| usage(format!("series {key:?}: {what}: {e}")))
@@ -114,7 +121,7 @@ pub(crate) fn run(args: KlimitArgs) -> anyhow::Result<()> {
             );
             for m in l["models"].as_array().into_iter().flatten() {
                 println!(
-                    "      {:<10} {:.5} +- {:.5}  chi2 {:.2}/{}  p {:.3}  cv {:.2}",
+                    "      {:<14} {:.5} +- {:.5}  chi2 {:.2}/{}  p {:.3}  cv {:.2}",
                     m["model"].as_str().unwrap_or("?"),
                     m["intercept"].as_f64().unwrap_or(f64::NAN),
                     m["intercept_err"].as_f64().unwrap_or(f64::NAN),
