@@ -428,6 +428,13 @@ impl MdEngine {
         self.stats
     }
 
+    /// Event-queue key updates since creation (or the last checkpoint
+    /// restore), and how many of them moved the disk to another bucket:
+    /// diagnostics for the cost model, not part of the state.
+    pub fn queue_updates(&self) -> (u64, u64) {
+        (self.queue.sets, self.queue.relinks)
+    }
+
     /// Box side L in sigma.
     pub fn box_side(&self) -> f64 {
         self.side

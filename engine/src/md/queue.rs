@@ -48,6 +48,10 @@ pub(super) struct CalendarQueue {
     cur_f: f64,
     /// Bucket positions from here on are beyond the ring (cur + n_buckets).
     ring_end: f64,
+    /// Calls of `set`, and those that moved the item to another list
+    /// (diagnostics for the cost model; never reset).
+    pub(super) sets: u64,
+    pub(super) relinks: u64,
 }
 
 impl CalendarQueue {
@@ -65,6 +69,8 @@ impl CalendarQueue {
             cur: 0,
             cur_f: 0.0,
             ring_end: 0.0,
+            sets: 0,
+            relinks: 0,
         };
         q.reset(0.0, 1.0);
         q
@@ -151,12 +157,14 @@ impl CalendarQueue {
     /// Sets item i's key.
     #[inline]
     pub(super) fn set(&mut self, i: usize, key: f64) {
+        self.sets += 1;
         let new = self.list_for(key);
         let node = &mut self.nodes[i];
         node.key = key;
         if new == node.list {
             return;
         }
+        self.relinks += 1;
         self.unlink(i);
         self.link(i, new);
     }
