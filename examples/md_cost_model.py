@@ -59,10 +59,10 @@ def run(n, density, occ, tau, callgrind=False):
             "--toggle-collect=*md_cost*measure*",
         ] + cmd
     p = subprocess.run(cmd, capture_output=True, text=True, check=True)
-    line = [x for x in p.stdout.splitlines() if x.startswith("n=")][0]
+    line = [x for x in p.stdout.splitlines() if x.startswith("rescan=")][0]
     for kv in line.split():
         k, v = kv.split("=")
-        rec[k] = float(v)
+        rec[k] = v if k == "rescan" else float(v)
     if callgrind:
         m = re.search(r"Collected : (\d+)", p.stderr)
         rec["ir"] = float(m.group(1))
@@ -121,7 +121,7 @@ def main():
         print(f"largest relative residual {worst:.3f}")
         for density in DENSITIES:
             sub = [r for _, _, _, r in fit if r["density"] == density and r["n"] == 1000]
-            if not sub:
+            if len(sub) < 2:
                 continue
             # Stale events against occupancy: a power law through the counted points.
             lq = [math.log(r["occ_actual"]) for r in sub]

@@ -1,6 +1,7 @@
 //! Event counts of the MD event loop for the cost model (BENCHMARKS.md, "MD
 //! cost model"):
-//! `cargo run --release -p granflux-engine --example md_cost -- N DENSITY OCCUPANCY TAU_MEASURE [ALPHA]`.
+//! `cargo run --release -p granflux-engine --example md_cost -- N DENSITY OCCUPANCY TAU_MEASURE [ALPHA] [RESCAN]`
+//! (RESCAN: `separate`, the default, or `shared`: `MdConfig::collision_rescan`).
 //!
 //! Relaxes to tau = 5 t*, then advances TAU_MEASURE t* more in steps of
 //! 0.1 t* without sampling (the event loop alone) inside `measure`, which is
@@ -34,6 +35,9 @@ fn main() {
     let omega0 = 0.5 * (1.0 - alpha * alpha) * (std::f64::consts::PI / 2.0).sqrt() * (1.0 + 3.0 * a2 / 16.0);
     let mut cfg = MdConfig::new(n, density, alpha, omega0, 1).unwrap();
     cfg.cell_occupancy = occ;
+    if let Some(r) = args.get(6) {
+        cfg.collision_rescan = r.parse().unwrap();
+    }
     let mut e = MdEngine::new(&cfg).unwrap();
     e.advance_to(5.0).unwrap();
     let (s0, q0) = (e.stats(), e.queue_updates());
@@ -43,7 +47,8 @@ fn main() {
     let per = |a: u64, b: u64| (a - b) as f64 / c;
     let l = e.box_side() / e.cells_per_side() as f64;
     println!(
-        "n={n} density={density} occ={occ} cells={} cell_side={l:.3} occ_actual={:.4} collisions={} coll_per_disk_per_tstar={:.4} cross/coll={:.4} stale/coll={:.4} pred/coll={:.3} rebases={} qset/coll={:.3} qrelink/coll={:.3} T={:.4} overlaps={}",
+        "rescan={} n={n} density={density} occ={occ} cells={} cell_side={l:.3} occ_actual={:.4} collisions={} coll_per_disk_per_tstar={:.4} cross/coll={:.4} stale/coll={:.4} pred/coll={:.3} rebases={} qset/coll={:.3} qrelink/coll={:.3} T={:.4} overlaps={} stride={} max_occupancy={}",
+        cfg.collision_rescan.name(),
         e.cells_per_side(),
         density * l * l,
         c,
@@ -56,5 +61,7 @@ fn main() {
         per(q.1, q0.1),
         e.sample().temperature,
         s.overlaps,
+        e.cell_stride(),
+        e.max_cell_occupancy(),
     );
 }

@@ -1,4 +1,5 @@
-//! Quick MD throughput probe: `cargo run --release -p granflux-engine --example md_rate -- N ALPHA OCCUPANCY TAU [DT_SAMPLE]`.
+//! Quick MD throughput probe: `cargo run --release -p granflux-engine --example md_rate -- N ALPHA OCCUPANCY TAU [DT_SAMPLE] [RESCAN]`
+//! (RESCAN: `separate`, the default, or `shared`: `MdConfig::collision_rescan`).
 //! Relaxes to tau = 5 t*, then advances to TAU sampling every DT_SAMPLE
 //! (0.1) t*. `coll/s=` is collisions per CPU second of this thread over the
 //! sampled phase (`wall_coll/s=` the same per wall second).
@@ -22,6 +23,9 @@ fn main() {
     let omega0 = granflux_omega0(alpha);
     let mut cfg = MdConfig::new(n, 0.01, alpha, omega0, 1).unwrap();
     cfg.cell_occupancy = occ;
+    if let Some(r) = args.get(6) {
+        cfg.collision_rescan = r.parse().unwrap();
+    }
     let mut e = MdEngine::new(&cfg).unwrap();
     e.advance_to(5.0).unwrap();
     let s0 = e.stats();

@@ -114,7 +114,7 @@ mod sample;
 mod snapshot;
 
 use cells::{CellLists, Crossings, GATHER_STRIDE, Line, cells_per_side, wrap};
-pub use config::{DEFAULT_CELL_OCCUPANCY, DEFAULT_REBASE_INTERVAL, MdConfig};
+pub use config::{CollisionRescan, DEFAULT_CELL_OCCUPANCY, DEFAULT_REBASE_INTERVAL, MdConfig};
 use guard::GUARD_CHECK_EVENTS;
 pub use guard::{COLLAPSE_PREFIX, COLLAPSE_RATE_FACTOR, COLLAPSE_SLACK_PER_DISK, HOMOGENEOUS_TEMPERATURE_RANGE};
 use pairs::{CANDIDATE_CAPACITY, Disk, Flight, GATHER_CAPACITY, SHIFT_TABLE};
@@ -183,12 +183,16 @@ pub struct MdEngine {
     /// Scratch lists of a scan: candidate disks and the index of their cell.
     gather_disk: Box<[u32; GATHER_CAPACITY]>,
     gather_cell: Box<[u8; GATHER_CAPACITY]>,
-    /// Pairs of a scan that approach and meet.
+    /// Pairs of a scan that approach and meet (and of the second disk of
+    /// a shared collision rescan).
     candidates: Box<[u16; CANDIDATE_CAPACITY]>,
+    candidates_other: Box<[u16; CANDIDATE_CAPACITY]>,
     /// The probe's image next to each cell of a scan. Kept between scans
     /// (only the entries of the current scan's cells are read), so that a
     /// scan does not clear 256 bytes first.
     shifts: [(f64, f64); SHIFT_TABLE],
+    /// The same for the second disk of a shared collision rescan.
+    shifts_other: [(f64, f64); SHIFT_TABLE],
     /// Internal clock now, since the last rebase.
     s_now: f64,
     /// Physical time (internal units) at the last rebase.
@@ -253,7 +257,9 @@ impl MdEngine {
             gather_disk: Box::new([0; GATHER_CAPACITY]),
             gather_cell: Box::new([0; GATHER_CAPACITY]),
             candidates: Box::new([0; CANDIDATE_CAPACITY]),
+            candidates_other: Box::new([0; CANDIDATE_CAPACITY]),
             shifts: [(0.0, 0.0); SHIFT_TABLE],
+            shifts_other: [(0.0, 0.0); SHIFT_TABLE],
             s_now: 0.0,
             tau_base: 0.0,
             stats: MdStats::default(),

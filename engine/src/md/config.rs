@@ -9,6 +9,46 @@ pub const DEFAULT_CELL_OCCUPANCY: f64 = 1.0;
 /// Default interval between rebases of the internal clock, in t*.
 pub const DEFAULT_REBASE_INTERVAL: f64 = 5.0;
 
+/// How the two disks of a collision re-predict their events.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum CollisionRescan {
+    /// Each disk scans its own 3 x 3 cells, one after the other.
+    #[default]
+    Separate,
+    /// When both disks are in the same cell (most collisions: cells are
+    /// about 10 sigma wide), one scan of the shared 3 x 3 cells tests every
+    /// member against both: one gather, one load of each member's flight.
+    /// Each member sees the same offers in the same order as `Separate`
+    /// (first from the disk taken first), so only the order of queue
+    /// updates differs, which matters for exactly equal keys alone.
+    Shared,
+}
+
+impl CollisionRescan {
+    /// The names `separate` and `shared`, as the command line takes them.
+    pub const NAMES: [&'static str; 2] = ["separate", "shared"];
+
+    /// This choice's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            CollisionRescan::Separate => Self::NAMES[0],
+            CollisionRescan::Shared => Self::NAMES[1],
+        }
+    }
+}
+
+impl std::str::FromStr for CollisionRescan {
+    type Err = EngineError;
+
+    fn from_str(s: &str) -> Result<Self, EngineError> {
+        match s {
+            "separate" => Ok(CollisionRescan::Separate),
+            "shared" => Ok(CollisionRescan::Shared),
+            _ => Err(EngineError::invalid("collision-rescan", s, "must be `separate` or `shared`")),
+        }
+    }
+}
+
 /// Parameters of an MD run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MdConfig {
@@ -31,6 +71,9 @@ pub struct MdConfig {
     pub remove_drift: bool,
     /// The wavevector shells sampled (docs/physics.md 5b); shell 1 by default.
     pub shells: Shells,
+    /// How a collision's two disks re-predict (a cost knob: the same
+    /// predictions either way).
+    pub collision_rescan: CollisionRescan,
 }
 
 impl MdConfig {
@@ -46,6 +89,7 @@ impl MdConfig {
             rebase_interval: DEFAULT_REBASE_INTERVAL,
             remove_drift: true,
             shells: Shells::ONE,
+            collision_rescan: CollisionRescan::default(),
         };
         cfg.validate()?;
         Ok(cfg)

@@ -151,6 +151,12 @@ impl MdEngine {
         })
     }
 
+    /// Slots per cell of the cell lists (a power of two; one more than the
+    /// most disks a cell can hold before the lists grow).
+    pub fn cell_stride(&self) -> usize {
+        self.cells.stride
+    }
+
     /// Largest number of disks in one cell right now.
     pub fn max_cell_occupancy(&self) -> usize {
         (0..self.m * self.m).map(|c| self.cells.members(c).len()).max().unwrap_or(0)

@@ -5,7 +5,7 @@
 use std::hint::select_unpredictable;
 
 use super::queue::CalendarQueue;
-use super::{MdEngine, NO_PARTNER};
+use super::{CollisionRescan, MdEngine, NO_PARTNER};
 
 /// Relative overlap beyond which a pair counts as overlapping (rounding is
 /// about 1e-15 relative at O(1) coordinates; 1e-9 leaves a wide margin).
@@ -207,6 +207,100 @@ impl MdEngine {
         self.stats.overlaps += overlaps;
     }
 
+    /// Both disks of a collision forget their predictions and rescan, the
+    /// way `cfg.collision_rescan` says.
+    #[inline(always)]
+    pub(super) fn rescan_both(&mut self, i: usize, j: usize) {
+        let (a, b) = (&self.disks[i], &self.disks[j]);
+        let same_cell = a.cx == b.cx && a.cy == b.cy;
+        if self.cfg.collision_rescan == CollisionRescan::Shared && same_cell {
+            match self.cells.stride {
+                8 => return self.rescan_shared::<8>(i, j),
+                16 => return self.rescan_shared::<16>(i, j),
+                32 => return self.rescan_shared::<32>(i, j),
+                _ => {}
+            }
+        }
+        self.rescan(i);
+        self.rescan(j);
+    }
+
+    /// `rescan(i); rescan(j)` for two disks in the same cell, whose 3 x 3
+    /// blocks (with their periodic shifts) are therefore the same: one
+    /// gather, and pass 1 tests each member's flight against both probes.
+    /// Each member gets i's offer before j's, as in two rescans; the probes
+    /// see the members in the same order. So every prediction is the same;
+    /// only the order of the queue updates differs (ties alone can tell).
+    /// Out of line, so that the event loop it is called from stays as the
+    /// separate path compiles it.
+    #[inline(never)]
+    fn rescan_shared<const S: usize>(&mut self, i: usize, j: usize) {
+        let mut p = self.probe(i);
+        p.best_t = f64::INFINITY;
+        p.best_k = NO_PARTNER;
+        let mut q = self.probe(j);
+        q.best_t = f64::INFINITY;
+        q.best_k = NO_PARTNER;
+        let cells = self.block(i);
+        let s_now = self.s_now;
+        let mut n = 0;
+        for (c, &(cell, _, _)) in cells.iter().enumerate() {
+            let base = cell as usize * S;
+            let block: &[u32; S] = self.cells.slots[base..base + S].try_into().expect("fixed stride");
+            self.gather_disk[n..n + S - 1].copy_from_slice(&block[1..]);
+            self.gather_cell[n..n + S - 1].fill(c as u8);
+            n += block[0] as usize;
+        }
+        // Each disk's own cell counted it once.
+        self.stats.predictions += 2 * n as u64 - 2;
+        for (c, &(_, sx, sy)) in cells.iter().enumerate() {
+            self.shifts[c] = (p.x - sx, p.y - sy);
+            self.shifts_other[c] = (q.x - sx, q.y - sy);
+        }
+        let (shifts_p, shifts_q) = (&self.shifts, &self.shifts_other);
+        let members = &self.gather_disk[..n];
+        let in_cell = &self.gather_cell[..n];
+        let flights = &self.flights;
+        let (hits_p, hits_q) = (&mut *self.candidates, &mut *self.candidates_other);
+        let (mut mp, mut mq) = (0, 0);
+        for (e, (&k, &c)) in members.iter().zip(in_cell).enumerate() {
+            let f = &flights[k as usize];
+            let c = c as usize & (SHIFT_TABLE - 1);
+            let (nbb, _, disc) = pair_terms(&p, f, shifts_p[c], s_now);
+            let meets_p = (if nbb < disc { nbb } else { disc }) > 0.0;
+            let (nbb, _, disc) = pair_terms(&q, f, shifts_q[c], s_now);
+            let meets_q = (if nbb < disc { nbb } else { disc }) > 0.0;
+            hits_p[mp & (CANDIDATE_CAPACITY - 1)] = e as u16;
+            mp += meets_p as usize;
+            hits_q[mq & (CANDIDATE_CAPACITY - 1)] = e as u16;
+            mq += meets_q as usize;
+        }
+        // Pass 2, merged in list order: at a member both disks meet, i's
+        // offer goes first, as in two rescans.
+        let mut overlaps = 0;
+        let (mut a, mut b) = (0, 0);
+        while a < mp || b < mq {
+            let ea = if a < mp { self.candidates[a] as usize } else { usize::MAX };
+            let eb = if b < mq { self.candidates_other[b] as usize } else { usize::MAX };
+            let (probe, shifts, e) = if ea <= eb {
+                a += 1;
+                (&mut p, &self.shifts, ea)
+            } else {
+                b += 1;
+                (&mut q, &self.shifts_other, eb)
+            };
+            let k = self.gather_disk[e];
+            let shift = shifts[self.gather_cell[e] as usize & (SHIFT_TABLE - 1)];
+            let (nbb, c, disc) = pair_terms(probe, &self.flights[k as usize], shift, s_now);
+            overlaps += (c < -OVERLAP_TOLERANCE) as u64;
+            let t = if c <= 0.0 { s_now } else { s_now + c / (disc.sqrt() + nbb) };
+            accept(probe, k, t, &mut self.disks, &mut self.queue);
+        }
+        self.stats.overlaps += overlaps;
+        self.store_probe(&p);
+        self.store_probe(&q);
+    }
+
     /// Forgets disk i's collision prediction and rescans its 3 x 3 cells.
     pub(super) fn rescan(&mut self, i: usize) {
         let mut p = self.probe(i);
@@ -258,8 +352,7 @@ impl MdEngine {
         }
         self.predict_crossings(i);
         self.predict_crossings(j);
-        self.rescan(i);
-        self.rescan(j);
+        self.rescan_both(i, j);
     }
 }
 

@@ -124,6 +124,8 @@ impl MdState {
             // Which modes are sampled is not dynamics: a checkpoint restores
             // into an engine that keeps its own.
             shells: crate::Shells::ONE,
+            // A cost knob: either choice continues the same dynamics.
+            collision_rescan: Default::default(),
         };
         cfg.validate().map_err(|e| bad("MD configuration", format!("a valid configuration: {e}")))?;
         Ok(MdState {
