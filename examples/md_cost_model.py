@@ -3,7 +3,10 @@
 
     MD_COST_BIN=target/release/examples/md_cost python3 examples/md_cost_model.py counts OUT.jsonl
     MD_COST_BIN=... python3 examples/md_cost_model.py callgrind OUT.jsonl     # instructions too (slow)
+    MD_COST_BIN=... python3 examples/md_cost_model.py rescan OUT.jsonl        # both collision rescans, callgrind
     python3 examples/md_cost_model.py table OUT.jsonl [more.jsonl ...]        # model vs counts, fit, optimum
+    RESCAN=shared python3 examples/md_cost_model.py table OUT.jsonl           # the same for one collision rescan
+    python3 examples/md_cost_model.py compare OUT.jsonl                       # Ir per collision, separate vs shared
 
 `counts` runs md_cost over the grid of N, density and cell occupancy below;
 `callgrind` runs the N = 1000 and N = 1e4 points under
@@ -48,9 +51,9 @@ def model(n, l, stale, t_g):
     return x, p
 
 
-def run(n, density, occ, tau, callgrind=False):
+def run(n, density, occ, tau, callgrind=False, rescan="separate"):
     exe = os.environ.get("MD_COST_BIN", "target/release/examples/md_cost")
-    cmd = [exe, str(n), str(density), str(occ), str(tau)]
+    cmd = [exe, str(n), str(density), str(occ), str(tau), "0.8", rescan]
     rec = {}
     if callgrind:
         out = "/dev/null"
@@ -71,6 +74,33 @@ def run(n, density, occ, tau, callgrind=False):
 
 def main():
     mode, out = sys.argv[1], sys.argv[2]
+    if mode == "rescan":
+        with open(out, "a") as f:
+            for n, tau in SIZES[:2]:
+                for density in DENSITIES:
+                    for occ in (0.5, 1.0, 2.0):
+                        for rescan in ("separate", "shared"):
+                            rec = run(n, density, occ, tau, True, rescan)
+                            f.write(json.dumps(rec) + "\n")
+                            f.flush()
+        return
+    if mode == "compare":
+        # Instructions per collision, separate against shared, per point.
+        rows = [json.loads(x) for x in open(out) if x.strip()]
+        key = lambda r: (r["n"], r["density"], r["occ"])
+        by = {}
+        for r in rows:
+            by.setdefault(key(r), {})[r["rescan"]] = r
+        print("| N | n sigma^2 | occupancy | Ir / collision, separate | shared | shared / separate | same counts |")
+        print("| --- | --- | --- | --- | --- | --- | --- |")
+        for k in sorted(by):
+            a, b = by[k].get("separate"), by[k].get("shared")
+            if not (a and b):
+                continue
+            ia, ib = a["ir"] / a["collisions"], b["ir"] / b["collisions"]
+            same = all(a[f] == b[f] for f in ("collisions", "cross/coll", "stale/coll", "pred/coll"))
+            print(f"| {int(k[0])} | {k[1]} | {k[2]} | {ia:.0f} | {ib:.0f} | {ib / ia:.3f} | {'yes' if same else 'no'} |")
+        return
     if mode in ("counts", "callgrind"):
         cg = mode == "callgrind"
         with open(out, "a") as f:
@@ -88,9 +118,18 @@ def main():
                         f.flush()
                         print(rec, flush=True)
         return
-    rows = []
+    # One row per (N, density, occupancy): a record with instructions wins.
+    merged = {}
     for path in sys.argv[2:]:
-        rows += [json.loads(x) for x in open(path) if x.strip()]
+        for x in open(path):
+            if x.strip():
+                r = json.loads(x)
+                if os.environ.get("RESCAN", r.get("rescan", "separate")) != r.get("rescan", "separate"):
+                    continue
+                k = (r["n"], r["density"], r["occ"])
+                if k not in merged or "ir" in r:
+                    merged[k] = r
+    rows = list(merged.values())
     print("| N | n sigma^2 | occupancy (target / actual) | cells per side | cell side l / sigma | crossings / coll (model / counted) | stale / coll | predictions / coll (model / counted) | queue sets / coll | Ir / coll | Ir / event |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     fit = []

@@ -3,7 +3,7 @@
 //! Run in release mode (`cargo test --release`): the statistical tests need
 //! 10^5 - 10^6 collisions each.
 
-use granflux_engine::md::{MdConfig, MdEngine};
+use granflux_engine::md::{CollisionRescan, MdConfig, MdEngine, MdStats};
 use granflux_engine::{Engine, RunPlan, Sample, SampleBuffer, run};
 
 const DENSITY: f64 = 0.01;
@@ -43,20 +43,23 @@ fn batch_mean(x: &[f64], n_batches: usize) -> (f64, f64) {
 /// would catch any systematic error in the collision rule or integration.
 #[test]
 fn elastic_conserves_energy_and_momentum_over_a_million_collisions() {
-    let mut cfg = MdConfig::new(1000, DENSITY, 1.0, 0.0, 11).unwrap();
-    cfg.remove_drift = false;
-    let mut e = MdEngine::new(&cfg).unwrap();
-    let e0 = e.kinetic_energy_per_particle();
-    let mut tau = 0.0;
-    while e.collisions() < 1_000_000 {
-        tau += 10.0;
-        e.advance_to(tau).unwrap();
-        let rel = (e.kinetic_energy_per_particle() - e0).abs() / e0;
-        assert!(rel < 1e-11, "energy drift {rel:e} after {} collisions", e.collisions());
-        assert!(e.sample().momentum < 1e-13, "momentum {}", e.sample().momentum);
+    for rescan in [CollisionRescan::Separate, CollisionRescan::Shared] {
+        let mut cfg = MdConfig::new(1000, DENSITY, 1.0, 0.0, 11).unwrap();
+        cfg.remove_drift = false;
+        cfg.collision_rescan = rescan;
+        let mut e = MdEngine::new(&cfg).unwrap();
+        let e0 = e.kinetic_energy_per_particle();
+        let mut tau = 0.0;
+        while e.collisions() < 1_000_000 {
+            tau += 10.0;
+            e.advance_to(tau).unwrap();
+            let rel = (e.kinetic_energy_per_particle() - e0).abs() / e0;
+            assert!(rel < 1e-11, "{rescan:?}: energy drift {rel:e} after {} collisions", e.collisions());
+            assert!(e.sample().momentum < 1e-13, "{rescan:?}: momentum {}", e.sample().momentum);
+        }
+        assert_eq!(e.overlaps(), 0);
+        assert_eq!(e.count_overlaps_brute_force(), 0);
     }
-    assert_eq!(e.overlaps(), 0);
-    assert_eq!(e.count_overlaps_brute_force(), 0);
 }
 
 /// No pair may ever overlap: checked by brute force (O(N^2), independent of
@@ -157,16 +160,20 @@ fn momentum_stays_bounded_over_long_run() {
 }
 
 fn samples(seed: u64) -> Vec<Sample> {
-    let mut e = engine(300, 0.9, seed);
+    samples_with(seed, CollisionRescan::Separate)
+}
+
+fn samples_with(seed: u64, rescan: CollisionRescan) -> Vec<Sample> {
+    let mut cfg = MdConfig::new(300, DENSITY, 0.9, omega0(0.9), seed).unwrap();
+    cfg.collision_rescan = rescan;
+    let mut e = MdEngine::new(&cfg).unwrap();
     let plan = RunPlan { relax_collisions_per_particle: 10.0, duration: 20.0, sample_interval: 0.1 };
     let mut buf = SampleBuffer::default();
     run(&mut e, &plan, &mut buf).unwrap();
     buf.samples
 }
 
-#[test]
-fn same_seed_is_bit_identical_other_seed_differs() {
-    let bits = |v: &[Sample]| -> Vec<[u64; 7]> {
+fn bits(v: &[Sample]) -> Vec<[u64; 7]> {
         v.iter()
             .map(|s| {
                 [
@@ -180,13 +187,69 @@ fn same_seed_is_bit_identical_other_seed_differs() {
                 ]
             })
             .collect()
-    };
+}
+
+#[test]
+fn same_seed_is_bit_identical_other_seed_differs() {
     let a = samples(42);
     let b = samples(42);
     let c = samples(43);
     assert_eq!(a.len(), 200);
     assert_eq!(bits(&a), bits(&b));
     assert_ne!(bits(&a), bits(&c));
+}
+
+/// The shared collision rescan is deterministic too: same seed, same bits.
+#[test]
+fn shared_rescan_same_seed_is_bit_identical_other_seed_differs() {
+    let a = samples_with(42, CollisionRescan::Shared);
+    let b = samples_with(42, CollisionRescan::Shared);
+    let c = samples_with(43, CollisionRescan::Shared);
+    assert_eq!(a.len(), 200);
+    assert_eq!(bits(&a), bits(&b));
+    assert_ne!(bits(&a), bits(&c));
+}
+
+/// Run of `cfg` under each collision rescan: samples every 0.1 t* to 30 t*
+/// and the counters at the end.
+fn run_both(cfg: &MdConfig) -> [(Vec<[u64; 6]>, MdStats); 2] {
+    [CollisionRescan::Separate, CollisionRescan::Shared].map(|rescan| {
+        let mut cfg = cfg.clone();
+        cfg.collision_rescan = rescan;
+        let mut e = MdEngine::new(&cfg).unwrap();
+        let samples = (1..=300)
+            .map(|k| {
+                e.advance_to(k as f64 * 0.1).unwrap();
+                let s = e.sample();
+                [s.w.0, s.w.1, s.wy.0, s.wy.1, s.temperature, s.momentum].map(f64::to_bits)
+            })
+            .collect();
+        (samples, e.stats())
+    })
+}
+
+/// The shared rescan makes the same predictions as two separate rescans
+/// (each member sees the same offers in the same order; only the order of
+/// queue updates differs, which can tell only between exactly equal keys),
+/// so the trajectory is the same to the bit and so are the counters,
+/// pair predictions included. Cases: the default grid; a box of 3 x 3
+/// cells, where every block wraps and a cell meets itself through the
+/// periodic images; crowded cells (occupancy 6: the lists grow to stride
+/// 32); elastic disks.
+#[test]
+fn shared_rescan_gives_the_separate_path_bits() {
+    let mut small = MdConfig::new(12, 0.1, 0.8, omega0(0.8), 3).unwrap();
+    small.cell_occupancy = 1.2;
+    let mut crowded = MdConfig::new(1000, DENSITY, 0.8, omega0(0.8), 5).unwrap();
+    crowded.cell_occupancy = 6.0;
+    for cfg in [MdConfig::new(1000, DENSITY, 0.8, omega0(0.8), 4).unwrap(), small, crowded, {
+        MdConfig::new(500, DENSITY, 1.0, 0.0, 6).unwrap()
+    }] {
+        let [(a, sa), (b, sb)] = run_both(&cfg);
+        assert!(sa.collisions > 1000, "{cfg:?}: only {} collisions", sa.collisions);
+        assert_eq!(sa, sb, "counters differ for {cfg:?}");
+        assert_eq!(a, b, "samples differ for {cfg:?}");
+    }
 }
 
 /// Equipartition in the elastic gas: each velocity component has variance

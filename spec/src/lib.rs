@@ -9,7 +9,7 @@ use std::str::FromStr;
 
 use granflux_analysis::theory;
 use granflux_engine::dsmc::{CollisionScheme, DsmcConfig, DsmcEngine, DsmcStats};
-use granflux_engine::md::{MdConfig, MdEngine, MdStats};
+use granflux_engine::md::{CollisionRescan, MdConfig, MdEngine, MdStats};
 use granflux_engine::{Engine, EngineError, RunPlan, Shells, StateSample};
 
 /// The shells a run samples when its sweep or `simulate` does not say
@@ -110,6 +110,8 @@ impl EngineChoice {
 pub struct EngineTuning {
     /// MD: mean disks per cell of the cell list (None: the engine's default).
     pub md_cell_occupancy: Option<f64>,
+    /// MD: how a collision's two disks re-predict (None: the engine's default).
+    pub md_collision_rescan: Option<CollisionRescan>,
 }
 
 /// One run, fully specified.
@@ -280,10 +282,13 @@ impl RunSpec {
             EngineChoice::Md => {
                 let mut cfg = MdConfig::new(self.n, self.density, self.alpha, self.omega0(), self.seed)?;
                 cfg.shells = self.shells;
-                let EngineTuning { md_cell_occupancy } = *tuning;
+                let EngineTuning { md_cell_occupancy, md_collision_rescan } = *tuning;
                 if let Some(occupancy) = md_cell_occupancy {
                     cfg.cell_occupancy = occupancy;
                     cfg.validate()?;
+                }
+                if let Some(rescan) = md_collision_rescan {
+                    cfg.collision_rescan = rescan;
                 }
                 Ok(AnyEngine::Md(Box::new(MdEngine::new(&cfg)?)))
             }

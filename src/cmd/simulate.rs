@@ -69,6 +69,10 @@ pub(crate) struct SimulateArgs {
     /// MD: mean disks per cell of the cell list (a cost knob; no effect on results).
     #[arg(long, default_value_t = granflux_engine::md::DEFAULT_CELL_OCCUPANCY)]
     pub(crate) cell_occupancy: f64,
+    /// MD: how a collision's two disks re-predict, `separate` or `shared`
+    /// (a cost knob: the same predictions).
+    #[arg(long, default_value = "separate")]
+    pub(crate) collision_rescan: granflux_engine::md::CollisionRescan,
     /// DSMC: fictive particles per real particle (f >= 1).
     #[arg(long)]
     pub(crate) f: Option<f64>,
@@ -161,7 +165,10 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let plan = spec.plan();
     let meta = spec.metadata(GIT_REVISION);
     // The same construction as a coordinator job's, plus the cost knob.
-    let tuning = EngineTuning { md_cell_occupancy: Some(args.cell_occupancy) };
+    let tuning = EngineTuning {
+        md_cell_occupancy: Some(args.cell_occupancy),
+        md_collision_rescan: Some(args.collision_rescan),
+    };
     let mut engine = spec.build_engine_tuned(&tuning).map_err(engine_usage)?;
     for w in spec.warnings() {
         eprintln!("warning: {w}");
