@@ -233,20 +233,21 @@ fn run_both(cfg: &MdConfig) -> [(Vec<[u64; 6]>, MdStats); 2] {
 /// queue updates differs, which can tell only between exactly equal keys),
 /// so the trajectory is the same to the bit and so are the counters,
 /// pair predictions included. Cases: the default grid; a box of 3 x 3
-/// cells, where every block wraps and a cell meets itself through the
-/// periodic images; crowded cells (occupancy 6: the lists grow to stride
-/// 32); elastic disks.
+/// cells, where every block is the whole box and wraps through the
+/// periodic images; crowded cells (occupancy 10: up to ~17 disks in a
+/// cell, so the lists grow to stride 32); elastic disks.
 #[test]
 fn shared_rescan_gives_the_separate_path_bits() {
     let mut small = MdConfig::new(12, 0.1, 0.8, omega0(0.8), 3).unwrap();
     small.cell_occupancy = 1.2;
     let mut crowded = MdConfig::new(1000, DENSITY, 0.8, omega0(0.8), 5).unwrap();
-    crowded.cell_occupancy = 6.0;
+    crowded.cell_occupancy = 10.0;
     for cfg in [MdConfig::new(1000, DENSITY, 0.8, omega0(0.8), 4).unwrap(), small, crowded, {
         MdConfig::new(500, DENSITY, 1.0, 0.0, 6).unwrap()
     }] {
         let [(a, sa), (b, sb)] = run_both(&cfg);
-        assert!(sa.collisions > 1000, "{cfg:?}: only {} collisions", sa.collisions);
+        // About 37 collisions per disk in 30 t*; 20 per disk leaves room.
+        assert!(sa.collisions > 20 * cfg.n_particles as u64, "{cfg:?}: only {} collisions", sa.collisions);
         assert_eq!(sa, sb, "counters differ for {cfg:?}");
         assert_eq!(a, b, "samples differ for {cfg:?}");
     }

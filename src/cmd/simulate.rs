@@ -70,9 +70,9 @@ pub(crate) struct SimulateArgs {
     #[arg(long, default_value_t = granflux_engine::md::DEFAULT_CELL_OCCUPANCY)]
     pub(crate) cell_occupancy: f64,
     /// MD: how a collision's two disks re-predict, `separate` or `shared`
-    /// (a cost knob: the same predictions).
-    #[arg(long, default_value = "separate")]
-    pub(crate) collision_rescan: granflux_engine::md::CollisionRescan,
+    /// (a cost knob: the same predictions; the engine's default if absent).
+    #[arg(long)]
+    pub(crate) collision_rescan: Option<granflux_engine::md::CollisionRescan>,
     /// DSMC: fictive particles per real particle (f >= 1).
     #[arg(long)]
     pub(crate) f: Option<f64>,
@@ -167,7 +167,7 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     // The same construction as a coordinator job's, plus the cost knob.
     let tuning = EngineTuning {
         md_cell_occupancy: Some(args.cell_occupancy),
-        md_collision_rescan: Some(args.collision_rescan),
+        md_collision_rescan: args.collision_rescan,
     };
     let mut engine = spec.build_engine_tuned(&tuning).map_err(engine_usage)?;
     for w in spec.warnings() {

@@ -37,6 +37,12 @@ impl CollisionRescan {
     }
 }
 
+impl std::fmt::Display for CollisionRescan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl std::str::FromStr for CollisionRescan {
     type Err = EngineError;
 
