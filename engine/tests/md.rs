@@ -174,19 +174,19 @@ fn samples_with(seed: u64, rescan: CollisionRescan) -> Vec<Sample> {
 }
 
 fn bits(v: &[Sample]) -> Vec<[u64; 7]> {
-        v.iter()
-            .map(|s| {
-                [
-                    s.tau.to_bits(),
-                    s.w_re.to_bits(),
-                    s.w_im.to_bits(),
-                    s.wy_re.to_bits(),
-                    s.wy_im.to_bits(),
-                    s.temperature.to_bits(),
-                    s.collisions,
-                ]
-            })
-            .collect()
+    v.iter()
+        .map(|s| {
+            [
+                s.tau.to_bits(),
+                s.w_re.to_bits(),
+                s.w_im.to_bits(),
+                s.wy_re.to_bits(),
+                s.wy_im.to_bits(),
+                s.temperature.to_bits(),
+                s.collisions,
+            ]
+        })
+        .collect()
 }
 
 #[test]

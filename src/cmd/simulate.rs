@@ -165,10 +165,8 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let plan = spec.plan();
     let meta = spec.metadata(GIT_REVISION);
     // The same construction as a coordinator job's, plus the cost knob.
-    let tuning = EngineTuning {
-        md_cell_occupancy: Some(args.cell_occupancy),
-        md_collision_rescan: args.collision_rescan,
-    };
+    let tuning =
+        EngineTuning { md_cell_occupancy: Some(args.cell_occupancy), md_collision_rescan: args.collision_rescan };
     let mut engine = spec.build_engine_tuned(&tuning).map_err(engine_usage)?;
     for w in spec.warnings() {
         eprintln!("warning: {w}");
