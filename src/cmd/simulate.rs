@@ -164,7 +164,7 @@ pub(crate) fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let theory = Theory::new(args.alpha, args.n, args.density);
     let plan = spec.plan();
     let meta = spec.metadata(GIT_REVISION);
-    // The same construction as a coordinator job's, plus the cost knob.
+    // The same construction as a coordinator job's, plus the cost knobs.
     let tuning =
         EngineTuning { md_cell_occupancy: Some(args.cell_occupancy), md_collision_rescan: args.collision_rescan };
     let mut engine = spec.build_engine_tuned(&tuning).map_err(engine_usage)?;
