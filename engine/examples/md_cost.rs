@@ -1,7 +1,7 @@
 //! Event counts of the MD event loop for the cost model (BENCHMARKS.md, "MD
 //! cost model"):
 //! `cargo run --release -p granflux-engine --example md_cost -- N DENSITY OCCUPANCY TAU_MEASURE [ALPHA] [RESCAN]`
-//! (RESCAN: `separate`, the default, or `shared`: `MdConfig::collision_rescan`).
+//! (RESCAN: `separate` or `shared`, `MdConfig::collision_rescan`; absent: the engine's default).
 //!
 //! Relaxes to tau = 5 t*, then advances TAU_MEASURE t* more in steps of
 //! 0.1 t* without sampling (the event loop alone) inside `measure`, which is

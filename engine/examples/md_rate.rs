@@ -1,5 +1,5 @@
 //! Quick MD throughput probe: `cargo run --release -p granflux-engine --example md_rate -- N ALPHA OCCUPANCY TAU [DT_SAMPLE] [RESCAN]`
-//! (RESCAN: `separate`, the default, or `shared`: `MdConfig::collision_rescan`).
+//! (RESCAN: `separate` or `shared`, `MdConfig::collision_rescan`; absent: the engine's default).
 //! Relaxes to tau = 5 t*, then advances to TAU sampling every DT_SAMPLE
 //! (0.1) t*. `coll/s=` is collisions per CPU second of this thread over the
 //! sampled phase (`wall_coll/s=` the same per wall second).

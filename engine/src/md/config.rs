@@ -12,15 +12,18 @@ pub const DEFAULT_REBASE_INTERVAL: f64 = 5.0;
 /// How the two disks of a collision re-predict their events.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum CollisionRescan {
-    /// Each disk scans its own 3 x 3 cells, one after the other.
-    #[default]
+    /// Each disk scans its own 3 x 3 cells, one after the other (the path
+    /// before `Shared`, kept selectable).
     Separate,
     /// When both disks are in the same cell (most collisions: cells are
     /// about 10 sigma wide), one scan of the shared 3 x 3 cells tests every
     /// member against both: one gather, one load of each member's flight.
     /// Each member sees the same offers in the same order as `Separate`
     /// (first from the disk taken first), so only the order of queue
-    /// updates differs, which matters for exactly equal keys alone.
+    /// updates differs, which matters for exactly equal keys alone. The
+    /// default: the same samples as `Separate` for fewer instructions
+    /// (BENCHMARKS.md, "MD cost model").
+    #[default]
     Shared,
 }
 
