@@ -11,7 +11,8 @@
 //! (ln C straight line), [`transport`] ((2.10), (2.11)), [`jackknife`],
 //! [`pipeline`] (all of it for the runs of one point), [`extrapolate`]
 //! (1/N fits and c_inf), [`klimit`] (the k -> 0 limit over (N, shell)
-//! points with its model error), and [`theory`].
+//! points with its model error; [`kspectrum`]: its default cutoff and
+//! curves, shared by every view), and [`theory`].
 //!
 //! ```
 //! use granflux_analysis::theory::Theory;
@@ -40,6 +41,7 @@ pub mod extrapolate;
 pub mod fit;
 pub mod jackknife;
 pub mod klimit;
+pub mod kspectrum;
 pub mod pipeline;
 pub mod report;
 pub mod theory;

@@ -149,6 +149,31 @@ impl Estimator {
             _ => None,
         }
     }
+
+    /// The names of this route's nu~, c and nu~' among the fields of a
+    /// `PointReport` (and so the columns of the `points` and `shells`
+    /// tables; each has an `_err` beside it): the one mapping of
+    /// [`PointAnalysis::route`] onto names, for readers of those tables.
+    pub fn columns(&self) -> RouteColumns {
+        let (nu_tilde, c, nu_tilde_prime) = match self {
+            Estimator::Fit => ("nu_tilde", "c", "nu_tilde_prime"),
+            Estimator::Raw => ("nu_tilde", "c_raw", "nu_tilde_prime_raw"),
+            Estimator::Weighted => ("nu_tilde_w", "c_w", "nu_tilde_prime_w"),
+            Estimator::Integral => ("nu_tilde_int", "c_int", "nu_tilde_prime_int"),
+        };
+        RouteColumns { nu_tilde, c, nu_tilde_prime }
+    }
+}
+
+/// The field (and column) names of one route's numbers ([`Estimator::columns`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RouteColumns {
+    /// nu~ of the route.
+    pub nu_tilde: &'static str,
+    /// c of the route.
+    pub c: &'static str,
+    /// nu~' = c nu~ of the route.
+    pub nu_tilde_prime: &'static str,
 }
 
 /// How far the correlation is computed.

@@ -112,6 +112,13 @@ pub fn n_critical(alpha: f64, density: f64, nu: f64) -> f64 {
     if w <= 0.0 { f64::INFINITY } else { 4.0 * PI * PI * nu / (density * w) }
 }
 
+/// (k~_c)^2, the squared wave number below which the transverse mode
+/// grows: nu~ k~^2 = omega0 (units of 1 / t*), the k~ of a box of
+/// [`n_critical`] disks (at any density). Zero for elastic disks.
+pub fn k_tilde_sq_critical(alpha: f64, nu: f64) -> f64 {
+    omega0(alpha) / nu
+}
+
 /// Every theory number for one (alpha, N, density), as `granflux theory`
 /// prints it. The stability criterion uses the standard-Sonine viscosity.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -246,5 +253,12 @@ mod tests {
         assert!((nc - 3705.0).abs() < 5.0, "{nc}");
         assert!(Theory::new(0.8, 3000, 0.01).stable);
         assert!(!Theory::new(0.8, 4000, 0.01).stable);
+        // k~_c is the k~ of the critical box, whatever the density.
+        for (alpha, density) in [(0.8, 0.01), (0.9, 0.02)] {
+            let nu = nu_tilde(alpha, Sonine::Standard);
+            let k_c = k_tilde(n_critical(alpha, density, nu), density);
+            assert!((k_tilde_sq_critical(alpha, nu) - k_c * k_c).abs() < 1e-12, "alpha {alpha}");
+        }
+        assert_eq!(k_tilde_sq_critical(1.0, nu_tilde(1.0, Sonine::Standard)), 0.0);
     }
 }

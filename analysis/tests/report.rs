@@ -108,3 +108,39 @@ fn a_size_near_the_critical_one_is_flagged_and_warned_about() {
     // Elastic disks have no instability.
     assert!(!report(3500, 1.0, Modes::X).near_critical);
 }
+
+/// `Estimator::columns` names, for every route, the report fields that
+/// hold `PointAnalysis::route`'s numbers (a reader of the tables that picks
+/// a route by these names gets the numbers the analysis chose), and the
+/// routes' names differ where their numbers do.
+#[test]
+fn route_columns_name_the_routes_numbers() {
+    use granflux_analysis::pipeline::Estimator;
+    let runs: Vec<[Vec<f64>; 4]> = (0..6u64)
+        .map(|r| {
+            let (xr, xi) = complex_ou(3000, DT, 1.0, 500.0, 2 * r + 11);
+            let (yr, yi) = complex_ou(3000, DT, 1.0, 500.0, 2 * r + 12);
+            [xr, xi, yr, yi]
+        })
+        .collect();
+    let ones = vec![1.0; 3000];
+    let series: Vec<RunSeries<'_>> = runs
+        .iter()
+        .map(|[xr, xi, yr, yi]| RunSeries { w_re: xr, w_im: xi, wy_re: yr, wy_im: yi, temperature: &ones, extra: &[] })
+        .collect();
+    let cfg = AnalysisConfig::new(DT, PointParams::new(1000, 0.01, 0.1).unwrap());
+    let a = analyze_point(&series, &cfg).unwrap();
+    let numbers = PointReport::new(&a, &cfg, 0.8).numbers();
+    let get = |name: &str| numbers.iter().find(|(k, _)| *k == name).map(|(_, v)| *v).unwrap();
+    let mut seen = Vec::new();
+    for e in [Estimator::Fit, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
+        let (route, cols) = (a.route(e), e.columns());
+        for (col, est) in [(cols.nu_tilde, route.nu_tilde), (cols.c, route.c), (cols.nu_tilde_prime, route.nu_tilde_prime)]
+        {
+            assert_eq!((get(col), get(&format!("{col}_err"))), (est.value, est.err), "{} {col}", e.name());
+        }
+        seen.push(route.c.value);
+    }
+    seen.dedup();
+    assert_eq!(seen.len(), 4, "the four routes give four different c here: {seen:?}");
+}

@@ -41,7 +41,7 @@ pub(crate) struct App {
 
 /// The tables a page may show as JSON (`timeseries` is left to `pull`:
 /// it holds every sample).
-const TABLES: [&str; 4] = ["runs", "points", "correlations", "extrapolations"];
+const TABLES: [&str; 5] = ["runs", "points", "correlations", "extrapolations", "shells"];
 
 const SCRIPT: &str = include_str!("assets/dashboard.js");
 const STYLE: &str = include_str!("assets/dashboard.css");
@@ -333,6 +333,7 @@ async fn sweep_fragment(app: &App, id: u64, uri: &Uri) -> Result<(String, String
     let points = app.table(id, "points").await?;
     let extrapolations = app.table(id, "extrapolations").await?;
     let correlations = app.table(id, "correlations").await?;
+    let shells = app.table(id, "shells").await?;
     let selected = selected.or_else(|| (0..points.len()).find_map(|r| points.num(r, "point_id")).map(|p| p as u64));
     let summary = app.summary(status, &cluster).await;
     let title = format!("sweep {id}: {}", summary.status.name);
@@ -342,6 +343,7 @@ async fn sweep_fragment(app: &App, id: u64, uri: &Uri) -> Result<(String, String
         points: &points,
         extrapolations: &extrapolations,
         correlations: &correlations,
+        shells: &shells,
         selected,
     };
     Ok((title, pages::sweep_live(&page)))
@@ -382,9 +384,13 @@ async fn plot_svg(State(app): State<Arc<App>>, Path((id, file)): Path<(u64, Stri
                 &app.table(id, "extrapolations").await?,
             ),
             "c-inf.svg" => plots::c_inf(&app.table(id, "extrapolations").await?),
+            "k-spectrum-c.svg" | "k-spectrum-nu.svg" => {
+                let q = if file == "k-spectrum-c.svg" { plots::KQuantity::C } else { plots::KQuantity::NuTilde };
+                plots::k_spectrum(&app.table(id, "shells").await?, q, granflux_analysis::kspectrum::DEFAULT_K2_MAX)
+            }
             other => {
                 return Err(DashboardError::Config(format!(
-                    "plot {other}: expected correlation.svg, one-over-n.svg or c-inf.svg"
+                    "plot {other}: expected correlation.svg, one-over-n.svg, c-inf.svg, k-spectrum-c.svg or k-spectrum-nu.svg"
                 )));
             }
         };
@@ -405,8 +411,8 @@ async fn api_doc() -> Response {
             "/api/cluster": "queued and running jobs, live workers, slots (GetCluster)",
             "/api/sweeps": "{cluster, sweeps: [sweep]}: every sweep, newest first",
             "/api/sweeps/{id}": "one sweep: job counts by state, samples, points, targets, recent_errors, eta {basis, seconds, sigma, measured_jobs}",
-            "/api/sweeps/{id}/tables/{table}": "rows of the runs, points, correlations or extrapolations table as JSON objects (columns as in README.md, Tables)",
-            "/sweeps/{id}/plots/{plot}": "correlation.svg, one-over-n.svg, c-inf.svg (?point=P picks the point)",
+            "/api/sweeps/{id}/tables/{table}": "rows of the runs, points, correlations, extrapolations or shells table as JSON objects (columns as in README.md, Tables)",
+            "/sweeps/{id}/plots/{plot}": "correlation.svg, one-over-n.svg, c-inf.svg (?point=P picks the point), k-spectrum-c.svg, k-spectrum-nu.svg (a sweep with shells above 1)",
             "/metrics": "Prometheus text format",
         }
     }))

@@ -206,6 +206,8 @@ pub struct SweepPage<'a> {
     pub extrapolations: &'a Table,
     /// See `points`.
     pub correlations: &'a Table,
+    /// The `shells` table (one row per point and shell).
+    pub shells: &'a Table,
     /// The point whose C_perp is drawn.
     pub selected: Option<u64>,
 }
@@ -289,11 +291,72 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
     out.push_str(&render(&plots::one_over_n(group, p.points, p.extrapolations)));
     out.push_str(&render(&plots::c_inf(p.extrapolations)));
     out.push_str("</section>");
+    if plots::has_higher_shells(p.shells) {
+        shells_section(&mut out, p.shells);
+    }
     if !s.recent_errors.is_empty() {
         out.push_str("<h2>Failures</h2>");
         failures(&mut out, s, false);
     }
     out
+}
+
+/// The k-spectrum of a sweep with shells above 1: its two plots, the
+/// k -> 0 limits by `analysis::klimit`, and the per-shell rows, each number
+/// by the route its analysis chose.
+fn shells_section(out: &mut String, shells: &Table) {
+    use crate::plots::KQuantity;
+    let k2_max = granflux_analysis::kspectrum::DEFAULT_K2_MAX;
+    out.push_str(r#"<h2>Every small wavevector</h2><section class="plots">"#);
+    out.push_str(&render(&plots::k_spectrum(shells, KQuantity::C, k2_max)));
+    out.push_str(&render(&plots::k_spectrum(shells, KQuantity::NuTilde, k2_max)));
+    out.push_str("</section>");
+    let _ = write!(
+        out,
+        r#"<p>k → 0 limits (<code>granflux klimit</code>, points with k~² ≤ {k2_max}; value ± total error, statistical and model error, the form leave-one-out chose):</p><ul class="k-limits">"#
+    );
+    let limit = |r: Result<(granflux_analysis::klimit::KLimit, f64), String>| match r {
+        Ok((l, _)) => format!(
+            "{:.4} ± {:.4} ({:.4} stat., {:.4} model; {})",
+            l.value,
+            l.total_err,
+            l.stat_err,
+            l.model_err,
+            l.chosen.name()
+        ),
+        Err(why) => format!("not fitted: {why}"),
+    };
+    for s in plots::k_series(shells) {
+        let _ = write!(
+            out,
+            "<li><code>{}</code>: c → {}; nu~ → {}</li>",
+            html(&s.label),
+            html(&limit(plots::k_limit_of(shells, &s, KQuantity::C, k2_max))),
+            html(&limit(plots::k_limit_of(shells, &s, KQuantity::NuTilde, k2_max)))
+        );
+    }
+    out.push_str("</ul>");
+    out.push_str(r#"<table class="shells"><thead><tr><th>point</th><th>engine</th><th>alpha</th><th>N</th><th>shell</th><th>k~</th><th>N / shell</th><th>runs</th><th>nu~</th><th>c</th><th>route</th></tr></thead><tbody>"#);
+    let num = |x: Option<f64>, digits: usize| x.map_or("–".to_string(), |x| format!("{x:.digits$}"));
+    let value = |r: usize, q: KQuantity| plots::row_value(shells, r, q).map_or("–".into(), |(v, e)| format!("{v:.4} ± {e:.4}"));
+    for r in 0..shells.len() {
+        let route = plots::row_route(shells, r).map_or("–", |e| e.name());
+        let _ = write!(
+            out,
+            r#"<tr class="shell"><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{route}</td></tr>"#,
+            plain(shells, r, "point_id"),
+            plain(shells, r, "engine"),
+            plain(shells, r, "alpha"),
+            plain(shells, r, "n"),
+            plain(shells, r, "shell"),
+            num(shells.num(r, "k_tilde"), 4),
+            num(shells.num(r, "n_equivalent"), 1),
+            plain(shells, r, "n_runs"),
+            value(r, KQuantity::NuTilde),
+            value(r, KQuantity::C),
+        );
+    }
+    out.push_str("</tbody></table>");
 }
 
 #[cfg(test)]
@@ -360,6 +423,7 @@ mod tests {
             points: &empty,
             extrapolations: &empty,
             correlations: &empty,
+            shells: &empty,
             selected: None,
         });
         assert_clean(&page);
@@ -370,6 +434,89 @@ mod tests {
                 && whole.contains("data-poll=\"/api/sweeps/7&quot;\"")
         );
         assert_clean(&login(Some("<script>")));
+    }
+
+    /// A `shells` table of MD at alpha = 0.8, N = 1000, 2000, 3000 and the
+    /// given shells, analysed by the weighted route (whose c_w differs from
+    /// the paper's c, so the page must pick the route's).
+    fn shells_table(shells: &[f64]) -> Table {
+        use crate::table::Cell::{Num, Text};
+        let cols = [
+            "point_id", "group_key", "engine", "alpha", "n", "shell", "k_tilde", "k_tilde_sq", "n_equivalent", "n_runs",
+            "estimator", "c_w", "c_w_err", "nu_tilde_w", "nu_tilde_w_err", "c", "c_err",
+        ];
+        let mut rows = Vec::new();
+        for (p, n) in [1000.0, 2000.0, 3000.0].into_iter().enumerate() {
+            for &s in shells {
+                let k2 = 4.0 * std::f64::consts::PI.powi(2) * s / (n * 0.01);
+                let wobble = (7.0 * (rows.len() as f64 + 1.0)).sin();
+                rows.push(vec![
+                    Num(p as f64 + 1.0),
+                    Text("engine=md alpha=0.8".into()),
+                    Text("md".into()),
+                    Num(0.8),
+                    Num(n),
+                    Num(s),
+                    Num(k2.sqrt()),
+                    Num(k2),
+                    Num(n / s),
+                    Num(8.0),
+                    Text("weighted".into()),
+                    Num(1.2 + 0.01 * k2 + 0.01 * wobble),
+                    Num(0.01),
+                    Num(0.21 - 0.001 * k2 + 0.002 * wobble),
+                    Num(0.002),
+                    Num(1.5),
+                    Num(0.05),
+                ]);
+            }
+        }
+        Table::from_cells(&cols, rows)
+    }
+
+    fn page_with_shells(shells: &Table) -> String {
+        let summary = SweepSummary { status: pb::SweepStatus { sweep_id: 3, ..Default::default() }, eta: EtaShown::Ended };
+        let empty = Table::default();
+        sweep_live(&SweepPage {
+            summary: &summary,
+            cluster: &pb::ClusterStatus::default(),
+            points: &empty,
+            extrapolations: &empty,
+            correlations: &empty,
+            shells,
+            selected: None,
+        })
+    }
+
+    /// With shells above 1 the page has both k-spectrum plots (every point
+    /// of the route drawn, plus the k -> 0 value), the k -> 0 limits as
+    /// `analysis::klimit` gives them and one table row per (point, shell);
+    /// with shell 1 only, none of it.
+    #[test]
+    fn the_k_spectrum_and_shell_rows_appear_only_with_higher_shells() {
+        use granflux_analysis::klimit::{KPoint, k_limit};
+        let shells = shells_table(&[1.0, 2.0, 4.0, 5.0, 8.0]);
+        let page = page_with_shells(&shells);
+        for id in ["plot-k-spectrum-c", "plot-k-spectrum-nu"] {
+            // 15 points and the k -> 0 value.
+            assert!(page.contains(&format!(r#"id="{id}" data-points="16""#)), "{id}:\n{page}");
+        }
+        assert_eq!(page.matches(r#"<tr class="shell">"#).count(), 15);
+        assert!(page.contains("<td>weighted</td>") && !page.contains("1.5000 ± 0.0500"), "the route's c, not the paper's");
+        let points: Vec<KPoint> = (0..shells.len())
+            .map(|r| KPoint {
+                k2: shells.num(r, "k_tilde_sq").unwrap(),
+                value: shells.num(r, "c_w").unwrap(),
+                err: shells.num(r, "c_w_err").unwrap(),
+            })
+            .collect();
+        let l = k_limit(&points, granflux_analysis::kspectrum::DEFAULT_K2_MAX).unwrap();
+        let shown = format!("c → {:.4} ± {:.4} ({:.4} stat., {:.4} model; {})", l.value, l.total_err, l.stat_err, l.model_err, l.chosen.name());
+        assert!(page.contains(&shown), "no {shown:?} in\n{page}");
+        let one = page_with_shells(&shells_table(&[1.0]));
+        for absent in ["k-spectrum", r#"class="shells""#, "k → 0"] {
+            assert!(!one.contains(absent), "{absent:?} on a shell-1 page");
+        }
     }
 
     #[test]

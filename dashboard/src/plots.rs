@@ -1,10 +1,15 @@
-//! The sweep page's three plots, from the pulled tables: C_perp(tau) of a
+//! The sweep page's plots, from the pulled tables: C_perp(tau) of a
 //! point with its fitted exponential; nu~ and nu~' against 1/N for the
 //! point's N -> infinity group with the fits and the extrapolated point;
 //! c_inf against alpha with the white- and coloured-noise theory curves
-//! (`granflux_analysis::theory`).
+//! (`granflux_analysis::theory`); and, for a sweep that samples shells
+//! above 1, the k-spectrum: c and nu~ of every (N, shell) against k~^2
+//! with the k -> 0 fit of `granflux_analysis::klimit`.
 
-use granflux_analysis::theory::{c_coloured_noise, c_white_noise};
+use granflux_analysis::klimit::{KLimit, KPoint, k_limit};
+use granflux_analysis::kspectrum::chosen_curve;
+use granflux_analysis::pipeline::Estimator;
+use granflux_analysis::theory::{Sonine, c_coloured_noise, c_white_noise, k_tilde_sq_critical, nu_tilde};
 
 use crate::svg::{Plot, Series, Style};
 use crate::table::Table;
@@ -170,6 +175,169 @@ pub fn c_inf(extrapolations: &Table) -> Plot {
                 points: curve(c_white_noise),
             },
         ],
+    }
+}
+
+/// Series colours of the k-spectrum, in turn.
+const SERIES_COLORS: [&str; 4] = [BLUE, ORANGE, GREEN, RED];
+
+/// The quantity of a k-spectrum plot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KQuantity {
+    /// c of the route.
+    C,
+    /// nu~ of the route.
+    NuTilde,
+}
+
+impl KQuantity {
+    fn name(self) -> &'static str {
+        match self {
+            KQuantity::C => "c",
+            KQuantity::NuTilde => "nu~",
+        }
+    }
+}
+
+/// One series of the k-spectrum: the `shells` rows of one group (engine,
+/// alpha and method; N varies) analysed by one route.
+#[derive(Debug, Clone)]
+pub struct KSeries {
+    /// The group key and the route, as shown.
+    pub label: String,
+    /// Restitution coefficient.
+    pub alpha: f64,
+    /// The route (`weighted`, `fit`, `raw`, `integral`).
+    pub route: Estimator,
+    /// Rows of the `shells` table.
+    pub rows: Vec<usize>,
+}
+
+/// The route a `shells` row was analysed by (none for a row without an
+/// analysis; "" is the paper's, as older records read).
+pub fn row_route(shells: &Table, r: usize) -> Option<Estimator> {
+    shells.text(r, "estimator").and_then(|e| Estimator::parse(if e.is_empty() { "fit" } else { e }))
+}
+
+/// The value and error of `q` in row `r` by the row's own route.
+pub fn row_value(shells: &Table, r: usize, q: KQuantity) -> Option<(f64, f64)> {
+    let cols = row_route(shells, r)?.columns();
+    let col = match q {
+        KQuantity::C => cols.c,
+        KQuantity::NuTilde => cols.nu_tilde,
+    };
+    Some((shells.num(r, col)?, shells.num(r, &format!("{col}_err")).filter(|e| *e > 0.0)?))
+}
+
+/// Whether the table holds an analysed shell above 1 (the sweep samples them).
+pub fn has_higher_shells(shells: &Table) -> bool {
+    (0..shells.len()).any(|r| shells.num(r, "shell").is_some_and(|s| s > 1.0) && row_route(shells, r).is_some())
+}
+
+/// The series of a `shells` table, in the order of their first row.
+pub fn k_series(shells: &Table) -> Vec<KSeries> {
+    let mut out: Vec<KSeries> = Vec::new();
+    for r in 0..shells.len() {
+        let (Some(key), Some(alpha), Some(route)) =
+            (shells.text(r, "group_key"), shells.num(r, "alpha"), row_route(shells, r))
+        else {
+            continue;
+        };
+        let label = format!("{key} ({})", route.name());
+        match out.iter_mut().find(|s| s.label == label) {
+            Some(s) => s.rows.push(r),
+            None => out.push(KSeries { label, alpha, route, rows: vec![r] }),
+        }
+    }
+    out
+}
+
+/// The k -> 0 limit of `q` over a series' points with k~^2 <= `k2_max`
+/// (`analysis::klimit`), with the largest k~^2 fitted; or why not.
+pub fn k_limit_of(shells: &Table, s: &KSeries, q: KQuantity, k2_max: f64) -> Result<(KLimit, f64), String> {
+    let points: Vec<KPoint> = s
+        .rows
+        .iter()
+        .filter_map(|&r| Some((shells.num(r, "k_tilde_sq")?, row_value(shells, r, q)?)))
+        .map(|(k2, (value, err))| KPoint { k2, value, err })
+        .collect();
+    let end = points.iter().map(|p| p.k2).filter(|&k| k <= k2_max).fold(0.0, f64::max);
+    k_limit(&points, k2_max).map(|l| (l, end)).map_err(|e| e.to_string())
+}
+
+/// c or nu~ of every (N, shell) point against k~^2, a series per group
+/// and route, each with its k -> 0 fit (the chosen form, up to the largest
+/// k~^2 fitted) and its value at k~^2 = 0 with the total error; the theory
+/// at k -> 0 (c: coloured noise; nu~: standard Sonine) and the critical
+/// k~^2 of the shear instability per alpha.
+pub fn k_spectrum(shells: &Table, q: KQuantity, k2_max: f64) -> Plot {
+    let mut series = Vec::new();
+    let all = k_series(shells);
+    let mut y_span = (f64::INFINITY, f64::NEG_INFINITY);
+    for (i, s) in all.iter().enumerate() {
+        let color = SERIES_COLORS[i % SERIES_COLORS.len()];
+        let points: Vec<Triple> = s
+            .rows
+            .iter()
+            .filter_map(|&r| Some((shells.num(r, "k_tilde_sq")?, row_value(shells, r, q)?)))
+            .map(|(k2, (v, e))| (k2, v, e))
+            .collect();
+        for p in &points {
+            y_span = (y_span.0.min(p.1 - p.2), y_span.1.max(p.1 + p.2));
+        }
+        series.push(Series { name: s.label.clone(), color, style: Style::Points, points });
+        if let Ok((l, end)) = k_limit_of(shells, s, q, k2_max) {
+            let curve = chosen_curve(&l, end, 40).into_iter().map(|(x, y)| (x, y, f64::NAN)).collect();
+            series.push(Series { name: String::new(), color, style: Style::Line, points: curve });
+            series.push(Series {
+                name: format!("k -> 0: {:.4} +- {:.4} ({})", l.value, l.total_err, l.chosen.name()),
+                color,
+                style: Style::Points,
+                points: vec![(0.0, l.value, l.total_err)],
+            });
+        }
+    }
+    let mut alphas: Vec<f64> = all.iter().map(|s| s.alpha).collect();
+    alphas.sort_by(f64::total_cmp);
+    alphas.dedup();
+    let x_max = (0..shells.len()).filter_map(|r| shells.num(r, "k_tilde_sq")).fold(0.0, f64::max);
+    for &alpha in &alphas {
+        let nu = nu_tilde(alpha, Sonine::Standard);
+        let (theory, what) = match q {
+            KQuantity::C => (c_coloured_noise(alpha), "coloured noise"),
+            KQuantity::NuTilde => (nu, "standard Sonine"),
+        };
+        series.push(Series {
+            name: format!("theory k -> 0, alpha {alpha} ({what})"),
+            color: GREY,
+            style: Style::Dashed,
+            points: vec![(0.0, theory, f64::NAN), (x_max, theory, f64::NAN)],
+        });
+        let k2_c = k_tilde_sq_critical(alpha, nu);
+        if k2_c > 0.0 && y_span.0 < y_span.1 {
+            series.push(Series {
+                name: format!("k~_c^2 = {k2_c:.3}: shear instability, alpha {alpha}"),
+                color: GREY,
+                style: Style::Line,
+                points: vec![(k2_c, y_span.0, f64::NAN), (k2_c, y_span.1, f64::NAN)],
+            });
+        }
+    }
+    let route = {
+        let mut r: Vec<&str> = all.iter().map(|s| s.route.name()).collect();
+        r.sort_unstable();
+        r.dedup();
+        r.join(", ")
+    };
+    Plot {
+        id: match q {
+            KQuantity::C => "k-spectrum-c",
+            KQuantity::NuTilde => "k-spectrum-nu",
+        },
+        title: format!("{} against k~^2 (route {route})", q.name()),
+        x_label: "k~^2 = (k lambda0)^2".into(),
+        y_label: q.name().into(),
+        series,
     }
 }
 

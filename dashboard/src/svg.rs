@@ -26,7 +26,7 @@ pub enum Style {
 }
 
 /// One series: (x, y, error of y) triples; a non-finite error draws no bar,
-/// a non-finite x or y is left out.
+/// a non-finite x or y is left out; an empty name keeps it out of the legend.
 #[derive(Debug, Clone)]
 pub struct Series {
     /// Legend text.
@@ -206,8 +206,8 @@ pub fn render(plot: &Plot) -> String {
             }
         }
     }
-    // Legend, top right inside the frame.
-    for (i, s) in plot.series.iter().enumerate() {
+    // Legend, top right inside the frame; a series without a name has none.
+    for (i, s) in plot.series.iter().filter(|s| !s.name.is_empty()).enumerate() {
         let y = y1 + 14.0 + 16.0 * i as f64;
         let x = x1 - 190.0;
         let mark = match s.style {

@@ -54,6 +54,14 @@ impl Table {
         Ok(table)
     }
 
+    /// A table of `columns` holding `rows` (for tests of the pages).
+    #[cfg(test)]
+    pub(crate) fn from_cells(columns: &[&str], rows: Vec<Vec<Cell>>) -> Table {
+        let columns: Vec<String> = columns.iter().map(|c| c.to_string()).collect();
+        let index = columns.iter().enumerate().map(|(i, c)| (c.clone(), i)).collect();
+        Table { index, columns, rows }
+    }
+
     /// Number of rows.
     pub fn len(&self) -> usize {
         self.rows.len()

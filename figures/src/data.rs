@@ -1,5 +1,5 @@
 //! The public tables (`points`, `correlations`, `extrapolations`,
-//! `timeseries`, `runs`: what `granflux pull` writes) as the figures read
+//! `timeseries`, `runs`, `shells`: what `granflux pull` writes) as the figures read
 //! them. Columns are found by name; numbers are read from any numeric or
 //! boolean Arrow type and cast to f64, so a table written with unsigned or
 //! signed integers, or flags as integers or booleans, reads the same.
@@ -9,6 +9,7 @@ use std::collections::HashMap;
 use arrow::array::{Array, AsArray, RecordBatch};
 use arrow::datatypes::{DataType, Float64Type};
 use bytes::Bytes;
+use granflux_analysis::pipeline::Estimator;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use crate::FiguresError;
@@ -23,10 +24,11 @@ pub struct Tables {
     extrapolations: Vec<RecordBatch>,
     timeseries: Vec<RecordBatch>,
     runs: Vec<RecordBatch>,
+    shells: Vec<RecordBatch>,
 }
 
 /// The table names [`Tables::add`] accepts.
-pub const TABLE_NAMES: [&str; 5] = ["points", "correlations", "extrapolations", "timeseries", "runs"];
+pub const TABLE_NAMES: [&str; 6] = ["points", "correlations", "extrapolations", "timeseries", "runs", "shells"];
 
 impl Tables {
     /// No tables.
@@ -42,6 +44,7 @@ impl Tables {
             "extrapolations" => &mut self.extrapolations,
             "timeseries" => &mut self.timeseries,
             "runs" => &mut self.runs,
+            "shells" => &mut self.shells,
             other => return Err(FiguresError::UnknownTable { name: other.to_string() }),
         };
         if batch.num_rows() > 0 {
@@ -75,7 +78,7 @@ impl Tables {
 
     /// Whether no table has a row.
     pub fn is_empty(&self) -> bool {
-        self.points.is_empty() && self.extrapolations.is_empty()
+        self.points.is_empty() && self.extrapolations.is_empty() && self.shells.is_empty()
     }
 }
 
@@ -172,11 +175,29 @@ pub(crate) struct Extrapolation {
     pub(crate) max_n_over_n_critical: Option<f64>,
 }
 
+/// One (point, shell) row of the `shells` table, with the numbers of the
+/// route its analysis chose (the row's `estimator`).
+#[derive(Debug, Clone)]
+pub(crate) struct ShellRow {
+    pub(crate) group_key: String,
+    pub(crate) alpha: f64,
+    pub(crate) n: usize,
+    pub(crate) density: f64,
+    pub(crate) shell: u32,
+    pub(crate) k2: f64,
+    /// The route's name (`weighted`, `fit`, `raw`, `integral`).
+    pub(crate) route: String,
+    pub(crate) c: Option<(f64, f64)>,
+    pub(crate) nu_tilde: Option<(f64, f64)>,
+    pub(crate) near_critical: bool,
+}
+
 /// What the figures are drawn from, joined from the tables.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Data {
     pub(crate) points: Vec<Point>,
     pub(crate) extrapolations: Vec<Extrapolation>,
+    pub(crate) shells: Vec<ShellRow>,
 }
 
 fn value_and_err(v: Option<f64>, e: Option<f64>) -> Option<(f64, f64)> {
@@ -310,8 +331,72 @@ impl Data {
                 });
             }
         }
-        Ok(Data { points, extrapolations })
+        let shells = shell_rows(&t.shells)?;
+        Ok(Data { points, extrapolations, shells })
     }
+}
+
+/// The `shells` rows with a value and an error of c or nu~ by their route;
+/// a (group, N, shell) stored by several sweeps counts once, the first.
+fn shell_rows(batches: &[RecordBatch]) -> Result<Vec<ShellRow>, FiguresError> {
+    let mut out: Vec<ShellRow> = Vec::new();
+    for b in batches {
+        let tb = "shells";
+        let key = texts(b, tb, "group_key")?;
+        let (alpha, n, density) = (numbers(b, tb, "alpha")?, numbers(b, tb, "n")?, numbers(b, tb, "density")?);
+        let (shell, k2) = (numbers(b, tb, "shell")?, numbers(b, tb, "k_tilde_sq")?);
+        let estimator = texts(b, tb, "estimator")?;
+        let near = numbers(b, tb, "near_critical")?;
+        // Each route's columns, read once when a row names it.
+        let mut routes: HashMap<String, [Column; 4]> = HashMap::new();
+        for r in 0..b.num_rows() {
+            let (Some(group_key), Some(alpha), Some(n), Some(shell), Some(k2)) =
+                (key[r].clone(), alpha[r], n[r], shell[r], k2[r])
+            else {
+                continue;
+            };
+            // A row without an analysis has no estimator; "" is the paper's (older records).
+            let Some(name) = estimator[r].as_deref() else { continue };
+            let Some(route) = Estimator::parse(if name.is_empty() { "fit" } else { name }) else { continue };
+            let cols = match routes.entry(route.name().to_string()) {
+                std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                std::collections::hash_map::Entry::Vacant(v) => {
+                    let c = route.columns();
+                    let err = |name: &str| format!("{name}_err");
+                    v.insert([
+                        numbers(b, tb, c.c)?,
+                        numbers(b, tb, &err(c.c))?,
+                        numbers(b, tb, c.nu_tilde)?,
+                        numbers(b, tb, &err(c.nu_tilde))?,
+                    ])
+                }
+            };
+            let with_err = |v: &Column, e: &Column| match (v[r], e[r]) {
+                (Some(v), Some(e)) if e > 0.0 => Some((v, e)),
+                _ => None,
+            };
+            let row = ShellRow {
+                group_key,
+                alpha,
+                n: n as usize,
+                density: density[r].unwrap_or(f64::NAN),
+                shell: shell as u32,
+                k2,
+                route: route.name().to_string(),
+                c: with_err(&cols[0], &cols[1]),
+                nu_tilde: with_err(&cols[2], &cols[3]),
+                near_critical: near[r].is_some_and(|x| x != 0.0),
+            };
+            if row.c.is_none() && row.nu_tilde.is_none() {
+                continue;
+            }
+            if out.iter().any(|q| q.group_key == row.group_key && q.n == row.n && q.shell == row.shell) {
+                continue;
+            }
+            out.push(row);
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

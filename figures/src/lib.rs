@@ -1,8 +1,10 @@
-//! The paper's Figs. 1-6 from granflux's public tables, as PNG, SVG and PDF
-//! sized for a journal column.
+//! The paper's Figs. 1-6 from granflux's public tables, and the k-spectrum
+//! of a sweep that samples every small wavevector (c and nu~ against k~^2
+//! with their k -> 0 limits), as PNG, SVG and PDF sized for a journal
+//! column.
 //!
 //! Input is the Parquet tables `granflux pull` writes (`points`,
-//! `correlations`, `extrapolations`, `timeseries`, `runs`), as Arrow record
+//! `correlations`, `extrapolations`, `timeseries`, `runs`, `shells`), as Arrow record
 //! batches or Parquet bytes ([`Tables`]); columns are read by name, so a
 //! table with more columns, or integers signed instead of unsigned, reads
 //! the same. [`paper_figures`] turns them into [`Figure`]s (plain data:
@@ -42,6 +44,7 @@
 #![warn(missing_docs)]
 
 mod data;
+mod kspectrum;
 mod output;
 mod paper;
 mod plot;
@@ -144,13 +147,17 @@ pub struct Choice {
     pub alpha: Option<f64>,
     /// N of Figs. 1 and 2.
     pub n: Option<usize>,
+    /// Cutoff in k~^2 of the k-spectrum's k -> 0 fit (default
+    /// `granflux_analysis::kspectrum::DEFAULT_K2_MAX`).
+    pub k2_max: Option<f64>,
 }
 
-/// One figure's name (`fig1`..`fig6`) and the figure or why it was skipped.
+/// One figure's name (`fig1`..`fig6`, `k_spectrum`) and the figure or why
+/// it was skipped.
 pub type Drawn = (&'static str, Result<Figure, Skip>);
 
-/// The six figures, each drawn or skipped with the reason, named
-/// `fig1`..`fig6` in order.
+/// The six figures and the k-spectrum, each drawn or skipped with the
+/// reason, named `fig1`..`fig6` and `k_spectrum` in order.
 pub fn paper_figures(tables: &Tables, choice: &Choice) -> Result<Vec<Drawn>, FiguresError> {
     let data = data::Data::from_tables(tables)?;
     let focus = paper::focus(&data.points, choice.alpha, choice.n)?;
@@ -170,5 +177,7 @@ pub fn paper_figures(tables: &Tables, choice: &Choice) -> Result<Vec<Drawn>, Fig
     out.push(("fig4", paper::fig_size(&data, paper::SizeQuantity::NuTilde)));
     out.push(("fig5", paper::fig_size(&data, paper::SizeQuantity::NuTildePrime)));
     out.push(("fig6", paper::fig6(&data)));
+    let k2_max = choice.k2_max.unwrap_or(granflux_analysis::kspectrum::DEFAULT_K2_MAX);
+    out.push((kspectrum::FILE, kspectrum::k_spectrum(&data, k2_max)));
     Ok(out)
 }

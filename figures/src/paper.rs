@@ -110,7 +110,7 @@ fn distinct_labels(variants: &[String]) -> Vec<String> {
 }
 
 /// Padded range covering values with their errors.
-fn range_of(values: impl Iterator<Item = (f64, f64)>, include: &[f64]) -> (f64, f64) {
+pub(crate) fn range_of(values: impl Iterator<Item = (f64, f64)>, include: &[f64]) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for (v, e) in values.chain(include.iter().map(|&v| (v, 0.0))) {
         if v.is_finite() {
@@ -127,12 +127,12 @@ fn range_of(values: impl Iterator<Item = (f64, f64)>, include: &[f64]) -> (f64, 
 }
 
 /// A range with room at the top for a panel's label.
-fn headroom((lo, hi): (f64, f64)) -> (f64, f64) {
+pub(crate) fn headroom((lo, hi): (f64, f64)) -> (f64, f64) {
     (lo, hi + 0.16 * (hi - lo))
 }
 
 /// Dodge offsets for `count` series sharing an x: centred, one unit apart.
-fn dodge(k: usize, count: usize) -> f64 {
+pub(crate) fn dodge(k: usize, count: usize) -> f64 {
     k as f64 - (count as f64 - 1.0) / 2.0
 }
 
@@ -631,6 +631,7 @@ mod tests {
         let data = Data {
             points: Vec::new(),
             extrapolations: vec![extrapolation(md, 0.8, 1.1, 0.5), extrapolation(dsmc, 0.8, 1.2, 0.95)],
+            shells: Vec::new(),
         };
         let plot = fig6(&data).expect("fig6 draws");
         let series = &plot.panels[0].series;

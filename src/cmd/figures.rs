@@ -1,5 +1,6 @@
-//! `granflux figures DATA_DIR --out DIR`: the paper's Figs. 1-6 from the
-//! public tables, drawn by `granflux-figures`.
+//! `granflux figures DATA_DIR --out DIR`: the paper's Figs. 1-6 and the
+//! k-spectrum (when the sweep samples shells above 1) from the public
+//! tables, drawn by `granflux-figures`.
 //!
 //! The tables come from a data directory (the coordinator's table builder,
 //! exactly what `granflux pull` would return for each selected sweep) or
@@ -16,7 +17,7 @@ use granflux_figures::{Choice, FiguresError, Format, Size, Tables, encode, paper
 use crate::usage::usage;
 
 /// The tables the figures read, in the order a reader meets them.
-const FIGURE_TABLES: [&str; 5] = ["points", "correlations", "extrapolations", "runs", "timeseries"];
+const FIGURE_TABLES: [&str; 6] = ["points", "correlations", "extrapolations", "runs", "timeseries", "shells"];
 
 /// Arguments of `granflux figures`.
 #[derive(Debug, clap::Args)]
@@ -53,6 +54,10 @@ pub(crate) struct FiguresArgs {
     /// the N with the most variants).
     #[arg(long)]
     n: Option<usize>,
+    /// The k-spectrum's k -> 0 fit uses the points with k~^2 up to this
+    /// (units of k~^2 = (|k| lambda0)^2; as `granflux klimit --k2-max`).
+    #[arg(long, default_value_t = granflux_analysis::kspectrum::DEFAULT_K2_MAX)]
+    k2_max: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -179,7 +184,11 @@ pub(crate) fn run(args: FiguresArgs) -> anyhow::Result<()> {
         Some(dir) => tables_of_data_dir(dir, args.sweep.as_deref())?,
         None => tables_of_files(&args.tables)?,
     };
-    let figures = paper_figures(&tables, &Choice { alpha: args.alpha, n: args.n }).map_err(classify)?;
+    if !(args.k2_max.is_finite() && args.k2_max > 0.0) {
+        return Err(usage(format!("--k2-max {}: must be a number > 0 (units of k~^2)", args.k2_max)));
+    }
+    let choice = Choice { alpha: args.alpha, n: args.n, k2_max: Some(args.k2_max) };
+    let figures = paper_figures(&tables, &choice).map_err(classify)?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| usage(format!("--out {}: cannot create it ({e})", args.out.display())))?;
     let (mut written, mut drawn, mut skipped) = (0, 0, Vec::new());
@@ -206,7 +215,11 @@ pub(crate) fn run(args: FiguresArgs) -> anyhow::Result<()> {
         anyhow::bail!("nothing to draw from {source} (no analysed points or finished runs)");
     }
     let skipped = if skipped.is_empty() { String::new() } else { format!("; skipped {}", skipped.join(", ")) };
-    eprintln!("figures: {drawn} of 6 drawn from {source}, {written} files in {}{skipped}", args.out.display());
+    eprintln!(
+        "figures: {drawn} of {} drawn from {source}, {written} files in {}{skipped}",
+        figures.len(),
+        args.out.display()
+    );
     Ok(())
 }
 

@@ -23,7 +23,7 @@ pub(crate) struct KlimitArgs {
     #[arg(required = true)]
     files: Vec<PathBuf>,
     /// Points with k~^2 above this are left out (units of k~^2 = (|k| lambda0)^2).
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, default_value_t = granflux_analysis::kspectrum::DEFAULT_K2_MAX)]
     k2_max: f64,
     /// Which route: weighted (the default), raw, fit (the paper's) or integral.
     #[arg(long, value_enum, default_value = "weighted")]
@@ -33,7 +33,8 @@ pub(crate) struct KlimitArgs {
     json: bool,
 }
 
-fn limit_json(l: &KLimit) -> Value {
+/// A limit as `granflux klimit --json` prints it (also `results --json`).
+pub(crate) fn limit_json(l: &KLimit) -> Value {
     let fits: Vec<Value> = l
         .fits
         .iter()

@@ -14,6 +14,9 @@ use arrow::array::{
 use granflux_coordinator::{
     DB_FILE, PointRow, Store, SweepId, SweepRow, TableContext, build_table_with, schema_versions,
 };
+use granflux_analysis::klimit::{KLimit, KPoint, k_limit};
+use granflux_analysis::kspectrum::DEFAULT_K2_MAX;
+use granflux_analysis::pipeline::Estimator;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Map, Value, json};
 
@@ -27,9 +30,15 @@ pub(crate) struct ResultsArgs {
     /// Sweep id or name (default: the newest sweep with analysed points).
     #[arg(long)]
     sweep: Option<String>,
-    /// One JSON object: sweep_id, name, state, points, extrapolations.
+    /// One JSON object: sweep_id, name, state, points, extrapolations,
+    /// shells (one row per point and shell) and k_limits (per series, when
+    /// the sweep samples shells above 1).
     #[arg(long)]
     json: bool,
+    /// The k -> 0 limits use the (N, shell) points with k~^2 up to this
+    /// (units of k~^2 = (|k| lambda0)^2; as `granflux klimit --k2-max`).
+    #[arg(long, default_value_t = DEFAULT_K2_MAX)]
+    k2_max: f64,
 }
 
 /// A table row as JSON values, column by column.
@@ -94,6 +103,9 @@ pub(crate) async fn stored_sweep(store: &Store, id: u64) -> anyhow::Result<Sweep
 }
 
 pub(crate) fn results(args: ResultsArgs) -> anyhow::Result<()> {
+    if !(args.k2_max.is_finite() && args.k2_max > 0.0) {
+        return Err(usage(format!("--k2-max {}: must be a number > 0 (units of k~^2)", args.k2_max)));
+    }
     runtime()?.block_on(async {
         let store = open_data_dir(&args.dir).await?;
         let sweeps = store.sweeps().await?;
@@ -102,14 +114,23 @@ pub(crate) fn results(args: ResultsArgs) -> anyhow::Result<()> {
             .map_err(|e| usage(format!("{}: {e}", args.dir.display())))?;
         let points = table_rows(build_table_with(&store, sweep.id, "points", &table_context()).await?)?;
         let extrapolations = table_rows(build_table_with(&store, sweep.id, "extrapolations", &table_context()).await?)?;
+        let shells = table_rows(build_table_with(&store, sweep.id, "shells", &table_context()).await?)?;
+        let higher = shells.iter().any(|r| r.get("shell").and_then(Value::as_f64).is_some_and(|s| s > 1.0));
+        let series = if higher { k_series(&shells) } else { Vec::new() };
         if args.json {
+            let k_limits: Vec<Value> = series.iter().map(|s| s.json(args.k2_max)).collect();
+            let shells: &[Row] = if higher { &shells } else { &[] };
             println!(
                 "{}",
-                json!({"sweep_id": sweep.id.0, "name": sweep.name, "state": sweep.state.as_str(), "points": points, "extrapolations": extrapolations})
+                json!({"sweep_id": sweep.id.0, "name": sweep.name, "state": sweep.state.as_str(), "points": points,
+                       "extrapolations": extrapolations, "shells": shells, "k_limits": k_limits})
             );
         } else {
             println!("sweep {} ({}), {}; data in {}", sweep.id, sweep.name, sweep.state.as_str(), args.dir.display());
             print_results(&points, &extrapolations);
+            if higher {
+                print_shells(&shells, &series, args.k2_max);
+            }
         }
         Ok(())
     })
@@ -308,6 +329,116 @@ pub(crate) fn print_results(points: &[Row], extrapolations: &[Row]) {
             pm(r, "c_inf_elastic_control"),
             pm(r, "c_inf_paper_elastic_control")
         );
+    }
+}
+
+/// The route a `shells` row was analysed by (none without an analysis;
+/// "" is the paper's, as older records read).
+fn route_of(row: &Row) -> Option<Estimator> {
+    row.get("estimator").and_then(Value::as_str).and_then(|e| Estimator::parse(if e.is_empty() { "fit" } else { e }))
+}
+
+/// One series of the k -> 0 limit: the `shells` rows of one group (N
+/// varies) analysed by one route.
+struct KSeries<'a> {
+    group_key: String,
+    route: Estimator,
+    rows: Vec<&'a Row>,
+}
+
+fn k_series(shells: &[Row]) -> Vec<KSeries<'_>> {
+    let mut out: Vec<KSeries<'_>> = Vec::new();
+    for row in shells {
+        let (Some(key), Some(route)) = (row.get("group_key").and_then(Value::as_str), route_of(row)) else { continue };
+        match out.iter_mut().find(|s| s.group_key == key && s.route == route) {
+            Some(s) => s.rows.push(row),
+            None => out.push(KSeries { group_key: key.to_string(), route, rows: vec![row] }),
+        }
+    }
+    out
+}
+
+/// The three quantities of a k -> 0 limit: (name, column of the route).
+fn k_quantities(route: Estimator) -> [(&'static str, &'static str); 3] {
+    let c = route.columns();
+    [("c", c.c), ("nu_tilde", c.nu_tilde), ("nu_tilde_prime", c.nu_tilde_prime)]
+}
+
+impl KSeries<'_> {
+    /// `analysis::klimit` over the series' points of `column` (the route's).
+    fn limit(&self, column: &str, k2_max: f64) -> Result<KLimit, String> {
+        let err = format!("{column}_err");
+        let points: Vec<KPoint> = self
+            .rows
+            .iter()
+            .filter_map(|r| {
+                let num = |k: &str| r.get(k).and_then(Value::as_f64);
+                Some(KPoint { k2: num("k_tilde_sq")?, value: num(column)?, err: num(&err)? })
+            })
+            .collect();
+        k_limit(&points, k2_max).map_err(|e| e.to_string())
+    }
+
+    fn json(&self, k2_max: f64) -> Value {
+        let mut out = Map::new();
+        out.insert("group_key".into(), json!(self.group_key));
+        out.insert("route".into(), json!(self.route.name()));
+        out.insert("k2_max".into(), json!(k2_max));
+        for (name, column) in k_quantities(self.route) {
+            let v = match self.limit(column, k2_max) {
+                Ok(l) => crate::cmd::klimit::limit_json(&l),
+                Err(why) => json!({ "error": why }),
+            };
+            out.insert(format!("{name}_inf"), v);
+        }
+        Value::Object(out)
+    }
+}
+
+/// The per-shell rows of a sweep with shells above 1 and the k -> 0 limit
+/// of every series, all by the route each point's analysis chose.
+fn print_shells(shells: &[Row], series: &[KSeries<'_>], k2_max: f64) {
+    println!("shells (every wavevector shell m^2 + n^2 of every point):");
+    println!(
+        "  {:<5} {:>5} {:>6} {:>5} {:>7} {:>8} {:>4} {:>16} {:>16} {:>8}",
+        "eng", "alpha", "N", "shell", "k~", "N/shell", "runs", "nu~", "c", "route"
+    );
+    for r in shells {
+        let route = route_of(r);
+        let cols = route.map(|e| e.columns());
+        println!(
+            "  {:<5} {:>5} {:>6} {:>5} {:>7} {:>8} {:>4} {:>16} {:>16} {:>8}",
+            text(r, "engine"),
+            text(r, "alpha"),
+            text(r, "n"),
+            text(r, "shell"),
+            fixed(r, "k_tilde", 4),
+            fixed(r, "n_equivalent", 1),
+            text(r, "n_runs"),
+            cols.map_or("-".into(), |c| pm(r, c.nu_tilde)),
+            cols.map_or("-".into(), |c| pm(r, c.c)),
+            route.map_or("-", |e| e.name()),
+        );
+    }
+    println!("k -> 0 limits (points with k~^2 <= {k2_max}; value +- statistical +- model error, the form chosen):");
+    for s in series {
+        println!("  {} (route {})", s.group_key, s.route.name());
+        for (name, column) in k_quantities(s.route) {
+            match s.limit(column, k2_max) {
+                Ok(l) => println!(
+                    "    {:<16} {:.5} +- {:.5} +- {:.5} (total {:.5}; {}{}, {} points)",
+                    format!("{name}_inf"),
+                    l.value,
+                    l.stat_err,
+                    l.model_err,
+                    l.total_err,
+                    l.chosen.name(),
+                    if l.none_passed { "; no form passes chi^2" } else { "" },
+                    l.n_points
+                ),
+                Err(why) => println!("    {:<16} not fitted: {why}", format!("{name}_inf")),
+            }
+        }
     }
 }
 

@@ -120,7 +120,9 @@ fn figures_are_drawn_from_a_stored_sweep() {
     assert!(out.status.success(), "{stderr}");
     let listed: Vec<&str> = std::str::from_utf8(&out.stdout).unwrap().lines().collect();
     assert_eq!(listed.len(), 12, "every figure as PNG and SVG: {listed:?}\n{stderr}");
-    assert!(stderr.lines().last().unwrap_or_default().contains("6 of 6 drawn"), "{stderr}");
+    assert!(stderr.lines().last().unwrap_or_default().contains("6 of 7 drawn"), "{stderr}");
+    // A shell-1 sweep has no k-spectrum: skipped with a line saying why.
+    assert!(stderr.contains("k_spectrum: skipped, no analysed shell above 1"), "{stderr}");
     // Axis labels with units, per figure (SVG keeps the text).
     // Subscripts read inline here (T_g as "Tg", see svg_text); nu~ is ν̃.
     let labels: [&[&str]; 6] = [
@@ -205,7 +207,7 @@ fn figures_are_drawn_from_a_stored_sweep() {
         let o = dir.path().join(format!("by-{choice}"));
         let out = run(&["figures", data.to_str().unwrap(), "--out", o.to_str().unwrap(), "--sweep", choice]);
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(out.status.success() && stderr.contains("6 of 6 drawn"), "--sweep {choice}: {stderr}");
+        assert!(out.status.success() && stderr.contains("6 of 7 drawn"), "--sweep {choice}: {stderr}");
     }
 }
 

@@ -117,4 +117,38 @@ fn a_sweep_serves_one_row_per_point_and_shell() {
     let c = &series[0]["c_inf"];
     assert!(c["value"].as_f64().unwrap().is_finite() && c["total_err"].as_f64().unwrap() > 0.0, "{c}");
     assert_eq!(c["models"].as_array().unwrap().len(), 3);
+
+    // `results` shows the per-shell rows and, per series, the same k -> 0
+    // limits as `klimit` on the pulled table (same route: the sweep's
+    // default, weighted, is klimit's default too).
+    let r = json_of(&granflux(&["results", data_s, "--k2-max", "100", "--json"]));
+    assert_eq!(r["shells"].as_array().unwrap().len(), 8, "{}", r["shells"]);
+    let limits = r["k_limits"].as_array().unwrap();
+    assert_eq!(limits.len(), 1, "{}", r["k_limits"]);
+    assert_eq!(limits[0]["route"], "weighted");
+    for q in ["c_inf", "nu_tilde_inf", "nu_tilde_prime_inf"] {
+        for field in ["value", "stat_err", "model_err", "total_err", "chosen", "n_points"] {
+            assert_eq!(limits[0][q][field], series[0][q][field], "{q}.{field}: results {} vs klimit {}", limits[0][q], series[0][q]);
+        }
+    }
+    let text = String::from_utf8(granflux(&["results", data_s, "--k2-max", "100"]).stdout).unwrap();
+    assert!(text.contains("shells (every wavevector shell"), "{text}");
+    assert_eq!(text.lines().filter(|l| l.starts_with("  md ") && l.ends_with("weighted")).count(), 8, "{text}");
+    let value = c["value"].as_f64().unwrap();
+    let line = text.lines().find(|l| l.trim_start().starts_with("c_inf ")).unwrap_or_else(|| panic!("{text}"));
+    assert!(line.contains(&format!("{value:.5} +- ")) && line.contains(c["chosen"].as_str().unwrap()), "{line}");
+    // With the default cutoff (k~^2 <= 12) only one of these small boxes'
+    // points is left: the limit says why it is not fitted.
+    let text = String::from_utf8(granflux(&["results", data_s]).stdout).unwrap();
+    assert!(text.contains("not fitted") && text.contains("at least 3 points"), "{text}");
+
+    // The k-spectrum figure is drawn from the same sweep.
+    let figs = dir.path().join("figs");
+    let out = granflux(&["figures", data_s, "--out", figs.to_str().unwrap(), "--k2-max", "100"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for ext in ["png", "svg"] {
+        let f = figs.join(format!("k_spectrum.{ext}"));
+        let len = std::fs::metadata(&f).unwrap_or_else(|e| panic!("{}: {e}", f.display())).len();
+        assert!(len > 20_000, "{}: {len} bytes", f.display());
+    }
 }

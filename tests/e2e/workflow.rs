@@ -116,7 +116,10 @@ fn results_and_tables_come_out_of_a_data_directory_without_a_server() {
         assert!(text.contains(part), "no {part:?} in\n{text}");
     }
     assert_eq!(text.lines().filter(|l| l.starts_with("  md ")).count(), 3, "{text}");
+    // A shell-1 sweep has no per-shell rows or k -> 0 limits to show.
+    assert!(!text.contains("shells (every") && !text.contains("k -> 0 limits"), "{text}");
     let v: Value = serde_json::from_str(&ok(&granflux(&["results", d, "--sweep", "wf", "--json"], &[]))).unwrap();
+    assert_eq!((v["shells"].as_array().map(Vec::len), v["k_limits"].as_array().map(Vec::len)), (Some(0), Some(0)));
     let points = v["points"].as_array().unwrap();
     assert_eq!((points.len(), v["state"].as_str()), (3, Some("done")), "{v}");
     for p in points {
