@@ -64,6 +64,7 @@ pub fn correlation(point: Option<u64>, points: &Table, correlations: &Table) -> 
             Series { name: "measured (jackknife error)".into(), color: BLUE, style: Style::Points, points: data },
             Series { name: "fit C(0) exp(-tau/tau0)".into(), color: RED, style: Style::Line, points: fit },
         ],
+        legend_below: false,
     }
 }
 
@@ -132,6 +133,7 @@ pub fn one_over_n(group: Option<&str>, points: &Table, extrapolations: &Table) -
                 points: [nu_inf, nup_inf].concat(),
             },
         ],
+        legend_below: false,
     }
 }
 
@@ -175,6 +177,7 @@ pub fn c_inf(extrapolations: &Table) -> Plot {
                 points: curve(c_white_noise),
             },
         ],
+        legend_below: false,
     }
 }
 
@@ -243,7 +246,8 @@ pub fn k_series(shells: &Table) -> Vec<KSeries> {
         else {
             continue;
         };
-        let label = format!("{key} ({})", route.name());
+        let method: Vec<&str> = key.split(' ').filter(|t| !t.starts_with("alpha=")).collect();
+        let label = format!("{} alpha={alpha} ({})", method.join(" "), route.name());
         match out.iter_mut().find(|s| s.label == label) {
             Some(s) => s.rows.push(r),
             None => out.push(KSeries { label, alpha, route, rows: vec![r] }),
@@ -302,21 +306,24 @@ pub fn k_spectrum(shells: &Table, q: KQuantity, k2_max: f64) -> Plot {
     alphas.dedup();
     let x_max = (0..shells.len()).filter_map(|r| shells.num(r, "k_tilde_sq")).fold(0.0, f64::max);
     for &alpha in &alphas {
+        // In the colour of the first series at this alpha.
+        let color = all.iter().position(|s| s.alpha == alpha).map_or(GREY, |i| SERIES_COLORS[i % SERIES_COLORS.len()]);
         let nu = nu_tilde(alpha, Sonine::Standard);
         let (theory, what) = match q {
             KQuantity::C => (c_coloured_noise(alpha), "coloured noise"),
             KQuantity::NuTilde => (nu, "standard Sonine"),
         };
+        // The theory holds at k -> 0: a mark near k~^2 = 0, not a line through the data.
         series.push(Series {
-            name: format!("theory k -> 0, alpha {alpha} ({what})"),
-            color: GREY,
+            name: format!("theory at k -> 0, alpha={alpha} ({what})"),
+            color,
             style: Style::Dashed,
-            points: vec![(0.0, theory, f64::NAN), (x_max, theory, f64::NAN)],
+            points: vec![(0.0, theory, f64::NAN), (0.25 * x_max, theory, f64::NAN)],
         });
         let k2_c = k_tilde_sq_critical(alpha, nu);
         if k2_c > 0.0 && y_span.0 < y_span.1 {
             series.push(Series {
-                name: format!("k~_c^2 = {k2_c:.3}: shear instability, alpha {alpha}"),
+                name: format!("k~_c^2 = {k2_c:.3}: shear instability, alpha={alpha}"),
                 color: GREY,
                 style: Style::Line,
                 points: vec![(k2_c, y_span.0, f64::NAN), (k2_c, y_span.1, f64::NAN)],
@@ -338,6 +345,7 @@ pub fn k_spectrum(shells: &Table, q: KQuantity, k2_max: f64) -> Plot {
         x_label: "k~^2 = (k lambda0)^2".into(),
         y_label: q.name().into(),
         series,
+        legend_below: true,
     }
 }
 

@@ -52,7 +52,13 @@ pub struct Plot {
     pub y_label: String,
     /// What is drawn, in order.
     pub series: Vec<Series>,
+    /// The legend below the frame (many or long entries) instead of inside
+    /// its top right corner.
+    pub legend_below: bool,
 }
+
+/// Height of one legend line.
+const LEGEND_LINE: f64 = 16.0;
 
 fn finite(p: &(f64, f64, f64)) -> bool {
     p.0.is_finite() && p.1.is_finite()
@@ -104,15 +110,17 @@ pub fn render(plot: &Plot) -> String {
         .map(|s| s.points.iter().filter(|p| finite(p)).count())
         .sum();
     let mut out = String::new();
+    let named = plot.series.iter().filter(|s| !s.name.is_empty()).count();
+    let height = if plot.legend_below { HEIGHT + 4.0 + LEGEND_LINE * named as f64 } else { HEIGHT };
     let _ = write!(
         out,
-        r##"<svg xmlns="http://www.w3.org/2000/svg" class="plot" id="plot-{}" data-points="{markers}" viewBox="0 0 {WIDTH} {HEIGHT}" width="{WIDTH}" height="{HEIGHT}" role="img" aria-label="{}">"##,
+        r##"<svg xmlns="http://www.w3.org/2000/svg" class="plot" id="plot-{}" data-points="{markers}" viewBox="0 0 {WIDTH} {height}" width="{WIDTH}" height="{height}" role="img" aria-label="{}">"##,
         plot.id,
         html(&plot.title)
     );
     let _ = write!(
         out,
-        r##"<rect x="0" y="0" width="{WIDTH}" height="{HEIGHT}" fill="#ffffff"/><text x="{}" y="18" text-anchor="middle" font-size="14" font-weight="bold">{}</text>"##,
+        r##"<rect x="0" y="0" width="{WIDTH}" height="{height}" fill="#ffffff"/><text x="{}" y="18" text-anchor="middle" font-size="14" font-weight="bold">{}</text>"##,
         WIDTH / 2.0,
         html(&plot.title)
     );
@@ -206,10 +214,14 @@ pub fn render(plot: &Plot) -> String {
             }
         }
     }
-    // Legend, top right inside the frame; a series without a name has none.
+    // Legend, top right inside the frame or below it; a series without a
+    // name has none.
     for (i, s) in plot.series.iter().filter(|s| !s.name.is_empty()).enumerate() {
-        let y = y1 + 14.0 + 16.0 * i as f64;
-        let x = x1 - 190.0;
+        let (x, y) = if plot.legend_below {
+            (x0, HEIGHT + 12.0 + LEGEND_LINE * i as f64)
+        } else {
+            (x1 - 190.0, y1 + 14.0 + LEGEND_LINE * i as f64)
+        };
         let mark = match s.style {
             Style::Points => format!(r##"<circle cx="{}" cy="{}" r="3.5" fill="{}"/>"##, x + 9.0, y - 4.0, s.color),
             Style::Line | Style::Dashed => format!(
@@ -232,7 +244,14 @@ mod tests {
     use super::*;
 
     fn plot(series: Vec<Series>) -> Plot {
-        Plot { id: "t", title: "<b>title</b>".into(), x_label: "1/N".into(), y_label: "nu~".into(), series }
+        Plot {
+            id: "t",
+            title: "<b>title</b>".into(),
+            x_label: "1/N".into(),
+            y_label: "nu~".into(),
+            series,
+            legend_below: false,
+        }
     }
 
     #[test]
@@ -269,6 +288,22 @@ mod tests {
         assert!(svg.contains("stroke-dasharray"));
         assert!(svg.contains("&lt;b&gt;title&lt;/b&gt;") && !svg.contains("<b>"));
         assert!(!svg.contains("NaN") && !svg.contains("inf"), "{svg}");
+    }
+
+    /// Below the frame, the legend makes the image taller by a line per
+    /// named series and leaves unnamed ones out.
+    #[test]
+    fn a_legend_below_grows_the_image() {
+        let line = |name: &str| Series { name: name.into(), color: "#000", style: Style::Line, points: vec![(0.0, 1.0, 0.0), (1.0, 2.0, 0.0)] };
+        let mut p = plot(vec![line("a"), line(""), line("b")]);
+        p.legend_below = true;
+        let svg = render(&p);
+        let h = HEIGHT + 4.0 + 2.0 * LEGEND_LINE;
+        assert!(svg.contains(&format!(r#"height="{h}""#)), "{svg}");
+        for (k, name) in ["a", "b"].into_iter().enumerate() {
+            let y = HEIGHT + 12.0 + LEGEND_LINE * k as f64;
+            assert!(svg.contains(&format!(r#"y="{y}" font-size="11">{name}</text>"#)), "{name}: {svg}");
+        }
     }
 
     #[test]

@@ -11,7 +11,7 @@ use granflux_analysis::report::NEAR_CRITICAL;
 use granflux_analysis::theory::{Sonine, c_coloured_noise, c_white_noise, k_tilde_sq_critical, nu_tilde};
 
 use crate::data::{Data, ShellRow};
-use crate::paper::{Skip, dodge, headroom, range_of, short, variant_label, variant_of};
+use crate::paper::{Skip, dodge, range_of, short, variant_label, variant_of};
 use crate::plot::{Errors, Figure, INK, Line, Marker, Panel, Pt, Rgb, Series, color};
 
 /// The figure's file stem.
@@ -24,6 +24,8 @@ const N_MARKERS: [Marker; 6] =
 const DODGE_STEP: f64 = 0.8;
 /// Points on each fit curve.
 const CURVE_SAMPLES: usize = 60;
+/// The theory marks span this fraction of the axis from its left edge.
+const THEORY_MARK: f64 = 0.22;
 /// The cutoff line's grey.
 const CUTOFF_GREY: Rgb = Rgb(150, 150, 150);
 
@@ -192,8 +194,11 @@ pub(crate) fn k_spectrum(data: &Data, k2_max: f64) -> Result<Figure, Skip> {
             values.push((dotted, 0.0));
             values.push((dash_dot, 0.0));
         }
-        let y_range = headroom(range_of(values.into_iter(), &[]));
-        let across = |y: f64| vec![Pt { x: x_range.0, y, err: 0.0 }, Pt { x: x_range.1, y, err: 0.0 }];
+        let y_range = range_of(values.into_iter(), &[]);
+        // The theory holds at k -> 0: a short mark from the left edge, not
+        // a line through the data at large k.
+        let theory_end = x_range.0 + THEORY_MARK * (x_range.1 - x_range.0);
+        let across = |y: f64| vec![Pt { x: x_range.0, y, err: 0.0 }, Pt { x: theory_end, y, err: 0.0 }];
         let upright = |x: f64| vec![Pt { x, y: y_range.0, err: 0.0 }, Pt { x, y: y_range.1, err: 0.0 }];
         // Theory and markers first, under the data.
         let mut under = Vec::new();
@@ -212,9 +217,9 @@ pub(crate) fn k_spectrum(data: &Data, k2_max: f64) -> Result<Figure, Skip> {
         }
         under.append(&mut series);
         panels.push(Panel {
-            label: Some(q.symbol().to_string()),
+            label: None,
             x_label: "k̃² = (k λ_{0})²".into(),
-            y_label: "c (left), ν̃ (right)".into(),
+            y_label: format!("{} (dimensionless)", q.symbol()),
             x_range,
             y_range,
             y_log: false,

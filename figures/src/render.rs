@@ -385,18 +385,22 @@ fn layout(font: &FontRef<'_>, fig: &Figure, size: Size) -> Layout {
         .fold(0.0, f64::max)
         + pt(3.0);
     let y_title = pt(AXIS_PT * 1.5);
+    // Panels of different quantities (different y titles) each carry
+    // their own title, so every column leaves room for one.
+    let col_title = if own_y_titles(fig) { y_title } else { 0.0 };
     let x_ticks_h = pt(TICK_PT * 1.45);
     let x_title = pt(AXIS_PT * 1.6);
     let right = pt(6.0);
     let hgap = pt(8.0);
     let vgap = pt(6.0);
     let top = pt(TITLE_PT * 1.9);
-    let plot_w = (width - y_title - columns as f64 * ytick_w - right - (columns - 1) as f64 * hgap) / columns as f64;
+    let plot_w = (width - y_title - columns as f64 * ytick_w - right - (columns - 1) as f64 * (hgap + col_title))
+        / columns as f64;
     let plot_h = if n == 1 { plot_w * if size == Size::Single { 0.72 } else { 0.5 } } else { plot_w * 0.78 };
     let mut plots = Vec::new();
     for k in 0..n {
         let (row, col) = (k / columns, k % columns);
-        let x0 = y_title + ytick_w + col as f64 * (plot_w + hgap + ytick_w);
+        let x0 = y_title + ytick_w + col as f64 * (plot_w + hgap + ytick_w + col_title);
         let y0 = top + row as f64 * (plot_h + x_ticks_h + vgap);
         plots.push(Rect { x0, y0, x1: x0 + plot_w, y1: y0 + plot_h });
     }
@@ -656,7 +660,19 @@ fn draw_series(area: &Area<'_>, s: &Series, xa: &Axis, ya: &Axis, r: &Rect) -> R
     Ok(())
 }
 
-fn draw_panel(area: &Area<'_>, panel: &Panel, r: &Rect, x_title: bool, y_title: bool) -> Result<(), FiguresError> {
+/// Whether the panels' y titles differ (then each panel draws its own).
+fn own_y_titles(fig: &Figure) -> bool {
+    fig.panels.windows(2).any(|w| w[0].y_label != w[1].y_label)
+}
+
+/// Draws a panel; `y_title_x` is where its y title's baseline goes, if it has one.
+fn draw_panel(
+    area: &Area<'_>,
+    panel: &Panel,
+    r: &Rect,
+    x_title: bool,
+    y_title_x: Option<f64>,
+) -> Result<(), FiguresError> {
     let (xa, ya) = axes_of(panel, r);
     for s in &panel.series {
         draw_series(area, s, &xa, &ya, r)?;
@@ -707,8 +723,8 @@ fn draw_panel(area: &Area<'_>, panel: &Panel, r: &Rect, x_title: bool, y_title: 
         };
         draw_text(area, &panel.x_label, at, AXIS_PT, INK)?;
     }
-    if y_title {
-        let at = TextAt { x: pt(AXIS_PT * 1.05), y: (r.y0 + r.y1) / 2.0, align: Align::Center, vertical: true };
+    if let Some(x) = y_title_x {
+        let at = TextAt { x, y: (r.y0 + r.y1) / 2.0, align: Align::Center, vertical: true };
         draw_text(area, &panel.y_label, at, AXIS_PT, INK)?;
     }
     Ok(())
@@ -790,9 +806,15 @@ pub fn to_svg(fig: &Figure, size: Size) -> Result<String, FiguresError> {
             draw_text(&area, &fig.title, at, TITLE_PT, INK)?;
         }
         let rows = fig.panels.len().div_ceil(l.columns);
+        let own = own_y_titles(fig);
         for (k, (panel, r)) in fig.panels.iter().zip(&l.plots).enumerate() {
             let last_row = k / l.columns == rows - 1 || k + l.columns >= fig.panels.len();
-            draw_panel(&area, panel, r, last_row, k % l.columns == 0)?;
+            // The first column's title sits at the left edge; another
+            // column's at the same distance left of its tick labels.
+            let first = &l.plots[k - k % l.columns];
+            let title_x = pt(AXIS_PT * 1.05) + (r.x0 - first.x0);
+            let y_title = (own || k % l.columns == 0).then_some(title_x);
+            draw_panel(&area, panel, r, last_row, y_title)?;
         }
         draw_legend(&area, fig, &l.legend, l.width)?;
         area.present().map_err(draw_err)?;

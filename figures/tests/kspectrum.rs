@@ -27,7 +27,7 @@ type Row = (f64, i64, i64, f64, f64, f64, f64, f64);
 /// by a fixed pattern of about one error, so that the fits are not exact.
 fn rows(shells: &[i64]) -> Vec<Row> {
     let mut out = Vec::new();
-    let mut i = 0.0;
+    let mut i = 0.0f64;
     for &alpha in &ALPHAS {
         for &n in &SIZES {
             for &s in shells {
@@ -160,7 +160,10 @@ fn the_k_spectrum_plots_every_point_and_klimits_value_at_zero() {
             std::fs::write(dir.join(format!("k_spectrum_{size:?}.{}", format.ext())), &bytes).unwrap();
         }
         let svg = String::from_utf8(encode(&fig, Format::Svg, size).unwrap()).unwrap();
-        assert!(svg.contains("weighted") && svg.contains("ν̃"), "{size:?}");
+        // Each panel carries its own y title (they differ).
+        for title in ["c (dimensionless)", "ν̃ (dimensionless)", "weighted"] {
+            assert!(svg.contains(title), "{size:?}: no {title:?}");
+        }
     }
 }
 

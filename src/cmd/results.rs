@@ -426,7 +426,7 @@ fn print_shells(shells: &[Row], series: &[KSeries<'_>], k2_max: f64) {
         for (name, column) in k_quantities(s.route) {
             match s.limit(column, k2_max) {
                 Ok(l) => println!(
-                    "    {:<16} {:.5} +- {:.5} +- {:.5} (total {:.5}; {}{}, {} points)",
+                    "    {:<18} {:.5} +- {:.5} +- {:.5} (total {:.5}; {}{}, {} points)",
                     format!("{name}_inf"),
                     l.value,
                     l.stat_err,
@@ -436,7 +436,7 @@ fn print_shells(shells: &[Row], series: &[KSeries<'_>], k2_max: f64) {
                     if l.none_passed { "; no form passes chi^2" } else { "" },
                     l.n_points
                 ),
-                Err(why) => println!("    {:<16} not fitted: {why}", format!("{name}_inf")),
+                Err(why) => println!("    {:<18} not fitted: {why}", format!("{name}_inf")),
             }
         }
     }
