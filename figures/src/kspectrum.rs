@@ -107,7 +107,7 @@ fn spectra(data: &Data) -> Vec<Spectrum<'_>> {
 
 /// "1.175 ± 0.051 (quadratic)": the value and its total error, the form.
 fn limit_text(l: &KLimit) -> String {
-    format!("{} ± {} ({})", short(l.value), short(l.total_err), l.chosen.name())
+    format!("{:.4} ± {:.4} ({})", l.value, l.total_err, l.chosen.name())
 }
 
 /// The k-spectrum figure, or why not: the sweep needs rows of shells > 1.
