@@ -135,7 +135,8 @@ fn route_columns_name_the_routes_numbers() {
     let mut seen = Vec::new();
     for e in [Estimator::Fit, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
         let (route, cols) = (a.route(e), e.columns());
-        for (col, est) in [(cols.nu_tilde, route.nu_tilde), (cols.c, route.c), (cols.nu_tilde_prime, route.nu_tilde_prime)]
+        for (col, est) in
+            [(cols.nu_tilde, route.nu_tilde), (cols.c, route.c), (cols.nu_tilde_prime, route.nu_tilde_prime)]
         {
             assert_eq!((get(col), get(&format!("{col}_err"))), (est.value, est.err), "{} {col}", e.name());
         }

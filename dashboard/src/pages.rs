@@ -338,7 +338,9 @@ fn shells_section(out: &mut String, shells: &Table) {
     out.push_str("</ul>");
     out.push_str(r#"<table class="shells"><thead><tr><th>point</th><th>engine</th><th>alpha</th><th>N</th><th>shell</th><th>k~</th><th>N / shell</th><th>runs</th><th>nu~</th><th>c</th><th>route</th></tr></thead><tbody>"#);
     let num = |x: Option<f64>, digits: usize| x.map_or("–".to_string(), |x| format!("{x:.digits$}"));
-    let value = |r: usize, q: KQuantity| plots::row_value(shells, r, q).map_or("–".into(), |(v, e)| format!("{v:.4} ± {e:.4}"));
+    let value = |r: usize, q: KQuantity| {
+        plots::row_value(shells, r, q).map_or("–".into(), |(v, e)| format!("{v:.4} ± {e:.4}"))
+    };
     for r in 0..shells.len() {
         let route = plots::row_route(shells, r).map_or("–", |e| e.name());
         let _ = write!(
@@ -442,8 +444,23 @@ mod tests {
     fn shells_table(shells: &[f64]) -> Table {
         use crate::table::Cell::{Num, Text};
         let cols = [
-            "point_id", "group_key", "engine", "alpha", "n", "shell", "k_tilde", "k_tilde_sq", "n_equivalent", "n_runs",
-            "estimator", "c_w", "c_w_err", "nu_tilde_w", "nu_tilde_w_err", "c", "c_err",
+            "point_id",
+            "group_key",
+            "engine",
+            "alpha",
+            "n",
+            "shell",
+            "k_tilde",
+            "k_tilde_sq",
+            "n_equivalent",
+            "n_runs",
+            "estimator",
+            "c_w",
+            "c_w_err",
+            "nu_tilde_w",
+            "nu_tilde_w_err",
+            "c",
+            "c_err",
         ];
         let mut rows = Vec::new();
         for (p, n) in [1000.0, 2000.0, 3000.0].into_iter().enumerate() {
@@ -475,7 +492,8 @@ mod tests {
     }
 
     fn page_with_shells(shells: &Table) -> String {
-        let summary = SweepSummary { status: pb::SweepStatus { sweep_id: 3, ..Default::default() }, eta: EtaShown::Ended };
+        let summary =
+            SweepSummary { status: pb::SweepStatus { sweep_id: 3, ..Default::default() }, eta: EtaShown::Ended };
         let empty = Table::default();
         sweep_live(&SweepPage {
             summary: &summary,
@@ -502,7 +520,10 @@ mod tests {
             assert!(page.contains(&format!(r#"id="{id}" data-points="16""#)), "{id}:\n{page}");
         }
         assert_eq!(page.matches(r#"<tr class="shell">"#).count(), 15);
-        assert!(page.contains("<td>weighted</td>") && !page.contains("1.5000 ± 0.0500"), "the route's c, not the paper's");
+        assert!(
+            page.contains("<td>weighted</td>") && !page.contains("1.5000 ± 0.0500"),
+            "the route's c, not the paper's"
+        );
         let points: Vec<KPoint> = (0..shells.len())
             .map(|r| KPoint {
                 k2: shells.num(r, "k_tilde_sq").unwrap(),
@@ -511,7 +532,14 @@ mod tests {
             })
             .collect();
         let l = k_limit(&points, granflux_analysis::kspectrum::DEFAULT_K2_MAX).unwrap();
-        let shown = format!("c → {:.4} ± {:.4} ({:.4} stat., {:.4} model; {})", l.value, l.total_err, l.stat_err, l.model_err, l.chosen.name());
+        let shown = format!(
+            "c → {:.4} ± {:.4} ({:.4} stat., {:.4} model; {})",
+            l.value,
+            l.total_err,
+            l.stat_err,
+            l.model_err,
+            l.chosen.name()
+        );
         assert!(page.contains(&shown), "no {shown:?} in\n{page}");
         let one = page_with_shells(&shells_table(&[1.0]));
         for absent in ["k-spectrum", r#"class="shells""#, "k → 0"] {

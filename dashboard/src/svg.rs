@@ -294,7 +294,12 @@ mod tests {
     /// named series and leaves unnamed ones out.
     #[test]
     fn a_legend_below_grows_the_image() {
-        let line = |name: &str| Series { name: name.into(), color: "#000", style: Style::Line, points: vec![(0.0, 1.0, 0.0), (1.0, 2.0, 0.0)] };
+        let line = |name: &str| Series {
+            name: name.into(),
+            color: "#000",
+            style: Style::Line,
+            points: vec![(0.0, 1.0, 0.0), (1.0, 2.0, 0.0)],
+        };
         let mut p = plot(vec![line("a"), line(""), line("b")]);
         p.legend_below = true;
         let svg = render(&p);

@@ -241,9 +241,7 @@ pub(crate) fn k_spectrum(data: &Data, k2_max: f64) -> Result<Figure, Skip> {
         first.push(Series::new(format!("fit cutoff k̃² = {}", short(k2_max)), CUTOFF_GREY).line(Line::Solid));
     }
     if any_near {
-        first.push(
-            Series::new(format!("open: N/N_{{c}} ≥ {NEAR_CRITICAL}"), INK).marker(Marker::Circle).hollow(true),
-        );
+        first.push(Series::new(format!("open: N/N_{{c}} ≥ {NEAR_CRITICAL}"), INK).marker(Marker::Circle).hollow(true));
     }
     let density = data.shells[0].density;
     notes.insert(0, format!("nσ² = {}; every shell m² + n² of every N", short(density)));

@@ -47,7 +47,8 @@ fn rows(shells: &[i64]) -> Vec<Row> {
 fn tables(rows: &[Row]) -> Tables {
     let f = |g: &dyn Fn(&Row) -> f64| Arc::new(Float64Array::from(rows.iter().map(g).collect::<Vec<_>>())) as ArrayRef;
     let i = |g: &dyn Fn(&Row) -> i64| Arc::new(Int64Array::from(rows.iter().map(g).collect::<Vec<_>>())) as ArrayRef;
-    let s = |g: &dyn Fn(&Row) -> String| Arc::new(StringArray::from(rows.iter().map(g).collect::<Vec<_>>())) as ArrayRef;
+    let s =
+        |g: &dyn Fn(&Row) -> String| Arc::new(StringArray::from(rows.iter().map(g).collect::<Vec<_>>())) as ArrayRef;
     let batch = RecordBatch::try_from_iter([
         ("point_id", i(&|r| (r.0 * 10.0) as i64 * 10_000 + r.1)),
         ("group_key", s(&|r| format!("engine=md alpha={}", r.0))),
@@ -69,7 +70,10 @@ fn tables(rows: &[Row]) -> Tables {
         ("c_err", f(&|r| r.5)),
         ("nu_tilde", f(&|r| r.6 + 0.05)),
         ("nu_tilde_err", f(&|r| r.7)),
-        ("near_critical", Arc::new(BooleanArray::from(rows.iter().map(|r| r.0 < 1.0 && r.1 == 3000).collect::<Vec<_>>()))),
+        (
+            "near_critical",
+            Arc::new(BooleanArray::from(rows.iter().map(|r| r.0 < 1.0 && r.1 == 3000).collect::<Vec<_>>())),
+        ),
     ])
     .unwrap();
     let mut t = Tables::new();
@@ -140,7 +144,8 @@ fn the_k_spectrum_plots_every_point_and_klimits_value_at_zero() {
         assert!((upright[0] - k_c * k_c).abs() < 1e-9, "{quantity}: {upright:?} vs {}", k_c * k_c);
     }
     let legend: Vec<String> = fig.legend().iter().filter_map(|s| s.label.as_deref().map(plain)).collect();
-    for want in ["MD, α = 0.8", "MD, α = 1", "N = 1000", "N = 3000", "Sonine", "coloured noise", "shear instability"] {
+    for want in ["MD, α = 0.8", "MD, α = 1", "N = 1000", "N = 3000", "Sonine", "coloured noise", "shear instability"]
+    {
         assert!(legend.iter().any(|l| l.contains(want)), "no {want:?} in the legend {legend:?}");
     }
     // Every format at both sizes, written where a reader can look at them.

@@ -11,12 +11,12 @@ use arrow::array::{
     Array, BooleanArray, Float32Array, Float64Array, Int32Array, Int64Array, LargeStringArray, RecordBatch,
     StringArray, UInt32Array, UInt64Array,
 };
-use granflux_coordinator::{
-    DB_FILE, PointRow, Store, SweepId, SweepRow, TableContext, build_table_with, schema_versions,
-};
 use granflux_analysis::klimit::{KLimit, KPoint, k_limit};
 use granflux_analysis::kspectrum::DEFAULT_K2_MAX;
 use granflux_analysis::pipeline::Estimator;
+use granflux_coordinator::{
+    DB_FILE, PointRow, Store, SweepId, SweepRow, TableContext, build_table_with, schema_versions,
+};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Map, Value, json};
 

@@ -128,7 +128,11 @@ fn a_sweep_serves_one_row_per_point_and_shell() {
     assert_eq!(limits[0]["route"], "weighted");
     for q in ["c_inf", "nu_tilde_inf", "nu_tilde_prime_inf"] {
         for field in ["value", "stat_err", "model_err", "total_err", "chosen", "n_points"] {
-            assert_eq!(limits[0][q][field], series[0][q][field], "{q}.{field}: results {} vs klimit {}", limits[0][q], series[0][q]);
+            assert_eq!(
+                limits[0][q][field], series[0][q][field],
+                "{q}.{field}: results {} vs klimit {}",
+                limits[0][q], series[0][q]
+            );
         }
     }
     let text = String::from_utf8(granflux(&["results", data_s, "--k2-max", "100"]).stdout).unwrap();
