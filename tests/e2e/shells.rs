@@ -139,7 +139,8 @@ fn a_sweep_serves_one_row_per_point_and_shell() {
     assert!(text.contains("shells (every wavevector shell"), "{text}");
     assert_eq!(text.lines().filter(|l| l.starts_with("  md ") && l.ends_with("weighted")).count(), 8, "{text}");
     let value = c["value"].as_f64().unwrap();
-    let line = text.lines().find(|l| l.trim_start().starts_with("c_inf ")).unwrap_or_else(|| panic!("{text}"));
+    let limits_text = &text[text.find("k -> 0 limits").unwrap_or_else(|| panic!("{text}"))..];
+    let line = limits_text.lines().find(|l| l.trim_start().starts_with("c_inf ")).unwrap_or_else(|| panic!("{text}"));
     assert!(line.contains(&format!("{value:.5} +- ")) && line.contains(c["chosen"].as_str().unwrap()), "{line}");
     // With the default cutoff (k~^2 <= 12) only one of these small boxes'
     // points is left: the limit says why it is not fitted.
