@@ -189,6 +189,14 @@ impl ModelFit {
     pub fn passes(&self) -> bool {
         self.p_value >= P_PASS
     }
+
+    /// The fitted form at k~^2 in a box of N / N_c = `box_ratio` (a joint
+    /// form's curve at `box_ratio` = 0 is its k dependence in a box far
+    /// from the instability, and reaches the limit at k~^2 = 0).
+    pub fn value_at(&self, k2: f64, box_ratio: f64) -> f64 {
+        let q: Vec<f64> = std::iter::once(self.intercept.value).chain(self.params.iter().copied()).collect();
+        eval(self.model, &q, &KPoint { k2, value: 0.0, err: 1.0, box_ratio })
+    }
 }
 
 /// The k -> 0 limit of one quantity.

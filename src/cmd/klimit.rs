@@ -33,7 +33,8 @@ pub(crate) struct KlimitArgs {
     json: bool,
 }
 
-fn limit_json(l: &KLimit) -> Value {
+/// A limit as `granflux klimit --json` prints it (also `results --json`).
+pub(crate) fn limit_json(l: &KLimit) -> Value {
     serde_json::to_value(KLimitRecord::from(l)).expect("a k-limit record serialises")
 }
 
