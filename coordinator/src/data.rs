@@ -6,7 +6,9 @@
 //! - `runs/sweep-{sweep}/job-{job}.parquet`: a finished job's whole time
 //!   series with the run's full metadata, assembled from its chunks in
 //!   sequence order; the same layout and values `granflux simulate --out`
-//!   writes.
+//!   writes. A job whose earlier run was quarantined (a spot check
+//!   disagreed) stores its next run as `job-{job}-a{attempt}.parquet`,
+//!   beside the quarantined file, which is never overwritten.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -70,28 +72,20 @@ pub(crate) struct AssembledRun {
     /// The digest ([`granflux_proto::wire::SampleDigest`]) of the samples
     /// from index `digest_from` on, as read back from the stored chunks.
     pub samples_digest: [u8; granflux_proto::wire::SAMPLES_DIGEST_BYTES],
+    /// The digest of every sample of the run (what spot checks compare).
+    pub run_digest: [u8; granflux_proto::wire::SAMPLES_DIGEST_BYTES],
 }
 
-/// Assembles a finished attempt's chunks into the job's run file, placed
-/// with create-new semantics ([`crate::integrity::place_new`]: a stored run
-/// file is never replaced by other contents), with the digest of the stored
-/// samples from index `digest_from` on (those the attempt computed).
-pub(crate) fn assemble_run(
+/// Reads an attempt's stored chunks in order, checking that they continue
+/// one another and hold the rows recorded, and hands each to `each` with
+/// the index of its first sample. Returns the samples read.
+fn read_chunks(
     dir: &Path,
-    (sweep, job): (SweepId, JobId),
+    job: JobId,
     chunks: &[ChunkRow],
-    meta: &BTreeMap<String, String>,
-    digest_from: u64,
-) -> Result<AssembledRun, CoordinatorError> {
-    let rel = format!("runs/sweep-{sweep}/job-{job}.parquet");
-    let path = dir.join(&rel);
-    if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| CoordinatorError::Storage(format!("{}: {e}", parent.display())))?;
-    }
-    let tmp = dir.join(format!("runs/sweep-{sweep}/.job-{job}.assembling.parquet"));
-    let mut w = TimeSeriesWriter::create(&tmp, meta)?;
-    let (mut t_sum, mut rows) = (0.0, 0u64);
-    let mut digest = granflux_proto::wire::SampleDigest::new();
+    mut each: impl FnMut(u64, &TimeSeries) -> Result<(), CoordinatorError>,
+) -> Result<u64, CoordinatorError> {
+    let mut rows = 0u64;
     for (k, c) in chunks.iter().enumerate() {
         if c.seq != k as u64 || c.first_sample != rows {
             return Err(CoordinatorError::Storage(format!(
@@ -108,24 +102,78 @@ pub(crate) fn assemble_run(
                 c.rows
             )));
         }
+        each(rows, &ts)?;
+        rows += ts.tau.len() as u64;
+    }
+    Ok(rows)
+}
+
+/// The path of a job's run file: `job-{job}.parquet`, or, for a job whose
+/// earlier run was quarantined (its file stays in place), one naming the
+/// attempt.
+pub(crate) fn run_path(sweep: SweepId, job: JobId, attempt: Option<AttemptId>) -> String {
+    match attempt {
+        None => format!("runs/sweep-{sweep}/job-{job}.parquet"),
+        Some(a) => format!("runs/sweep-{sweep}/job-{job}-a{a}.parquet"),
+    }
+}
+
+/// Assembles a finished attempt's chunks into the job's run file at `rel`
+/// ([`run_path`]), placed with create-new semantics
+/// ([`crate::integrity::place_new`]: a stored run file is never replaced
+/// by other contents), with the digest of the stored samples from index
+/// `digest_from` on (those the attempt computed) and of all of them.
+pub(crate) fn assemble_run(
+    dir: &Path,
+    (rel, job): (&str, JobId),
+    chunks: &[ChunkRow],
+    meta: &BTreeMap<String, String>,
+    digest_from: u64,
+) -> Result<AssembledRun, CoordinatorError> {
+    let path = dir.join(rel);
+    let parent = path.parent().unwrap_or(dir);
+    std::fs::create_dir_all(parent).map_err(|e| CoordinatorError::Storage(format!("{}: {e}", parent.display())))?;
+    let tmp = parent.join(format!(".job-{job}.assembling.parquet"));
+    let mut w = TimeSeriesWriter::create(&tmp, meta)?;
+    let mut t_sum = 0.0;
+    let mut digest = granflux_proto::wire::SampleDigest::new();
+    let mut full = granflux_proto::wire::SampleDigest::new();
+    let rows = read_chunks(dir, job, chunks, |first, ts| {
         for k in 0..ts.len() {
-            if rows + k as u64 >= digest_from {
-                digest.push(&ts.sample(k));
+            let s = ts.sample(k);
+            if first + k as u64 >= digest_from {
+                digest.push(&s);
             }
+            full.push(&s);
         }
         t_sum += ts.temperature.iter().sum::<f64>();
-        rows += ts.tau.len() as u64;
-        push_all(&mut w, &ts)?;
-    }
+        push_all(&mut w, ts)
+    })?;
     w.finish()?;
     let sha256 = crate::integrity::place_new(&tmp, &path)?;
     Ok(AssembledRun {
-        path: rel,
+        path: rel.to_string(),
         temperature_mean: if rows > 0 { t_sum / rows as f64 } else { f64::NAN },
         samples: rows,
         sha256,
         samples_digest: digest.finish(),
+        run_digest: full.finish(),
     })
+}
+
+/// The digest of an attempt's stored samples (all of them), without
+/// writing a file: a spot check's run is compared, not kept.
+pub(crate) fn digest_chunks(
+    dir: &Path,
+    job: JobId,
+    chunks: &[ChunkRow],
+) -> Result<[u8; granflux_proto::wire::SAMPLES_DIGEST_BYTES], CoordinatorError> {
+    let mut digest = granflux_proto::wire::SampleDigest::new();
+    read_chunks(dir, job, chunks, |_, ts| {
+        (0..ts.len()).for_each(|k| digest.push(&ts.sample(k)));
+        Ok(())
+    })?;
+    Ok(digest.finish())
 }
 
 /// Writes `bytes` to `dir/rel` atomically (`granflux_format::atomic`), so a

@@ -29,7 +29,8 @@
 //! (precision targets, pure), `store` (SQLite via sqlx, migrations in
 //! `migrations/`), `record` (the typed records stored as JSON), `data`
 //! (Parquet chunks and run files, aggregation), `integrity` (run-file
-//! checksums, create-new placement, verification), `tables` (the tables
+//! checksums, create-new placement, verification), `spot_check` (which
+//! jobs a second worker runs again, pure), `tables` (the tables
 //! users pull), `service` and `server` (the gRPC edge).
 
 mod data;
@@ -44,6 +45,7 @@ mod record;
 mod sched;
 mod server;
 mod service;
+mod spot_check;
 mod store;
 mod sweep;
 mod tables;
@@ -51,11 +53,12 @@ mod target;
 
 pub use error::CoordinatorError;
 pub use ids::SweepId;
-pub use lifecycle::SweepState;
+pub use lifecycle::{CheckState, SweepState};
 pub use lock::DataDirLock;
 pub use sched::{DEFAULT_LEASE_TIMEOUT_MS, DEFAULT_MAX_ATTEMPTS, DEFAULT_MAX_EXPIRIES, SchedConfig};
-pub use server::{serve, serve_announced, serve_locked};
+pub use server::{check_tls, serve, serve_announced, serve_locked};
 pub use service::CoordinatorConfig;
+pub use spot_check::DEFAULT_VERIFY_FRACTION;
 pub use store::{DB_FILE, PointRow, Store, SweepRow};
 pub use sweep::{MAX_SWEEP_FILE_BYTES, SweepLimits, parse_sweep, sweep_file_too_big};
 pub use tables::{TableContext, build_table_with, schema_versions};

@@ -108,6 +108,44 @@ text_enum! {
     }
 }
 
+text_enum! {
+    /// Where a done job's spot check stands, as stored in `jobs.check_state`
+    /// (none: the job was not selected, or was stored before checks).
+    CheckState, "check" {
+        /// Its run waits for (or is being re-run on) a second worker.
+        Pending => "pending",
+        /// A second worker's run agreed bit for bit (or a third settled a
+        /// dispute in its favour).
+        Confirmed => "confirmed",
+        /// Selected, but the coordinator runs no checks (`granflux run`
+        /// with one local worker).
+        Skipped => "skipped",
+        /// The check's attempts failed `--max-attempts` times: given up,
+        /// the run kept unconfirmed.
+        GaveUp => "gave_up",
+    }
+}
+
+/// Why a run was quarantined (`quarantined_runs.cause`, whose CHECK
+/// constraint allows exactly these).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum QuarantineCause {
+    /// Its spot check disagreed (the stored run and the check's both).
+    CheckMismatch,
+    /// Its worker was found odd: its run disagreed with two others.
+    OddWorker,
+}
+
+impl QuarantineCause {
+    /// The stored name.
+    pub(crate) fn as_str(self) -> &'static str {
+        match self {
+            QuarantineCause::CheckMismatch => "check_mismatch",
+            QuarantineCause::OddWorker => "odd_worker",
+        }
+    }
+}
+
 impl From<JobState> for JobStatus {
     fn from(s: JobState) -> Self {
         match s {

@@ -3,9 +3,10 @@
 //! (milliseconds), so every decision is testable without a network, a
 //! database or a real clock. The service persists each transition.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
+use crate::spot_check::{Produced, RunDigest};
 
 /// Scheduler limits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,6 +111,92 @@ pub(crate) struct JobEntry {
     pub expiries: u32,
     /// Where the next attempt resumes, when a checkpoint is stored.
     pub resume: Option<Resume>,
+    /// The worker that produced its stored run (a done job's).
+    pub produced_by: Option<WorkerId>,
+    /// Its spot check, when its run awaits one.
+    pub check: Check,
+    /// Runs of the job whose checks disagreed, quarantined: the job's next
+    /// run is compared with each, and is never leased to their workers.
+    pub disputed: Vec<Produced>,
+    /// Spot-check attempts that failed (the worker reported a failure).
+    pub check_failures: u32,
+}
+
+/// Where a done job's spot check stands.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) enum Check {
+    /// No check to run (not selected, confirmed, skipped or given up).
+    #[default]
+    None,
+    /// The run `0` produced waits for a worker other than `0.worker`.
+    Pending(Produced),
+    /// It is being re-run as this attempt.
+    Running(Produced, AttemptId),
+}
+
+impl Check {
+    /// A check still to run or running.
+    pub(crate) fn is_open(&self) -> bool {
+        !matches!(self, Check::None)
+    }
+}
+
+/// What a completed run means for its job, judged by
+/// [`Scheduler::judge_run`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum RunOutcome {
+    /// Stored as the job's run; no check follows.
+    Accepted,
+    /// Stored as the job's run; a spot check on another worker follows
+    /// (the job is done and served meanwhile).
+    AwaitsCheck,
+    /// The job was disputed and this run agrees with the disputed run of
+    /// `agrees_with`: stored as the job's run, confirmed. `odd` are the
+    /// workers whose disputed runs disagree with both.
+    Settles {
+        /// The worker whose quarantined run this one reproduces.
+        agrees_with: WorkerId,
+        /// The workers found odd.
+        odd: Vec<WorkerId>,
+    },
+    /// The job was disputed and this run agrees with none of its disputed
+    /// runs: quarantined with them, and the job queued again for a worker
+    /// that ran none of them.
+    StillDisputed,
+}
+
+/// What a spot check's completion decides, by [`Scheduler::complete_check`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum CheckOutcome {
+    /// Bit for bit the stored run: confirmed.
+    Confirmed {
+        /// The stored run's.
+        original: Produced,
+        /// The check's.
+        check: Produced,
+    },
+    /// The digests differ: both runs are quarantined and the job is queued
+    /// again, for a worker that ran neither.
+    Mismatch {
+        /// The stored run's.
+        original: Produced,
+        /// The check's.
+        check: Produced,
+    },
+}
+
+/// What finding a worker odd changed, by [`Scheduler::distrust`].
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub(crate) struct Distrusted {
+    /// Done jobs whose run the worker produced: queued again (their runs
+    /// to be quarantined).
+    pub requeued: Vec<JobId>,
+    /// Done jobs of cancelled sweeps whose run the worker produced: their
+    /// runs to be quarantined, the jobs cancelled.
+    pub withdrawn: Vec<JobId>,
+    /// Attempts the worker held, taken back: (attempt, job, whether it was
+    /// a spot check).
+    pub leases: Vec<(AttemptId, JobId, bool)>,
 }
 
 impl JobEntry {
@@ -152,6 +239,9 @@ pub(crate) struct Lease {
     /// The attempt's secret: a lease exists only together with it, so no
     /// call for the attempt is accepted without it.
     pub secret: Secret,
+    /// The attempt re-runs a done job to check its run (its samples are
+    /// compared, not kept; it never resumes from a checkpoint).
+    pub checks: bool,
 }
 
 /// What to do with an incoming chunk.
@@ -249,6 +339,8 @@ pub(crate) struct Counts {
     pub failed: u64,
     /// Cancelled.
     pub cancelled: u64,
+    /// Done jobs whose spot check is still to run or running.
+    pub checking: u64,
 }
 
 impl Counts {
@@ -256,6 +348,7 @@ impl Counts {
     pub(crate) fn finished(&self) -> bool {
         self.queued == 0 && self.running == 0
     }
+
 }
 
 /// What a cluster allocator needs to know: queued work against free slots.
@@ -317,6 +410,11 @@ pub(crate) struct Scheduler {
     /// Every worker registered with this process and not unregistered
     /// (kept when it falls silent: its credential stays valid).
     registered: BTreeMap<WorkerId, Registered>,
+    /// Done jobs whose spot check waits for a worker, oldest first.
+    checks: VecDeque<JobId>,
+    /// Workers found odd (their runs disagreed with two others'): given
+    /// nothing more to run.
+    distrusted: BTreeSet<WorkerId>,
 }
 
 impl Scheduler {
@@ -332,7 +430,21 @@ impl Scheduler {
         if state == JobState::Queued {
             self.queue.push_back(id);
         }
-        self.jobs.insert(id, JobEntry { sweep, point, state, attempts, expiries: 0, resume: None });
+        self.jobs.insert(
+            id,
+            JobEntry {
+                sweep,
+                point,
+                state,
+                attempts,
+                expiries: 0,
+                resume: None,
+                produced_by: None,
+                check: Check::None,
+                disputed: Vec::new(),
+                check_failures: 0,
+            },
+        );
     }
 
     /// Sets the expiries of a job loaded from the store: `expired` of its
@@ -395,36 +507,79 @@ impl Scheduler {
         }
     }
 
-    /// Gives the next queued job to `worker`, as an attempt that exists
-    /// only together with `secret` (the caller draws it). A job with a
-    /// resume point starts its chunks at the point's sequence number and
-    /// sample index.
+    /// Gives the next queued job `worker` may run to it, as an attempt
+    /// that exists only together with `secret` (the caller draws it); with
+    /// none, the oldest spot check it may run (a worker never checks its
+    /// own run, nor re-runs a job whose disputed runs include its own). A
+    /// job with a resume point starts its chunks at the point's sequence
+    /// number and sample index. A worker found odd is given nothing.
     pub(crate) fn lease(&mut self, worker: WorkerId, now_ms: u64, secret: Secret) -> Option<(JobId, AttemptId)> {
-        while let Some(job) = self.queue.pop_front() {
-            let Some(entry) = self.jobs.get_mut(&job) else { continue };
+        if self.distrusted.contains(&worker) {
+            return None;
+        }
+        let mut i = 0;
+        while i < self.queue.len() {
+            let job = self.queue[i];
+            let Some(entry) = self.jobs.get(&job) else {
+                self.queue.remove(i);
+                continue;
+            };
             if entry.state != JobState::Queued {
+                self.queue.remove(i);
                 continue;
             }
-            let attempt = AttemptId(self.next_attempt);
-            self.next_attempt += 1;
+            if entry.disputed.iter().any(|p| p.worker == worker) {
+                i += 1;
+                continue;
+            }
+            self.queue.remove(i);
+            let attempt = self.new_attempt();
+            let entry = self.jobs.get_mut(&job).expect("listed above");
             entry.state = JobState::Running(attempt);
             entry.attempts += 1;
             let (next_seq, samples) = entry.resume.map_or((0, 0), |r| (r.next_seq, r.samples));
+            let deadline_ms = now_ms + self.cfg.lease_timeout_ms;
             self.leases.insert(
                 attempt,
-                Lease {
-                    job,
-                    worker,
-                    deadline_ms: now_ms + self.cfg.lease_timeout_ms,
-                    next_seq,
-                    samples,
-                    first_sample: samples,
-                    secret,
+                Lease { job, worker, deadline_ms, next_seq, samples, first_sample: samples, secret, checks: false },
+            );
+            return Some((job, attempt));
+        }
+        let mut i = 0;
+        while i < self.checks.len() {
+            let job = self.checks[i];
+            let pending = match self.jobs.get(&job) {
+                Some(e) if e.state == JobState::Done => match e.check {
+                    Check::Pending(p) => Some(p),
+                    _ => None,
                 },
+                _ => None,
+            };
+            let Some(original) = pending else {
+                self.checks.remove(i);
+                continue;
+            };
+            if original.worker == worker {
+                i += 1;
+                continue;
+            }
+            self.checks.remove(i);
+            let attempt = self.new_attempt();
+            self.jobs.get_mut(&job).expect("listed above").check = Check::Running(original, attempt);
+            let deadline_ms = now_ms + self.cfg.lease_timeout_ms;
+            self.leases.insert(
+                attempt,
+                Lease { job, worker, deadline_ms, next_seq: 0, samples: 0, first_sample: 0, secret, checks: true },
             );
             return Some((job, attempt));
         }
         None
+    }
+
+    fn new_attempt(&mut self) -> AttemptId {
+        let attempt = AttemptId(self.next_attempt);
+        self.next_attempt += 1;
+        attempt
     }
 
     /// The samples each live lease has stored so far (those handed over
@@ -456,8 +611,7 @@ impl Scheduler {
     /// back to the front of the queue, and is failed only after
     /// `max_expiries` expiries.
     pub(crate) fn expire(&mut self, now_ms: u64) -> Vec<(AttemptId, JobId, Retry)> {
-        let overdue: Vec<AttemptId> =
-            self.leases.iter().filter(|(_, l)| l.deadline_ms <= now_ms).map(|(a, _)| *a).collect();
+        let overdue = self.overdue_runs(now_ms);
         overdue
             .into_iter()
             .map(|a| {
@@ -476,6 +630,38 @@ impl Scheduler {
                 (a, lease.job, retry)
             })
             .collect()
+    }
+
+    /// Overdue leases of runs (spot checks expire by
+    /// [`Scheduler::expire_checks`]).
+    fn overdue_runs(&self, now_ms: u64) -> Vec<AttemptId> {
+        self.leases.iter().filter(|(_, l)| l.deadline_ms <= now_ms && !l.checks).map(|(a, _)| *a).collect()
+    }
+
+    /// Expires overdue spot-check leases: each check waits again for a
+    /// worker (at the front); the job, done, is not touched.
+    pub(crate) fn expire_checks(&mut self, now_ms: u64) -> Vec<(AttemptId, JobId)> {
+        let overdue: Vec<AttemptId> =
+            self.leases.iter().filter(|(_, l)| l.deadline_ms <= now_ms && l.checks).map(|(a, _)| *a).collect();
+        overdue
+            .into_iter()
+            .map(|a| {
+                let lease = self.leases.remove(&a).expect("listed above");
+                self.reopen_check(lease.job, a);
+                (a, lease.job)
+            })
+            .collect()
+    }
+
+    /// A running check of `job` as `attempt` waits for a worker again.
+    fn reopen_check(&mut self, job: JobId, attempt: AttemptId) {
+        if let Some(e) = self.jobs.get_mut(&job)
+            && let Check::Running(p, a) = e.check
+            && a == attempt
+        {
+            e.check = Check::Pending(p);
+            self.checks.push_front(job);
+        }
     }
 
     fn retry(&mut self, job: JobId, retryable: bool) -> Retry {
@@ -533,13 +719,224 @@ impl Scheduler {
         }
     }
 
+    /// Ends the lease of a run (not a spot check's: those end by
+    /// [`Scheduler::complete_check`] and [`Scheduler::check_ended`]).
+    fn take_run_lease(&mut self, attempt: AttemptId) -> Result<Lease, Refusal> {
+        match self.leases.get(&attempt) {
+            Some(l) if !l.checks => Ok(self.leases.remove(&attempt).expect("checked above")),
+            _ => Err(Refusal::NoLease(attempt)),
+        }
+    }
+
     /// Finishes an attempt successfully.
     pub(crate) fn complete(&mut self, attempt: AttemptId) -> Result<(JobId, Lease), Refusal> {
-        let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        let lease = self.take_run_lease(attempt)?;
         if let Some(e) = self.jobs.get_mut(&lease.job) {
             e.state = JobState::Done;
         }
         Ok((lease.job, lease))
+    }
+
+    /// Judges a run that has just completed its job ([`Scheduler::complete`]):
+    /// a disputed job's run is compared with each of its disputed runs; a
+    /// job `selected` for a spot check awaits one by another worker. The
+    /// job keeps `produced` as its run's origin unless the run is itself
+    /// disputed (then the job is queued again, for a worker that ran none
+    /// of its runs).
+    pub(crate) fn judge_run(&mut self, job: JobId, produced: Produced, selected: bool) -> RunOutcome {
+        let Some(e) = self.jobs.get_mut(&job) else { return RunOutcome::Accepted };
+        if !e.disputed.is_empty() {
+            if let Some(agree) = e.disputed.iter().find(|p| p.digest == produced.digest).copied() {
+                let mut odd: Vec<WorkerId> =
+                    e.disputed.iter().filter(|p| p.digest != agree.digest).map(|p| p.worker).collect();
+                odd.sort();
+                odd.dedup();
+                e.disputed.clear();
+                e.produced_by = Some(produced.worker);
+                e.check = Check::None;
+                return RunOutcome::Settles { agrees_with: agree.worker, odd };
+            }
+            e.disputed.push(produced);
+            e.state = JobState::Queued;
+            e.produced_by = None;
+            e.resume = None;
+            self.queue.push_front(job);
+            return RunOutcome::StillDisputed;
+        }
+        e.produced_by = Some(produced.worker);
+        if selected {
+            e.check = Check::Pending(produced);
+            e.check_failures = 0;
+            self.checks.push_back(job);
+            RunOutcome::AwaitsCheck
+        } else {
+            e.check = Check::None;
+            RunOutcome::Accepted
+        }
+    }
+
+    /// Completes a spot check whose samples have `digest`: equal to the
+    /// stored run's, the run is confirmed; otherwise both runs are disputed
+    /// and the job is queued again (at the front) for a worker that ran
+    /// neither.
+    pub(crate) fn complete_check(&mut self, attempt: AttemptId, digest: RunDigest) -> Result<(JobId, CheckOutcome), Refusal> {
+        match self.leases.get(&attempt) {
+            Some(l) if l.checks => {}
+            _ => return Err(Refusal::NoLease(attempt)),
+        }
+        let lease = self.leases.remove(&attempt).expect("checked above");
+        let check = Produced { worker: lease.worker, digest };
+        let e = self.jobs.get_mut(&lease.job).ok_or(Refusal::NoLease(attempt))?;
+        let original = match e.check {
+            Check::Running(p, a) if a == attempt && e.state == JobState::Done => p,
+            _ => return Err(Refusal::NoLease(attempt)),
+        };
+        e.check = Check::None;
+        if original.digest == digest {
+            return Ok((lease.job, CheckOutcome::Confirmed { original, check }));
+        }
+        e.disputed = vec![original, check];
+        e.state = JobState::Queued;
+        e.produced_by = None;
+        e.resume = None;
+        self.queue.push_front(lease.job);
+        Ok((lease.job, CheckOutcome::Mismatch { original, check }))
+    }
+
+    /// A spot-check attempt that ended without a digest: failed (`failed`,
+    /// counted: after `max_attempts` failures the check is given up and
+    /// `Retry::GaveUp` returned), or handed back, or not counted. The job,
+    /// done, is not touched.
+    pub(crate) fn check_ended(&mut self, attempt: AttemptId, failed: bool) -> Result<(JobId, Retry), Refusal> {
+        match self.leases.get(&attempt) {
+            Some(l) if l.checks => {}
+            _ => return Err(Refusal::NoLease(attempt)),
+        }
+        let lease = self.leases.remove(&attempt).expect("checked above");
+        let max = self.cfg.max_attempts;
+        let give_up = self.jobs.get_mut(&lease.job).is_some_and(|e| {
+            if failed {
+                e.check_failures += 1;
+            }
+            let give_up = e.check_failures >= max && matches!(e.check, Check::Running(_, a) if a == attempt);
+            if give_up {
+                e.check = Check::None;
+            }
+            give_up
+        });
+        if give_up {
+            return Ok((lease.job, Retry::GaveUp));
+        }
+        self.reopen_check(lease.job, attempt);
+        Ok((lease.job, Retry::Requeued))
+    }
+
+    /// Finds `worker` odd (its run disagreed with two other workers'):
+    /// it is given nothing more; every done job whose run it produced is
+    /// queued again (a job of a cancelled sweep, in `cancelled`, is
+    /// withdrawn: cancelled); the attempts it holds are taken back (a run's
+    /// job queued again, uncounted; a check waits for another worker).
+    pub(crate) fn distrust(&mut self, worker: WorkerId, cancelled: &BTreeSet<SweepId>) -> Distrusted {
+        let mut out = Distrusted::default();
+        if !self.distrusted.insert(worker) {
+            return out;
+        }
+        let held: Vec<(AttemptId, JobId, bool)> =
+            self.leases.iter().filter(|(_, l)| l.worker == worker).map(|(a, l)| (*a, l.job, l.checks)).collect();
+        for &(a, job, checks) in &held {
+            self.leases.remove(&a);
+            if checks {
+                self.reopen_check(job, a);
+            } else {
+                // Its checkpoint is the odd worker's too.
+                self.set_resume(job, None);
+                self.requeue_uncounted(job);
+            }
+        }
+        out.leases = held;
+        for (id, e) in self.jobs.iter_mut() {
+            if e.state != JobState::Done || e.produced_by != Some(worker) {
+                continue;
+            }
+            if let Check::Running(_, a) = e.check {
+                self.leases.remove(&a);
+                out.leases.push((a, *id, true));
+            }
+            e.check = Check::None;
+            e.produced_by = None;
+            if cancelled.contains(&e.sweep) {
+                e.state = JobState::Cancelled;
+                out.withdrawn.push(*id);
+            } else {
+                e.state = JobState::Queued;
+                e.resume = None;
+                self.queue.push_back(*id);
+                out.requeued.push(*id);
+            }
+        }
+        out
+    }
+
+    /// Whether `worker` was found odd.
+    pub(crate) fn is_distrusted(&self, worker: WorkerId) -> bool {
+        self.distrusted.contains(&worker)
+    }
+
+    /// Restores a job's spot-check facts loaded from the store: the worker
+    /// of its run, a check still to run, the disputed runs.
+    pub(crate) fn set_check_facts(
+        &mut self,
+        job: JobId,
+        produced_by: Option<WorkerId>,
+        check: Check,
+        disputed: Vec<Produced>,
+    ) {
+        if let Some(e) = self.jobs.get_mut(&job) {
+            e.produced_by = produced_by;
+            e.disputed = disputed;
+            if e.state == JobState::Done && matches!(check, Check::Pending(_)) {
+                e.check = check;
+                self.checks.push_back(job);
+            }
+        }
+    }
+
+    /// The open spot checks of `sweep` that no live worker may take (each
+    /// live worker that is not distrusted produced the run), over all its
+    /// open checks; workers not seen for a lease timeout do not count.
+    pub(crate) fn checks_waiting(&self, sweep: SweepId, now_ms: u64) -> (u64, u64) {
+        let live: Vec<WorkerId> = self
+            .workers
+            .iter()
+            .filter(|(id, w)| {
+                now_ms.saturating_sub(w.last_seen_ms) < self.cfg.lease_timeout_ms && !self.distrusted.contains(id)
+            })
+            .map(|(id, _)| *id)
+            .collect();
+        let (mut blocked, mut open) = (0, 0);
+        for e in self.jobs.values().filter(|e| e.sweep == sweep && e.state == JobState::Done) {
+            if let Check::Pending(p) = e.check {
+                open += 1;
+                if live.iter().all(|w| *w == p.worker) {
+                    blocked += 1;
+                }
+            } else if e.check.is_open() {
+                open += 1;
+            }
+        }
+        (blocked, open)
+    }
+
+    /// The spot-check attempts running for `sweep`'s jobs.
+    pub(crate) fn check_attempts_of(&self, sweep: SweepId) -> Vec<AttemptId> {
+        self.jobs
+            .values()
+            .filter(|e| e.sweep == sweep)
+            .filter_map(|e| match e.check {
+                Check::Running(_, a) => Some(a),
+                _ => None,
+            })
+            .collect()
     }
 
     /// A completed job whose completion could not be stored: back to the
@@ -554,7 +951,7 @@ impl Scheduler {
     /// A failure the worker reported also drops the job's resume point: the
     /// next attempt starts from zero (the checkpoint may be what failed).
     pub(crate) fn fail(&mut self, attempt: AttemptId, retryable: bool) -> Result<(JobId, Retry), Refusal> {
-        let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        let lease = self.take_run_lease(attempt)?;
         self.set_resume(lease.job, None);
         Ok((lease.job, self.retry(lease.job, retryable)))
     }
@@ -563,7 +960,7 @@ impl Scheduler {
     /// the front of the queue, its resume point kept, and the attempt does
     /// not count toward the limit (the worker did not fail).
     pub(crate) fn hand_back(&mut self, attempt: AttemptId) -> Result<JobId, Refusal> {
-        let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        let lease = self.take_run_lease(attempt)?;
         if let Some(e) = self.jobs.get_mut(&lease.job) {
             e.attempts = e.attempts.saturating_sub(1);
             e.state = JobState::Queued;
@@ -590,8 +987,7 @@ impl Scheduler {
     /// and the attempts do not count toward the limit (their workers may
     /// have given up because the coordinator refused their chunks).
     pub(crate) fn expire_uncounted(&mut self, now_ms: u64) -> Vec<(AttemptId, JobId)> {
-        let overdue: Vec<AttemptId> =
-            self.leases.iter().filter(|(_, l)| l.deadline_ms <= now_ms).map(|(a, _)| *a).collect();
+        let overdue = self.overdue_runs(now_ms);
         overdue
             .into_iter()
             .map(|a| {
@@ -606,7 +1002,7 @@ impl Scheduler {
     /// [`Scheduler::fail`] (the resume point dropped), but the attempt does
     /// not count toward the limit.
     pub(crate) fn fail_uncounted(&mut self, attempt: AttemptId) -> Result<JobId, Refusal> {
-        let lease = self.leases.remove(&attempt).ok_or(Refusal::NoLease(attempt))?;
+        let lease = self.take_run_lease(attempt)?;
         self.set_resume(lease.job, None);
         self.requeue_uncounted(lease.job);
         Ok(lease.job)
@@ -659,6 +1055,14 @@ impl Scheduler {
                 JobState::Queued => {}
                 JobState::Running(a) => {
                     self.leases.remove(&a);
+                }
+                JobState::Done => {
+                    // Its check is dropped with the sweep.
+                    if let Check::Running(_, a) = e.check {
+                        self.leases.remove(&a);
+                    }
+                    e.check = Check::None;
+                    continue;
                 }
                 _ => continue,
             }
@@ -742,7 +1146,10 @@ impl Scheduler {
             match e.state {
                 JobState::Queued => c.queued += 1,
                 JobState::Running(_) => c.running += 1,
-                JobState::Done => c.done += 1,
+                JobState::Done => {
+                    c.done += 1;
+                    c.checking += u64::from(e.check.is_open());
+                }
                 JobState::Failed => c.failed += 1,
                 JobState::Cancelled => c.cancelled += 1,
             }
@@ -761,6 +1168,128 @@ mod tests {
     use super::*;
 
     const SECRET: Secret = Secret([7; SECRET_BYTES]);
+
+    fn produced(worker: u64, digest: u8) -> Produced {
+        Produced { worker: WorkerId(worker), digest: [digest; 32] }
+    }
+
+    /// The path of a worker that alters its samples: its run is checked on
+    /// another worker, the digests differ, both runs are disputed, a third
+    /// worker's run settles it, the odd worker is given nothing more and
+    /// its other runs are queued again.
+    #[test]
+    fn a_spot_check_runs_elsewhere_and_a_third_run_finds_the_odd_worker() {
+        let mut s = Scheduler::new(SchedConfig::default(), 0);
+        for j in 1..=3 {
+            s.add_job(JobId(j), SweepId(1), PointId(1), JobState::Queued, 0);
+        }
+        for w in 1..=3 {
+            s.worker_registered(WorkerId(w), 1, 0, SECRET);
+        }
+        // Worker 1 (the odd one) runs jobs 1 and 3, worker 2 job 2.
+        let (j1, a1) = s.lease(WorkerId(1), 0, SECRET).unwrap();
+        let (j2, a2) = s.lease(WorkerId(2), 0, SECRET).unwrap();
+        s.complete(a1).unwrap();
+        assert_eq!(s.judge_run(j1, produced(1, 0xbb), true), RunOutcome::AwaitsCheck);
+        s.complete(a2).unwrap();
+        assert_eq!(s.judge_run(j2, produced(2, 0xaa), false), RunOutcome::Accepted);
+        let (j3, a3) = s.lease(WorkerId(1), 0, SECRET).unwrap();
+        s.complete(a3).unwrap();
+        assert_eq!(s.judge_run(j3, produced(1, 0xcc), false), RunOutcome::Accepted);
+        let c = s.counts(SweepId(1));
+        assert_eq!((c.done, c.checking, c.finished()), (3, 1, true), "done while its check waits");
+        // Worker 1 may not check its own run; a check lease is no run's.
+        assert_eq!(s.lease(WorkerId(1), 0, SECRET), None);
+        let (jc, ac) = s.lease(WorkerId(2), 0, SECRET).unwrap();
+        assert!(jc == j1 && s.lease_of(ac).unwrap().checks);
+        assert_eq!(s.complete(ac), Err(Refusal::NoLease(ac)));
+        assert_eq!(s.fail(ac, true), Err(Refusal::NoLease(ac)));
+        let (_, out) = s.complete_check(ac, [0xaa; 32]).unwrap();
+        assert_eq!(out, CheckOutcome::Mismatch { original: produced(1, 0xbb), check: produced(2, 0xaa) });
+        assert_eq!(s.complete_check(ac, [0xaa; 32]), Err(Refusal::NoLease(ac)), "decided once");
+        assert_eq!(s.job(j1).unwrap().state, JobState::Queued);
+        // Neither worker of the dispute re-runs it; a third does, and
+        // agrees with worker 2.
+        assert_eq!(s.lease(WorkerId(1), 0, SECRET), None);
+        assert_eq!(s.lease(WorkerId(2), 0, SECRET), None);
+        let (j, a4) = s.lease(WorkerId(3), 0, SECRET).unwrap();
+        assert_eq!(j, j1);
+        s.complete(a4).unwrap();
+        let settled = s.judge_run(j1, produced(3, 0xaa), true);
+        assert_eq!(settled, RunOutcome::Settles { agrees_with: WorkerId(2), odd: vec![WorkerId(1)] });
+        assert_eq!(s.counts(SweepId(1)).checking, 0, "a settled run needs no further check");
+        // Worker 1 found odd: its other run (job 3) is queued again, and it
+        // is given nothing more.
+        let d = s.distrust(WorkerId(1), &BTreeSet::new());
+        assert_eq!((d.requeued, d.withdrawn, d.leases), (vec![j3], vec![], vec![]));
+        assert!(s.is_distrusted(WorkerId(1)));
+        assert_eq!(s.lease(WorkerId(1), 0, SECRET), None);
+        let (j, _) = s.lease(WorkerId(2), 0, SECRET).unwrap();
+        assert_eq!(j, j3);
+        assert_eq!(s.distrust(WorkerId(1), &BTreeSet::new()), Distrusted::default(), "once");
+    }
+
+    /// A third run that agrees with neither disputed run is disputed too,
+    /// and the job waits for a fourth worker.
+    #[test]
+    fn a_run_agreeing_with_no_disputed_run_joins_the_dispute() {
+        let mut s = Scheduler::new(SchedConfig::default(), 0);
+        s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
+        s.complete(a).unwrap();
+        s.judge_run(j, produced(1, 1), true);
+        let (_, a) = s.lease(WorkerId(2), 0, SECRET).unwrap();
+        assert!(matches!(s.complete_check(a, [2; 32]), Ok((_, CheckOutcome::Mismatch { .. }))));
+        let (_, a) = s.lease(WorkerId(3), 0, SECRET).unwrap();
+        s.complete(a).unwrap();
+        assert_eq!(s.judge_run(j, produced(3, 3), true), RunOutcome::StillDisputed);
+        assert_eq!(s.job(j).unwrap().state, JobState::Queued);
+        for w in 1..=3 {
+            assert_eq!(s.lease(WorkerId(w), 0, SECRET), None, "worker {w} ran it");
+        }
+        let (_, a) = s.lease(WorkerId(4), 0, SECRET).unwrap();
+        s.complete(a).unwrap();
+        let odd = vec![WorkerId(1), WorkerId(3)];
+        assert_eq!(s.judge_run(j, produced(4, 2), false), RunOutcome::Settles { agrees_with: WorkerId(2), odd });
+    }
+
+    /// A check waits (it is not lost) while only its run's worker is live;
+    /// it expires, fails and is cancelled without touching its done job.
+    #[test]
+    fn a_check_waits_for_a_second_worker_and_ends_without_touching_its_job() {
+        let cfg = SchedConfig { lease_timeout_ms: 1000, max_attempts: 2, max_expiries: 5 };
+        let mut s = Scheduler::new(cfg, 0);
+        s.add_job(JobId(1), SweepId(1), PointId(1), JobState::Queued, 0);
+        s.worker_registered(WorkerId(1), 1, 0, SECRET);
+        let (j, a) = s.lease(WorkerId(1), 0, SECRET).unwrap();
+        s.complete(a).unwrap();
+        s.judge_run(j, produced(1, 9), true);
+        assert_eq!(s.checks_waiting(SweepId(1), 10), (1, 1), "needs a second worker");
+        assert_eq!(s.lease(WorkerId(1), 10, SECRET), None);
+        s.worker_registered(WorkerId(2), 1, 10, SECRET);
+        assert_eq!(s.checks_waiting(SweepId(1), 20), (0, 1));
+        // Expired: waits again; the job stays done with its attempts.
+        let (_, a) = s.lease(WorkerId(2), 20, SECRET).unwrap();
+        assert_eq!(s.expire(5_000), vec![], "a check's lease is not a run's");
+        assert_eq!(s.expire_checks(5_000), vec![(a, j)]);
+        assert_eq!((s.job(j).unwrap().state, s.job(j).unwrap().attempts), (JobState::Done, 1));
+        // Failed twice (max_attempts = 2): given up, the job still done.
+        let (_, a) = s.lease(WorkerId(2), 6_000, SECRET).unwrap();
+        assert_eq!(s.check_ended(a, true), Ok((j, Retry::Requeued)));
+        let (_, a) = s.lease(WorkerId(2), 6_000, SECRET).unwrap();
+        assert_eq!(s.check_ended(a, true), Ok((j, Retry::GaveUp)));
+        assert_eq!((s.job(j).unwrap().state, s.counts(SweepId(1)).checking), (JobState::Done, 0));
+        // A cancel drops a running check and leaves the done job done.
+        s.add_job(JobId(2), SweepId(1), PointId(1), JobState::Queued, 0);
+        let (j2, a) = s.lease(WorkerId(1), 7_000, SECRET).unwrap();
+        s.complete(a).unwrap();
+        s.judge_run(j2, produced(1, 5), true);
+        let (_, ac) = s.lease(WorkerId(2), 7_000, SECRET).unwrap();
+        assert_eq!(s.check_attempts_of(SweepId(1)), vec![ac]);
+        assert_eq!(s.cancel_sweep(SweepId(1)), vec![]);
+        assert!(s.lease_of(ac).is_none());
+        assert_eq!((s.job(j2).unwrap().state, s.counts(SweepId(1)).checking), (JobState::Done, 0));
+    }
 
     #[test]
     fn a_handed_back_attempt_does_not_count_and_a_retry_resets_failed_jobs() {

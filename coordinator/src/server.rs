@@ -18,6 +18,29 @@ use crate::store::Store;
 
 pub(crate) use granflux_proto::wire::MAX_MESSAGE_BYTES;
 
+/// Checks that a PEM certificate chain and private key make a TLS server
+/// identity, exactly as serving will load them (rustls through tonic: the
+/// chain parses, the key parses and matches the certificate), so a start-up
+/// can refuse them before it binds or announces anything. The error says
+/// what failed, with its causes.
+pub fn check_tls(cert: &[u8], key: &[u8]) -> Result<(), CoordinatorError> {
+    tls_builder(cert, key).map(|_| ())
+}
+
+fn tls_builder(cert: &[u8], key: &[u8]) -> Result<tonic::transport::Server, CoordinatorError> {
+    tonic::transport::Server::builder()
+        .tls_config(ServerTlsConfig::new().identity(Identity::from_pem(cert, key)))
+        .map_err(|e| {
+            let mut msg = String::from("TLS certificate and key");
+            let mut cause: Option<&dyn std::error::Error> = Some(&e);
+            while let Some(c) = cause {
+                msg.push_str(&format!(": {c}"));
+                cause = c.source();
+            }
+            CoordinatorError::Rejected(msg)
+        })
+}
+
 /// Takes the data directory's lock ([`DataDirLock`]), opens it and serves
 /// until `shutdown` resolves.
 pub async fn serve(
@@ -95,12 +118,10 @@ pub async fn serve_announced(
     let reflection_err = |e: tonic_reflection::server::Error| CoordinatorError::Storage(format!("reflection: {e}"));
     let reflection_v1 = reflection().build_v1().map_err(reflection_err)?;
     let reflection_v1alpha = reflection().build_v1alpha().map_err(reflection_err)?;
-    let mut builder = tonic::transport::Server::builder();
-    if let Some((cert, key)) = tls {
-        builder = builder
-            .tls_config(ServerTlsConfig::new().identity(Identity::from_pem(cert, key)))
-            .map_err(|e| CoordinatorError::Storage(format!("TLS configuration: {e}")))?;
-    }
+    let mut builder = match tls {
+        Some((cert, key)) => tls_builder(&cert, &key)?,
+        None => tonic::transport::Server::builder(),
+    };
     if let Err(e) = announce() {
         tick.abort();
         return Err(e);

@@ -12,12 +12,16 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePo
 
 use crate::CoordinatorError;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
-use crate::lifecycle::{AttemptState, JobStatus, SweepState};
+use crate::lifecycle::{AttemptState, CheckState, JobStatus, SweepState};
 use crate::record::{GroupRecord, JobSummary, SpecRecord};
 use crate::sched::Resume;
 use crate::sweep::{AnalysisSettings, Sweep, job_seed};
 use crate::target::{Target, TargetState};
 use granflux_analysis::report::PointRecord;
+
+mod spot_checks;
+
+pub(crate) use spot_checks::{CheckCounts, RunOrigin, Settled};
 
 static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("./migrations");
 
@@ -32,7 +36,8 @@ macro_rules! point_cols {
 macro_rules! job_cols {
     () => {
         "id, sweep_id, point_id, replica, seed, state, attempts, summary, error, run_path, \
-         checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path, run_sha256, run_job_id"
+         checkpoint_attempt, checkpoint_seq, checkpoint_samples, checkpoint_path, run_sha256, run_job_id, \
+         run_worker_id, samples_sha256, check_state"
     };
 }
 
@@ -98,6 +103,9 @@ struct JobSql {
     checkpoint_path: Option<String>,
     run_sha256: Option<String>,
     run_job_id: Option<i64>,
+    run_worker_id: Option<i64>,
+    samples_sha256: Option<String>,
+    check_state: Option<String>,
 }
 
 impl TryFrom<JobSql> for JobRow {
@@ -127,6 +135,9 @@ impl TryFrom<JobSql> for JobRow {
             run_sha256: r.run_sha256,
             run_job: r.run_job_id.map(|j| JobId(j as u64)),
             checkpoint,
+            run_worker: r.run_worker_id.map(|w| WorkerId(w as u64)),
+            samples_sha256: r.samples_sha256,
+            check: r.check_state.as_deref().map(str::parse).transpose()?,
         })
     }
 }
@@ -140,6 +151,7 @@ struct SweepSql {
     created_at: i64,
     seed: i64,
     force: bool,
+    verify_fraction: f64,
 }
 
 /// The database and the data directory.
@@ -183,6 +195,13 @@ pub struct JobRow {
     pub run_job: Option<JobId>,
     /// The checkpoint its next attempt resumes from, with its file.
     pub checkpoint: Option<(Resume, String)>,
+    /// The worker that produced its run (None before spot checks existed).
+    pub run_worker: Option<WorkerId>,
+    /// The digest of its run's samples (lowercase hex; None before spot
+    /// checks existed).
+    pub samples_sha256: Option<String>,
+    /// Where its spot check stands, if it was selected for one.
+    pub check: Option<CheckState>,
 }
 
 /// Where and when a job's successful attempt ran.
@@ -235,6 +254,9 @@ pub struct SweepRow {
     pub seed: u64,
     /// Submitted with --force (runs added by targets are recomputed too).
     pub force: bool,
+    /// The fraction of its jobs spot-checked (0 for sweeps stored before
+    /// spot checks existed).
+    pub verify_fraction: f64,
 }
 
 /// A stored chunk.
@@ -268,12 +290,14 @@ async fn insert_job(
         verify_blocking(dir, &t.run_path, t.run_sha256.clone(), t.run_job).await?;
     }
     let reused = stored.is_some();
+    let run_worker = stored.as_ref().and_then(|t| t.run_worker);
+    let digest = stored.as_ref().and_then(|t| t.samples_sha256.clone());
     let (state, run_path, summary, sha, run_job) = match stored {
         Some(t) => (JobStatus::Done, Some(t.run_path), t.summary, t.run_sha256, Some(t.run_job.0 as i64)),
         None => (JobStatus::Queued, None, None, None, None),
     };
     let job_id: i64 = sqlx::query(
-        "INSERT INTO jobs (sweep_id, point_id, replica, seed, state, job_key, run_path, summary, run_sha256, run_job_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+        "INSERT INTO jobs (sweep_id, point_id, replica, seed, state, job_key, run_path, summary, run_sha256, run_job_id, run_worker_id, samples_sha256) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
     )
     .bind(sweep_id)
     .bind(point_id)
@@ -285,10 +309,12 @@ async fn insert_job(
     .bind(summary)
     .bind(sha)
     .bind(run_job)
+    .bind(run_worker.map(|w| w.0 as i64))
+    .bind(digest)
     .fetch_one(&mut **tx)
     .await?
     .get(0);
-    Ok(NewJob { id: JobId(job_id as u64), replica, seed, reused })
+    Ok(NewJob { id: JobId(job_id as u64), replica, seed, reused, run_worker })
 }
 
 /// A finished job's stored run, as another job with the same key may reuse it.
@@ -304,11 +330,15 @@ pub struct StoredRun {
     pub run_sha256: Option<String>,
     /// The job the file was written for.
     pub run_job: JobId,
+    /// The worker that produced it, when recorded.
+    pub run_worker: Option<WorkerId>,
+    /// Its samples' digest (hex), when recorded.
+    pub samples_sha256: Option<String>,
 }
 
 async fn stored_twin(conn: &mut sqlx::SqliteConnection, key: &str) -> Result<Option<StoredRun>, CoordinatorError> {
     Ok(sqlx::query(
-        "SELECT id, run_path, summary, run_sha256, COALESCE(run_job_id, id) FROM jobs WHERE job_key = ? AND state = 'done' AND run_path IS NOT NULL ORDER BY id LIMIT 1",
+        "SELECT id, run_path, summary, run_sha256, COALESCE(run_job_id, id), run_worker_id, samples_sha256 FROM jobs WHERE job_key = ? AND state = 'done' AND run_path IS NOT NULL AND (check_state IS NULL OR check_state != 'pending') ORDER BY id LIMIT 1",
     )
     .bind(key)
     .fetch_optional(conn)
@@ -319,6 +349,8 @@ async fn stored_twin(conn: &mut sqlx::SqliteConnection, key: &str) -> Result<Opt
         summary: r.get(2),
         run_sha256: r.get(3),
         run_job: JobId(r.get::<i64, _>(4) as u64),
+        run_worker: r.get::<Option<i64>, _>(5).map(|w| WorkerId(w as u64)),
+        samples_sha256: r.get(6),
     }))
 }
 
@@ -356,6 +388,8 @@ pub struct NewJob {
     pub seed: u64,
     /// True when an identical stored job's data was taken instead of a run.
     pub reused: bool,
+    /// The worker that produced the reused run, when recorded.
+    pub run_worker: Option<WorkerId>,
 }
 
 /// Ids created for a new sweep: per point, its jobs.
@@ -530,12 +564,14 @@ impl Store {
     /// Marks a queued job done with its twin's stored run (no attempt ran).
     pub async fn adopt_twin(&self, job: JobId, twin: &StoredRun) -> Result<(), CoordinatorError> {
         sqlx::query(
-            "UPDATE jobs SET state = 'done', run_path = ?, summary = ?, run_sha256 = ?, run_job_id = ?, error = NULL WHERE id = ?",
+            "UPDATE jobs SET state = 'done', run_path = ?, summary = ?, run_sha256 = ?, run_job_id = ?, run_worker_id = ?, samples_sha256 = ?, error = NULL WHERE id = ?",
         )
         .bind(&twin.run_path)
         .bind(&twin.summary)
         .bind(&twin.run_sha256)
         .bind(twin.run_job.0 as i64)
+        .bind(twin.run_worker.map(|w| w.0 as i64))
+        .bind(&twin.samples_sha256)
         .bind(job.0 as i64)
         .execute(&self.pool)
         .await?;
@@ -562,13 +598,14 @@ impl Store {
     ) -> Result<SweepIds, CoordinatorError> {
         let mut tx = self.write_tx().await?;
         let sweep_id: i64 = sqlx::query(
-            "INSERT INTO sweeps (name, toml, state, seed, created_at, force) VALUES (?, ?, 'running', ?, ?, ?) RETURNING id",
+            "INSERT INTO sweeps (name, toml, state, seed, created_at, force, verify_fraction) VALUES (?, ?, 'running', ?, ?, ?, ?) RETURNING id",
         )
         .bind(&sweep.name)
         .bind(toml)
         .bind(sweep.seed as i64)
         .bind(now)
         .bind(force)
+        .bind(sweep.verify_fraction)
         .fetch_one(&mut *tx)
         .await?
         .get(0);
@@ -729,34 +766,7 @@ impl Store {
         now: i64,
     ) -> Result<Vec<AttemptId>, CoordinatorError> {
         let mut tx = self.write_tx().await?;
-        let attempts: Vec<AttemptId> = sqlx::query("SELECT id FROM attempts WHERE job_id = ?")
-            .bind(job.0 as i64)
-            .fetch_all(&mut *tx)
-            .await?
-            .iter()
-            .map(|r| AttemptId(r.get::<i64, _>(0) as u64))
-            .collect();
-        sqlx::query("UPDATE attempts SET state = 'done', ended_at = ? WHERE id = ?")
-            .bind(now)
-            .bind(attempt.0 as i64)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query("UPDATE jobs SET state = 'done', summary = ?, run_path = ?, run_sha256 = ?, run_job_id = ?, error = NULL WHERE id = ?")
-            .bind(serde_json::to_string(summary).expect("a summary serialises"))
-            .bind(run_path)
-            .bind(run_sha256)
-            .bind(job.0 as i64)
-            .bind(job.0 as i64)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query("DELETE FROM chunks WHERE attempt_id IN (SELECT id FROM attempts WHERE job_id = ?)")
-            .bind(job.0 as i64)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query("UPDATE jobs SET checkpoint_attempt = NULL, checkpoint_seq = NULL, checkpoint_samples = NULL, checkpoint_path = NULL WHERE id = ?")
-            .bind(job.0 as i64)
-            .execute(&mut *tx)
-            .await?;
+        let attempts = finish_job_tx(&mut tx, attempt, job, summary, (run_path, run_sha256), now).await?;
         tx.commit().await?;
         Ok(attempts)
     }
@@ -966,7 +976,7 @@ impl Store {
     /// Every sweep, newest first.
     pub async fn sweeps(&self) -> Result<Vec<SweepRow>, CoordinatorError> {
         let rows: Vec<SweepSql> =
-            sqlx::query_as("SELECT id, name, state, created_at, seed, force FROM sweeps ORDER BY id DESC")
+            sqlx::query_as("SELECT id, name, state, created_at, seed, force, verify_fraction FROM sweeps ORDER BY id DESC")
                 .fetch_all(&self.pool)
                 .await?;
         rows.into_iter()
@@ -978,6 +988,7 @@ impl Store {
                     created_at: r.created_at,
                     seed: r.seed as u64,
                     force: r.force,
+                    verify_fraction: r.verify_fraction,
                 })
             })
             .collect()
@@ -1089,4 +1100,46 @@ impl Store {
         sqlx::query("UPDATE jobs SET state = 'queued' WHERE state = 'running'").execute(&self.pool).await?;
         Ok(r.rows_affected())
     }
+}
+
+/// [`Store::finish_job`] inside a transaction: the attempt done, the job
+/// done with its summary and run file, its chunks and checkpoint
+/// forgotten. Returns the ids of every attempt at the job.
+async fn finish_job_tx(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    attempt: AttemptId,
+    job: JobId,
+    summary: &JobSummary,
+    (run_path, run_sha256): (&str, &str),
+    now: i64,
+) -> Result<Vec<AttemptId>, CoordinatorError> {
+    let attempts: Vec<AttemptId> = sqlx::query("SELECT id FROM attempts WHERE job_id = ?")
+        .bind(job.0 as i64)
+        .fetch_all(&mut **tx)
+        .await?
+        .iter()
+        .map(|r| AttemptId(r.get::<i64, _>(0) as u64))
+        .collect();
+    sqlx::query("UPDATE attempts SET state = 'done', ended_at = ? WHERE id = ?")
+        .bind(now)
+        .bind(attempt.0 as i64)
+        .execute(&mut **tx)
+        .await?;
+    sqlx::query("UPDATE jobs SET state = 'done', summary = ?, run_path = ?, run_sha256 = ?, run_job_id = ?, error = NULL WHERE id = ?")
+        .bind(serde_json::to_string(summary).expect("a summary serialises"))
+        .bind(run_path)
+        .bind(run_sha256)
+        .bind(job.0 as i64)
+        .bind(job.0 as i64)
+        .execute(&mut **tx)
+        .await?;
+    sqlx::query("DELETE FROM chunks WHERE attempt_id IN (SELECT id FROM attempts WHERE job_id = ?)")
+        .bind(job.0 as i64)
+        .execute(&mut **tx)
+        .await?;
+    sqlx::query("UPDATE jobs SET checkpoint_attempt = NULL, checkpoint_seq = NULL, checkpoint_samples = NULL, checkpoint_path = NULL WHERE id = ?")
+        .bind(job.0 as i64)
+        .execute(&mut **tx)
+        .await?;
+    Ok(attempts)
 }

@@ -11,6 +11,7 @@
 //! seeds = 4               # independent runs per point
 //! seed = 1                # sweep seed: job seeds derive from it (default 0)
 //! shells = 8              # sample every wavevector with m^2 + n^2 <= shells (docs/physics.md 5b)
+//! verify_fraction = 0.02  # jobs re-run on a second worker and compared bit for bit (default 0.02)
 //!
 //! [[scan]]
 //! engine = "md"
@@ -113,6 +114,7 @@ struct SweepFile {
     #[serde(default)]
     allow_unstable: bool,
     shells: Option<u32>,
+    verify_fraction: Option<f64>,
     modes: Option<String>,
     estimator: Option<String>,
     fit_window: Option<String>,
@@ -425,6 +427,9 @@ pub struct Sweep {
     pub seed: u64,
     /// How every point is analysed.
     pub analysis: AnalysisSettings,
+    /// The fraction of jobs whose run is checked by a second worker
+    /// (`verify_fraction`, in [0, 1]; [`crate::spot_check`] picks them).
+    pub verify_fraction: f64,
     /// Points, in file order.
     pub points: Vec<Point>,
 }
@@ -554,6 +559,15 @@ pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits
             other => CoordinatorError::InvalidSweep(format!("{source}: {other}")),
         })?,
     };
+    let verify_fraction = file.verify_fraction.unwrap_or(crate::spot_check::DEFAULT_VERIFY_FRACTION);
+    if !(verify_fraction.is_finite() && (0.0..=1.0).contains(&verify_fraction)) {
+        return Err(bad(
+            source,
+            "verify_fraction",
+            verify_fraction,
+            "must be in [0, 1] (the fraction of jobs re-run on a second worker to check their samples; default 0.02)",
+        ));
+    }
     // Bytes one stored sample takes with the modes of the sweep's shells.
     let sample_bytes = SAMPLE_BYTES + 16 * granflux_engine::ModeSet::new(shells).vectors().len() as u64;
     if file.scan.is_empty() {
@@ -799,7 +813,7 @@ pub(crate) fn parse_sweep_limited(text: &str, source: &str, limits: &SweepLimits
             }
         }
     }
-    Ok(Sweep { name: file.name, seed: file.seed, analysis, points })
+    Ok(Sweep { name: file.name, seed: file.seed, analysis, verify_fraction, points })
 }
 
 enum CellsChoice {
@@ -1123,6 +1137,19 @@ collisions = ["paper", "ntc"]
                 .contains("scan")
         );
         assert!(parse_sweep("tau = 1.0\nseeds = 1\n", "e.toml").unwrap_err().to_string().contains("name"));
+    }
+
+    #[test]
+    fn verify_fraction_defaults_small_and_is_validated() {
+        let scan = "[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [100]\n";
+        assert_eq!(parse(scan).unwrap().verify_fraction, crate::spot_check::DEFAULT_VERIFY_FRACTION);
+        assert_eq!(parse(&format!("verify_fraction = 0\n{scan}")).unwrap().verify_fraction, 0.0);
+        assert_eq!(parse(&format!("verify_fraction = 1.0\n{scan}")).unwrap().verify_fraction, 1.0);
+        for (value, shown) in [("1.5", "1.5"), ("-0.01", "-0.01"), ("nan", "NaN"), ("inf", "inf")] {
+            let e = err(&format!("verify_fraction = {value}\n{scan}"));
+            assert!(e.contains(&format!("verify_fraction = {shown}: must be in [0, 1]")), "{e}");
+        }
+        assert!(err(&format!("verify_fraction = \"all\"\n{scan}")).contains("verify_fraction"));
     }
 
     #[test]

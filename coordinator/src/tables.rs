@@ -449,6 +449,9 @@ fn template_job() -> JobRow {
         run_sha256: None,
         run_job: None,
         checkpoint: None,
+        run_worker: None,
+        samples_sha256: None,
+        check: None,
     }
 }
 

@@ -115,6 +115,20 @@ fn failures(out: &mut String, s: &pb::SweepStatus, heading: bool) {
     out.push_str("</ul>");
 }
 
+/// The sweep's spot checks: pending, confirmed, mismatches and quarantined
+/// runs, flagged when a check disagreed; why pending checks wait.
+fn spot_checks(out: &mut String, s: &pb::SweepStatus) {
+    let alarm = if s.check_mismatches > 0 || s.runs_quarantined > 0 { " alarm" } else { "" };
+    let _ = write!(
+        out,
+        r#"<section class="cards checks{alarm}"><div class="card"><div class="big" data-field="checks_pending">{}</div>spot checks pending</div><div class="card"><div class="big" data-field="checks_confirmed">{}</div>confirmed</div><div class="card"><div class="big" data-field="check_mismatches">{}</div>mismatches</div><div class="card"><div class="big" data-field="runs_quarantined">{}</div>runs quarantined</div></section>"#,
+        s.checks_pending, s.checks_confirmed, s.check_mismatches, s.runs_quarantined
+    );
+    if !s.checks_waiting.is_empty() {
+        let _ = write!(out, r#"<p class="muted checks-waiting">{}</p>"#, html(&s.checks_waiting));
+    }
+}
+
 fn cluster(out: &mut String, c: &pb::ClusterStatus) {
     let _ = write!(
         out,
@@ -234,6 +248,7 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
         eta = html(&p.summary.eta.text()),
     );
     cluster(&mut out, p.cluster);
+    spot_checks(&mut out, s);
     if !s.targets.is_empty() {
         out.push_str(r#"<h2>Precision targets</h2><table class="targets"><thead><tr><th>target</th><th>quantity</th><th>value</th><th>error / goal</th><th>runs</th><th>state</th></tr></thead><tbody>"#);
         for t in &s.targets {
@@ -299,6 +314,32 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_sweep_page_counts_spot_checks_and_flags_mismatches() {
+        let s = pb::SweepStatus {
+            checks_pending: 2,
+            checks_confirmed: 5,
+            check_mismatches: 1,
+            runs_quarantined: 3,
+            checks_waiting: "verification pending: <needs> a second worker".into(),
+            ..Default::default()
+        };
+        let mut out = String::new();
+        spot_checks(&mut out, &s);
+        for needle in [
+            r#"class="cards checks alarm""#,
+            r#"data-field="check_mismatches">1<"#,
+            r#"data-field="runs_quarantined">3<"#,
+            r#"data-field="checks_pending">2<"#,
+            "&lt;needs&gt; a second worker",
+        ] {
+            assert!(out.contains(needle), "{needle} in {out}");
+        }
+        let mut quiet = String::new();
+        spot_checks(&mut quiet, &pb::SweepStatus { checks_confirmed: 4, ..Default::default() });
+        assert!(!quiet.contains("alarm") && !quiet.contains("checks-waiting"), "{quiet}");
+    }
 
     fn hostile() -> pb::SweepStatus {
         pb::SweepStatus {

@@ -56,6 +56,22 @@ pub fn gauges(sweeps: &[SweepSummary], cluster: &pb::ClusterStatus, disk: Option
     for s in sweeps.iter().map(|s| &s.status) {
         let _ = writeln!(out, "granflux_sweep_points_analyzed{{{}}} {}", labels(s), s.points_analyzed);
     }
+    for (name, help, f) in [
+        (
+            "granflux_sweep_checks_pending",
+            "Done jobs whose spot check (a second worker's run) is still to run, per sweep.",
+            (|s: &pb::SweepStatus| s.checks_pending) as fn(&pb::SweepStatus) -> u64,
+        ),
+        ("granflux_sweep_check_mismatches", "Spot checks whose digests differed, per sweep.", |s| s.check_mismatches),
+        ("granflux_sweep_runs_quarantined", "Runs quarantined (never served or reused), per sweep.", |s| {
+            s.runs_quarantined
+        }),
+    ] {
+        gauge(&mut out, name, help);
+        for s in sweeps.iter().map(|s| &s.status) {
+            let _ = writeln!(out, "{name}{{{}}} {}", labels(s), f(s));
+        }
+    }
     gauge(
         &mut out,
         "granflux_sweep_eta_seconds",

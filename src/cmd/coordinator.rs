@@ -167,6 +167,18 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         )),
         _ => None,
     };
+    // Parsed and matched here, as serving will load them: a certificate or
+    // key that cannot serve is refused before anything listens.
+    if let (Some((cert, key)), Some(c), Some(k)) = (&tls, &args.tls_cert, &args.tls_key) {
+        granflux_coordinator::check_tls(cert, key).map_err(|e| {
+            usage(format!(
+                "--tls-cert {} --tls-key {}: {e}; expected PEM files: the certificate chain and its private key \
+                 (PKCS#8, PKCS#1 or SEC1)",
+                c.display(),
+                k.display()
+            ))
+        })?;
+    }
     let scheme = if tls.is_some() { "https" } else { "http" };
     coordinator_runtime(0)?.block_on(async move {
         let listener = TcpListener::bind(addr).await.map_err(|e| usage(format!("--listen {addr}: {e}")))?;

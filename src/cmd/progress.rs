@@ -31,6 +31,11 @@ pub(crate) fn status_json(s: &pb::SweepStatus) -> Value {
         "points_analyzed": s.points_analyzed,
         "extrapolations": s.extrapolations,
         "recent_errors": s.recent_errors,
+        "checks_pending": s.checks_pending,
+        "checks_confirmed": s.checks_confirmed,
+        "check_mismatches": s.check_mismatches,
+        "runs_quarantined": s.runs_quarantined,
+        "checks_waiting": s.checks_waiting,
         "targets": s.targets.iter().map(|t| json!({
             "point_id": t.point_id,
             "label": t.label,
@@ -47,6 +52,22 @@ pub(crate) fn status_json(s: &pb::SweepStatus) -> Value {
 
 fn finite_or_null(x: f64) -> Value {
     if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// The spot checks of a sweep in one line (None before any): pending,
+/// confirmed, mismatches, quarantined runs, and why pending checks wait.
+pub(crate) fn check_line(s: &pb::SweepStatus) -> Option<String> {
+    if s.checks_pending + s.checks_confirmed + s.check_mismatches + s.runs_quarantined == 0 {
+        return None;
+    }
+    let mut line = format!(
+        "  spot checks: {} pending, {} confirmed, {} mismatches, {} runs quarantined",
+        s.checks_pending, s.checks_confirmed, s.check_mismatches, s.runs_quarantined
+    );
+    if !s.checks_waiting.is_empty() {
+        line.push_str(&format!("; {}", printable(&s.checks_waiting)));
+    }
+    Some(line)
 }
 
 /// One line per precision target: value, error against the goal, runs.
@@ -118,6 +139,9 @@ pub(crate) async fn follow(client: &mut Client, id: u64, json_lines: bool) -> an
                     s.points_total
                 );
                 for line in target_lines(&s) {
+                    eprintln!("{line}");
+                }
+                if let Some(line) = check_line(&s) {
                     eprintln!("{line}");
                 }
                 last_line = std::time::Instant::now();

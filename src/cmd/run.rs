@@ -48,7 +48,8 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
     logs::init("warn", args.log.log_format)?;
     let text = read_sweep(&args.sweep)?;
     // Validate before starting anything, so a bad file fails fast with exit 2.
-    granflux_coordinator::parse_sweep(&text, &args.sweep.display().to_string()).map_err(|e| usage(e.to_string()))?;
+    let parsed = granflux_coordinator::parse_sweep(&text, &args.sweep.display().to_string())
+        .map_err(|e| usage(e.to_string()))?;
     let n_workers = args.workers.unwrap_or_else(cores);
     if n_workers == 0 || n_workers > granflux_proto::wire::MAX_WORKER_SLOTS as usize {
         return Err(usage(format!("--workers {n_workers}: must be 1 to {}", granflux_proto::wire::MAX_WORKER_SLOTS)));
@@ -75,13 +76,27 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         let lock = granflux_coordinator::DataDirLock::acquire(&args.data, &format!("{url} (granflux run)"))?;
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let mut server_stop = stop_rx.clone();
+        // Spot checks need a second worker: with one local worker they are
+        // skipped (the selected jobs are recorded as `skipped`), not left
+        // waiting for a worker that never comes.
+        let mut config = coordinator_config(Default::default(), SweepLimits::default(), None, None);
+        if n_workers == 1 {
+            config.spot_checks = false;
+            if parsed.verify_fraction > 0.0 {
+                eprintln!(
+                    "note: one local worker: spot checks (verify_fraction = {}) are skipped, since they need a second \
+                     worker; the selected jobs are recorded as skipped",
+                    parsed.verify_fraction
+                );
+            }
+        }
         let data = args.data.clone();
         let server = tokio::spawn(async move {
             serve_on(
                 lock,
                 listener,
                 &data,
-                coordinator_config(Default::default(), SweepLimits::default(), None, None),
+                config,
                 async move {
                 let _ = server_stop.changed().await;
             })
@@ -98,6 +113,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                 token: None,
                 ca_cert: None,
                 checkpoint_interval: Some(granflux_worker::DEFAULT_CHECKPOINT_INTERVAL),
+                fault_alter_sample: false,
             };
             workers.push(tokio::spawn(granflux_worker::run_worker(cfg, stop_rx.clone())));
         }

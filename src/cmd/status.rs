@@ -3,7 +3,7 @@
 use granflux_proto::v1 as pb;
 
 use crate::cmd::client::{Conn, connect, printable, runtime, status_err};
-use crate::cmd::progress::{print_pulled_results, status_json, target_lines};
+use crate::cmd::progress::{check_line, print_pulled_results, status_json, target_lines};
 
 /// Arguments of `granflux status`.
 #[derive(Debug, clap::Args)]
@@ -43,6 +43,9 @@ pub(crate) fn status(args: StatusArgs) -> anyhow::Result<()> {
                     s.points_analyzed,
                     s.points_total
                 );
+                if let Some(line) = check_line(s) {
+                    println!("{line}");
+                }
                 if args.id.is_some() {
                     for line in target_lines(s) {
                         println!("{line}");

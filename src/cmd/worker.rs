@@ -39,6 +39,10 @@ pub(crate) struct WorkerArgs {
     checkpoint_interval: f64,
     #[command(flatten)]
     log: LogArgs,
+    /// Test-only fault: flip one bit of one sample of every job before it
+    /// is digested and sent (the spot-check tests' altered worker).
+    #[arg(long, hide = true)]
+    fault_alter_sample: bool,
 }
 
 pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
@@ -83,6 +87,7 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         },
         ca_cert: args.conn.ca()?,
         checkpoint_interval: Some(Duration::from_secs_f64(args.checkpoint_interval)),
+        fault_alter_sample: args.fault_alter_sample,
     };
     runtime()?.block_on(async move {
         // Ctrl-C: lease nothing more, finish the running jobs. SIGTERM (a

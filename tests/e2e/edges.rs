@@ -271,3 +271,43 @@ fn samples_received_counts_the_checkpointed_samples_after_a_restart() {
     assert_eq!(s["samples_received"], 6000, "every sample counted once: {s}");
     c.kill9();
 }
+
+/// A certificate or key that cannot serve TLS (not PEM, no key in the key
+/// file, a key of another certificate, no certificate) is refused before
+/// anything listens: exit 2 naming both files, no "listening" and no
+/// address file (tonic loads them only to serve).
+#[test]
+fn a_tls_key_or_certificate_that_cannot_serve_is_refused_before_listening() {
+    let dir = tempfile::tempdir().unwrap();
+    readme_certificate(dir.path());
+    // A second pair: its key is not the first certificate's.
+    let other = dir.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    readme_certificate(&other);
+    std::fs::write(dir.path().join("garbage.pem"), "not a key\n").unwrap();
+    std::fs::write(dir.path().join("empty.pem"), "").unwrap();
+    let other_key = other.join("key.pem");
+    for (cert, key) in [
+        ("cert.pem", "garbage.pem"),
+        ("cert.pem", "cert.pem"),
+        ("cert.pem", other_key.to_str().unwrap()),
+        ("empty.pem", "key.pem"),
+    ] {
+        let addr = dir.path().join("addr");
+        let out = Command::new(BIN)
+            .args(["coordinator", "--listen", "127.0.0.1:0", "--tls-cert", cert, "--tls-key", key])
+            .args(["--token-file", "token", "--address-file", "addr", "--data", "data"])
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        let err = stderr(&out);
+        let what = format!("--tls-cert {cert} --tls-key {key}");
+        assert_eq!(out.status.code(), Some(2), "{what}: {err}");
+        assert!(err.contains(&what) && err.contains("TLS certificate and key"), "{what}: {err}");
+        assert!(!String::from_utf8_lossy(&out.stdout).contains("listening"), "{what}: announced");
+        assert!(!addr.exists(), "{what}: wrote its address file");
+    }
+    // The good pair still serves.
+    let (_c, port) = tls_coordinator(dir.path());
+    assert!(!port.is_empty());
+}

@@ -217,37 +217,78 @@ fn all_runs(dir: &Path, data: &Path) -> Vec<Vec<RunRow>> {
 }
 
 /// Ctrl-C on `granflux run` at 20 moments drawn at random (from a fixed
-/// seed, printed on failure) between its start and its end, on one data
-/// directory: after each, no job of any sweep is `running` or `queued`,
-/// the sweeps interrupted before stay exactly as they were (nothing of a
-/// cancelled sweep is computed later), no finished run is computed twice
-/// (each seed's run is computed once and then reused), every run file
-/// belongs to a job stored done, and a last uninterrupted `run` finishes.
+/// seed, printed on failure) while its workers lease, run and complete
+/// short jobs, on one data directory: after each, no job of any sweep is
+/// `running` or `queued`, the sweeps interrupted before stay exactly as
+/// they were (nothing of a cancelled sweep is computed later), no finished
+/// run is computed twice (each seed's run is computed once and then
+/// reused), every run file belongs to a job stored done, and a last
+/// uninterrupted `run` finishes.
+///
+/// The moments are taken from the run's own progress (its `--json` status
+/// lines), not from the clock: each Ctrl-C comes once a drawn number of its
+/// jobs are done or running, so it lands while six workers lease and
+/// complete jobs of ~30 ms, where a cancel meets leases being recorded.
+/// (Timed by the clock, 0 to 2.5 s after the start, with eight jobs of a
+/// few hundred ms on two workers, it mostly came before the sweep was
+/// submitted or after it ended, and passed on the code before the cancel
+/// fixes too.) Two rounds share each sweep file, so the second run of a
+/// file reuses what the first finished and computes the rest.
 #[test]
 fn ctrl_c_on_run_at_random_moments_leaves_nothing_running_and_recomputes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    let sweep = dir.path().join("short.toml");
-    // Eight jobs of well under a second each.
-    std::fs::write(
-        &sweep,
-        "name = \"short\"\ntau = 300.0\nseeds = 8\nrelax = 0.0\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n",
-    )
-    .unwrap();
-    let run_args = ["run", sweep.to_str().unwrap(), "--workers", "2", "--json", "--data", data.to_str().unwrap()];
+    let sweep_file = |k: u64| {
+        let path = dir.path().join(format!("short-{k}.toml"));
+        std::fs::write(
+            &path,
+            format!(
+                "name = \"short\"\ntau = 40.0\nseeds = 40\nrelax = 0.0\nseed = {k}\nverify_fraction = 0\n\
+                 [[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n"
+            ),
+        )
+        .unwrap();
+        path
+    };
+    let run_args = |file: &Path| -> Vec<String> {
+        ["run", file.to_str().unwrap(), "--workers", "6", "--json", "--data", data.to_str().unwrap()]
+            .map(String::from)
+            .to_vec()
+    };
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
-    let mut delays = Vec::new();
+    let mut moments = Vec::new();
     let mut before: Vec<Vec<RunRow>> = Vec::new();
-    for round in 0..20 {
+    for round in 0..20u64 {
         rng ^= rng << 13;
         rng ^= rng >> 7;
         rng ^= rng << 17;
-        let delay = Duration::from_millis(rng % 2500);
-        delays.push(delay.as_millis());
-        let mut child = Command::new(BIN).args(run_args).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
-        std::thread::sleep(delay);
+        // Ctrl-C once this many of the sweep's jobs are done or running.
+        let at = rng % 24;
+        moments.push(at);
+        let args = run_args(&sweep_file(round / 2));
+        let mut child = Command::new(BIN).args(&args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        // The status lines are read to their end on a thread of their own
+        // (a closed pipe would fail the run's printing), and their job
+        // counts passed on here.
+        let stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+        let (tx, rx) = std::sync::mpsc::channel::<u64>();
+        let reader = std::thread::spawn(move || {
+            for line in stdout.lines() {
+                let Ok(line) = line else { break };
+                let Ok(v) = serde_json::from_str::<Value>(&line) else { continue };
+                if v.get("jobs_done").is_some() {
+                    let _ = tx.send(v["jobs_done"].as_u64().unwrap_or(0) + v["jobs_running"].as_u64().unwrap_or(0));
+                }
+            }
+        });
+        while let Ok(busy) = rx.recv_timeout(LONG) {
+            if busy >= at {
+                break;
+            }
+        }
         let kill = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
         assert!(kill.success());
+        let delays = &moments;
         let start = Instant::now();
         let exit = loop {
             if let Some(e) = child.try_wait().unwrap() {
@@ -256,9 +297,10 @@ fn ctrl_c_on_run_at_random_moments_leaves_nothing_running_and_recomputes_nothing
             assert!(start.elapsed() < LONG, "round {round}: run did not stop after Ctrl-C (delays {delays:?})");
             std::thread::sleep(Duration::from_millis(20));
         };
+        reader.join().unwrap();
         let mut err = String::new();
         std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
-        let ctx = format!("round {round}, delays {delays:?}, exit {exit:?}: {err}");
+        let ctx = format!("round {round}, moments {delays:?}, exit {exit:?}: {err}");
         let now = all_runs(dir.path(), &data);
         // It finished, or it says it was interrupted; or the signal came
         // before `run` caught it, when it had submitted nothing.
@@ -293,7 +335,8 @@ fn ctrl_c_on_run_at_random_moments_leaves_nothing_running_and_recomputes_nothing
         assert_eq!(on_disk, files, "run files without a done job, or done jobs without one ({ctx})");
         before = now;
     }
-    let out = run(&run_args);
+    let args = run_args(&sweep_file(9));
+    let out = run(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let now = all_runs(dir.path(), &data);
     assert_eq!(&now[..before.len()], &before[..], "the last run changed an earlier sweep");

@@ -28,5 +28,6 @@ mod retries;
 mod runner;
 mod security;
 mod shells;
+mod spot_checks;
 mod targets;
 mod workflow;

@@ -70,6 +70,12 @@ pub struct WorkerConfig {
     /// Send an engine checkpoint with a chunk at most this often (None:
     /// never). A re-leased job resumes from its last one.
     pub checkpoint_interval: Option<Duration>,
+    /// A fault for the spot-check tests only: flip the lowest bit of the
+    /// second sample's `w_re` of every job before it is digested and sent,
+    /// as broken hardware or a lying worker would (its digest agrees with
+    /// what it sends, so only a second worker's run can tell). Off in
+    /// every real use.
+    pub fault_alter_sample: bool,
 }
 
 /// The default number of samples per streamed chunk (8 columns of 8 bytes:
@@ -387,6 +393,7 @@ async fn slot_loop(
             chunk_samples: cfg.chunk_samples,
             checkpoint_interval: cfg.checkpoint_interval,
             hand_back: hand_back.clone(),
+            fault_alter_sample: cfg.fault_alter_sample,
         };
         let outcome = run_job(&mut client, (&me, &attempt), &job, abandon, opts, resume).await;
         active.lock().await.remove(&attempt.id);
@@ -438,6 +445,8 @@ struct JobOptions {
     checkpoint_interval: Option<Duration>,
     /// Set when the worker is told to stop now (SIGTERM).
     hand_back: Arc<AtomicBool>,
+    /// [`WorkerConfig::fault_alter_sample`].
+    fault_alter_sample: bool,
 }
 
 /// A batch of samples for the uploader, with the checkpoint taken right
@@ -464,6 +473,10 @@ struct ChunkObserver {
     handed_back: bool,
     /// The digest of every sample computed, sent with the completion.
     digest: wire::SampleDigest,
+    /// The test-only fault ([`WorkerConfig::fault_alter_sample`]) and the
+    /// samples seen so far.
+    fault_alter_sample: bool,
+    seen: u64,
 }
 
 impl ChunkObserver {
@@ -492,8 +505,13 @@ impl granflux_engine::Observer for ChunkObserver {
         if self.buf.len() >= self.chunk_samples && !self.send(Vec::new()) {
             return ControlFlow::Break(());
         }
-        self.buf.push(*s);
-        self.digest.push(s);
+        let mut s = *s;
+        if self.fault_alter_sample && self.seen == 1 {
+            s.w_re = f64::from_bits(s.w_re.to_bits() ^ 1);
+        }
+        self.seen += 1;
+        self.buf.push(s);
+        self.digest.push(&s);
         ControlFlow::Continue(())
     }
 
@@ -567,6 +585,8 @@ async fn run_job(
             hand_back: opts.hand_back.clone(),
             handed_back: false,
             digest: wire::SampleDigest::new(),
+            fault_alter_sample: opts.fault_alter_sample,
+            seen: 0,
         };
         // Offer checkpoints about once per chunk; the observer keeps one per
         // checkpoint interval.

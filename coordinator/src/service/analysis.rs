@@ -279,7 +279,8 @@ impl Coordinator {
                         }
                         let js = if j.reused { JobState::Done } else { JobState::Queued };
                         st.sched.add_job(j.id, sweep, point, js, 0);
-                        st.jobs.insert(j.id, JobInfo { sweep, point, replica: j.replica, spec });
+                        st.sched.set_check_facts(j.id, j.run_worker, Check::None, Vec::new());
+                        st.jobs.insert(j.id, JobInfo { sweep, point, replica: j.replica, spec, quarantined: false });
                         if let Some(p) = st.points.get_mut(&point) {
                             p.jobs.push(j.id);
                         }

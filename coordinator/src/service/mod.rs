@@ -28,7 +28,11 @@ use crate::data;
 use crate::ids::{AttemptId, JobId, PointId, SweepId, WorkerId};
 use crate::lifecycle::{self, AttemptState, JobStatus, SweepFacts, SweepState};
 use crate::pause::{PROBE_EVERY_MS, Paused, StoragePause};
-use crate::sched::{ChunkVerdict, JobState, Refusal, Resume, Retry, SchedConfig, Scheduler, Secret};
+use crate::sched::{
+    Check, ChunkVerdict, Distrusted, JobState, Refusal, Resume, Retry, RunOutcome, SchedConfig, Scheduler, Secret,
+};
+use crate::spot_check::Produced;
+use crate::store::CheckCounts;
 use crate::store::Store;
 use crate::sweep::{AnalysisSettings, GroupKey, SweepLimits, job_seed, parse_sweep_limited};
 mod analysis;
@@ -63,6 +67,11 @@ pub struct CoordinatorConfig {
     pub tls: Option<(Vec<u8>, Vec<u8>)>,
     /// What one sweep may ask to compute and store.
     pub limits: SweepLimits,
+    /// Whether jobs selected by their sweep's `verify_fraction` are
+    /// re-run on a second worker and compared bit for bit. `granflux run`
+    /// with one local worker turns this off (no second worker will ever
+    /// come): the selected jobs are recorded as `skipped`.
+    pub spot_checks: bool,
 }
 
 impl CoordinatorConfig {
@@ -88,6 +97,7 @@ impl Default for CoordinatorConfig {
             worker_token: None,
             tls: None,
             limits: SweepLimits::default(),
+            spot_checks: true,
         }
     }
 }
@@ -98,6 +108,9 @@ struct JobInfo {
     point: PointId,
     replica: u32,
     spec: RunSpec,
+    /// A run of it was quarantined: its next run file takes a name of its
+    /// own (the quarantined file stays where it is).
+    quarantined: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -134,6 +147,10 @@ struct SweepInfo {
     recent_errors: VecDeque<String>,
     /// Groups whose N -> infinity extrapolation is stored.
     extrapolated: std::collections::BTreeSet<String>,
+    /// The fraction of its jobs spot-checked.
+    verify_fraction: f64,
+    /// Its spot checks' figures.
+    checks: CheckCounts,
 }
 
 #[derive(Debug, Default)]
@@ -187,6 +204,44 @@ impl State {
         self.sched.holder(attempt, secret).map_err(refused)
     }
 
+    /// Finds the `odd` workers odd ([`Scheduler::distrust`]) and applies
+    /// it to the service's view: the samples of the runs taken back
+    /// uncounted, their points to be analysed again once re-run, their
+    /// runs counted as quarantined, their next run files named apart.
+    fn distrust(&mut self, odd: &[WorkerId]) -> Distrusted {
+        let cancelled: std::collections::BTreeSet<SweepId> =
+            self.sweeps.iter().filter(|(_, s)| s.cancelled).map(|(id, _)| *id).collect();
+        let sent = self.sched.lease_samples();
+        let mut all = Distrusted::default();
+        for w in odd {
+            let d = self.sched.distrust(*w, &cancelled);
+            all.requeued.extend(d.requeued);
+            all.withdrawn.extend(d.withdrawn);
+            all.leases.extend(d.leases);
+        }
+        for &(a, j, checks) in &all.leases {
+            self.attempt_collisions.remove(&a);
+            if !checks {
+                self.uncount_resent(j, sent.get(&a).copied().unwrap_or(0));
+            }
+        }
+        for (jobs, requeued) in [(&all.requeued, true), (&all.withdrawn, false)] {
+            for j in jobs {
+                let Some(info) = self.jobs.get_mut(j) else { continue };
+                info.quarantined = true;
+                let (sweep, point, n) = (info.sweep, info.point, info.spec.plan().n_samples());
+                if requeued && let Some(p) = self.points.get_mut(&point) {
+                    p.analyzed = false;
+                }
+                if let Some(s) = self.sweeps.get_mut(&sweep) {
+                    s.samples_received = s.samples_received.saturating_sub(n);
+                    s.checks.quarantined += 1;
+                }
+            }
+        }
+        all
+    }
+
     /// Refuses a call naming a worker id without that worker's credential.
     fn check_worker(&self, worker: WorkerId, credential: &[u8]) -> Result<(), Status> {
         self.sched.check_worker(worker, credential).map_err(refused)
@@ -228,6 +283,7 @@ impl Coordinator {
             data::remove_unreferenced(store.dir(), sub, &keep);
         }
         let mut state = State { sched: Scheduler::new(cfg.sched, store.max_attempt_id().await?), ..Default::default() };
+        let check_counts = store.check_counts().await?;
         for s in store.sweeps().await? {
             let extrapolated = store.extrapolations(s.id).await?.into_iter().map(|(k, _)| k).collect();
             state.sweeps.insert(
@@ -245,6 +301,8 @@ impl Coordinator {
                     collisions_received: 0,
                     recent_errors: VecDeque::new(),
                     extrapolated,
+                    verify_fraction: s.verify_fraction,
+                    checks: check_counts.get(&s.id).copied().unwrap_or_default(),
                 },
             );
         }
@@ -274,6 +332,8 @@ impl Coordinator {
             );
         }
         let expired = store.expired_attempts().await?;
+        let mut disputes = store.open_disputes().await?;
+        let quarantined = store.jobs_with_quarantined_runs().await?;
         for j in store.jobs(None).await? {
             let Some(point) = state.points.get_mut(&j.point) else { continue };
             point.jobs.push(j.id);
@@ -301,7 +361,19 @@ impl Coordinator {
                     s.samples_received += resume.samples;
                 }
             }
-            state.jobs.insert(j.id, JobInfo { sweep: j.sweep, point: j.point, replica: j.replica, spec });
+            // Its spot check: who produced its run, a check still to run
+            // (not for a cancelled sweep's job), the disputed runs its next
+            // run is compared with.
+            let cancelled = state.sweeps.get(&j.sweep).is_none_or(|s| s.cancelled);
+            let pending = match (j.check, j.run_worker, j.samples_sha256.as_deref().and_then(crate::spot_check::from_hex)) {
+                (Some(lifecycle::CheckState::Pending), Some(worker), Some(digest)) if !cancelled => {
+                    Check::Pending(Produced { worker, digest })
+                }
+                _ => Check::None,
+            };
+            state.sched.set_check_facts(j.id, j.run_worker, pending, disputes.remove(&j.id).unwrap_or_default());
+            let quarantined = quarantined.contains(&j.id);
+            state.jobs.insert(j.id, JobInfo { sweep: j.sweep, point: j.point, replica: j.replica, spec, quarantined });
         }
         let coordinator = Coordinator {
             inner: Arc::new(Inner {
@@ -340,6 +412,19 @@ impl Coordinator {
         self.probe_storage_if_due().await;
         let now = self.now_ms();
         let paused = self.storage_paused().is_some();
+        let checks_expired = self.inner.state.lock().await.sched.expire_checks(now);
+        for (a, j) in checks_expired {
+            tracing::warn!("job {j}: spot check attempt {a} expired (no heartbeat); the check waits for a worker again");
+            self.inner.state.lock().await.attempt_collisions.remove(&a);
+            let files = self
+                .inner
+                .store
+                .end_check_attempt((a, j), AttemptState::Expired, false, unix_now())
+                .await
+                .map_err(|e| self.storage_failed(e))?;
+            data::remove_files(self.inner.store.dir(), &files);
+            data::remove_chunks(self.inner.store.dir(), a);
+        }
         let expired = {
             let mut st = self.inner.state.lock().await;
             let sent = st.sched.lease_samples();

@@ -2,7 +2,7 @@
 
 use super::*;
 
-pub(super) fn status_of(st: &State, sweep: SweepId) -> Option<pb::SweepStatus> {
+pub(super) fn status_of(st: &State, sweep: SweepId, now_ms: u64) -> Option<pb::SweepStatus> {
     let s = st.sweeps.get(&sweep)?;
     let c = st.sched.counts(sweep);
     let with_ids: Vec<(&PointId, &PointInfo)> = st.points.iter().filter(|(_, p)| p.sweep == sweep).collect();
@@ -26,6 +26,15 @@ pub(super) fn status_of(st: &State, sweep: SweepId) -> Option<pb::SweepStatus> {
     } else {
         -1.0
     };
+    let (blocked, open) = st.sched.checks_waiting(sweep, now_ms);
+    let checks_waiting = if blocked > 0 {
+        format!(
+            "verification pending: {blocked} of {open} spot checks need a second worker (a live worker other than \
+             the one that produced the run); the runs are served meanwhile"
+        )
+    } else {
+        String::new()
+    };
     Some(pb::SweepStatus {
         sweep_id: sweep.0,
         name: s.name.clone(),
@@ -45,6 +54,11 @@ pub(super) fn status_of(st: &State, sweep: SweepId) -> Option<pb::SweepStatus> {
         created_at: s.created_at,
         recent_errors: s.recent_errors.iter().cloned().collect(),
         targets: target_progress(&with_ids),
+        checks_pending: c.checking,
+        checks_confirmed: s.checks.confirmed,
+        check_mismatches: s.checks.mismatches,
+        runs_quarantined: s.checks.quarantined,
+        checks_waiting,
     })
 }
 

@@ -43,7 +43,11 @@ impl Coordinator {
                 }
                 let state = if j.reused { JobState::Done } else { JobState::Queued };
                 st.sched.add_job(j.id, sweep_id, *point_id, state, 0);
-                st.jobs.insert(j.id, JobInfo { sweep: sweep_id, point: *point_id, replica: j.replica, spec });
+                st.sched.set_check_facts(j.id, j.run_worker, Check::None, Vec::new());
+                st.jobs.insert(
+                    j.id,
+                    JobInfo { sweep: sweep_id, point: *point_id, replica: j.replica, spec, quarantined: false },
+                );
                 info.jobs.push(j.id);
             }
             if jobs.iter().all(|j| j.reused) {
@@ -66,6 +70,8 @@ impl Coordinator {
                 collisions_received: 0,
                 recent_errors: VecDeque::new(),
                 extrapolated: Default::default(),
+                verify_fraction: sweep.verify_fraction,
+                checks: Default::default(),
             },
         );
         drop(st);
@@ -79,20 +85,22 @@ impl Coordinator {
 
     /// A sweep's status.
     pub(crate) async fn status(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
+        let now = self.now_ms();
         let st = self.inner.state.lock().await;
-        status_of(&st, sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })
+        status_of(&st, sweep, now).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })
     }
 
     pub(super) async fn list(&self) -> Vec<pb::SweepStatus> {
+        let now = self.now_ms();
         let st = self.inner.state.lock().await;
-        st.sweeps.keys().rev().filter_map(|id| status_of(&st, *id)).collect()
+        st.sweeps.keys().rev().filter_map(|id| status_of(&st, *id, now)).collect()
     }
 
     /// Cancels a sweep's unfinished jobs, removes the chunks and checkpoints
     /// of its running attempts, and analyses the points that have finished
     /// runs (returning once those analyses are stored).
     pub(crate) async fn cancel(&self, sweep: SweepId) -> Result<pb::SweepStatus, CoordinatorError> {
-        let (cancelled, running) = {
+        let (cancelled, running, checks) = {
             let mut st = self.inner.state.lock().await;
             let info = st.sweeps.get_mut(&sweep).ok_or(CoordinatorError::NotFound { what: "sweep", id: sweep.0 })?;
             info.cancelled = true;
@@ -105,13 +113,21 @@ impl Coordinator {
                     _ => None,
                 })
                 .collect();
-            for a in &running {
+            // Its spot checks are dropped with it.
+            let checks: Vec<(AttemptId, JobId)> = st
+                .sched
+                .check_attempts_of(sweep)
+                .into_iter()
+                .filter_map(|a| st.sched.lease_of(a).map(|l| (a, l.job)))
+                .collect();
+            for a in running.iter().chain(checks.iter().map(|(a, _)| a)) {
                 st.attempt_collisions.remove(a);
             }
-            (st.sched.cancel_sweep(sweep), running)
+            (st.sched.cancel_sweep(sweep), running, checks)
         };
         self.inner.store.set_jobs_state(&cancelled, JobStatus::Cancelled).await?;
         self.inner.store.set_sweep_state(sweep, SweepState::Cancelled).await?;
+        self.inner.store.drop_pending_checks(sweep).await?;
         // The cancelled attempts' files: their chunks (rows and directory)
         // and the jobs' checkpoints. A chunk still in flight is refused (no
         // lease) and never written.
@@ -122,6 +138,11 @@ impl Coordinator {
         }
         for j in &cancelled {
             self.drop_checkpoint(*j).await?;
+        }
+        for (a, j) in checks {
+            let files = self.inner.store.end_check_attempt((a, j), AttemptState::Lost, false, unix_now()).await?;
+            data::remove_files(self.inner.store.dir(), &files);
+            data::remove_chunks(self.inner.store.dir(), a);
         }
         self.inner.changed.notify_waiters();
         self.analyse_cancelled(sweep).await;

@@ -40,7 +40,10 @@ impl pb::sweeps_server::Sweeps for Coordinator {
                         return;
                     }
                 };
-                let terminal = status.state() != pb::SweepState::Running;
+                // A finished sweep is followed on while its spot checks
+                // run, unless no live worker can take them.
+                let checking = status.checks_pending > 0 && status.checks_waiting.is_empty();
+                let terminal = status.state() != pb::SweepState::Running && !checking;
                 if tx.send(Ok(status)).await.is_err() || terminal {
                     return;
                 }

@@ -139,9 +139,10 @@ impl Coordinator {
         // attempt cannot both store a chunk. If storing then fails, the
         // reservation is taken back (nothing of the chunk counts) and the
         // call fails; the completion is checked against the store anyway.
-        let (verdict, job_of_chunk) = {
+        let (verdict, job_of_chunk, checks) = {
             let mut st = self.inner.state.lock().await;
-            let job = st.check_holder(attempt, &chunk.attempt_secret)?.job;
+            let lease = st.check_holder(attempt, &chunk.attempt_secret)?;
+            let (job, checks) = (lease.job, lease.checks);
             let n_samples = st.jobs[&job].spec.plan().n_samples();
             let end = chunk.first_sample.saturating_add(rows_n);
             if end > n_samples {
@@ -155,7 +156,7 @@ impl Coordinator {
             if v == Ok(ChunkVerdict::Accept) {
                 st.sched.chunk_stored(attempt, rows_n, self.now_ms());
             }
-            (v, job)
+            (v, job, checks)
         };
         match verdict {
             Err(refusal) => return Err(refused(refusal)),
@@ -195,7 +196,9 @@ impl Coordinator {
         }
         // A cancel that came while the chunk was written removed the
         // attempt's chunks before this one was recorded: remove it too.
-        if self.job_cancelled(job_of_chunk).await {
+        // Likewise a spot check dropped meanwhile (its sweep cancelled).
+        let check_dropped = checks && self.inner.state.lock().await.sched.lease_of(attempt).is_none();
+        if check_dropped || self.job_cancelled(job_of_chunk).await {
             let paths = self.inner.store.delete_chunks_of(attempt).await?;
             data::remove_files(self.inner.store.dir(), &paths);
             data::remove_chunks(self.inner.store.dir(), attempt);
@@ -205,7 +208,8 @@ impl Coordinator {
         metrics::counter!("granflux_samples_ingested_total").increment(rows.len() as u64);
         metrics::counter!("granflux_bytes_ingested_total")
             .increment(64 * rows.len() as u64 + chunk.checkpoint.len() as u64);
-        if checkpoint_ok {
+        // A spot check never resumes: its checkpoints are not kept.
+        if checkpoint_ok && !checks {
             self.store_checkpoint(attempt, seq, chunk.first_sample + rows.len() as u64, chunk.checkpoint)
                 .await
                 .map_err(|e| self.storage_failed(e))?;
@@ -214,7 +218,8 @@ impl Coordinator {
         let mut st = self.inner.state.lock().await;
         let last_collisions = rows.last().map(|s| s.collisions).unwrap_or(0);
         let prev = st.attempt_collisions.insert(attempt, last_collisions).unwrap_or(0);
-        let job = st.sched.lease_of(attempt).map(|l| l.job);
+        // A spot check's samples are not the sweep's: they are compared, not kept.
+        let job = st.sched.lease_of(attempt).filter(|l| !l.checks).map(|l| l.job);
         if let Some(sweep) = job.and_then(|j| st.jobs.get(&j)).map(|i| i.sweep)
             && let Some(s) = st.sweeps.get_mut(&sweep)
         {
@@ -365,15 +370,23 @@ impl Coordinator {
                     let attempts = entry.map(|e| e.attempts_run()).unwrap_or(1);
                     let resume = entry.and_then(|e| e.resume);
                     let file = st.checkpoint_files.get(&job).cloned();
-                    Some((job, attempt, attempts, job_spec_pb(job, &st.jobs[&job]), resume.zip(file)))
+                    let checks = st.sched.lease_of(attempt).is_some_and(|l| l.checks);
+                    Some((job, attempt, attempts, job_spec_pb(job, &st.jobs[&job]), resume.zip(file), checks))
                 }
                 None => None,
             }
         };
-        let Some((job, attempt, attempts, spec, resume)) = leased else {
-            let drained = self.inner.state.lock().await.sched.queue_empty();
+        let Some((job, attempt, attempts, spec, resume, checks)) = leased else {
+            // A worker found odd is given nothing (and not told "drained":
+            // it stays registered under its id instead of coming back as
+            // a new worker).
+            let st = self.inner.state.lock().await;
+            let drained = st.sched.queue_empty() && !st.sched.is_distrusted(worker);
             return Ok(Some(pb::LeaseJobReply { drained, ..Default::default() }));
         };
+        if checks {
+            return self.lease_check(job, attempt, worker, spec, secret).await;
+        }
         match self.adopt_stored_twin(job, attempt).await {
             Ok(true) => return Ok(None),
             Ok(false) => {}
@@ -453,6 +466,181 @@ impl Coordinator {
         Ok(Some(reply))
     }
 
+    /// Records a spot-check lease (a done job re-run on a second worker,
+    /// from zero) and hands it out; the job's row is not touched.
+    async fn lease_check(
+        &self,
+        job: JobId,
+        attempt: AttemptId,
+        worker: WorkerId,
+        spec: pb::JobSpec,
+        secret: Secret,
+    ) -> Result<Option<pb::LeaseJobReply>, Status> {
+        if let Err(e) = self.inner.store.start_check_attempt(attempt, job, worker, unix_now()).await {
+            {
+                let mut st = self.inner.state.lock().await;
+                let _ = st.sched.check_ended(attempt, false);
+            }
+            return Err(self.storage_failed(e).into());
+        }
+        // A cancel that dropped the check while it was recorded.
+        if self.inner.state.lock().await.sched.lease_of(attempt).is_none() {
+            self.inner
+                .store
+                .end_check_attempt((attempt, job), AttemptState::Lost, false, unix_now())
+                .await
+                .map_err(|e| self.storage_failed(e))?;
+            return Ok(None);
+        }
+        tracing::info!("job {job}: spot check attempt {attempt} leased to worker {worker}");
+        metrics::counter!("granflux_leases_total").increment(1);
+        self.inner.changed.notify_waiters();
+        Ok(Some(pb::LeaseJobReply {
+            job: Some(spec),
+            attempt_id: attempt.0,
+            attempt_secret: secret.0.to_vec(),
+            ..Default::default()
+        }))
+    }
+
+    /// Completes a spot check: its stored samples must be the job's, and
+    /// their digest the one the worker sent; then the scheduler compares
+    /// it with the stored run's and the verdict is recorded with its
+    /// consequence in one transaction (confirmed; or both runs
+    /// quarantined and the job queued again for a third worker).
+    async fn complete_check_body(
+        &self,
+        r: pb::CompleteJobRequest,
+        worker_digest: [u8; wire::SAMPLES_DIGEST_BYTES],
+    ) -> Result<Response<pb::CompleteJobReply>, Status> {
+        let attempt = AttemptId(r.attempt_id);
+        let (job, info) = {
+            let st = self.inner.state.lock().await;
+            let lease = st.check_holder(attempt, &r.attempt_secret)?;
+            (lease.job, st.jobs[&lease.job].clone())
+        };
+        let expected = info.spec.plan().n_samples();
+        let chunks = self.inner.store.chunks_of(attempt).await?;
+        let stored = chunks_cover(&chunks);
+        if stored != Some(expected) || r.samples != expected {
+            let stored = stored.map_or_else(|| "chunks with a hole are".to_string(), |n| format!("{n} samples are"));
+            return Err(Status::failed_precondition(format!(
+                "attempt {attempt}: {stored} stored, the worker reports {}, the job needs {expected}",
+                r.samples
+            )));
+        }
+        let dir = self.inner.store.dir().to_path_buf();
+        let digest = tokio::task::spawn_blocking(move || data::digest_chunks(&dir, job, &chunks))
+            .await
+            .map_err(|e| Status::internal(format!("spot check digest: {e}")))?
+            .map_err(|e| self.storage_failed(e))?;
+        if digest != worker_digest {
+            tracing::warn!("job {job}: spot check attempt {attempt}: the worker's digest differs from its stored samples'");
+            return Err(Status::failed_precondition(format!(
+                "attempt {attempt}: samples_sha256 {} is not the digest of the {expected} stored samples ({}); the \
+                 check is not done",
+                hex(&worker_digest),
+                hex(&digest)
+            )));
+        }
+        let outcome = {
+            let mut st = self.inner.state.lock().await;
+            let (_, outcome) = st.sched.complete_check(attempt, digest).map_err(refused)?;
+            st.attempt_collisions.remove(&attempt);
+            if let crate::sched::CheckOutcome::Mismatch { .. } = outcome {
+                // The job runs again: its samples will come again.
+                st.uncount_resent(job, expected);
+                if let Some(i) = st.jobs.get_mut(&job) {
+                    i.quarantined = true;
+                }
+                if let Some(p) = st.points.get_mut(&info.point) {
+                    p.analyzed = false;
+                }
+            }
+            if let Some(s) = st.sweeps.get_mut(&info.sweep) {
+                match outcome {
+                    crate::sched::CheckOutcome::Confirmed { .. } => s.checks.confirmed += 1,
+                    crate::sched::CheckOutcome::Mismatch { original, check } => {
+                        s.checks.mismatches += 1;
+                        s.checks.quarantined += 2;
+                        push_error(
+                            s,
+                            format!(
+                                "job {job}: spot check mismatch: worker {}'s run differs from worker {}'s; both \
+                                 quarantined, the job runs again on a third worker",
+                                check.worker, original.worker
+                            ),
+                        );
+                    }
+                }
+            }
+            outcome
+        };
+        let recorded = self.inner.store.record_check((attempt, job, info.sweep), outcome, unix_now()).await;
+        data::remove_chunks(self.inner.store.dir(), attempt);
+        recorded.map_err(|e| self.storage_failed(e))?;
+        match outcome {
+            crate::sched::CheckOutcome::Confirmed { original, check } => {
+                tracing::info!(
+                    "job {job}: spot check confirmed: worker {}'s run is bit for bit worker {}'s",
+                    check.worker,
+                    original.worker
+                );
+                metrics::counter!("granflux_spot_checks_total", "outcome" => "confirmed").increment(1);
+            }
+            crate::sched::CheckOutcome::Mismatch { original, check } => {
+                tracing::warn!(
+                    "job {job}: spot check MISMATCH: worker {}'s run (samples_sha256 {}) differs from worker {}'s \
+                     (samples_sha256 {}); both runs quarantined, the job is queued again for a third worker",
+                    check.worker,
+                    hex(&check.digest),
+                    original.worker,
+                    hex(&original.digest)
+                );
+                metrics::counter!("granflux_spot_checks_total", "outcome" => "mismatch").increment(1);
+                metrics::counter!("granflux_runs_quarantined_total").increment(2);
+            }
+        }
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(pb::CompleteJobReply {}))
+    }
+
+    /// A spot-check attempt that ends without a verdict (the worker failed
+    /// or handed it back): the check waits for a worker again, or, after
+    /// `--max-attempts` failures, is given up (the run stays served,
+    /// unconfirmed). The job, done, is not touched.
+    async fn end_check(&self, attempt: AttemptId, failed: bool, message: &str) -> Result<(), Status> {
+        let (job, retry) = {
+            let mut st = self.inner.state.lock().await;
+            let (job, retry) = st.sched.check_ended(attempt, failed).map_err(refused)?;
+            st.attempt_collisions.remove(&attempt);
+            if retry == Retry::GaveUp {
+                let sweep = st.jobs[&job].sweep;
+                if let Some(s) = st.sweeps.get_mut(&sweep) {
+                    push_error(s, format!("job {job}: spot check given up after failures: {message}"));
+                }
+            }
+            (job, retry)
+        };
+        let state = if failed { AttemptState::Failed } else { AttemptState::Lost };
+        let files = self
+            .inner
+            .store
+            .end_check_attempt((attempt, job), state, retry == Retry::GaveUp, unix_now())
+            .await
+            .map_err(|e| self.storage_failed(e))?;
+        data::remove_files(self.inner.store.dir(), &files);
+        data::remove_chunks(self.inner.store.dir(), attempt);
+        match retry {
+            Retry::GaveUp => tracing::warn!("job {job}: spot check attempt {attempt} failed ({message}); check given up"),
+            Retry::Requeued => {
+                tracing::info!("job {job}: spot check attempt {attempt} ended ({message}); it waits for a worker again")
+            }
+        }
+        self.inner.changed.notify_waiters();
+        Ok(())
+    }
+
     /// A lease whose write the store refused: taken back (the job queued
     /// at the front, the attempt not counted), and a storage error pauses
     /// leasing. The worker gets the storage error (UNAVAILABLE).
@@ -476,10 +664,15 @@ impl Coordinator {
     ) -> Result<Response<pb::CompleteJobReply>, Status> {
         let r = req.into_inner();
         let attempt = AttemptId(r.attempt_id);
-        let (job, info, first_sample) = {
+        let (job, info, first_sample, checks, selected) = {
             let st = self.inner.state.lock().await;
             let lease = st.check_holder(attempt, &r.attempt_secret)?;
-            (lease.job, st.jobs[&lease.job].clone(), lease.first_sample)
+            let info = st.jobs[&lease.job].clone();
+            // Whether the job's sweep picks it for a spot check: a function
+            // of its key alone (parameters, seed, engine version).
+            let fraction = st.sweeps.get(&info.sweep).map_or(0.0, |s| s.verify_fraction);
+            let selected = crate::spot_check::selected(&crate::store::job_key(&info.spec, info.spec.seed), fraction);
+            (lease.job, info, lease.first_sample, lease.checks, selected)
         };
         let worker_digest: [u8; wire::SAMPLES_DIGEST_BYTES] = r.samples_sha256.as_slice().try_into().map_err(|_| {
             Status::invalid_argument(format!(
@@ -488,6 +681,9 @@ impl Coordinator {
                 wire::SAMPLES_DIGEST_BYTES
             ))
         })?;
+        if checks {
+            return self.complete_check_body(r, worker_digest).await;
+        }
         let expected = info.spec.plan().n_samples();
         // What counts is what the store holds, not what the scheduler
         // reserved: the attempt's recorded chunks must hold exactly the
@@ -510,9 +706,11 @@ impl Coordinator {
             m
         };
         let dir = self.inner.store.dir().to_path_buf();
-        let sweep = info.sweep;
+        // Beside a quarantined run of the job (never overwritten), the
+        // new run takes a name of its own.
+        let rel = data::run_path(info.sweep, job, info.quarantined.then_some(attempt));
         let run =
-            tokio::task::spawn_blocking(move || data::assemble_run(&dir, (sweep, job), &chunks, &meta, first_sample))
+            tokio::task::spawn_blocking(move || data::assemble_run(&dir, (&rel, job), &chunks, &meta, first_sample))
                 .await
                 .map_err(|e| Status::internal(format!("run assembler: {e}")))?
                 .map_err(|e| self.storage_failed(e))?;
@@ -544,25 +742,65 @@ impl Coordinator {
             overhead_seconds: r.overhead_seconds,
             resumed_from_sample: r.resumed_from_sample,
         };
-        let point = {
+        let checking = selected && self.inner.cfg.spot_checks;
+        let (point, produced, outcome, distrusted) = {
             let mut st = self.inner.state.lock().await;
-            if let Err(e) = st.sched.complete(attempt) {
-                // The lease went (expired or cancelled) while the run was
-                // assembled: the file is recorded nowhere.
-                drop(st);
-                data::remove_files(self.inner.store.dir(), std::slice::from_ref(&run.path));
-                return Err(refused(e));
-            }
+            let lease = match st.sched.complete(attempt) {
+                Ok((_, lease)) => lease,
+                Err(e) => {
+                    // The lease went (expired or cancelled) while the run
+                    // was assembled: the file is recorded nowhere.
+                    drop(st);
+                    data::remove_files(self.inner.store.dir(), std::slice::from_ref(&run.path));
+                    return Err(refused(e));
+                }
+            };
             st.attempt_collisions.remove(&attempt);
-            *st.completing.entry(info.point).or_default() += 1;
-            info.point
+            let produced = Produced { worker: lease.worker, digest: run.run_digest };
+            let outcome = st.sched.judge_run(job, produced, checking);
+            let distrusted = match &outcome {
+                RunOutcome::Settles { odd, .. } => st.distrust(odd),
+                _ => Distrusted::default(),
+            };
+            if outcome != RunOutcome::StillDisputed {
+                *st.completing.entry(info.point).or_default() += 1;
+            }
+            (info.point, produced, outcome, distrusted)
+        };
+        if outcome == RunOutcome::StillDisputed {
+            return self.run_still_disputed((attempt, job, &info), produced, &run, expected).await;
+        }
+        let origin = crate::store::RunOrigin {
+            produced,
+            check: match outcome {
+                RunOutcome::AwaitsCheck => Some(lifecycle::CheckState::Pending),
+                RunOutcome::Settles { .. } => Some(lifecycle::CheckState::Confirmed),
+                _ if selected => Some(lifecycle::CheckState::Skipped),
+                _ => None,
+            },
+        };
+        let settled = match &outcome {
+            RunOutcome::Settles { agrees_with, .. } => {
+                Some(crate::store::Settled { agrees_with: *agrees_with, distrusted: &distrusted })
+            }
+            _ => None,
         };
         let stored = self
             .inner
             .store
-            .finish_job(attempt, job, &summary, &run.path, &run.sha256, unix_now())
+            .finish_checked_job(
+                (attempt, job, info.sweep),
+                &summary,
+                (&run.path, &run.sha256),
+                origin,
+                settled,
+                unix_now(),
+            )
             .await
             .map_err(|e| self.storage_failed(e));
+        if let RunOutcome::Settles { agrees_with, odd } = &outcome {
+            self.settled(job, (produced.worker, *agrees_with), odd, &distrusted).await;
+        }
         let uncounted = stored.as_ref().is_err_and(CoordinatorError::cannot_write);
         // The point is analysed once its last job's row is stored: two jobs
         // of a point completing together must not let the analysis read the
@@ -649,6 +887,11 @@ impl Coordinator {
         // While the data directory cannot be written, a retryable failure
         // (a refused completion, say) does not count toward the limit.
         let uncounted = r.retryable && self.storage_paused().is_some();
+        let checks = self.inner.state.lock().await.check_holder(attempt, &r.attempt_secret)?.checks;
+        if checks {
+            self.end_check(attempt, !uncounted, &r.message).await?;
+            return Ok(Response::new(pb::FailJobReply {}));
+        }
         let (job, retry) = {
             let mut st = self.inner.state.lock().await;
             let sent = st.check_holder(attempt, &r.attempt_secret)?.samples;
@@ -703,11 +946,19 @@ impl Coordinator {
             if lease.worker != worker {
                 return Err(refused(Refusal::OtherWorker { attempt, caller: worker }));
             }
-            let sent = lease.samples;
-            let job = st.sched.hand_back(attempt).map_err(refused)?;
-            st.uncount_resent(job, sent);
-            st.attempt_collisions.remove(&attempt);
-            job
+            if lease.checks {
+                None
+            } else {
+                let sent = lease.samples;
+                let job = st.sched.hand_back(attempt).map_err(refused)?;
+                st.uncount_resent(job, sent);
+                st.attempt_collisions.remove(&attempt);
+                Some(job)
+            }
+        };
+        let Some(job) = job else {
+            self.end_check(attempt, false, &format!("handed back by its worker ({message})")).await?;
+            return Ok(Response::new(pb::FailJobReply {}));
         };
         let attempts = self.inner.state.lock().await.sched.job(job).map_or(0, |e| e.attempts_run());
         let note = format!("handed back by its worker ({message}); not counted as an attempt");
@@ -715,6 +966,92 @@ impl Coordinator {
         tracing::info!("job {job}: attempt {attempt} {note}");
         self.inner.changed.notify_waiters();
         Ok(Response::new(pb::FailJobReply {}))
+    }
+
+    /// A disputed job's run that agrees with none of its disputed runs:
+    /// quarantined too (its file stays, recorded nowhere but in the
+    /// quarantine), the job queued again for a worker that ran none.
+    async fn run_still_disputed(
+        &self,
+        (attempt, job, info): (AttemptId, JobId, &JobInfo),
+        produced: Produced,
+        run: &data::AssembledRun,
+        expected: u64,
+    ) -> Result<Response<pb::CompleteJobReply>, Status> {
+        {
+            let mut st = self.inner.state.lock().await;
+            st.uncount_resent(job, expected);
+            if let Some(i) = st.jobs.get_mut(&job) {
+                i.quarantined = true;
+            }
+            if let Some(s) = st.sweeps.get_mut(&info.sweep) {
+                s.checks.quarantined += 1;
+                push_error(
+                    s,
+                    format!(
+                        "job {job}: worker {}'s run agrees with none of the job's disputed runs: quarantined too; \
+                         the job runs again on another worker",
+                        produced.worker
+                    ),
+                );
+            }
+        }
+        let stored = self
+            .inner
+            .store
+            .quarantine_disputed_run((attempt, job, info.sweep), produced, (&run.path, &run.sha256), unix_now())
+            .await;
+        data::remove_chunks(self.inner.store.dir(), attempt);
+        stored.map_err(|e| self.storage_failed(e))?;
+        tracing::warn!(
+            "job {job}: attempt {attempt}: worker {}'s run (samples_sha256 {}) agrees with none of the job's disputed \
+             runs; quarantined ({}), the job is queued again",
+            produced.worker,
+            hex(&produced.digest),
+            run.path
+        );
+        metrics::counter!("granflux_runs_quarantined_total").increment(1);
+        self.inner.changed.notify_waiters();
+        Ok(Response::new(pb::CompleteJobReply {}))
+    }
+
+    /// After a run settled a dispute (its record stored): the odd workers'
+    /// leases' files removed, the outcome logged and counted.
+    async fn settled(&self, job: JobId, (worker, agrees_with): (WorkerId, WorkerId), odd: &[WorkerId], d: &Distrusted) {
+        let sweep = {
+            let mut st = self.inner.state.lock().await;
+            let sweep = st.jobs[&job].sweep;
+            if let Some(s) = st.sweeps.get_mut(&sweep) {
+                s.checks.confirmed += 1;
+                push_error(
+                    s,
+                    format!(
+                        "job {job}: worker {worker}'s run reproduces worker {agrees_with}'s: worker(s) {odd:?} found \
+                         odd, {} of their runs quarantined and queued again; they get no more jobs",
+                        d.requeued.len() + d.withdrawn.len()
+                    ),
+                );
+            }
+            sweep
+        };
+        for &(a, j, checks) in &d.leases {
+            data::remove_chunks(self.inner.store.dir(), a);
+            if !checks && let Err(e) = self.drop_checkpoint(j).await {
+                tracing::warn!("job {j}: dropping the checkpoint of an odd worker's attempt {a} failed: {e}");
+            }
+        }
+        tracing::warn!(
+            "job {job} (sweep {sweep}): dispute settled: worker {worker}'s run reproduces worker {agrees_with}'s bit \
+             for bit; worker(s) {odd:?} found odd: {} of their runs quarantined and queued again, {} of cancelled \
+             sweeps withdrawn, {} of their attempts taken back; they are given no more jobs",
+            d.requeued.len(),
+            d.withdrawn.len(),
+            d.leases.len()
+        );
+        metrics::counter!("granflux_spot_checks_total", "outcome" => "settled").increment(1);
+        metrics::counter!("granflux_workers_found_odd_total").increment(odd.len() as u64);
+        metrics::counter!("granflux_runs_quarantined_total").increment((d.requeued.len() + d.withdrawn.len()) as u64);
+        self.inner.changed.notify_waiters();
     }
 
     /// Stores a job's newest checkpoint (taken after chunk `seq`, resuming at
