@@ -348,7 +348,6 @@ impl Counts {
     pub(crate) fn finished(&self) -> bool {
         self.queued == 0 && self.running == 0
     }
-
 }
 
 /// What a cluster allocator needs to know: queued work against free slots.
@@ -779,7 +778,11 @@ impl Scheduler {
     /// stored run's, the run is confirmed; otherwise both runs are disputed
     /// and the job is queued again (at the front) for a worker that ran
     /// neither.
-    pub(crate) fn complete_check(&mut self, attempt: AttemptId, digest: RunDigest) -> Result<(JobId, CheckOutcome), Refusal> {
+    pub(crate) fn complete_check(
+        &mut self,
+        attempt: AttemptId,
+        digest: RunDigest,
+    ) -> Result<(JobId, CheckOutcome), Refusal> {
         match self.leases.get(&attempt) {
             Some(l) if l.checks => {}
             _ => return Err(Refusal::NoLease(attempt)),

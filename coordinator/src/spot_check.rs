@@ -98,7 +98,11 @@ mod tests {
         for p in [DEFAULT_VERIFY_FRACTION, 0.1, 0.5, 0.9] {
             let picked = ks.iter().filter(|k| selected(k, p)).count() as f64;
             let sd = (n * p * (1.0 - p)).sqrt();
-            assert!((picked - n * p).abs() < 5.0 * sd, "fraction {p}: {picked} of {n} picked, expected {} +- {sd}", n * p);
+            assert!(
+                (picked - n * p).abs() < 5.0 * sd,
+                "fraction {p}: {picked} of {n} picked, expected {} +- {sd}",
+                n * p
+            );
         }
     }
 

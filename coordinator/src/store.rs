@@ -975,10 +975,11 @@ impl Store {
 
     /// Every sweep, newest first.
     pub async fn sweeps(&self) -> Result<Vec<SweepRow>, CoordinatorError> {
-        let rows: Vec<SweepSql> =
-            sqlx::query_as("SELECT id, name, state, created_at, seed, force, verify_fraction FROM sweeps ORDER BY id DESC")
-                .fetch_all(&self.pool)
-                .await?;
+        let rows: Vec<SweepSql> = sqlx::query_as(
+            "SELECT id, name, state, created_at, seed, force, verify_fraction FROM sweeps ORDER BY id DESC",
+        )
+        .fetch_all(&self.pool)
+        .await?;
         rows.into_iter()
             .map(|r| {
                 Ok(SweepRow {

@@ -365,12 +365,13 @@ impl Coordinator {
             // (not for a cancelled sweep's job), the disputed runs its next
             // run is compared with.
             let cancelled = state.sweeps.get(&j.sweep).is_none_or(|s| s.cancelled);
-            let pending = match (j.check, j.run_worker, j.samples_sha256.as_deref().and_then(crate::spot_check::from_hex)) {
-                (Some(lifecycle::CheckState::Pending), Some(worker), Some(digest)) if !cancelled => {
-                    Check::Pending(Produced { worker, digest })
-                }
-                _ => Check::None,
-            };
+            let pending =
+                match (j.check, j.run_worker, j.samples_sha256.as_deref().and_then(crate::spot_check::from_hex)) {
+                    (Some(lifecycle::CheckState::Pending), Some(worker), Some(digest)) if !cancelled => {
+                        Check::Pending(Produced { worker, digest })
+                    }
+                    _ => Check::None,
+                };
             state.sched.set_check_facts(j.id, j.run_worker, pending, disputes.remove(&j.id).unwrap_or_default());
             let quarantined = quarantined.contains(&j.id);
             state.jobs.insert(j.id, JobInfo { sweep: j.sweep, point: j.point, replica: j.replica, spec, quarantined });
@@ -414,7 +415,9 @@ impl Coordinator {
         let paused = self.storage_paused().is_some();
         let checks_expired = self.inner.state.lock().await.sched.expire_checks(now);
         for (a, j) in checks_expired {
-            tracing::warn!("job {j}: spot check attempt {a} expired (no heartbeat); the check waits for a worker again");
+            tracing::warn!(
+                "job {j}: spot check attempt {a} expired (no heartbeat); the check waits for a worker again"
+            );
             self.inner.state.lock().await.attempt_collisions.remove(&a);
             let files = self
                 .inner

@@ -535,7 +535,9 @@ impl Coordinator {
             .map_err(|e| Status::internal(format!("spot check digest: {e}")))?
             .map_err(|e| self.storage_failed(e))?;
         if digest != worker_digest {
-            tracing::warn!("job {job}: spot check attempt {attempt}: the worker's digest differs from its stored samples'");
+            tracing::warn!(
+                "job {job}: spot check attempt {attempt}: the worker's digest differs from its stored samples'"
+            );
             return Err(Status::failed_precondition(format!(
                 "attempt {attempt}: samples_sha256 {} is not the digest of the {expected} stored samples ({}); the \
                  check is not done",
@@ -632,7 +634,9 @@ impl Coordinator {
         data::remove_files(self.inner.store.dir(), &files);
         data::remove_chunks(self.inner.store.dir(), attempt);
         match retry {
-            Retry::GaveUp => tracing::warn!("job {job}: spot check attempt {attempt} failed ({message}); check given up"),
+            Retry::GaveUp => {
+                tracing::warn!("job {job}: spot check attempt {attempt} failed ({message}); check given up")
+            }
             Retry::Requeued => {
                 tracing::info!("job {job}: spot check attempt {attempt} ended ({message}); it waits for a worker again")
             }

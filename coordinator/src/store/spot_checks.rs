@@ -358,15 +358,18 @@ impl Store {
     /// The open disputes: each disputed job's quarantined runs (worker and
     /// digest), which its next run is compared with.
     pub(crate) async fn open_disputes(&self) -> Result<HashMap<JobId, Vec<Produced>>, CoordinatorError> {
-        let rows = sqlx::query("SELECT job_id, worker_id, samples_sha256 FROM quarantined_runs WHERE open = 1 ORDER BY id")
-            .fetch_all(&self.pool)
-            .await?;
+        let rows =
+            sqlx::query("SELECT job_id, worker_id, samples_sha256 FROM quarantined_runs WHERE open = 1 ORDER BY id")
+                .fetch_all(&self.pool)
+                .await?;
         let mut out: HashMap<JobId, Vec<Produced>> = HashMap::new();
         for r in rows {
             let job = JobId(r.get::<i64, _>(0) as u64);
             let text: String = r.get(2);
             let digest = from_hex(&text).ok_or_else(|| {
-                CoordinatorError::Storage(format!("quarantined run of job {job}: samples_sha256 {text:?} is not 64 hex digits"))
+                CoordinatorError::Storage(format!(
+                    "quarantined run of job {job}: samples_sha256 {text:?} is not 64 hex digits"
+                ))
             })?;
             out.entry(job).or_default().push(Produced { worker: WorkerId(r.get::<i64, _>(1) as u64), digest });
         }
