@@ -33,8 +33,10 @@ fn a_worker_that_alters_one_sample_is_caught_and_its_runs_are_recomputed() {
     assert!(selected >= 1, "the sweep's keys must pick a job to check at 0.5: {first}");
     // With one live worker the checks wait, and status says why; the
     // sweep's results are served meanwhile.
-    let waiting = wait_until(&url, &id, "the waiting checks", LONG, |s| s["checks_waiting"] != "");
-    assert!(waiting["checks_waiting"].as_str().unwrap().contains("needs a second worker"), "{waiting}");
+    let waiting =
+        wait_until(&url, &id, "the waiting checks", LONG, |s| s["checks_waiting"] != "" && s["state"] != "running");
+    let why = waiting["checks_waiting"].as_str().unwrap();
+    assert!(why.contains("verification pending") && why.contains("need a second worker"), "{waiting}");
     assert_eq!(waiting["state"], "done", "{waiting}");
     // Two honest workers: one checks, the other settles each dispute.
     let _honest1 = spawn(&["worker", "--coordinator", &url, "--slots", "1"]);
@@ -49,7 +51,9 @@ fn a_worker_that_alters_one_sample_is_caught_and_its_runs_are_recomputed() {
     // checked run still waiting for its check then included).
     assert!(mismatches <= selected, "{end}");
     assert_eq!(quarantined, 8 + mismatches, "{end}");
-    assert_eq!(end["checks_confirmed"], mismatches, "each dispute settled by a third run: {end}");
+    // Each picked job ends confirmed: a disputed one by the third run that
+    // settles it, one re-run after the liar was found odd by its check.
+    assert_eq!(end["checks_confirmed"], selected, "{end}");
     assert!(end["recent_errors"].to_string().contains("found"), "{end}");
     // Every stored run is the honest one, bit for bit.
     let (attempts, _) = check_md_runs_reproduce(dir.path(), &data, &url, &id, "20", "200");
