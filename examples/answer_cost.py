@@ -29,10 +29,10 @@ import json
 import math
 
 ROUTES = {
-    "fit": ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime", "c"),
+    "paper": ("nu_tilde_paper", "nu_tilde_prime_paper", "cov_nu_tilde_nu_tilde_prime_paper", "c_paper"),
     "raw": ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw", "c_raw"),
-    "weighted": ("nu_tilde_w", "nu_tilde_prime_w", "cov_nu_tilde_nu_tilde_prime_w", "c_w"),
-    "integral": ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int", "c_int"),
+    "weighted": ("nu_tilde_weighted", "nu_tilde_prime_weighted", "cov_nu_tilde_nu_tilde_prime_weighted", "c_weighted"),
+    "integral": ("nu_tilde_integral", "nu_tilde_prime_integral", "cov_nu_tilde_nu_tilde_prime_integral", "c_integral"),
 }
 
 
@@ -88,7 +88,7 @@ def main():
     ratios = {}
     for key in sorted(gb):
         for p in gb[key]:
-            for q, name in [("nu_tilde", "nu~"), ("c", "c fit"), ("c_raw", "c raw"), ("c_int", "c integral")]:
+            for q, name in [("nu_tilde_paper", "nu~"), ("c_paper", "c paper"), ("c_raw", "c raw"), ("c_integral", "c integral")]:
                 r = p[q + "_err"] / p[q + "_x_err"]
                 ratios.setdefault(q, []).append(r)
                 print(

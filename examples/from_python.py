@@ -48,6 +48,9 @@ df = pl.read_parquet(points_file)
 md = df.filter(pl.col("engine") == "md").sort("n").select(["alpha", "n", "nu_tilde", "nu_tilde_err", "nu_tilde_theory"])
 print("polars md points:", md.height)
 print("polars first n:", md["n"][0])
+# c and nu_tilde are the sweep's route (the column estimator names it): the c that `run` and `results` print.
+c200 = df.filter((pl.col("engine") == "md") & (pl.col("n") == 200)).select(["c", "c_err"]).row(0)
+print("polars c at n=200:", f"{c200[0]:.4f}+-{c200[1]:.4f}")
 
 # DuckDB: SQL straight over the Parquet files.
 rows = duckdb.sql(

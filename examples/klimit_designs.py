@@ -83,7 +83,7 @@ def main():
                     if big is None or small is None:
                         continue
                     row = {"n": n, "shell": s, "n_equivalent": n // s}
-                    for q, e in [("c_estimator", "c_estimator_err"), ("nu_tilde_w", "nu_tilde_w_err"), ("nu_tilde_prime_w", "nu_tilde_prime_w_err")]:
+                    for q, e in [("c", "c_err"), ("nu_tilde", "nu_tilde_err"), ("nu_tilde_prime", "nu_tilde_prime_err")]:
                         d = big[q] - small[q]
                         se = math.hypot(big[e], small[e])
                         row[q] = {"shell": [big[q], big[e]], "first": [small[q], small[e]], "diff_sigma": d / se}

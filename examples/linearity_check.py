@@ -58,11 +58,11 @@ def pval(chi2, dof):
 for alpha in sorted({r["alpha"] for r in rows}):
     pts = sorted((r for r in rows if r["alpha"] == alpha), key=lambda r: int(r["n"]))
     print(f"\nalpha = {alpha}")
-    print("  N     runs  tau0     tau_int  c(fit)          c(raw)          c(int)          nu~(fit)          nu~(int)        N/N_c")
+    print("  N     runs  tau0     tau_int  c(paper)        c(raw)          c(int)          nu~(paper)        nu~(int)        N/N_c")
     for r in pts:
         f = lambda k: f"{float(r[k]):.4f}+-{float(r[k+'_err']):.4f}"
-        print(f"  {r['n']:>5} {r['n_runs']:>4}  {float(r['tau0']):7.3f}  {float(r['tau_int']):7.3f}  {f('c')}  {f('c_raw')}  {f('c_int')}  {f('nu_tilde')}  {f('nu_tilde_int')}  {float(r['n_over_n_critical']):.3f}")
-    for q in ["c", "c_raw", "c_int", "nu_tilde", "nu_tilde_int"]:
+        print(f"  {r['n']:>5} {r['n_runs']:>4}  {float(r['tau0']):7.3f}  {float(r['tau_int']):7.3f}  {f('c_paper')}  {f('c_raw')}  {f('c_integral')}  {f('nu_tilde_paper')}  {f('nu_tilde_integral')}  {float(r['n_over_n_critical']):.3f}")
+    for q in ["c_paper", "c_raw", "c_integral", "nu_tilde_paper", "nu_tilde_integral"]:
         for label, sel in [("all N", lambda n: True), ("N>=1000", lambda n: n >= 1000), ("N<=1000", lambda n: n <= 1000)]:
             s = [r for r in pts if sel(int(r["n"]))]
             if len(s) < 3 and label != "N>=1000":

@@ -196,7 +196,8 @@ def main():
                 ax.plot(xs, e[f"{col}_inf"].iloc[0] + e[f"{col}_slope"].iloc[0] * xs,
                         color=colors[a], lw=1, ls="--" if md else "-")
         ax.set_xlabel("1/N")
-        ax.set_ylabel(f"{name} (dimensionless)")
+        routes = ", ".join(sorted(points["estimator"].dropna().unique())) if "estimator" in points else "?"
+        ax.set_ylabel(f"{name} ({routes} route)")
         ax.set_xlim(left=-0.00005)
         ax.set_title(f"Fig. {4 if col == 'nu_tilde' else 5}: {name} against 1/N (lines: linear fits, MD dashed)",
                      fontsize=9)

@@ -83,7 +83,21 @@ fn the_readme_python_recipe_reads_the_tables_and_talks_to_the_coordinator() {
     let data = dir.path().join("data");
     let sweep = dir.path().join("sweep.toml");
     std::fs::write(&sweep, SWEEP).unwrap();
-    ok(Command::new(BIN).args(["run", sweep.to_str().unwrap(), "--workers", "2", "--data", data.to_str().unwrap()]));
+    let results = ok(Command::new(BIN).args([
+        "run",
+        sweep.to_str().unwrap(),
+        "--workers",
+        "2",
+        "--data",
+        data.to_str().unwrap(),
+    ]));
+    // The c that `run` prints for N = 200 (columns: eng alpha N f cells runs nu~ nu~th c ...).
+    let printed_c = results
+        .lines()
+        .map(|l| l.split_whitespace().collect::<Vec<_>>())
+        .find(|t| t.first() == Some(&"md") && t.get(2) == Some(&"200"))
+        .and_then(|t| t.get(8).map(|c| c.to_string()))
+        .unwrap_or_else(|| panic!("no N = 200 row in the results:\n{results}"));
     let tables = dir.path().join("tables");
     std::fs::create_dir(&tables).unwrap();
     let pattern = tables.join("{table}.parquet");
@@ -133,6 +147,7 @@ fn the_readme_python_recipe_reads_the_tables_and_talks_to_the_coordinator() {
         ("pyarrow n description", "number of disks N"),
         ("polars md points", "2"),
         ("polars first n", "200"),
+        ("polars c at n=200", printed_c.as_str()),
         ("duckdb analysed points", "2"),
         ("duckdb extrapolations with c_inf", "1"),
         ("grpc sweeps", "1:py:done"),

@@ -401,24 +401,11 @@ pub struct SeriesLimits {
 }
 
 /// The (c, nu~, nu~') points of one analysed (N, shell) on `estimator`'s
-/// route: c by the route ([`PointReport::c_estimator`] when it is the
-/// report's own estimator), nu~ and nu~' from the route's size point.
+/// route: the route's own c, nu~ and nu~' ([`PointReport::route`]).
 pub fn route_points(k2: f64, report: &PointReport, estimator: Estimator) -> [KPoint; 3] {
-    let size = report.size_point(0, estimator);
-    let c = if report.estimator().ok() == Some(estimator) {
-        Estimate { value: report.c_estimator, err: report.c_estimator_err }
-    } else {
-        let (nu, nup) = (size.nu_tilde, size.nu_tilde_prime);
-        let value = nup.value / nu.value;
-        let rel = (nup.err / nup.value).hypot(nu.err / nu.value);
-        Estimate { value, err: (value * rel).abs() }
-    };
+    let r = report.route(estimator);
     let box_ratio = if report.n_over_n_critical.is_finite() { report.n_over_n_critical } else { 0.0 };
-    [
-        KPoint { k2, value: c.value, err: c.err, box_ratio },
-        KPoint { k2, value: size.nu_tilde.value, err: size.nu_tilde.err, box_ratio },
-        KPoint { k2, value: size.nu_tilde_prime.value, err: size.nu_tilde_prime.err, box_ratio },
-    ]
+    [r.c, r.nu_tilde, r.nu_tilde_prime].map(|e| KPoint { k2, value: e.value, err: e.err, box_ratio })
 }
 
 /// The three limits of a series from its analysed `(k~^2, report)` points

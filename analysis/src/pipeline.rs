@@ -93,13 +93,13 @@ impl Modes {
 /// docs/benchmarks-log.md, "Elastic control to N = 4000, and the default
 /// estimator"): the rule is the smallest error per CPU-second among the
 /// routes whose N -> infinity limits pass the elastic checks. The
-/// paper's `Fit` fails the elastic control (c_inf(alpha = 1) = 1.029 +- 0.016
+/// paper's route (`Paper`) fails the elastic control (c_inf(alpha = 1) = 1.029 +- 0.016
 /// at N <= 4000, 1.078 +- 0.030 at N <= 2000: the fitted C0 overestimates the
 /// flat-started C(0)). `Integral` has the smallest error but its nu~_inf(alpha = 1)
 /// lies 3.5 sigma below the first-Sonine value (nu~_int(N) is not linear in
 /// 1/N up to N = 4000), a bias the c control cannot see (at omega0 = 0 its c is
 /// the raw C(0)'s). `Raw` passes the control (1.003 +- 0.012), keeps the fitted
-/// tau0 (nu~_inf on theory) and needs ~4x less CPU than `Fit` to the same
+/// tau0 (nu~_inf on theory) and needs ~4x less CPU than `Paper` to the same
 /// c_inf error at alpha = 0.8. `Weighted` is `Raw` with tau0 from the
 /// inverse-variance weighted fit of the same window
 /// ([`crate::fit::weighted_decay_time`]): the same c_inf and control within
@@ -110,8 +110,8 @@ impl Modes {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Estimator {
     /// The paper's: tau0 and C0 from the exponential fit, c from the fitted
-    /// C0 (eq. 2.11).
-    Fit,
+    /// C0 (eq. 2.11). Named `paper` (`fit` is read as the same).
+    Paper,
     /// tau0 from the (unweighted) fit, c from the raw C(0) (lag 0).
     Raw,
     /// tau0 from the inverse-variance weighted fit over the same window, c
@@ -127,22 +127,27 @@ pub enum Estimator {
 
 impl Estimator {
     /// Every accepted name, for error messages.
-    pub const NAMES: &'static str = "\"weighted\" (raw C(0), tau0 from the inverse-variance weighted fit; the default), \"fit\" (the paper's fitted C(0), eq. 2.11), \"raw\" (raw C(0), fitted tau0) or \"integral\" (integrated correlation time with a fitted tail, raw C(0))";
+    pub const NAMES: &'static str = "\"weighted\" (raw C(0), tau0 from the inverse-variance weighted fit; the default), \"paper\" (the paper's fitted C(0), eq. 2.11; \"fit\" is read as the same), \"raw\" (raw C(0), fitted tau0) or \"integral\" (integrated correlation time with a fitted tail, raw C(0))";
 
-    /// Name used in sweep files, on the command line and in tables.
+    /// Every route, the paper's first.
+    pub const ALL: [Estimator; 4] = [Estimator::Paper, Estimator::Raw, Estimator::Weighted, Estimator::Integral];
+
+    /// Name used in sweep files, on the command line and in tables; also
+    /// the suffix of the route's columns (`c_paper`, `c_weighted`, ...).
     pub fn name(&self) -> &'static str {
         match self {
-            Estimator::Fit => "fit",
+            Estimator::Paper => "paper",
             Estimator::Raw => "raw",
             Estimator::Weighted => "weighted",
             Estimator::Integral => "integral",
         }
     }
 
-    /// Parses a name written by [`Estimator::name`].
+    /// Parses a name written by [`Estimator::name`], or `fit`, the paper's
+    /// route's name in files written by older granflux.
     pub fn parse(s: &str) -> Option<Estimator> {
         match s {
-            "fit" => Some(Estimator::Fit),
+            "paper" | "fit" => Some(Estimator::Paper),
             "raw" => Some(Estimator::Raw),
             "weighted" => Some(Estimator::Weighted),
             "integral" => Some(Estimator::Integral),
@@ -152,16 +157,23 @@ impl Estimator {
 
     /// The names of this route's nu~, c and nu~' among the fields of a
     /// `PointReport` (and so the columns of the `points` and `shells`
-    /// tables; each has an `_err` beside it): the one mapping of
-    /// [`PointAnalysis::route`] onto names, for readers of those tables.
+    /// tables; each has an `_err` beside it): the route's name as a suffix.
+    /// The plain `nu_tilde`, `c` and `nu_tilde_prime` hold the route that
+    /// the record's `estimator` names ([`RouteColumns::CHOSEN`]).
     pub fn columns(&self) -> RouteColumns {
-        let (nu_tilde, c, nu_tilde_prime) = match self {
-            Estimator::Fit => ("nu_tilde", "c", "nu_tilde_prime"),
-            Estimator::Raw => ("nu_tilde", "c_raw", "nu_tilde_prime_raw"),
-            Estimator::Weighted => ("nu_tilde_w", "c_w", "nu_tilde_prime_w"),
-            Estimator::Integral => ("nu_tilde_int", "c_int", "nu_tilde_prime_int"),
+        let (nu_tilde, c, nu_tilde_prime, cov) = match self {
+            Estimator::Paper => {
+                ("nu_tilde_paper", "c_paper", "nu_tilde_prime_paper", "cov_nu_tilde_nu_tilde_prime_paper")
+            }
+            Estimator::Raw => ("nu_tilde_raw", "c_raw", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw"),
+            Estimator::Weighted => {
+                ("nu_tilde_weighted", "c_weighted", "nu_tilde_prime_weighted", "cov_nu_tilde_nu_tilde_prime_weighted")
+            }
+            Estimator::Integral => {
+                ("nu_tilde_integral", "c_integral", "nu_tilde_prime_integral", "cov_nu_tilde_nu_tilde_prime_integral")
+            }
         };
-        RouteColumns { nu_tilde, c, nu_tilde_prime }
+        RouteColumns { nu_tilde, c, nu_tilde_prime, cov }
     }
 }
 
@@ -174,6 +186,18 @@ pub struct RouteColumns {
     pub c: &'static str,
     /// nu~' = c nu~ of the route.
     pub nu_tilde_prime: &'static str,
+    /// The covariance of the route's nu~ and nu~' (no `_err`).
+    pub cov: &'static str,
+}
+
+impl RouteColumns {
+    /// The plain names: the route that the record's analysis settings chose.
+    pub const CHOSEN: RouteColumns = RouteColumns {
+        nu_tilde: "nu_tilde",
+        c: "c",
+        nu_tilde_prime: "nu_tilde_prime",
+        cov: "cov_nu_tilde_nu_tilde_prime",
+    };
 }
 
 /// How far the correlation is computed.
@@ -402,7 +426,7 @@ pub struct PointAnalysis {
 }
 
 /// Quantities compared between the two modes, in [`ModeCheck`] order.
-pub const MODE_CHECK_QUANTITIES: [&str; 4] = ["nu_tilde", "c", "c_raw", "c_int"];
+pub const MODE_CHECK_QUANTITIES: [&str; 4] = ["nu_tilde_paper", "c_paper", "c_raw", "c_integral"];
 
 /// Each mode alone, on the same jackknife groups as the pooled analysis.
 ///
@@ -439,7 +463,7 @@ impl PointAnalysis {
     /// The numbers of one estimator's route.
     pub fn route(&self, estimator: Estimator) -> Route {
         match estimator {
-            Estimator::Fit => Route {
+            Estimator::Paper => Route {
                 c: self.c,
                 nu_tilde: self.nu_tilde,
                 nu_tilde_prime: self.nu_tilde_prime,

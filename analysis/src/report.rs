@@ -13,7 +13,7 @@ use serde::{Deserialize, Deserializer, Serialize};
 use crate::AnalysisError;
 use crate::extrapolate::{SizePoint, extrapolate};
 use crate::jackknife::Estimate;
-use crate::pipeline::{AnalysisConfig, ErrorMethod, Estimator, ModeCheck, PointAnalysis};
+use crate::pipeline::{AnalysisConfig, ErrorMethod, Estimator, ModeCheck, PointAnalysis, Route, RouteColumns};
 use crate::theory::Theory;
 
 /// A size at or above this fraction of the critical size N_c is flagged
@@ -35,21 +35,61 @@ macro_rules! point_report {
     ) => {
         /// One point's analysis (see the module documentation). A field
         /// missing from a stored record (written by an older granflux)
-        /// reads as NaN, or empty for text.
+        /// reads as NaN, or empty for text; a record of an older column
+        /// layout is read through [`upgrade_layout`].
         #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-        #[serde(default)]
+        #[serde(try_from = "serde_json::Map<String, serde_json::Value>")]
         pub struct PointReport {
             $($(#[$pdoc])* pub $pname: $pty,)*
-            $($(#[$ndoc])* #[serde(deserialize_with = "nan_if_null")] pub $nname: f64,)*
-            $($(#[$cdoc])* #[serde(deserialize_with = "nan_if_null")] pub $cname: f64,)*
+            $($(#[$ndoc])* pub $nname: f64,)*
+            $($(#[$cdoc])* pub $cname: f64,)*
             $(
-                $(#[$edoc])* #[serde(deserialize_with = "nan_if_null")] pub $ename: f64,
+                $(#[$edoc])* pub $ename: f64,
                 #[doc = concat!("One standard error of `", stringify!($ename), "`.")]
-                #[serde(deserialize_with = "nan_if_null")] pub $eerr: f64,
+                pub $eerr: f64,
             )*
             /// Each mode alone and their correlation, when both are pooled.
             #[serde(flatten, skip_serializing_if = "Option::is_none")]
             pub mode_check: Option<ModeCheckReport>,
+        }
+
+        /// The stored form of a [`PointReport`] of the current layout.
+        #[derive(Deserialize)]
+        #[serde(default)]
+        struct StoredReport {
+            $($pname: $pty,)*
+            $(#[serde(deserialize_with = "nan_if_null")] $nname: f64,)*
+            $(#[serde(deserialize_with = "nan_if_null")] $cname: f64,)*
+            $(
+                #[serde(deserialize_with = "nan_if_null")] $ename: f64,
+                #[serde(deserialize_with = "nan_if_null")] $eerr: f64,
+            )*
+            #[serde(flatten)]
+            mode_check: Option<ModeCheckReport>,
+        }
+
+        impl Default for StoredReport {
+            fn default() -> Self {
+                StoredReport {
+                    $($pname: Default::default(),)*
+                    $($nname: f64::NAN,)*
+                    $($cname: f64::NAN,)*
+                    $($ename: f64::NAN, $eerr: f64::NAN,)*
+                    mode_check: None,
+                }
+            }
+        }
+
+        impl From<StoredReport> for PointReport {
+            fn from(s: StoredReport) -> Self {
+                PointReport {
+                    $($pname: s.$pname,)*
+                    $($nname: s.$nname,)*
+                    $($cname: s.$cname,)*
+                    $($ename: s.$ename, $eerr: s.$eerr,)*
+                    mode_check: s.mode_check,
+                }
+            }
         }
 
         impl Default for PointReport {
@@ -120,8 +160,12 @@ point_report! {
         normalization: String,
         /// Which transverse modes were pooled (`both` or `x`).
         modes: String,
-        /// The estimator `c` and `nu~'` of `c_estimator` come from.
+        /// The route (estimator) that the plain `nu_tilde`, `c` and
+        /// `nu_tilde_prime` hold: `weighted`, `paper`, `raw` or `integral`.
         estimator: String,
+        /// The column layout of the record ([`LAYOUT`]); older records are
+        /// upgraded on reading.
+        layout: u32,
         /// True when `n_over_n_critical` >= [`NEAR_CRITICAL`].
         near_critical: bool,
         /// What the analysis warns about (short runs, poor fits, near-critical size).
@@ -140,82 +184,89 @@ point_report! {
         n_over_n_critical,
     }
     covariances {
-        /// Covariance of nu~ and nu~' (fitted C(0), the paper's route).
+        /// Covariance of nu~ and nu~' of the chosen route (`estimator`).
         cov_nu_tilde_nu_tilde_prime,
+        /// Covariance of nu~ and nu~' of the paper's route (fitted C(0)).
+        cov_nu_tilde_nu_tilde_prime_paper,
         /// Covariance of nu~ and nu~' with the raw C(0).
         cov_nu_tilde_nu_tilde_prime_raw,
-        /// Covariance of the integral route's nu~ and nu~'.
-        cov_nu_tilde_nu_tilde_prime_int,
         /// Covariance of the weighted route's nu~ and nu~'.
-        cov_nu_tilde_nu_tilde_prime_w,
+        cov_nu_tilde_nu_tilde_prime_weighted,
+        /// Covariance of the integral route's nu~ and nu~'.
+        cov_nu_tilde_nu_tilde_prime_integral,
     }
     estimates {
-        /// Decay time of C_perp (t*).
+        /// nu~ of the chosen route (`estimator`).
+        nu_tilde, nu_tilde_err,
+        /// c of the chosen route.
+        c, c_err,
+        /// nu~' = c nu~ of the chosen route.
+        nu_tilde_prime, nu_tilde_prime_err,
+        /// Decay time of C_perp from the (unweighted) exponential fit (t*).
         tau0, tau0_err,
         /// C(0) from the fit (the paper's, eq. 2.11).
         c0_fit, c0_fit_err,
         /// C(0) measured at lag zero.
         c0_raw, c0_raw_err,
-        /// Reduced viscosity from the decay rate.
-        nu_tilde, nu_tilde_err,
-        /// FDR-violation coefficient from the fitted C(0) (the paper's).
-        c, c_err,
-        /// FDR-violation coefficient from the raw C(0).
+        /// nu~ from the fit's decay rate (the paper's route).
+        nu_tilde_paper, nu_tilde_paper_err,
+        /// c from the fitted C(0) (the paper's route, eq. 2.11).
+        c_paper, c_paper_err,
+        /// c nu~ of the paper's route.
+        nu_tilde_prime_paper, nu_tilde_prime_paper_err,
+        /// nu~ of the raw route (the fit's decay rate, as the paper's).
+        nu_tilde_raw, nu_tilde_raw_err,
+        /// c from the raw C(0) and the fit's tau0.
         c_raw, c_raw_err,
-        /// c nu~ (fitted C(0)).
-        nu_tilde_prime, nu_tilde_prime_err,
-        /// c nu~ (raw C(0)).
+        /// c nu~ of the raw route.
         nu_tilde_prime_raw, nu_tilde_prime_raw_err,
-        /// Mean granular temperature over T0.
-        temperature_mean, temperature_mean_err,
+        /// Decay time of the inverse-variance weighted fit (t*).
+        tau0_weighted, tau0_weighted_err,
+        /// nu~ from the weighted fit's decay rate.
+        nu_tilde_weighted, nu_tilde_weighted_err,
+        /// c from the raw C(0) and the weighted fit's tau0.
+        c_weighted, c_weighted_err,
+        /// c nu~ of the weighted route.
+        nu_tilde_prime_weighted, nu_tilde_prime_weighted_err,
         /// Integrated correlation time (t*).
         tau_int, tau_int_err,
-        /// nu~ from the integrated correlation.
-        nu_tilde_int, nu_tilde_int_err,
-        /// c from the integrated correlation.
-        c_int, c_int_err,
-        /// c nu~ from the integrated correlation.
-        nu_tilde_prime_int, nu_tilde_prime_int_err,
-        /// Decay time of the inverse-variance weighted fit (t*).
-        tau0_w, tau0_w_err,
-        /// nu~ from the weighted fit's decay rate.
-        nu_tilde_w, nu_tilde_w_err,
-        /// c from the raw C(0) and the weighted fit's tau0.
-        c_w, c_w_err,
-        /// c nu~ of the weighted route.
-        nu_tilde_prime_w, nu_tilde_prime_w_err,
-        /// c by the chosen `estimator`.
-        c_estimator, c_estimator_err,
-        /// nu~ by the chosen `estimator`.
-        nu_tilde_estimator, nu_tilde_estimator_err,
+        /// nu~ from the integrated correlation time.
+        nu_tilde_integral, nu_tilde_integral_err,
+        /// c from the integrated correlation time and the raw C(0).
+        c_integral, c_integral_err,
+        /// c nu~ of the integral route.
+        nu_tilde_prime_integral, nu_tilde_prime_integral_err,
+        /// Mean granular temperature over T0.
+        temperature_mean, temperature_mean_err,
     }
 }
 
 /// Each mode alone (`_x`, the paper's, and `_y`) and the correlation of the
-/// two over the jackknife groups, for nu~, c, c_raw and c_int.
+/// two over the jackknife groups, for the paper's nu~ and c, c_raw and
+/// c_integral.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[allow(missing_docs)]
 pub struct ModeCheckReport {
     #[serde(deserialize_with = "nan_if_null")]
-    pub nu_tilde_x: f64,
+    pub nu_tilde_paper_x: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub nu_tilde_x_err: f64,
+    pub nu_tilde_paper_x_err: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub nu_tilde_y: f64,
+    pub nu_tilde_paper_y: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub nu_tilde_y_err: f64,
+    pub nu_tilde_paper_y_err: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub mode_correlation_nu_tilde: f64,
+    pub mode_correlation_nu_tilde_paper: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub c_x: f64,
+    pub c_paper_x: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub c_x_err: f64,
+    pub c_paper_x_err: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub c_y: f64,
+    pub c_paper_y: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub c_y_err: f64,
+    pub c_paper_y_err: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub mode_correlation_c: f64,
+    pub mode_correlation_c_paper: f64,
     #[serde(deserialize_with = "nan_if_null")]
     pub c_raw_x: f64,
     #[serde(deserialize_with = "nan_if_null")]
@@ -227,43 +278,43 @@ pub struct ModeCheckReport {
     #[serde(deserialize_with = "nan_if_null")]
     pub mode_correlation_c_raw: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub c_int_x: f64,
+    pub c_integral_x: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub c_int_x_err: f64,
+    pub c_integral_x_err: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub c_int_y: f64,
+    pub c_integral_y: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub c_int_y_err: f64,
+    pub c_integral_y_err: f64,
     #[serde(deserialize_with = "nan_if_null")]
-    pub mode_correlation_c_int: f64,
+    pub mode_correlation_c_integral: f64,
 }
 
 impl ModeCheckReport {
     /// From the pipeline's mode check, whose arrays follow
-    /// [`crate::pipeline::MODE_CHECK_QUANTITIES`] (nu~, c, c_raw, c_int).
+    /// [`crate::pipeline::MODE_CHECK_QUANTITIES`] (the paper's nu~ and c, c_raw, c_integral).
     fn new(m: &ModeCheck) -> Self {
         let (x, y, r) = (&m.x, &m.y, &m.correlation);
         ModeCheckReport {
-            nu_tilde_x: x[0].value,
-            nu_tilde_x_err: x[0].err,
-            nu_tilde_y: y[0].value,
-            nu_tilde_y_err: y[0].err,
-            mode_correlation_nu_tilde: r[0],
-            c_x: x[1].value,
-            c_x_err: x[1].err,
-            c_y: y[1].value,
-            c_y_err: y[1].err,
-            mode_correlation_c: r[1],
+            nu_tilde_paper_x: x[0].value,
+            nu_tilde_paper_x_err: x[0].err,
+            nu_tilde_paper_y: y[0].value,
+            nu_tilde_paper_y_err: y[0].err,
+            mode_correlation_nu_tilde_paper: r[0],
+            c_paper_x: x[1].value,
+            c_paper_x_err: x[1].err,
+            c_paper_y: y[1].value,
+            c_paper_y_err: y[1].err,
+            mode_correlation_c_paper: r[1],
             c_raw_x: x[2].value,
             c_raw_x_err: x[2].err,
             c_raw_y: y[2].value,
             c_raw_y_err: y[2].err,
             mode_correlation_c_raw: r[2],
-            c_int_x: x[3].value,
-            c_int_x_err: x[3].err,
-            c_int_y: y[3].value,
-            c_int_y_err: y[3].err,
-            mode_correlation_c_int: r[3],
+            c_integral_x: x[3].value,
+            c_integral_x_err: x[3].err,
+            c_integral_y: y[3].value,
+            c_integral_y_err: y[3].err,
+            mode_correlation_c_integral: r[3],
         }
     }
 }
@@ -285,18 +336,17 @@ impl PointReport {
                 th.n_critical
             ));
         }
-        let route = a.route(cfg.estimator);
         let e = |x: &Estimate| (x.value, x.err);
+        let (chosen, paper, raw, weighted, integral) = (
+            a.route(cfg.estimator),
+            a.route(Estimator::Paper),
+            a.route(Estimator::Raw),
+            a.route(Estimator::Weighted),
+            a.route(Estimator::Integral),
+        );
         let ((tau0, tau0_err), (c0_fit, c0_fit_err), (c0_raw, c0_raw_err)) = (e(&a.tau0), e(&a.c0_fit), e(&a.c0_raw));
-        let ((nu_tilde, nu_tilde_err), (c, c_err), (c_raw, c_raw_err)) = (e(&a.nu_tilde), e(&a.c), e(&a.c_raw));
-        let (nu_tilde_prime, nu_tilde_prime_err) = e(&a.nu_tilde_prime);
-        let (nu_tilde_prime_raw, nu_tilde_prime_raw_err) = e(&a.nu_tilde_prime_raw);
+        let ((tau0_weighted, tau0_weighted_err), (tau_int, tau_int_err)) = (e(&a.tau0_w), e(&a.tau_int));
         let (temperature_mean, temperature_mean_err) = e(&a.temperature_mean);
-        let ((tau_int, tau_int_err), (nu_tilde_int, nu_tilde_int_err)) = (e(&a.tau_int), e(&a.nu_tilde_int));
-        let ((c_int, c_int_err), (nu_tilde_prime_int, nu_tilde_prime_int_err)) =
-            (e(&a.c_int), e(&a.nu_tilde_prime_int));
-        let ((tau0_w, tau0_w_err), (nu_tilde_w, nu_tilde_w_err)) = (e(&a.tau0_w), e(&a.nu_tilde_w));
-        let ((c_w, c_w_err), (nu_tilde_prime_w, nu_tilde_prime_w_err)) = (e(&a.c_w), e(&a.nu_tilde_prime_w));
         PointReport {
             n_runs: a.n_runs,
             error_method: a.error_method.name().to_string(),
@@ -310,55 +360,61 @@ impl PointReport {
             normalization: cfg.normalization.name().to_string(),
             modes: cfg.modes.name().to_string(),
             estimator: cfg.estimator.name().to_string(),
+            layout: LAYOUT,
             near_critical,
             warnings,
             fit_first_lag_tau: a.fit.first_lag as f64 * dt,
             fit_last_lag_tau: a.fit.last_lag as f64 * dt,
             fit_residual_rms: a.fit.residual_rms,
             max_lag_tau: a.correlation.len().saturating_sub(1) as f64 * dt,
-            cov_nu_tilde_nu_tilde_prime: a.cov_nu_tilde_nu_tilde_prime,
-            cov_nu_tilde_nu_tilde_prime_raw: a.cov_nu_tilde_nu_tilde_prime_raw,
-            cov_nu_tilde_nu_tilde_prime_int: a.cov_nu_tilde_nu_tilde_prime_int,
-            cov_nu_tilde_nu_tilde_prime_w: a.cov_nu_tilde_nu_tilde_prime_w,
             n_over_n_critical,
+            cov_nu_tilde_nu_tilde_prime: chosen.cov,
+            cov_nu_tilde_nu_tilde_prime_paper: paper.cov,
+            cov_nu_tilde_nu_tilde_prime_raw: raw.cov,
+            cov_nu_tilde_nu_tilde_prime_weighted: weighted.cov,
+            cov_nu_tilde_nu_tilde_prime_integral: integral.cov,
+            nu_tilde: chosen.nu_tilde.value,
+            nu_tilde_err: chosen.nu_tilde.err,
+            c: chosen.c.value,
+            c_err: chosen.c.err,
+            nu_tilde_prime: chosen.nu_tilde_prime.value,
+            nu_tilde_prime_err: chosen.nu_tilde_prime.err,
             tau0,
             tau0_err,
             c0_fit,
             c0_fit_err,
             c0_raw,
             c0_raw_err,
-            nu_tilde,
-            nu_tilde_err,
-            c,
-            c_err,
-            c_raw,
-            c_raw_err,
-            nu_tilde_prime,
-            nu_tilde_prime_err,
-            nu_tilde_prime_raw,
-            nu_tilde_prime_raw_err,
-            temperature_mean,
-            temperature_mean_err,
+            nu_tilde_paper: paper.nu_tilde.value,
+            nu_tilde_paper_err: paper.nu_tilde.err,
+            c_paper: paper.c.value,
+            c_paper_err: paper.c.err,
+            nu_tilde_prime_paper: paper.nu_tilde_prime.value,
+            nu_tilde_prime_paper_err: paper.nu_tilde_prime.err,
+            nu_tilde_raw: raw.nu_tilde.value,
+            nu_tilde_raw_err: raw.nu_tilde.err,
+            c_raw: raw.c.value,
+            c_raw_err: raw.c.err,
+            nu_tilde_prime_raw: raw.nu_tilde_prime.value,
+            nu_tilde_prime_raw_err: raw.nu_tilde_prime.err,
+            tau0_weighted,
+            tau0_weighted_err,
+            nu_tilde_weighted: weighted.nu_tilde.value,
+            nu_tilde_weighted_err: weighted.nu_tilde.err,
+            c_weighted: weighted.c.value,
+            c_weighted_err: weighted.c.err,
+            nu_tilde_prime_weighted: weighted.nu_tilde_prime.value,
+            nu_tilde_prime_weighted_err: weighted.nu_tilde_prime.err,
             tau_int,
             tau_int_err,
-            nu_tilde_int,
-            nu_tilde_int_err,
-            c_int,
-            c_int_err,
-            nu_tilde_prime_int,
-            nu_tilde_prime_int_err,
-            tau0_w,
-            tau0_w_err,
-            nu_tilde_w,
-            nu_tilde_w_err,
-            c_w,
-            c_w_err,
-            nu_tilde_prime_w,
-            nu_tilde_prime_w_err,
-            c_estimator: route.c.value,
-            c_estimator_err: route.c.err,
-            nu_tilde_estimator: route.nu_tilde.value,
-            nu_tilde_estimator_err: route.nu_tilde.err,
+            nu_tilde_integral: integral.nu_tilde.value,
+            nu_tilde_integral_err: integral.nu_tilde.err,
+            c_integral: integral.c.value,
+            c_integral_err: integral.c.err,
+            nu_tilde_prime_integral: integral.nu_tilde_prime.value,
+            nu_tilde_prime_integral_err: integral.nu_tilde_prime.err,
+            temperature_mean,
+            temperature_mean_err,
             mode_check: a.mode_check.as_ref().map(ModeCheckReport::new),
         }
     }
@@ -367,107 +423,206 @@ impl PointReport {
 impl ModeCheckReport {
     /// The field names, in declaration order.
     pub const NAMES: [&'static str; 20] = [
-        "nu_tilde_x",
-        "nu_tilde_x_err",
-        "nu_tilde_y",
-        "nu_tilde_y_err",
-        "mode_correlation_nu_tilde",
-        "c_x",
-        "c_x_err",
-        "c_y",
-        "c_y_err",
-        "mode_correlation_c",
+        "nu_tilde_paper_x",
+        "nu_tilde_paper_x_err",
+        "nu_tilde_paper_y",
+        "nu_tilde_paper_y_err",
+        "mode_correlation_nu_tilde_paper",
+        "c_paper_x",
+        "c_paper_x_err",
+        "c_paper_y",
+        "c_paper_y_err",
+        "mode_correlation_c_paper",
         "c_raw_x",
         "c_raw_x_err",
         "c_raw_y",
         "c_raw_y_err",
         "mode_correlation_c_raw",
-        "c_int_x",
-        "c_int_x_err",
-        "c_int_y",
-        "c_int_y_err",
-        "mode_correlation_c_int",
+        "c_integral_x",
+        "c_integral_x_err",
+        "c_integral_y",
+        "c_integral_y_err",
+        "mode_correlation_c_integral",
     ];
 
     /// Every field by name, in the order of [`ModeCheckReport::NAMES`].
     pub fn numbers(&self) -> Vec<(&'static str, f64)> {
         let values = [
-            self.nu_tilde_x,
-            self.nu_tilde_x_err,
-            self.nu_tilde_y,
-            self.nu_tilde_y_err,
-            self.mode_correlation_nu_tilde,
-            self.c_x,
-            self.c_x_err,
-            self.c_y,
-            self.c_y_err,
-            self.mode_correlation_c,
+            self.nu_tilde_paper_x,
+            self.nu_tilde_paper_x_err,
+            self.nu_tilde_paper_y,
+            self.nu_tilde_paper_y_err,
+            self.mode_correlation_nu_tilde_paper,
+            self.c_paper_x,
+            self.c_paper_x_err,
+            self.c_paper_y,
+            self.c_paper_y_err,
+            self.mode_correlation_c_paper,
             self.c_raw_x,
             self.c_raw_x_err,
             self.c_raw_y,
             self.c_raw_y_err,
             self.mode_correlation_c_raw,
-            self.c_int_x,
-            self.c_int_x_err,
-            self.c_int_y,
-            self.c_int_y_err,
-            self.mode_correlation_c_int,
+            self.c_integral_x,
+            self.c_integral_x_err,
+            self.c_integral_y,
+            self.c_integral_y_err,
+            self.mode_correlation_c_integral,
         ];
         Self::NAMES.into_iter().zip(values).collect()
     }
 }
 
 impl PointReport {
-    /// The estimator the record was analysed with; records written before
-    /// the setting was recorded used the paper's fitted C(0).
+    /// The estimator the record was analysed with (the route of its plain
+    /// `nu_tilde`, `c` and `nu_tilde_prime`); records written before the
+    /// setting was recorded used the paper's fitted C(0).
     pub fn estimator(&self) -> Result<Estimator, AnalysisError> {
         match self.estimator.as_str() {
-            "" => Ok(Estimator::Fit),
+            "" => Ok(Estimator::Paper),
             name => Estimator::parse(name).ok_or_else(|| {
-                AnalysisError::invalid("estimator", format!("{name:?}"), "must be weighted, fit, raw or integral")
+                AnalysisError::invalid("estimator", format!("{name:?}"), "must be weighted, paper, raw or integral")
             }),
         }
+    }
+
+    /// One route's numbers as the record holds them (NaN where it lacks
+    /// them): its route-suffixed fields ([`Estimator::columns`]).
+    pub fn route(&self, estimator: Estimator) -> Route {
+        let est = |value: f64, err: f64| Estimate { value, err };
+        let (nu, c, nup, cov) = match estimator {
+            Estimator::Paper => (
+                est(self.nu_tilde_paper, self.nu_tilde_paper_err),
+                est(self.c_paper, self.c_paper_err),
+                est(self.nu_tilde_prime_paper, self.nu_tilde_prime_paper_err),
+                self.cov_nu_tilde_nu_tilde_prime_paper,
+            ),
+            Estimator::Raw => (
+                est(self.nu_tilde_raw, self.nu_tilde_raw_err),
+                est(self.c_raw, self.c_raw_err),
+                est(self.nu_tilde_prime_raw, self.nu_tilde_prime_raw_err),
+                self.cov_nu_tilde_nu_tilde_prime_raw,
+            ),
+            Estimator::Weighted => (
+                est(self.nu_tilde_weighted, self.nu_tilde_weighted_err),
+                est(self.c_weighted, self.c_weighted_err),
+                est(self.nu_tilde_prime_weighted, self.nu_tilde_prime_weighted_err),
+                self.cov_nu_tilde_nu_tilde_prime_weighted,
+            ),
+            Estimator::Integral => (
+                est(self.nu_tilde_integral, self.nu_tilde_integral_err),
+                est(self.c_integral, self.c_integral_err),
+                est(self.nu_tilde_prime_integral, self.nu_tilde_prime_integral_err),
+                self.cov_nu_tilde_nu_tilde_prime_integral,
+            ),
+        };
+        Route { c, nu_tilde: nu, nu_tilde_prime: nup, cov }
     }
 
     /// This size's numbers on one estimator's route, for the N -> infinity
     /// fit (NaN where the record lacks the route).
     pub fn size_point(&self, n_particles: usize, estimator: Estimator) -> SizePoint {
-        let (nu, nu_err, nup, nup_err, cov) = match estimator {
-            Estimator::Fit => (
-                self.nu_tilde,
-                self.nu_tilde_err,
-                self.nu_tilde_prime,
-                self.nu_tilde_prime_err,
-                self.cov_nu_tilde_nu_tilde_prime,
-            ),
-            Estimator::Raw => (
-                self.nu_tilde,
-                self.nu_tilde_err,
-                self.nu_tilde_prime_raw,
-                self.nu_tilde_prime_raw_err,
-                self.cov_nu_tilde_nu_tilde_prime_raw,
-            ),
-            Estimator::Weighted => (
-                self.nu_tilde_w,
-                self.nu_tilde_w_err,
-                self.nu_tilde_prime_w,
-                self.nu_tilde_prime_w_err,
-                self.cov_nu_tilde_nu_tilde_prime_w,
-            ),
-            Estimator::Integral => (
-                self.nu_tilde_int,
-                self.nu_tilde_int_err,
-                self.nu_tilde_prime_int,
-                self.nu_tilde_prime_int_err,
-                self.cov_nu_tilde_nu_tilde_prime_int,
-            ),
-        };
+        let r = self.route(estimator);
         SizePoint {
             n_particles: n_particles as f64,
-            nu_tilde: Estimate { value: nu, err: nu_err },
-            nu_tilde_prime: Estimate { value: nup, err: nup_err },
-            cov: (!cov.is_nan()).then_some(cov),
+            nu_tilde: r.nu_tilde,
+            nu_tilde_prime: r.nu_tilde_prime,
+            cov: (!r.cov.is_nan()).then_some(r.cov),
         }
+    }
+}
+
+/// The column layout that [`PointReport::new`] writes. Layout 1 (records
+/// without a `layout` field) held the paper's route under the plain names
+/// `nu_tilde`, `c` and `nu_tilde_prime` and the others as `_w`, `_int` and
+/// `_raw`, with the chosen route as `c_estimator`; layout 2 holds the chosen
+/// route under the plain names and every route under its own suffix.
+pub const LAYOUT: u32 = 2;
+
+/// Renames a stored record of layout 1 (see [`LAYOUT`]) to the current
+/// layout, in place; a record of the current layout is left as it is. The
+/// plain names are then filled from the route the record's `estimator`
+/// names (the paper's when it names none).
+pub fn upgrade_layout(map: &mut serde_json::Map<String, serde_json::Value>) {
+    use serde_json::Value;
+    if map.get("layout").and_then(Value::as_u64).unwrap_or(1) >= u64::from(LAYOUT) {
+        return;
+    }
+    let mut rename = |old: &str, new: &str| {
+        if let Some(v) = map.remove(old) {
+            map.insert(new.to_string(), v);
+        }
+    };
+    // Estimates with their errors, then covariances, then the mode check.
+    for (old, new) in [
+        ("nu_tilde", "nu_tilde_paper"),
+        ("c", "c_paper"),
+        ("nu_tilde_prime", "nu_tilde_prime_paper"),
+        ("tau0_w", "tau0_weighted"),
+        ("nu_tilde_w", "nu_tilde_weighted"),
+        ("c_w", "c_weighted"),
+        ("nu_tilde_prime_w", "nu_tilde_prime_weighted"),
+        ("nu_tilde_int", "nu_tilde_integral"),
+        ("c_int", "c_integral"),
+        ("nu_tilde_prime_int", "nu_tilde_prime_integral"),
+        ("nu_tilde_x", "nu_tilde_paper_x"),
+        ("nu_tilde_y", "nu_tilde_paper_y"),
+        ("c_x", "c_paper_x"),
+        ("c_y", "c_paper_y"),
+        ("c_int_x", "c_integral_x"),
+        ("c_int_y", "c_integral_y"),
+    ] {
+        rename(old, new);
+        rename(&format!("{old}_err"), &format!("{new}_err"));
+    }
+    for (old, new) in [
+        ("cov_nu_tilde_nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime_paper"),
+        ("cov_nu_tilde_nu_tilde_prime_w", "cov_nu_tilde_nu_tilde_prime_weighted"),
+        ("cov_nu_tilde_nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_integral"),
+        ("mode_correlation_nu_tilde", "mode_correlation_nu_tilde_paper"),
+        ("mode_correlation_c", "mode_correlation_c_paper"),
+        ("mode_correlation_c_int", "mode_correlation_c_integral"),
+    ] {
+        rename(old, new);
+    }
+    for gone in ["c_estimator", "c_estimator_err", "nu_tilde_estimator", "nu_tilde_estimator_err"] {
+        map.remove(gone);
+    }
+    // The raw route shares the paper's decay rate.
+    for (from, to) in [("nu_tilde_paper", "nu_tilde_raw"), ("nu_tilde_paper_err", "nu_tilde_raw_err")] {
+        if let Some(v) = map.get(from).cloned() {
+            map.insert(to.to_string(), v);
+        }
+    }
+    let estimator = match map.get("estimator").and_then(Value::as_str).unwrap_or("") {
+        "" | "fit" => Estimator::Paper,
+        other => Estimator::parse(other).unwrap_or(Estimator::Paper),
+    };
+    map.insert("estimator".into(), Value::String(estimator.name().into()));
+    let (chosen, route) = (RouteColumns::CHOSEN, estimator.columns());
+    for (plain, of) in
+        [(chosen.nu_tilde, route.nu_tilde), (chosen.c, route.c), (chosen.nu_tilde_prime, route.nu_tilde_prime)]
+    {
+        for (p, o) in [(plain.to_string(), of.to_string()), (format!("{plain}_err"), format!("{of}_err"))] {
+            if let Some(v) = map.get(&o).cloned() {
+                map.insert(p, v);
+            }
+        }
+    }
+    if let Some(v) = map.get(route.cov).cloned() {
+        map.insert(chosen.cov.into(), v);
+    }
+    map.insert("layout".into(), Value::from(LAYOUT));
+}
+
+impl TryFrom<serde_json::Map<String, serde_json::Value>> for PointReport {
+    type Error = serde_json::Error;
+
+    /// Reads a stored record, of any layout ([`upgrade_layout`]).
+    fn try_from(mut map: serde_json::Map<String, serde_json::Value>) -> Result<Self, Self::Error> {
+        upgrade_layout(&mut map);
+        let stored: StoredReport = serde_json::from_value(serde_json::Value::Object(map))?;
+        Ok(stored.into())
     }
 }
 
@@ -621,10 +776,6 @@ extrapolation_report! {
     c_inf_paper,
     /// Its error.
     c_inf_paper_err,
-    /// c_inf by the fitted C(0).
-    c_inf_fit,
-    /// Its error.
-    c_inf_fit_err,
     /// c_inf by the raw C(0).
     c_inf_raw,
     /// Its error.
@@ -637,10 +788,12 @@ extrapolation_report! {
     c_inf_weighted,
     /// Its error.
     c_inf_weighted_err,
-    /// nu~_inf of the fitted route.
-    nu_tilde_inf_fit,
+    /// nu~_inf of the paper's route.
+    #[serde(alias = "nu_tilde_inf_fit")]
+    nu_tilde_inf_paper,
     /// Its error.
-    nu_tilde_inf_fit_err,
+    #[serde(alias = "nu_tilde_inf_fit_err")]
+    nu_tilde_inf_paper_err,
     /// nu~_inf of the raw route (the same decay rate as the fitted one).
     nu_tilde_inf_raw,
     /// Its error.
@@ -699,16 +852,15 @@ impl ExtrapolationReport {
             cov_intercepts: x.cov_intercepts,
             ..Default::default()
         };
-        for e in [Estimator::Fit, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
+        for e in Estimator::ALL {
             let (c, nu) = match route(e) {
                 Ok(r) => ((r.c_inf.value, r.c_inf.err), (r.nu_tilde.intercept.value, r.nu_tilde.intercept.err)),
                 Err(_) => ((nan, nan), (nan, nan)),
             };
             match e {
-                Estimator::Fit => {
+                Estimator::Paper => {
                     (out.c_inf_paper, out.c_inf_paper_err) = c;
-                    (out.c_inf_fit, out.c_inf_fit_err) = c;
-                    (out.nu_tilde_inf_fit, out.nu_tilde_inf_fit_err) = nu;
+                    (out.nu_tilde_inf_paper, out.nu_tilde_inf_paper_err) = nu;
                 }
                 Estimator::Raw => {
                     (out.c_inf_raw, out.c_inf_raw_err) = c;
@@ -732,24 +884,30 @@ impl ExtrapolationReport {
 mod record_tests {
     use super::*;
 
-    /// A point whose routes lie on exact lines in 1/N: the fit route's
-    /// nu~' / nu~ -> 1.2 and the integral route's -> 1.0 at N -> infinity.
+    /// A point whose routes lie on exact lines in 1/N: the paper's route's
+    /// nu~' / nu~ -> 1.2 and the integral route's -> 1.0 at N -> infinity;
+    /// the plain names hold the route `estimator` names.
     fn point(n: usize, estimator: &str) -> PointReport {
         let x = 1.0 / n as f64;
-        PointReport {
+        let mut p = PointReport {
             estimator: estimator.into(),
+            layout: LAYOUT,
             modes: "both".into(),
             fit_window: "0.8:0.2".into(),
-            nu_tilde: 0.2 - 10.0 * x,
-            nu_tilde_err: 0.001,
-            nu_tilde_prime: 0.24 + 20.0 * x,
-            nu_tilde_prime_err: 0.001,
-            nu_tilde_int: 0.18 - 30.0 * x,
-            nu_tilde_int_err: 0.001,
-            nu_tilde_prime_int: 0.18 + 5.0 * x,
-            nu_tilde_prime_int_err: 0.001,
+            nu_tilde_paper: 0.2 - 10.0 * x,
+            nu_tilde_paper_err: 0.001,
+            nu_tilde_prime_paper: 0.24 + 20.0 * x,
+            nu_tilde_prime_paper_err: 0.001,
+            nu_tilde_integral: 0.18 - 30.0 * x,
+            nu_tilde_integral_err: 0.001,
+            nu_tilde_prime_integral: 0.18 + 5.0 * x,
+            nu_tilde_prime_integral_err: 0.001,
             ..Default::default()
-        }
+        };
+        let r = p.route(Estimator::parse(estimator).unwrap());
+        (p.nu_tilde, p.nu_tilde_err, p.nu_tilde_prime, p.nu_tilde_prime_err) =
+            (r.nu_tilde.value, r.nu_tilde.err, r.nu_tilde_prime.value, r.nu_tilde_prime.err);
+        p
     }
 
     #[test]
@@ -762,14 +920,13 @@ mod record_tests {
         assert!((v.c_inf - 1.0).abs() < 1e-9, "{v:?}");
         assert!((v.c_inf_paper - 1.2).abs() < 1e-9, "{v:?}");
         assert_eq!(v.c_inf_integral, v.c_inf);
-        assert_eq!(v.c_inf_fit, v.c_inf_paper);
         // The raw route needs nu_tilde_prime_raw, which these points lack.
         assert!(v.c_inf_raw.is_nan());
         // Points analysed with different estimators do not mix.
-        let mixed = [point(1000, "integral"), point(2000, "fit")];
+        let mixed = [point(1000, "integral"), point(2000, "paper")];
         let pairs: Vec<(usize, &PointReport)> = [1000, 2000].into_iter().zip(&mixed).collect();
         let e = ExtrapolationReport::from_points(&pairs).unwrap_err().to_string();
-        assert!(e.contains("different estimators") && e.contains("integral") && e.contains("fit"), "{e}");
+        assert!(e.contains("different estimators") && e.contains("integral") && e.contains("paper"), "{e}");
     }
 
     /// NaN is written as JSON null and read back as NaN; a record missing
@@ -777,7 +934,7 @@ mod record_tests {
     /// null entries read back as NaN.
     #[test]
     fn records_round_trip_through_json_with_nan_as_null() {
-        let mut r = PointRecord { report: point(1000, "fit"), ..Default::default() };
+        let mut r = PointRecord { report: point(1000, "paper"), ..Default::default() };
         r.c_lag = vec![1.0, f64::NAN];
         r.lag_tau = vec![0.0, 0.1];
         r.n_pairs = vec![10, 9];
@@ -788,13 +945,43 @@ mod record_tests {
         assert!(back.report.tau0.is_nan() && back.c_lag[1].is_nan());
         assert_eq!(back.n_pairs, vec![10, 9]);
         let old: PointRecord = serde_json::from_str(r#"{"nu_tilde": 0.5, "n_runs": 3}"#).unwrap();
-        assert_eq!((old.report.nu_tilde, old.report.n_runs), (0.5, 3));
+        assert_eq!((old.report.nu_tilde, old.report.nu_tilde_paper, old.report.n_runs), (0.5, 0.5, 3));
         assert!(old.report.c.is_nan() && old.c_lag.is_empty());
-        assert_eq!(old.report.estimator().unwrap(), Estimator::Fit);
-        let x = ExtrapolationReport::from_points(&[(1000, &r.report), (2000, &point(2000, "fit"))]).unwrap();
+        assert_eq!(old.report.estimator().unwrap(), Estimator::Paper);
+        let x = ExtrapolationReport::from_points(&[(1000, &r.report), (2000, &point(2000, "paper"))]).unwrap();
         let back: ExtrapolationReport = serde_json::from_str(&serde_json::to_string(&x).unwrap()).unwrap();
         assert_eq!(back.c_inf, x.c_inf);
         assert!(back.nu_tilde_chi2_per_dof.is_nan(), "two sizes leave no degree of freedom");
+    }
+
+    /// A record of layout 1 (the paper's route under the plain names, the
+    /// weighted one as `_w`, the chosen one as `c_estimator`) reads with
+    /// every route under its suffix and the chosen one under the plain
+    /// names; a record of the current layout reads unchanged.
+    #[test]
+    fn a_record_of_the_old_layout_reads_in_the_new_one() {
+        let old = r#"{"estimator": "weighted", "nu_tilde": 0.20, "nu_tilde_err": 0.01, "c": 1.30, "c_err": 0.05,
+            "nu_tilde_prime": 0.26, "c_raw": 1.10, "c_w": 1.12, "c_w_err": 0.02, "nu_tilde_w": 0.21,
+            "nu_tilde_prime_w": 0.235, "c_int": 1.05, "cov_nu_tilde_nu_tilde_prime_w": 1e-4,
+            "c_estimator": 1.12, "c_x": 1.31, "mode_correlation_c": 0.1}"#;
+        let r: PointReport = serde_json::from_str(old).unwrap();
+        assert_eq!((r.layout, r.estimator.as_str()), (LAYOUT, "weighted"));
+        assert_eq!((r.c, r.c_err, r.nu_tilde, r.nu_tilde_prime), (1.12, 0.02, 0.21, 0.235));
+        assert_eq!(r.cov_nu_tilde_nu_tilde_prime, 1e-4);
+        assert_eq!((r.c_paper, r.c_paper_err, r.nu_tilde_paper, r.nu_tilde_prime_paper), (1.30, 0.05, 0.20, 0.26));
+        assert_eq!((r.nu_tilde_raw, r.nu_tilde_raw_err, r.c_raw), (0.20, 0.01, 1.10));
+        assert_eq!((r.c_weighted, r.c_integral), (1.12, 1.05));
+        // The mode check's names (the record reads one only when all are there).
+        let mut map: serde_json::Map<String, serde_json::Value> = serde_json::from_str(old).unwrap();
+        upgrade_layout(&mut map);
+        assert_eq!((map["c_paper_x"].as_f64(), map["mode_correlation_c_paper"].as_f64()), (Some(1.31), Some(0.1)));
+        assert!(!map.contains_key("c_x") && !map.contains_key("c_estimator"));
+        // The old "fit" names the paper's route.
+        let fit: PointReport = serde_json::from_str(r#"{"estimator": "fit", "c": 1.3}"#).unwrap();
+        assert_eq!((fit.estimator.as_str(), fit.c, fit.c_paper), ("paper", 1.3, 1.3));
+        // Written again, the record is of the current layout and reads back as itself.
+        let again: PointReport = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+        assert_eq!(serde_json::to_string(&again).unwrap(), serde_json::to_string(&r).unwrap());
     }
 
     /// Errors fall as 1/sqrt(runs) and covariances as 1/runs.

@@ -85,7 +85,7 @@ fn check_pooling(rho: f64, seed: u64) {
     let ratio_expected = ((1.0 + r_expected) / 2.0).sqrt();
     // (a) calibration of the pooled error, for each route.
     let tol = calibration_tolerance(e, g);
-    for est in [Estimator::Fit, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
+    for est in [Estimator::Paper, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
         for (name, pick) in [
             ("nu_tilde", (|a: &PointAnalysis, est| a.route(est).nu_tilde) as fn(&PointAnalysis, Estimator) -> _),
             ("c", |a, est| a.route(est).c),

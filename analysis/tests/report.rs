@@ -33,7 +33,7 @@ fn report(n: usize, alpha: f64, modes: Modes) -> PointReport {
     let a = analyze_point(&series, &cfg).unwrap();
     let r = PointReport::new(&a, &cfg, alpha);
     // The record carries the analysis' numbers unchanged.
-    assert_eq!((r.nu_tilde, r.nu_tilde_err), (a.nu_tilde.value, a.nu_tilde.err));
+    assert_eq!((r.nu_tilde_paper, r.nu_tilde_paper_err), (a.nu_tilde.value, a.nu_tilde.err));
     assert_eq!((r.c_raw, r.c_raw_err), (a.c_raw.value, a.c_raw.err));
     assert_eq!((r.temperature_mean, r.temperature_mean_err), (a.temperature_mean.value, a.temperature_mean.err));
     assert_eq!(r.n_runs, 8);
@@ -56,13 +56,13 @@ fn the_json_form_reads_back_as_the_same_record() {
 fn a_number_that_could_not_be_computed_is_null_in_json_and_nan_again_on_reading() {
     let mut r = report(1000, 0.8, Modes::Both);
     r.c0_fit_err = f64::NAN;
-    r.mode_check.as_mut().unwrap().c_int_y = f64::NAN;
+    r.mode_check.as_mut().unwrap().c_integral_y = f64::NAN;
     let v = serde_json::to_value(&r).unwrap();
     assert!(v["c0_fit_err"].is_null());
-    assert!(v["c_int_y"].is_null());
+    assert!(v["c_integral_y"].is_null());
     let back: PointReport = serde_json::from_value(v).unwrap();
     assert!(back.c0_fit_err.is_nan());
-    assert!(back.mode_check.unwrap().c_int_y.is_nan());
+    assert!(back.mode_check.unwrap().c_integral_y.is_nan());
 }
 
 #[test]
@@ -73,7 +73,11 @@ fn field_names_are_the_ones_the_tables_and_scripts_read() {
         "nu_tilde_err",
         "c",
         "c_raw",
-        "c_int_err",
+        "c_integral_err",
+        "c_paper",
+        "c_weighted",
+        "nu_tilde_prime_weighted_err",
+        "cov_nu_tilde_nu_tilde_prime",
         "nu_tilde_prime_raw",
         "temperature_mean",
         "temperature_mean_err",
@@ -83,13 +87,16 @@ fn field_names_are_the_ones_the_tables_and_scripts_read() {
         "estimator",
         "modes",
         "fit_window",
-        "nu_tilde_x",
+        "nu_tilde_paper_x",
         "mode_correlation_c_raw",
     ] {
         assert!(v.get(key).is_some(), "missing {key}");
     }
-    // The name the command line used to emit before the record was shared.
-    assert!(v.get("temperature_err").is_none());
+    // The name the command line used to emit before the record was shared,
+    // and the names of the old layout.
+    for gone in ["temperature_err", "c_estimator", "c_w", "nu_tilde_int", "nu_tilde_x"] {
+        assert!(v.get(gone).is_none(), "{gone} is a name of an older layout");
+    }
 }
 
 #[test]
@@ -133,7 +140,7 @@ fn route_columns_name_the_routes_numbers() {
     let numbers = PointReport::new(&a, &cfg, 0.8).numbers();
     let get = |name: &str| numbers.iter().find(|(k, _)| *k == name).map(|(_, v)| *v).unwrap();
     let mut seen = Vec::new();
-    for e in [Estimator::Fit, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
+    for e in [Estimator::Paper, Estimator::Raw, Estimator::Weighted, Estimator::Integral] {
         let (route, cols) = (a.route(e), e.columns());
         for (col, est) in
             [(cols.nu_tilde, route.nu_tilde), (cols.c, route.c), (cols.nu_tilde_prime, route.nu_tilde_prime)]
@@ -144,4 +151,20 @@ fn route_columns_name_the_routes_numbers() {
     }
     seen.dedup();
     assert_eq!(seen.len(), 4, "the four routes give four different c here: {seen:?}");
+    // The plain names hold the chosen route, and the record says which.
+    for e in Estimator::ALL {
+        let mut cfg = cfg.clone();
+        cfg.estimator = e;
+        let r = PointReport::new(&a, &cfg, 0.8);
+        let (route, numbers) = (a.route(e), r.numbers());
+        let get = |name: &str| numbers.iter().find(|(k, _)| *k == name).map(|(_, v)| *v).unwrap();
+        let plain = granflux_analysis::pipeline::RouteColumns::CHOSEN;
+        for (col, est) in
+            [(plain.nu_tilde, route.nu_tilde), (plain.c, route.c), (plain.nu_tilde_prime, route.nu_tilde_prime)]
+        {
+            assert_eq!((get(col), get(&format!("{col}_err"))), (est.value, est.err), "{} {col}", e.name());
+        }
+        assert_eq!(get(plain.cov), route.cov);
+        assert_eq!(r.estimator().unwrap(), e);
+    }
 }

@@ -346,12 +346,12 @@ mod tests {
         let nu = 0.2 + 0.01 * k2;
         PointReport {
             estimator: "weighted".into(),
-            c_estimator: c,
-            c_estimator_err: err,
-            nu_tilde_w: nu,
-            nu_tilde_w_err: 0.002,
-            nu_tilde_prime_w: c * nu,
-            nu_tilde_prime_w_err: 0.002 * c,
+            c_weighted: c,
+            c_weighted_err: err,
+            nu_tilde_weighted: nu,
+            nu_tilde_weighted_err: 0.002,
+            nu_tilde_prime_weighted: c * nu,
+            nu_tilde_prime_weighted_err: 0.002 * c,
             ..Default::default()
         }
     }

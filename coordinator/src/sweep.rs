@@ -33,7 +33,7 @@
 //!
 //! ```toml
 //! modes = "both"          # every equivalent mode (default), or "x": the paper's single mode
-//! estimator = "weighted"  # route to c_inf: "weighted" (raw C(0), weighted-fit tau0; default), "raw", "fit" (the paper's), "integral"
+//! estimator = "weighted"  # the route of the plain nu_tilde, c, c_inf: "weighted" (raw C(0), weighted-fit tau0; default), "raw", "paper" (the paper's fitted C(0); "fit" reads the same), "integral"
 //! fit_window = "0.8:0.2"  # UPPER:LOWER fractions of C(0) (default), or instead:
 //! # fit_lags = "1.0:5.0"  # START:END lags in t*
 //! k2_max = 12.0           # the k -> 0 limit fits the (N, shell) points with k~^2 <= this (default 12)
@@ -159,7 +159,7 @@ impl AnalysisSettings {
     /// What points stored before the settings existed were analysed with:
     /// the x mode only, the fitted C(0), window 0.8:0.2.
     pub fn legacy() -> Self {
-        AnalysisSettings { modes: Modes::X, estimator: Estimator::Fit, ..AnalysisSettings::default() }
+        AnalysisSettings { modes: Modes::X, estimator: Estimator::Paper, ..AnalysisSettings::default() }
     }
 
     /// JSON as stored with a point: `{"modes", "estimator", "fit_window"}`

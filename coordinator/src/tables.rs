@@ -16,6 +16,7 @@ use std::sync::Arc;
 
 use arrow::array::{ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray};
 use arrow::datatypes::{DataType, Field, Schema};
+use granflux_analysis::pipeline::Estimator;
 use granflux_analysis::report::{PointRecord, PointReport};
 use granflux_format::{RunSpec, read_timeseries};
 use parquet::arrow::ArrowWriter;
@@ -34,7 +35,10 @@ pub(crate) const TABLES: [&str; 6] = ["runs", "points", "correlations", "extrapo
 /// flags, seeds as text, field units, schema metadata in the Arrow schema,
 /// parameter columns in `timeseries`, host and times in `runs`, typed empty
 /// tables. (1: unsigned integers, flags as 0/1, no field metadata.)
-pub(crate) const TABLE_SCHEMA_VERSION: &str = "2";
+/// 3: the plain `nu_tilde`, `c`, `nu_tilde_prime` hold the route in
+/// `estimator`, every route under its own suffix (`_paper`, `_raw`,
+/// `_weighted`, `_integral`); the paper's route is named `paper`.
+pub(crate) const TABLE_SCHEMA_VERSION: &str = "3";
 
 /// What a table records about the code that built it.
 #[derive(Debug, Clone, Default)]
@@ -159,11 +163,23 @@ impl Table {
 
 /// The unit and description of a column, by name (shared by every table).
 fn column_doc(name: &str) -> (&'static str, String) {
+    written_column_doc(name).unwrap_or_else(|| ("", name.replace('_', " ")))
+}
+
+/// The unit and the description written for a column, by name (None for a
+/// column nobody described: the tables' test fails on one).
+fn written_column_doc(name: &str) -> Option<(&'static str, String)> {
     if let Some(what) = k_column_doc(name) {
-        return ("", what);
+        return Some(("", what));
+    }
+    if name == "design_projected_err" {
+        return Some(("", "projected c_inf error of the group's c_inf target design".into()));
     }
     let stem = name.strip_suffix("_err").unwrap_or(name);
     let err = stem.len() != name.len();
+    if let Some(what) = route_column_doc(stem) {
+        return Some(("", if err { format!("one standard error of {stem} ({what})") } else { what }));
+    }
     let (unit, what): (&str, &str) = match stem {
         "job_id" | "sweep_id" | "point_id" => ("", "id in the coordinator's database"),
         "replica" => ("", "replica index of the job within its point"),
@@ -199,14 +215,41 @@ fn column_doc(name: &str) -> (&'static str, String) {
         "started_at" | "ended_at" => ("unix seconds", "when the job's successful attempt started / ended"),
         "group_key" => ("", "the extrapolation group: every setting but N"),
         "n_runs" => ("", "independent runs analysed"),
-        "tau0" | "tau0_w" => ("t*", "decay time of C_perp (tau0_w: the inverse-variance weighted fit)"),
-        "c0_fit" | "c0_raw" => ("v_th^2", "C_perp(0): fitted (the paper's eq. 2.11) or measured at lag 0"),
-        "nu_tilde" | "nu_tilde_int" | "nu_tilde_w" | "nu_tilde_estimator" => ("", "reduced viscosity nu~ (by route)"),
-        "c" | "c_raw" | "c_int" | "c_w" | "c_estimator" => ("", "FDR-violation coefficient c (by route)"),
-        "nu_tilde_prime" | "nu_tilde_prime_raw" | "nu_tilde_prime_int" | "nu_tilde_prime_w" => {
-            ("", "nu~' = c nu~ (by route)")
+        "tau0" => ("t*", "decay time tau0 of C_perp from the (unweighted) exponential fit of the window"),
+        "tau0_weighted" => {
+            ("t*", "decay time tau0 of C_perp from the inverse-variance weighted fit (the weighted route)")
         }
+        "c0_fit" => ("v_th^2", "C_perp(0) of the exponential fit (the paper's eq. 2.11 amplitude)"),
+        "c0_raw" => ("v_th^2", "C_perp(0) measured at lag 0"),
+        "nu_tilde" => ("", "reduced shear viscosity nu~ (eq. 2.10) by the route in `estimator`: use this column"),
+        "c" => ("", "FDR-violation coefficient c (eq. 2.11) by the route in `estimator`: use this column"),
+        "nu_tilde_prime" => ("", "nu~' = c nu~, the noise amplitude's viscosity, by the route in `estimator`"),
+        "cov_nu_tilde_nu_tilde_prime" => ("", "jackknife covariance of nu~ and nu~' of the route in `estimator`"),
         "tau_int" => ("t*", "integrated correlation time"),
+        "fit_residual_rms" => ("", "RMS residual of the exponential fit in ln C_perp over the fit window"),
+        "fit_window" => (
+            "",
+            "the lags of the exponential fit: from C_perp / C_perp(0) = upper down to lower (0.8:0.2), or lags A:B t*",
+        ),
+        "modes" => (
+            "",
+            "transverse modes pooled: both (k along x and along y, every vector of the shell) or x (the paper's one)",
+        ),
+        "estimator" => {
+            ("", "the route of the plain nu_tilde, c and nu_tilde_prime columns: weighted, paper, raw or integral")
+        }
+        "error_method" => ("", "how errors were estimated: jackknife-runs (one run left out) or block-jackknife"),
+        "n_points" => ("", "sizes N in the 1/N fit"),
+        "nu_tilde_chi2_per_dof" | "nu_tilde_prime_chi2_per_dof" => {
+            ("", "chi^2 per degree of freedom of the 1/N line (null with two sizes)")
+        }
+        "cov_intercepts" => ("", "covariance of the nu~ and nu~' intercepts at N -> infinity"),
+        "w_re" | "w_im" => {
+            ("v_th", "W_perp = sum_j v_y,j exp(i k x_j) of the first shell's k = (2 pi / L, 0): real, imaginary part")
+        }
+        "wy_re" | "wy_im" => {
+            ("v_th", "the twin mode sum_j v_x,j exp(i k y_j) of k = (0, 2 pi / L): real, imaginary part")
+        }
         "n_over_n_critical" | "max_n_over_n_critical" => ("", "N / N_c, N_c the shear-instability size"),
         "near_critical" => ("", "N / N_c >= 0.8: finite-N fits unreliable"),
         "fit_first_lag_tau" | "fit_last_lag_tau" | "max_lag_tau" | "lag_tau" => ("t*", "lag"),
@@ -219,30 +262,31 @@ fn column_doc(name: &str) -> (&'static str, String) {
         "c_theory" | "c_theory_white" => ("", "c from theory (coloured noise, white noise)"),
         "n_pairs" => ("", "sample pairs behind the lag"),
         "normalization" => ("", "W_perp normalisation: t0 (v_th(0)^2) or measured (v_th(T)^2)"),
-        "c_inf" | "c_inf_paper" | "c_inf_fit" | "c_inf_raw" | "c_inf_integral" | "c_inf_weighted" => {
-            ("", "c at N -> infinity (c_inf: the chosen estimator's; paper: the fitted C(0))")
+        "c_inf" => {
+            ("", "c at N -> infinity from the 1/N lines of nu~ and nu~' of shell 1, by the route in `estimator`")
+        }
+        "c_inf_paper" | "c_inf_raw" | "c_inf_integral" | "c_inf_weighted" => {
+            ("", "c at N -> infinity from the 1/N lines of shell 1 by the route the suffix names")
         }
         "c_inf_elastic_control" | "c_inf_paper_elastic_control" => {
             ("", "c_inf of the same method at alpha = 1 (must be 1: the bias check)")
         }
-        "nu_tilde_inf"
-        | "nu_tilde_prime_inf"
-        | "nu_tilde_inf_fit"
-        | "nu_tilde_inf_raw"
-        | "nu_tilde_inf_integral"
-        | "nu_tilde_inf_weighted" => ("", "intercept at N -> infinity"),
+        "nu_tilde_inf" | "nu_tilde_prime_inf" => {
+            ("", "intercept at N -> infinity of the 1/N line of shell 1, by the route in `estimator`")
+        }
+        "nu_tilde_inf_paper" | "nu_tilde_inf_raw" | "nu_tilde_inf_integral" | "nu_tilde_inf_weighted" => {
+            ("", "nu~ at N -> infinity (1/N line of shell 1) by the route the suffix names")
+        }
         "nu_tilde_slope" | "nu_tilde_prime_slope" => ("", "slope in 1/N"),
         "design" => ("", "c_inf target design per size: N:runs->planned:role:efficiency"),
         "design_planned_runs" => ("", "runs the c_inf design plans at this size"),
         "design_efficiency" => ("", "information per CPU relative to the group's best size"),
         "design_role" => ("", "grow, hold or costly"),
-        "design_projected_err" => ("", "projected c_inf error of the design"),
         "k2_max" => ("", "the cutoff in (k lambda0)^2 of the k -> 0 limit's points"),
         "k_candidates" => ("", "analysed (N, shell) points of the group, below the cutoff or not"),
-        _ => ("", ""),
+        _ => return None,
     };
-    let what = if what.is_empty() { name.replace('_', " ") } else { what.to_string() };
-    (unit, if err { format!("one standard error of {stem} ({what})") } else { what })
+    Some((unit, if err { format!("one standard error of {stem} ({what})") } else { what.to_string() }))
 }
 
 fn params(t: &mut Table, spec: &RunSpec) {
@@ -661,6 +705,54 @@ fn k_limit_columns(t: &mut Table, k: Option<&crate::record::GroupKLimit>) {
     }
 }
 
+/// What a route's quantity is, for column descriptions.
+fn route_quantity_doc(q: &str) -> Option<&'static str> {
+    Some(match q {
+        "nu_tilde" => "reduced shear viscosity nu~ (eq. 2.10)",
+        "c" => "FDR-violation coefficient c (eq. 2.11)",
+        "nu_tilde_prime" => "nu~' = c nu~",
+        "cov_nu_tilde_nu_tilde_prime" => "jackknife covariance of nu~ and nu~'",
+        _ => return None,
+    })
+}
+
+/// How a route computes its numbers, by the route's name.
+fn route_doc(route: Estimator) -> &'static str {
+    match route {
+        Estimator::Paper => "the paper's route: tau0 and C(0) both from the exponential fit",
+        Estimator::Raw => "the raw route: tau0 from the fit, C(0) measured at lag 0",
+        Estimator::Weighted => {
+            "the weighted route: tau0 from the inverse-variance weighted fit, C(0) measured at lag 0"
+        }
+        Estimator::Integral => "the integral route: the integrated correlation time, C(0) measured at lag 0",
+    }
+}
+
+/// The description of a route-suffixed column (`c_weighted`, the mode
+/// check's `c_paper_x` and `mode_correlation_c_paper`), if `stem` is one.
+fn route_column_doc(stem: &str) -> Option<String> {
+    let (mode, rest) = if let Some(r) = stem.strip_prefix("mode_correlation_") {
+        (Some("correlation"), r)
+    } else if let Some(r) = stem.strip_suffix("_x") {
+        (Some("x"), r)
+    } else if let Some(r) = stem.strip_suffix("_y") {
+        (Some("y"), r)
+    } else {
+        (None, stem)
+    };
+    let route = Estimator::ALL.into_iter().find(|e| rest.ends_with(&format!("_{}", e.name())))?;
+    let q = rest.strip_suffix(&format!("_{}", route.name()))?;
+    let what = route_quantity_doc(q)?;
+    let how = route_doc(route);
+    Some(match mode {
+        None => format!("{what} by {how}"),
+        Some("correlation") => {
+            format!("correlation over the jackknife groups of the x-only and y-only estimates of {what} ({how})")
+        }
+        Some(m) => format!("{what} from the {m} mode alone (k along {m}), by {how}"),
+    })
+}
+
 /// The description of a k -> 0 limit column (`{quantity}_k...`), if `name` is one.
 fn k_column_doc(name: &str) -> Option<String> {
     let (q, rest) =
@@ -749,6 +841,7 @@ mod tests {
             .collect();
         let (id, _) = store.insert_sweep(&sweep, toml, &seeds, false, 0).await.unwrap();
         let ctx = TableContext { git_revision: "abc123".into() };
+        let mut undocumented = Vec::new();
         for table in TABLES {
             let bytes = build_table_with(&store, id, table, &ctx).await.unwrap();
             let path = dir.path().join(format!("{table}.parquet"));
@@ -769,6 +862,9 @@ mod tests {
                     f.name()
                 );
                 assert!(!f.metadata()["description"].is_empty(), "{table}.{} has no description", f.name());
+                if written_column_doc(f.name()).is_none() {
+                    undocumented.push(format!("{table}.{}", f.name()));
+                }
                 assert!(f.metadata().contains_key("unit"), "{table}.{}", f.name());
             }
             let field = |name: &str| schema.field_with_name(name).map(|f| f.data_type().clone());
@@ -794,7 +890,7 @@ mod tests {
                 "shells" => {
                     assert_eq!(field("shell").unwrap(), DataType::Int64);
                     assert_eq!(field("k_tilde_sq").unwrap(), DataType::Float64);
-                    assert_eq!(field("c_w_err").unwrap(), DataType::Float64);
+                    assert_eq!(field("c_weighted_err").unwrap(), DataType::Float64);
                     let rows: usize = builder.build().unwrap().map(|b| b.unwrap().num_rows()).sum();
                     assert_eq!(rows, 0, "nothing analysed, no shell rows");
                 }
@@ -811,6 +907,7 @@ mod tests {
                 _ => {}
             }
         }
+        assert!(undocumented.is_empty(), "columns without a written description: {}", undocumented.join(", "));
         assert!(
             build_table_with(&store, id, "nope", &TableContext { git_revision: "unknown".into() })
                 .await

@@ -79,13 +79,14 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Quantity {
-    /// Reduced viscosity nu~ of a point.
+    /// Reduced viscosity nu~ of a point, by the sweep's route.
     NuTilde,
-    /// Fluctuation-dissipation coefficient c (fitted C(0)) of a point.
+    /// Fluctuation-dissipation coefficient c of a point, by the sweep's
+    /// route (its `estimator`).
     C,
     /// c from the raw C(0).
     CRaw,
-    /// nu~' = c nu~ of a point.
+    /// nu~' = c nu~ of a point, by the sweep's route.
     NuTildePrime,
     /// The N -> infinity c_inf of the point's extrapolation group.
     CInf,

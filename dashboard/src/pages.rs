@@ -270,7 +270,18 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
         }
         out.push_str("</tbody></table>");
     }
-    out.push_str(r#"<h2>Points</h2><table class="points"><thead><tr><th>point</th><th>engine</th><th>alpha</th><th>N</th><th>f</th><th>cells</th><th>runs</th><th>nu~</th><th>c</th><th>c_raw</th><th>T_g / T0</th><th>target</th></tr></thead><tbody>"#);
+    out.push_str("<h2>Points</h2>");
+    let mut routes: Vec<&str> = (0..p.points.len()).filter_map(|r| p.points.text(r, "estimator")).collect();
+    routes.sort_unstable();
+    routes.dedup();
+    if !routes.is_empty() {
+        let _ = write!(
+            out,
+            r#"<p class="muted route">nu~, c and the plots: the {} route (the tables' plain columns); c (paper): the fitted C(0), eq. 2.11.</p>"#,
+            crate::escape::html(&routes.join(", "))
+        );
+    }
+    out.push_str(r#"<table class="points"><thead><tr><th>point</th><th>engine</th><th>alpha</th><th>N</th><th>f</th><th>cells</th><th>runs</th><th>nu~</th><th>c</th><th>c (paper)</th><th>T_g / T0</th><th>target</th></tr></thead><tbody>"#);
     for r in 0..p.points.len() {
         let id = p.points.num(r, "point_id").map(|x| x as u64);
         let target = id
@@ -289,7 +300,7 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
             plain(p.points, r, "n_runs"),
             pm(p.points, r, "nu_tilde"),
             pm(p.points, r, "c"),
-            pm(p.points, r, "c_raw"),
+            pm(p.points, r, "c_paper"),
             pm(p.points, r, "temperature_mean"),
         );
     }
@@ -496,12 +507,12 @@ mod tests {
             "n_equivalent",
             "n_runs",
             "estimator",
-            "c_w",
-            "c_w_err",
-            "nu_tilde_w",
-            "nu_tilde_w_err",
             "c",
             "c_err",
+            "nu_tilde",
+            "nu_tilde_err",
+            "c_paper",
+            "c_paper_err",
         ];
         let mut rows = Vec::new();
         for (p, n) in [1000.0, 2000.0, 3000.0].into_iter().enumerate() {
@@ -568,8 +579,8 @@ mod tests {
         let points: Vec<KPoint> = (0..shells.len())
             .map(|r| KPoint {
                 k2: shells.num(r, "k_tilde_sq").unwrap(),
-                value: shells.num(r, "c_w").unwrap(),
-                err: shells.num(r, "c_w_err").unwrap(),
+                value: shells.num(r, "c").unwrap(),
+                err: shells.num(r, "c_err").unwrap(),
                 box_ratio: shells.num(r, "n_over_n_critical").filter(|x| x.is_finite()).unwrap_or(0.0),
             })
             .collect();

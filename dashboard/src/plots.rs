@@ -8,7 +8,7 @@
 
 use granflux_analysis::klimit::{KLimit, KPoint, k_limit};
 use granflux_analysis::kspectrum::chosen_curve;
-use granflux_analysis::pipeline::Estimator;
+use granflux_analysis::pipeline::{Estimator, RouteColumns};
 use granflux_analysis::theory::{Sonine, c_coloured_noise, c_white_noise, k_tilde_sq_critical, nu_tilde};
 
 use crate::svg::{Plot, Series, Style};
@@ -83,17 +83,11 @@ pub fn one_over_n(group: Option<&str>, points: &Table, extrapolations: &Table) -
             .collect()
     };
     let row = group.and_then(|g| (0..extrapolations.len()).find(|&r| extrapolations.text(r, "group_key") == Some(g)));
-    // The extrapolation fits the estimator it names; the points drawn are
-    // that estimator's columns (fit: the paper's; raw: raw C(0), so nu~'
-    // differs; integral and weighted: both differ).
-    let estimator = row.and_then(|r| extrapolations.text(r, "estimator")).unwrap_or("fit").to_string();
-    let (nu_col, nup_col) = match estimator.as_str() {
-        "raw" => ("nu_tilde", "nu_tilde_prime_raw"),
-        "integral" => ("nu_tilde_int", "nu_tilde_prime_int"),
-        "weighted" => ("nu_tilde_w", "nu_tilde_prime_w"),
-        _ => ("nu_tilde", "nu_tilde_prime"),
-    };
-    let (nu, nu_prime) = (measured(nu_col), measured(nup_col));
+    // The extrapolation fits the route it names, the points' own: the
+    // plain columns of the points table hold that route.
+    let estimator = row.and_then(|r| extrapolations.text(r, "estimator")).unwrap_or("paper").to_string();
+    let plain = RouteColumns::CHOSEN;
+    let (nu, nu_prime) = (measured(plain.nu_tilde), measured(plain.nu_tilde_prime));
     let x_max = nu.iter().chain(&nu_prime).map(|p| p.0).fold(0.0, f64::max);
     // The fit line from 1/N = 0 to the largest 1/N, and the value at 0.
     let fit = |name: &str| -> (Vec<Triple>, Vec<Triple>) {
@@ -210,7 +204,7 @@ pub struct KSeries {
     pub label: String,
     /// Restitution coefficient.
     pub alpha: f64,
-    /// The route (`weighted`, `fit`, `raw`, `integral`).
+    /// The route (`weighted`, `paper`, `raw`, `integral`).
     pub route: Estimator,
     /// Rows of the `shells` table.
     pub rows: Vec<usize>,
@@ -219,12 +213,14 @@ pub struct KSeries {
 /// The route a `shells` row was analysed by (none for a row without an
 /// analysis; "" is the paper's, as older records read).
 pub fn row_route(shells: &Table, r: usize) -> Option<Estimator> {
-    shells.text(r, "estimator").and_then(|e| Estimator::parse(if e.is_empty() { "fit" } else { e }))
+    shells.text(r, "estimator").and_then(|e| Estimator::parse(if e.is_empty() { "paper" } else { e }))
 }
 
-/// The value and error of `q` in row `r` by the row's own route.
+/// The value and error of `q` in row `r` by the row's own route (the
+/// plain columns).
 pub fn row_value(shells: &Table, r: usize, q: KQuantity) -> Option<(f64, f64)> {
-    let cols = row_route(shells, r)?.columns();
+    row_route(shells, r)?;
+    let cols = RouteColumns::CHOSEN;
     let col = match q {
         KQuantity::C => cols.c,
         KQuantity::NuTilde => cols.nu_tilde,

@@ -9,7 +9,7 @@ use std::collections::HashMap;
 use arrow::array::{Array, AsArray, RecordBatch};
 use arrow::datatypes::{DataType, Float64Type};
 use bytes::Bytes;
-use granflux_analysis::pipeline::Estimator;
+use granflux_analysis::pipeline::{Estimator, RouteColumns};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use crate::FiguresError;
@@ -69,6 +69,18 @@ impl Tables {
             .ok_or_else(|| FiguresError::NotATable { origin: origin.to_string() })?;
         if !TABLE_NAMES.contains(&table.as_str()) {
             return Err(FiguresError::UnknownTable { name: table });
+        }
+        let version = builder
+            .metadata()
+            .file_metadata()
+            .key_value_metadata()
+            .and_then(|kv| kv.iter().find(|k| k.key == "granflux.schema_version"))
+            .and_then(|k| k.value.clone());
+        // Schema 3 holds the chosen route under the plain names; the figures
+        // read those, so older points, shells and extrapolations are refused.
+        let routed = ["points", "shells", "extrapolations"].contains(&table.as_str());
+        if let Some(v) = version.filter(|v| routed && v.parse::<u32>().is_ok_and(|v| v < 3)) {
+            return Err(FiguresError::OldLayout { origin: origin.to_string(), table, version: v });
         }
         for batch in builder.build().map_err(|e| parquet(&e))? {
             self.add(&table, batch.map_err(|e| parquet(&e))?)?;
@@ -355,8 +367,14 @@ fn shell_rows(batches: &[RecordBatch]) -> Result<Vec<ShellRow>, FiguresError> {
         } else {
             vec![None; b.num_rows()]
         };
-        // Each route's columns, read once when a row names it.
-        let mut routes: HashMap<String, [Column; 4]> = HashMap::new();
+        // The plain columns hold the route of the row's `estimator`.
+        let plain = RouteColumns::CHOSEN;
+        let cols = [
+            numbers(b, tb, plain.c)?,
+            numbers(b, tb, &format!("{}_err", plain.c))?,
+            numbers(b, tb, plain.nu_tilde)?,
+            numbers(b, tb, &format!("{}_err", plain.nu_tilde))?,
+        ];
         for r in 0..b.num_rows() {
             let (Some(group_key), Some(alpha), Some(n), Some(shell), Some(k2)) =
                 (key[r].clone(), alpha[r], n[r], shell[r], k2[r])
@@ -365,20 +383,7 @@ fn shell_rows(batches: &[RecordBatch]) -> Result<Vec<ShellRow>, FiguresError> {
             };
             // A row without an analysis has no estimator; "" is the paper's (older records).
             let Some(name) = estimator[r].as_deref() else { continue };
-            let Some(route) = Estimator::parse(if name.is_empty() { "fit" } else { name }) else { continue };
-            let cols = match routes.entry(route.name().to_string()) {
-                std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-                std::collections::hash_map::Entry::Vacant(v) => {
-                    let c = route.columns();
-                    let err = |name: &str| format!("{name}_err");
-                    v.insert([
-                        numbers(b, tb, c.c)?,
-                        numbers(b, tb, &err(c.c))?,
-                        numbers(b, tb, c.nu_tilde)?,
-                        numbers(b, tb, &err(c.nu_tilde))?,
-                    ])
-                }
-            };
+            let Some(route) = Estimator::parse(if name.is_empty() { "paper" } else { name }) else { continue };
             let with_err = |v: &Column, e: &Column| match (v[r], e[r]) {
                 (Some(v), Some(e)) if e > 0.0 => Some((v, e)),
                 _ => None,

@@ -85,6 +85,21 @@ pub enum FiguresError {
         /// The name given.
         name: String,
     },
+    /// A table of an older column layout (schema version below 3: the
+    /// paper's route under the plain names), whose numbers would be read
+    /// as the wrong route.
+    #[error(
+        "{origin}: table {table} of schema version {version}, an older column layout (the plain nu_tilde and c \
+         held the paper's route); pull the tables again with this granflux"
+    )]
+    OldLayout {
+        /// The file or stream.
+        origin: String,
+        /// The table.
+        table: String,
+        /// Its `granflux.schema_version`.
+        version: String,
+    },
     /// Parquet bytes without `granflux.table` metadata.
     #[error("{origin}: not a granflux table (no granflux.table in its metadata)")]
     NotATable {

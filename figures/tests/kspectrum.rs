@@ -61,15 +61,16 @@ fn tables(rows: &[Row]) -> Tables {
         ("k_tilde_sq", f(&|r| r.3)),
         ("n_equivalent", f(&|r| r.1 as f64 / r.2 as f64)),
         ("estimator", s(&|_| "weighted".into())),
-        ("c_w", f(&|r| r.4)),
-        ("c_w_err", f(&|r| r.5)),
-        ("nu_tilde_w", f(&|r| r.6)),
-        ("nu_tilde_w_err", f(&|r| r.7)),
-        // The paper's route, which the figure must not draw.
-        ("c", f(&|r| r.4 + 0.3)),
+        // The plain columns: the route in `estimator`, the one to draw.
+        ("c", f(&|r| r.4)),
         ("c_err", f(&|r| r.5)),
-        ("nu_tilde", f(&|r| r.6 + 0.05)),
+        ("nu_tilde", f(&|r| r.6)),
         ("nu_tilde_err", f(&|r| r.7)),
+        // The paper's route, which the figure must not draw.
+        ("c_paper", f(&|r| r.4 + 0.3)),
+        ("c_paper_err", f(&|r| r.5)),
+        ("nu_tilde_paper", f(&|r| r.6 + 0.05)),
+        ("nu_tilde_paper_err", f(&|r| r.7)),
         (
             "near_critical",
             Arc::new(BooleanArray::from(rows.iter().map(|r| r.0 < 1.0 && r.1 == 3000).collect::<Vec<_>>())),

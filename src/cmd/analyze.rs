@@ -77,8 +77,9 @@ pub(crate) enum ModesArg {
 /// The route from C to c that the summary puts first (all are reported).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub(crate) enum EstimatorArg {
-    /// The paper's: fitted tau0 and fitted C(0), eq. 2.11.
-    Fit,
+    /// The paper's: fitted tau0 and fitted C(0), eq. 2.11 (`fit` is read as the same).
+    #[value(alias = "fit")]
+    Paper,
     /// Fitted tau0, raw C(0).
     Raw,
     /// tau0 of the inverse-variance weighted fit, raw C(0) (the default).
@@ -106,8 +107,8 @@ pub(crate) struct AnalyzeArgs {
     /// Modes: both (every equivalent mode, the default) or x (the paper's single mode).
     #[arg(long, value_enum, default_value = "both")]
     modes: ModesArg,
-    /// Estimator reported as `estimator`/`c_estimator`: weighted (the default), raw, fit (the paper's) or
-    /// integral; every route is reported in the JSON either way.
+    /// The route of the plain `nu_tilde`, `c` and `nu_tilde_prime`: weighted (the default), raw, paper
+    /// or integral; every route is reported under its own suffix (`c_paper`, ...) either way.
     #[arg(long, value_enum, default_value = "weighted")]
     estimator: EstimatorArg,
     /// Largest lag computed, in t* (default: until C is well below the window's lower end).
@@ -303,7 +304,7 @@ pub(crate) fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
         ModesArg::Both => Modes::Both,
     };
     cfg.estimator = match args.estimator {
-        EstimatorArg::Fit => Estimator::Fit,
+        EstimatorArg::Paper => Estimator::Paper,
         EstimatorArg::Raw => Estimator::Raw,
         EstimatorArg::Weighted => Estimator::Weighted,
         EstimatorArg::Integral => Estimator::Integral,
@@ -425,29 +426,35 @@ fn print_summary(v: &Value) {
         f("fit_last_lag_tau"),
         v["fit_points"]
     );
-    println!("  tau0                {}  t*", pm("tau0"));
+    let route = v["estimator"].as_str().unwrap_or("?");
+    println!("  route               {route} (the plain nu~, c, nu~'; every route below)");
+    println!("  nu~                 {}  (theory {:.5})", pm("nu_tilde"), f("nu_tilde_theory"));
+    println!("  c                   {}", pm("c"));
+    println!("  nu~' = c nu~        {}", pm("nu_tilde_prime"));
+    println!("  tau0 (fit)          {}  t*", pm("tau0"));
+    println!("  tau0 (weighted fit) {}  t*", pm("tau0_weighted"));
+    println!("  tau_int             {}  t*", pm("tau_int"));
     println!("  C(0) fitted         {}", pm("c0_fit"));
     println!("  C(0) raw            {}", pm("c0_raw"));
-    println!("  nu~                 {}  (theory {:.5})", pm("nu_tilde"), f("nu_tilde_theory"));
-    println!("  c (fitted C(0))     {}  (the paper's estimator)", pm("c"));
-    println!("  c (raw C(0))        {}", pm("c_raw"));
-    println!("  tau0 (weighted fit) {}  t*", pm("tau0_w"));
-    println!("  nu~ (weighted fit)  {}", pm("nu_tilde_w"));
-    println!("  c (weighted fit)    {}", pm("c_w"));
-    println!("  tau_int             {}  t*", pm("tau_int"));
-    println!("  nu~ (tau_int)       {}", pm("nu_tilde_int"));
-    println!("  c (integral)        {}", pm("c_int"));
-    println!("  estimator           {}: c {}", v["estimator"].as_str().unwrap_or("?"), pm("c_estimator"));
-    if v.get("mode_correlation_c").is_some() {
+    for e in Estimator::ALL {
+        let cols = e.columns();
         println!(
-            "  single mode x       c {}  (pooled / single error {:.3}; x-y correlation of c {:.3})",
-            pm("c_x"),
-            f("c_err") / f("c_x_err"),
-            f("mode_correlation_c")
+            "  {:<9} nu~ {}  c {}  nu~' {}{}",
+            e.name(),
+            pm(cols.nu_tilde),
+            pm(cols.c),
+            pm(cols.nu_tilde_prime),
+            if e.name() == route { "  (the route)" } else { "" }
         );
     }
-    println!("  nu~' = c nu~        {}", pm("nu_tilde_prime"));
-    println!("  nu~' (raw C(0))     {}", pm("nu_tilde_prime_raw"));
+    if v.get("mode_correlation_c_paper").is_some() {
+        println!(
+            "  single mode x       c (paper) {}  (pooled / single error {:.3}; x-y correlation of c {:.3})",
+            pm("c_paper_x"),
+            f("c_paper_err") / f("c_paper_x_err"),
+            f("mode_correlation_c_paper")
+        );
+    }
     println!("  T_g / T0            {:.5} +- {:.5}", f("temperature_mean"), f("temperature_mean_err"));
     println!(
         "  N / N_c             {:.3}{}",

@@ -5,7 +5,7 @@
 //! either concatenated (one object per line, `analyze ... --json >> points.json`)
 //! or as a JSON array of such objects; hand-written points need only
 //! `engine`, `alpha`, `n`, `nu_tilde`, `nu_tilde_err`, `nu_tilde_prime`,
-//! `nu_tilde_prime_err` (optional: `density`, `cov_nu_tilde_nu_tilde_prime`,
+//! `nu_tilde_prime_err` (optional: `density`, `cov_nu_tilde_nu_tilde_prime`, `estimator`,
 //! `normalization`, `fit_window`, `modes`, DSMC `f`, `dt`, `collisions_scheme`,
 //! `cells`, at top level or inside `params`). Or Parquet tables of fits with
 //! columns of the same names, one row per point.
@@ -14,6 +14,13 @@
 //! 1/N line: engine, alpha, density, normalisation, fit window, modes and,
 //! for DSMC, f, dt and the collision scheme (the cell count grows with N; the
 //! particles per cell N/m_c are reported per point).
+//!
+//! The route: by default the plain columns, which hold the route each
+//! point's `estimator` records (so the result is the one `run`, `results`
+//! and the extrapolations table give); `--amplitude ROUTE` reads that
+//! route's suffixed columns instead (`c_paper`, `nu_tilde_weighted`, ...).
+//! Points of an older granflux (the paper's route under the plain names)
+//! are read through `granflux_analysis::report::upgrade_layout`.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -24,6 +31,8 @@ use arrow::compute::cast;
 use arrow::datatypes::DataType;
 use granflux_analysis::extrapolate::{Extrapolation, LineFit, SizePoint, extrapolate};
 use granflux_analysis::jackknife::Estimate;
+use granflux_analysis::pipeline::{Estimator, RouteColumns};
+use granflux_analysis::report::upgrade_layout;
 use granflux_analysis::theory::{self, Sonine};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Map, Value, json};
@@ -31,19 +40,30 @@ use serde_json::{Map, Value, json};
 use crate::usage::usage;
 use granflux_analysis::report::NEAR_CRITICAL;
 
-/// Which c enters nu~' = c nu~.
+/// A route from C_perp to nu~, c and nu~' (`granflux_analysis::pipeline::Estimator`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub(crate) enum AmplitudeArg {
-    /// c from the fitted C(0) (the paper's definition).
-    Fit,
-    /// c from the raw C(0) at lag 0.
+    /// The paper's: tau0 and C(0) from the exponential fit (`fit` is read as the same).
+    #[value(alias = "fit")]
+    Paper,
+    /// tau0 from the fit, c from the raw C(0) at lag 0.
     Raw,
-    /// The integral route: nu~ and c from the integrated correlation time
-    /// and the raw C(0) (`nu_tilde_int`, `nu_tilde_prime_int`).
+    /// nu~ and c from the integrated correlation time and the raw C(0).
     Integral,
-    /// The weighted route: nu~ from the inverse-variance weighted fit's
-    /// tau0, c from the raw C(0) (`nu_tilde_w`, `nu_tilde_prime_w`).
+    /// tau0 from the inverse-variance weighted fit, c from the raw C(0).
     Weighted,
+}
+
+impl AmplitudeArg {
+    /// The analysis's route.
+    pub(crate) fn estimator(self) -> Estimator {
+        match self {
+            AmplitudeArg::Paper => Estimator::Paper,
+            AmplitudeArg::Raw => Estimator::Raw,
+            AmplitudeArg::Integral => Estimator::Integral,
+            AmplitudeArg::Weighted => Estimator::Weighted,
+        }
+    }
 }
 
 /// Arguments of `granflux extrapolate`.
@@ -52,11 +72,11 @@ pub(crate) struct ExtrapolateArgs {
     /// Points: JSON (`analyze --json` lines, or an array) or Parquet tables of fits.
     #[arg(required = true)]
     files: Vec<PathBuf>,
-    /// Which route to extrapolate: fit (c from the fitted C(0), the paper's), raw (from the raw C(0)),
-    /// integral (nu~ and c from the integrated correlation time) or weighted (nu~ from the weighted fit,
-    /// c from the raw C(0)).
-    #[arg(long, value_enum, default_value = "fit")]
-    amplitude: AmplitudeArg,
+    /// Which route to extrapolate (default: the one each point records in `estimator`, the plain
+    /// columns): paper (tau0 and C(0) fitted), raw (raw C(0)), integral (integrated correlation time)
+    /// or weighted (tau0 of the weighted fit, raw C(0)).
+    #[arg(long, value_enum)]
+    amplitude: Option<AmplitudeArg>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -99,7 +119,17 @@ fn as_text(v: &Value) -> String {
     v.as_str().map_or_else(|| v.to_string(), str::to_string)
 }
 
-fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -> anyhow::Result<Point> {
+fn point_of(obj: &Map<String, Value>, source: String, amplitude: Option<AmplitudeArg>) -> anyhow::Result<Point> {
+    // An analysis of an older granflux: its columns renamed to the current layout.
+    let upgraded;
+    let obj = if obj.contains_key("estimator") && !obj.contains_key("layout") {
+        let mut o = obj.clone();
+        upgrade_layout(&mut o);
+        upgraded = o;
+        &upgraded
+    } else {
+        obj
+    };
     let number = |key: &str| -> anyhow::Result<f64> {
         let v = lookup(obj, key).ok_or_else(|| usage(format!("{source}: field `{key}` is missing")))?;
         let x = as_number(v).ok_or_else(|| usage(format!("{source}: field `{key}` = {v} is not a number")))?;
@@ -119,11 +149,12 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
     if n < 2.0 {
         return Err(usage(format!("{source}: field `n` = {n}: must be at least 2")));
     }
-    let (nu_key, nup_key, cov_key, c_key) = match amplitude {
-        AmplitudeArg::Fit => ("nu_tilde", "nu_tilde_prime", "cov_nu_tilde_nu_tilde_prime", "c"),
-        AmplitudeArg::Raw => ("nu_tilde", "nu_tilde_prime_raw", "cov_nu_tilde_nu_tilde_prime_raw", "c_raw"),
-        AmplitudeArg::Integral => ("nu_tilde_int", "nu_tilde_prime_int", "cov_nu_tilde_nu_tilde_prime_int", "c_int"),
-        AmplitudeArg::Weighted => ("nu_tilde_w", "nu_tilde_prime_w", "cov_nu_tilde_nu_tilde_prime_w", "c_w"),
+    let cols = amplitude.map_or(RouteColumns::CHOSEN, |a| a.estimator().columns());
+    let (nu_key, nup_key, cov_key, c_key) = (cols.nu_tilde, cols.nu_tilde_prime, cols.cov, cols.c);
+    // The route of the numbers read: the one asked for, or the one the point records.
+    let route = match amplitude {
+        Some(a) => a.estimator().name().to_string(),
+        None => lookup(obj, "estimator").map_or_else(|| "as given".to_string(), as_text),
     };
     let estimate = |key: &str| -> anyhow::Result<Estimate> {
         let err_key = format!("{key}_err");
@@ -140,6 +171,7 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
         cov: optional(cov_key),
     };
     let mut group = BTreeMap::new();
+    group.insert("route", route);
     group.insert("engine", engine.clone());
     group.insert("alpha", alpha.to_string());
     let density = optional("density");
@@ -174,7 +206,7 @@ fn point_of(obj: &Map<String, Value>, source: String, amplitude: AmplitudeArg) -
     })
 }
 
-pub(crate) fn read_json(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<Vec<Point>> {
+pub(crate) fn read_json(path: &Path, amplitude: Option<AmplitudeArg>) -> anyhow::Result<Vec<Point>> {
     let text = std::fs::read_to_string(path).map_err(|e| usage(format!("{}: cannot read ({e})", path.display())))?;
     let mut points = Vec::new();
     let stream = serde_json::Deserializer::from_str(&text).into_iter::<Value>();
@@ -196,16 +228,30 @@ pub(crate) fn read_json(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<
     Ok(points)
 }
 
-pub(crate) fn read_parquet(path: &Path, amplitude: AmplitudeArg) -> anyhow::Result<Vec<Point>> {
+pub(crate) fn read_parquet(path: &Path, amplitude: Option<AmplitudeArg>) -> anyhow::Result<Vec<Point>> {
     let bad = |e: &dyn std::fmt::Display| usage(format!("{}: cannot read as Parquet ({e})", path.display()));
     let file = File::open(path).map_err(|e| bad(&e))?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| bad(&e))?.build().map_err(|e| bad(&e))?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| bad(&e))?;
+    // Tables of schema 3 on hold the current layout (tables carry no
+    // `layout` column); older ones are upgraded row by row in `point_of`.
+    let current = builder
+        .schema()
+        .metadata()
+        .get("granflux.schema_version")
+        .and_then(|v| v.parse::<u32>().ok())
+        .is_none_or(|v| v >= 3);
+    let reader = builder.build().map_err(|e| bad(&e))?;
     let mut points = Vec::new();
     let mut row0 = 0;
     for batch in reader {
         let batch = batch.map_err(|e| bad(&e))?;
         let schema = batch.schema();
         let mut rows: Vec<Map<String, Value>> = vec![Map::new(); batch.num_rows()];
+        if current {
+            for row in &mut rows {
+                row.insert("layout".into(), json!(granflux_analysis::report::LAYOUT));
+            }
+        }
         for (field, column) in schema.fields().iter().zip(batch.columns()) {
             let numeric = matches!(
                 column.data_type(),
@@ -383,12 +429,7 @@ pub(crate) fn run(args: ExtrapolateArgs) -> anyhow::Result<()> {
             series_json(s, control)
         })
         .collect();
-    let amplitude = match args.amplitude {
-        AmplitudeArg::Fit => "fit",
-        AmplitudeArg::Raw => "raw",
-        AmplitudeArg::Integral => "integral",
-        AmplitudeArg::Weighted => "weighted",
-    };
+    let amplitude = args.amplitude.map_or("recorded", |a| a.estimator().name());
     for v in &values {
         for w in v["warnings"].as_array().into_iter().flatten() {
             eprintln!("warning: {}", w.as_str().unwrap_or_default());
@@ -404,7 +445,12 @@ pub(crate) fn run(args: ExtrapolateArgs) -> anyhow::Result<()> {
 
 fn print_table(values: &[Value], amplitude: &str) {
     let f = |v: &Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-    println!("N -> infinity (weighted least squares in 1/N; nu~' with c from the {amplitude} C(0))");
+    let route = if amplitude == "recorded" {
+        "the route each point records".to_string()
+    } else {
+        format!("the {amplitude} route")
+    };
+    println!("N -> infinity (weighted least squares in 1/N; nu~, c and nu~' by {route})");
     for v in values {
         let key: Vec<String> = v["series"]
             .as_object()

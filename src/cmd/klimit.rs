@@ -25,9 +25,10 @@ pub(crate) struct KlimitArgs {
     /// Points with k~^2 above this are left out (units of k~^2 = (|k| lambda0)^2).
     #[arg(long, default_value_t = granflux_analysis::klimit::DEFAULT_K2_MAX)]
     k2_max: f64,
-    /// Which route: weighted (the default), raw, fit (the paper's) or integral.
-    #[arg(long, value_enum, default_value = "weighted")]
-    amplitude: AmplitudeArg,
+    /// Which route (default: the one each point records in `estimator`, the plain columns):
+    /// weighted, raw, paper or integral.
+    #[arg(long, value_enum)]
+    amplitude: Option<AmplitudeArg>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -90,7 +91,7 @@ pub(crate) fn run(args: KlimitArgs) -> anyhow::Result<()> {
             .collect();
         out.push(json!({
             "series": series,
-            "route": format!("{:?}", args.amplitude).to_lowercase(),
+            "route": key.iter().find(|(k, _)| *k == "route").map(|(_, v)| v.clone()),
             "points": used,
             "c_inf": limit_json(&c),
             "nu_tilde_inf": limit_json(&nu),

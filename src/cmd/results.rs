@@ -13,7 +13,7 @@ use arrow::array::{
 };
 use granflux_analysis::klimit::{KLimit, KPoint, k_limit};
 use granflux_analysis::kspectrum::DEFAULT_K2_MAX;
-use granflux_analysis::pipeline::Estimator;
+use granflux_analysis::pipeline::{Estimator, RouteColumns};
 use granflux_coordinator::{
     DB_FILE, PointRow, Store, SweepId, SweepRow, TableContext, build_table_with, schema_versions,
 };
@@ -284,18 +284,23 @@ pub(crate) fn print_results(points: &[Row], extrapolations: &[Row]) {
             text(r, "f"),
             text(r, "cells"),
             text(r, "n_runs"),
-            pm(r, "nu_tilde_estimator"),
+            pm(r, "nu_tilde"),
             fixed(r, "nu_tilde_theory", 4),
-            pm(r, "c_estimator"),
             pm(r, "c"),
+            pm(r, "c_paper"),
             fixed(r, "c_theory", 4),
             pm(r, "temperature_mean"),
             fixed(r, "n_over_n_critical", 2),
         );
     }
+    let mut routes: Vec<&str> = points.iter().filter_map(|r| r.get("estimator").and_then(Value::as_str)).collect();
+    routes.sort_unstable();
+    routes.dedup();
+    let routes = if routes.is_empty() { "the sweep's".to_string() } else { format!("the {}", routes.join(", ")) };
     println!(
-        "  (nu~, c: by the points' estimator, the one each extrapolation names; c paper: the fitted C(0), eq. 2.11; \
-         nu~ th: kinetic theory, standard Sonine; c th: coloured-noise theory; N/N_c: size over the shear-stability limit)"
+        "  (nu~, c: by {routes} route, the columns nu_tilde and c, the one each extrapolation names; c paper: the \
+         fitted C(0), eq. 2.11, column c_paper; nu~ th: kinetic theory, standard Sonine; c th: coloured-noise theory; \
+         N/N_c: size over the shear-stability limit)"
     );
     println!("extrapolations (N -> infinity):");
     if extrapolations.is_empty() {
@@ -335,7 +340,7 @@ pub(crate) fn print_results(points: &[Row], extrapolations: &[Row]) {
 /// The route a `shells` row was analysed by (none without an analysis;
 /// "" is the paper's, as older records read).
 fn route_of(row: &Row) -> Option<Estimator> {
-    row.get("estimator").and_then(Value::as_str).and_then(|e| Estimator::parse(if e.is_empty() { "fit" } else { e }))
+    row.get("estimator").and_then(Value::as_str).and_then(|e| Estimator::parse(if e.is_empty() { "paper" } else { e }))
 }
 
 /// One series of the k -> 0 limit: the `shells` rows of one group (N
@@ -358,9 +363,10 @@ fn k_series(shells: &[Row]) -> Vec<KSeries<'_>> {
     out
 }
 
-/// The three quantities of a k -> 0 limit: (name, column of the route).
-fn k_quantities(route: Estimator) -> [(&'static str, &'static str); 3] {
-    let c = route.columns();
+/// The three quantities of a k -> 0 limit: (name, column), the plain
+/// columns, which hold the route of the row's `estimator`.
+fn k_quantities() -> [(&'static str, &'static str); 3] {
+    let c = RouteColumns::CHOSEN;
     [("c", c.c), ("nu_tilde", c.nu_tilde), ("nu_tilde_prime", c.nu_tilde_prime)]
 }
 
@@ -385,7 +391,7 @@ impl KSeries<'_> {
         out.insert("group_key".into(), json!(self.group_key));
         out.insert("route".into(), json!(self.route.name()));
         out.insert("k2_max".into(), json!(k2_max));
-        for (name, column) in k_quantities(self.route) {
+        for (name, column) in k_quantities() {
             let v = match self.limit(column, k2_max) {
                 Ok(l) => crate::cmd::klimit::limit_json(&l),
                 Err(why) => json!({ "error": why }),
@@ -406,7 +412,7 @@ fn print_shells(shells: &[Row], series: &[KSeries<'_>], k2_max: f64) {
     );
     for r in shells {
         let route = route_of(r);
-        let cols = route.map(|e| e.columns());
+        let cols = route.map(|_| RouteColumns::CHOSEN);
         println!(
             "  {:<5} {:>5} {:>6} {:>5} {:>7} {:>8} {:>4} {:>16} {:>16} {:>8}",
             text(r, "engine"),
@@ -424,7 +430,7 @@ fn print_shells(shells: &[Row], series: &[KSeries<'_>], k2_max: f64) {
     println!("k -> 0 limits (points with k~^2 <= {k2_max}; value +- statistical +- model error, the form chosen):");
     for s in series {
         println!("  {} (route {})", s.group_key, s.route.name());
-        for (name, column) in k_quantities(s.route) {
+        for (name, column) in k_quantities() {
             match s.limit(column, k2_max) {
                 Ok(l) => println!(
                     "    {:<18} {:.5} +- {:.5} +- {:.5} (total {:.5}; {}{}, {} points)",

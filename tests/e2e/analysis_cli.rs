@@ -174,18 +174,21 @@ fn analyze_recovers_synthetic_parameters_and_writes_the_correlation() {
     // hold for the pooled C as well.
     assert_eq!(v["modes"], "both");
     assert_eq!(v["estimator"], "weighted");
-    assert_eq!(v["c_estimator"], v["c_w"]);
+    assert_eq!((&v["c"], &v["c_err"]), (&v["c_weighted"], &v["c_weighted_err"]));
+    assert_eq!(v["nu_tilde_prime"], v["nu_tilde_prime_weighted"]);
     assert_eq!(v["fit_window"], "0.8:0.2");
     let f = |k: &str| v[k].as_f64().unwrap();
     let k2 = (2.0 * std::f64::consts::PI / 10f64.sqrt()).powi(2);
     for (key, truth) in [
         ("tau0", 1.5),
-        ("tau0_w", 1.5),
+        ("tau0_weighted", 1.5),
         ("c", 1.0),
+        ("c_paper", 1.0),
         ("c_raw", 1.0),
-        ("c_w", 1.0),
+        ("c_weighted", 1.0),
         ("nu_tilde", 1.0 / (1.5 * k2)),
-        ("nu_tilde_w", 1.0 / (1.5 * k2)),
+        ("nu_tilde_paper", 1.0 / (1.5 * k2)),
+        ("nu_tilde_weighted", 1.0 / (1.5 * k2)),
     ] {
         let (x, e) = (f(key), f(&format!("{key}_err")));
         assert!(e > 0.0 && e < 0.1 * truth, "{key} error {e}");
@@ -246,8 +249,9 @@ fn analyze_single_run_uses_block_jackknife() {
     assert!((tau0 - 1.0).abs() < 4.0 * err && err < 0.05, "{tau0} +- {err}");
 }
 
-/// `--modes x` is the paper's single mode, recorded; the estimator named by
-/// `--estimator` is reported as `c_estimator` next to the paper's `c`; the
+/// `--modes x` is the paper's single mode, recorded; the route named by
+/// `--estimator` is reported under the plain `c`, every route under its own
+/// suffix (`c_paper`, `c_integral`, ...); the
 /// pooled analysis carries each mode alone, and the x mode alone equals the
 /// `--modes x` analysis of the same files (same lag sums, same groups).
 #[test]
@@ -262,9 +266,10 @@ fn analyze_modes_and_estimator_are_recorded() {
     let single = json_of(&granflux(&args));
     assert_eq!((both["modes"].as_str(), single["modes"].as_str()), (Some("both"), Some("x")));
     assert_eq!(both["estimator"], "integral");
-    assert_eq!(both["c_estimator"], both["c_int"]);
-    assert!(single.get("mode_correlation_c").is_none());
-    for k in ["c", "c_raw", "c_int", "nu_tilde"] {
+    assert_eq!(both["c"], both["c_integral"]);
+    assert_eq!(both["nu_tilde"], both["nu_tilde_integral"]);
+    assert!(single.get("mode_correlation_c_paper").is_none());
+    for k in ["c_paper", "c_raw", "c_integral", "nu_tilde_paper"] {
         let (a, b) = (both[format!("{k}_x")].as_f64().unwrap(), single[k].as_f64().unwrap());
         assert!((a - b).abs() <= 1e-10 * b.abs(), "{k}: {a} vs {b}");
     }

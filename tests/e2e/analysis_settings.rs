@@ -34,6 +34,75 @@ fn run_sweep(dir: &Path, name: &str, settings: &str) -> (Value, Value) {
     (lines[0].clone(), lines.last().unwrap().clone())
 }
 
+/// Pulls the points and extrapolations tables of sweep `id` and checks that
+/// `granflux extrapolate` through the points table reproduces the
+/// extrapolations table: through the plain columns (its default, the
+/// route the points record) the plain c_inf, nu~_inf and nu~'_inf, and
+/// through each route's suffixed columns (`--amplitude`) that route's
+/// c_inf and nu~_inf. Both sides run `analysis::extrapolate` on the same
+/// numbers (Parquet and JSON carry f64 exactly), so they agree to rounding.
+fn extrapolations_follow_the_points_table(dir: &Path, id: &str, route: &str) {
+    let data = dir.join("data");
+    let pull = |table: &str| {
+        let path = dir.join(format!("{table}-{id}.parquet"));
+        let out =
+            run(&["pull", id, "--data", data.to_str().unwrap(), "--table", table, "--out", path.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        path
+    };
+    let (points, extrapolations) = (pull("points"), pull("extrapolations"));
+    use arrow::array::Array;
+    // The extrapolations table's numeric columns, row by row.
+    let file = std::fs::File::open(&extrapolations).unwrap();
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
+    let mut table: Vec<std::collections::BTreeMap<String, f64>> = Vec::new();
+    for batch in reader {
+        let batch = batch.unwrap();
+        let mut rows = vec![std::collections::BTreeMap::new(); batch.num_rows()];
+        for (field, column) in batch.schema().fields().iter().zip(batch.columns()) {
+            let Ok(c) = arrow::compute::cast(column, &arrow::datatypes::DataType::Float64) else { continue };
+            let c = c.as_any().downcast_ref::<arrow::array::Float64Array>().unwrap();
+            for (r, row) in rows.iter_mut().enumerate() {
+                row.insert(field.name().clone(), if c.is_valid(r) { c.value(r) } else { f64::NAN });
+            }
+        }
+        table.extend(rows);
+    }
+    assert_eq!(table.len(), 2, "two alpha groups");
+    let cell = |row: &std::collections::BTreeMap<String, f64>, col: &str| -> f64 {
+        *row.get(col).unwrap_or_else(|| panic!("no column {col}"))
+    };
+    let close = |a: f64, b: f64, what: &str| assert!((a - b).abs() <= 1e-9 * b.abs(), "{what}: {a} vs {b}");
+    let extrapolate = |amplitude: Option<&str>| -> Vec<Value> {
+        let mut args = vec!["extrapolate", points.to_str().unwrap(), "--json"];
+        args.extend(amplitude.map(|a| ["--amplitude", a]).into_iter().flatten());
+        let out = run(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        v["series"].as_array().unwrap().clone()
+    };
+    let by_alpha = |series: &[Value], alpha: f64| {
+        series.iter().find(|s| s["series"]["alpha"].as_f64() == Some(alpha)).unwrap().clone()
+    };
+    // The default: the plain columns, the recorded route.
+    let plain = extrapolate(None);
+    for row in &table {
+        let s = by_alpha(&plain, cell(row, "alpha"));
+        assert_eq!(s["series"]["route"], route, "{s}");
+        for q in ["c_inf", "nu_tilde_inf", "nu_tilde_prime_inf"] {
+            close(s[q].as_f64().unwrap(), cell(row, q), q);
+        }
+    }
+    for r in ["paper", "raw", "weighted", "integral"] {
+        let series = extrapolate(Some(r));
+        for row in &table {
+            let s = by_alpha(&series, cell(row, "alpha"));
+            close(s["c_inf"].as_f64().unwrap(), cell(row, &format!("c_inf_{r}")), &format!("c_inf_{r}"));
+            close(s["nu_tilde_inf"].as_f64().unwrap(), cell(row, &format!("nu_tilde_inf_{r}")), r);
+        }
+    }
+}
+
 fn f(v: &Value, k: &str) -> f64 {
     v[k].as_f64().unwrap_or_else(|| panic!("{k} missing in {v}"))
 }
@@ -56,7 +125,9 @@ fn settings_are_recorded_and_changing_them_reanalyses_stored_runs() {
         assert_eq!(p["estimator"], "weighted", "{p}");
         assert_eq!(p["fit_window"], "0.8:0.2", "{p}");
         // The single-mode comparison is in the table beside the pooled value.
-        assert!(f(p, "c_x_err") > 0.0 && f(p, "mode_correlation_c").abs() <= 1.0, "{p}");
+        assert!(f(p, "c_paper_x_err") > 0.0 && f(p, "mode_correlation_c_paper").abs() <= 1.0, "{p}");
+        // The plain columns are the chosen route's.
+        assert_eq!((f(p, "c"), f(p, "nu_tilde")), (f(p, "c_weighted"), f(p, "nu_tilde_weighted")), "{p}");
     }
     let extrapolations = rows(&both, "extrapolations");
     assert_eq!(extrapolations.len(), 2, "two alpha groups");
@@ -75,6 +146,7 @@ fn settings_are_recorded_and_changing_them_reanalyses_stored_runs() {
     assert_eq!(f(inelastic, "c_inf_elastic_control"), f(elastic, "c_inf"));
     assert_eq!(f(inelastic, "c_inf_paper_elastic_control"), f(elastic, "c_inf_paper"));
     assert!(elastic["c_inf_elastic_control"].is_null());
+    extrapolations_follow_the_points_table(dir.path(), &both["sweep_id"].to_string(), "weighted");
 
     // The paper's single mode and another estimator: nothing is simulated.
     let (first, single) = run_sweep(dir.path(), "single", "modes = \"x\"\nestimator = \"integral\"\n");
@@ -87,14 +159,16 @@ fn settings_are_recorded_and_changing_them_reanalyses_stored_runs() {
         assert_eq!(p["alpha"], q["alpha"]);
         // The x-only analysis of the same runs is exactly the x mode of the
         // pooled analysis's comparison (same runs, same groups, same code).
-        for k in ["c", "c_raw", "c_int", "nu_tilde"] {
+        for k in ["c_paper", "c_raw", "c_integral", "nu_tilde_paper"] {
             let (x, x_in_both) = (f(p, k), f(q, &format!("{k}_x")));
             assert!((x - x_in_both).abs() <= 1e-10 * x.abs(), "{k}: {x} vs {x_in_both}");
             let (e, e_in_both) = (f(p, &format!("{k}_err")), f(q, &format!("{k}_x_err")));
             assert!((e - e_in_both).abs() <= 1e-8 * e, "{k} error: {e} vs {e_in_both}");
         }
         // No comparison for a single mode.
-        assert!(p["mode_correlation_c"].is_null(), "{p}");
+        assert!(p["mode_correlation_c_paper"].is_null(), "{p}");
+        // The plain columns hold the chosen route.
+        assert_eq!((f(p, "c"), f(p, "c_err")), (f(p, "c_integral"), f(p, "c_integral_err")));
     }
     for x in rows(&single, "extrapolations") {
         assert_eq!(x["estimator"], "integral");
@@ -102,6 +176,7 @@ fn settings_are_recorded_and_changing_them_reanalyses_stored_runs() {
         assert_eq!(f(&x, "c_inf"), f(&x, "c_inf_integral"));
         assert_ne!(f(&x, "c_inf"), f(&x, "c_inf_paper"), "a different route: {x}");
     }
+    extrapolations_follow_the_points_table(dir.path(), &single["sweep_id"].to_string(), "integral");
 }
 
 #[test]

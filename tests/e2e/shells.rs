@@ -101,7 +101,8 @@ fn a_sweep_serves_one_row_per_point_and_shell() {
         let k1_sq = 4.0 * std::f64::consts::PI.powi(2) / (n * 0.01);
         assert!((t["k_tilde_sq"][r] - s * k1_sq).abs() < 1e-9 * k1_sq * s, "row {r}");
         assert!((t["n_equivalent"][r] - n / s).abs() < 1e-9);
-        assert!(t["c_w"][r].is_finite() && t["c_w_err"][r] > 0.0, "c_w of shell {s} at N = {n}");
+        assert!(t["c"][r].is_finite() && t["c_err"][r] > 0.0, "c of shell {s} at N = {n}");
+        assert_eq!((t["c"][r], t["c_err"][r]), (t["c_weighted"][r], t["c_weighted_err"][r]), "the sweep's route");
     }
     let mut shells: Vec<u32> = t["shell"].iter().map(|&s| s as u32).collect();
     shells.sort_unstable();
