@@ -15,6 +15,11 @@ and a refit without the near-critical points, N / N_c >= 0.8),
 OUT/points.md, OUT/study.md (CPU time to a given statistical error and the
 offset from MD per setting) and OUT/runtime_error.png.
 
+The plain columns it reads (`nu_tilde`, `c`, `nu_tilde_prime`, `c_inf`) are
+the sweep's route (the tables' `estimator`); the log's numbers are the
+paper's route, so analyse the sweep with `estimator = "paper"` (a
+resubmission with that setting reuses every run) to reproduce them.
+
 Statistical error per CPU second, two ways:
   (a) the jackknife over the R runs of a point (points table): with R = 4
       the error of the error is ~35%, so a CPU estimate from it is good to
