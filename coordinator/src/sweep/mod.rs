@@ -69,13 +69,23 @@
 use std::collections::BTreeSet;
 
 use granflux_analysis::fit::FitWindow;
-use granflux_analysis::pipeline::{Estimator, Modes};
 use granflux_engine::dsmc::CollisionScheme;
 use granflux_format::{DsmcParams, EngineChoice, EngineKind, RunSpec};
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
 use crate::CoordinatorError;
-use crate::target::{Goal, Quantity, Target};
+use crate::target::Target;
+
+mod group;
+mod seeds;
+mod settings;
+mod targets;
+
+pub(crate) use group::GroupKey;
+pub(crate) use seeds::{canonical, job_seed};
+pub(crate) use settings::AnalysisSettings;
+use settings::settings;
+use targets::{TargetFile, check_target};
 
 /// Largest number of jobs one sweep may expand to.
 pub(crate) const MAX_JOBS: u64 = 100_000;
@@ -128,133 +138,6 @@ struct SweepFile {
     scan: Vec<ScanFile>,
 }
 
-/// How a sweep's points are analysed (issue 14). Not part of any job's
-/// identity: changing it re-analyses stored runs, never re-simulates.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AnalysisSettings {
-    /// Modes pooled.
-    pub modes: Modes,
-    /// Route to c_inf (all routes are computed and stored).
-    pub estimator: Estimator,
-    /// Fit window.
-    pub window: FitWindow,
-    /// The cutoff in k~^2 of the k -> 0 limit (`analysis::klimit`).
-    pub k2_max: f64,
-}
-
-impl Default for AnalysisSettings {
-    /// Both modes, the weighted estimator (raw C(0), weighted-fit tau0),
-    /// window 0.8:0.2, k~^2 <= 12 in the k -> 0 limit.
-    fn default() -> Self {
-        AnalysisSettings {
-            modes: Modes::default(),
-            estimator: Estimator::default(),
-            window: FitWindow::default(),
-            k2_max: granflux_analysis::klimit::DEFAULT_K2_MAX,
-        }
-    }
-}
-
-impl AnalysisSettings {
-    /// What points stored before the settings existed were analysed with:
-    /// the x mode only, the fitted C(0), window 0.8:0.2.
-    pub fn legacy() -> Self {
-        AnalysisSettings { modes: Modes::X, estimator: Estimator::Paper, ..AnalysisSettings::default() }
-    }
-
-    /// JSON as stored with a point: `{"modes", "estimator", "fit_window"}`
-    /// or `"fit_lags"` (the sweep file's spelling).
-    pub fn to_json(self) -> String {
-        let (fit_window, fit_lags) = match self.window {
-            FitWindow::Fractions { upper, lower } => (Some(format!("{upper}:{lower}")), None),
-            FitWindow::Lags { start, end } => (None, Some(format!("{start}:{end}"))),
-        };
-        let record = SettingsRecord {
-            modes: Some(self.modes.name().to_string()),
-            estimator: Some(self.estimator.name().to_string()),
-            fit_window,
-            fit_lags,
-            k2_max: Some(self.k2_max).filter(|k| *k != granflux_analysis::klimit::DEFAULT_K2_MAX),
-        };
-        serde_json::to_string(&record).expect("settings serialise")
-    }
-
-    /// Inverse of [`AnalysisSettings::to_json`]; `source` names the origin in errors.
-    pub fn from_json(text: &str, source: &str) -> Result<Self, CoordinatorError> {
-        let r: SettingsRecord =
-            serde_json::from_str(text).map_err(|e| CoordinatorError::Storage(format!("{source}: {e}")))?;
-        settings(source, r.modes, r.estimator, (r.fit_window, r.fit_lags), r.k2_max)
-    }
-}
-
-/// [`AnalysisSettings`] as stored: the sweep file's keys, as text.
-#[derive(Serialize, Deserialize)]
-struct SettingsRecord {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    modes: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    estimator: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    fit_window: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    fit_lags: Option<String>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    k2_max: Option<f64>,
-}
-
-fn pair(text: &str) -> Option<(f64, f64)> {
-    let (a, b) = text.split_once(':')?;
-    Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
-}
-
-/// Validated settings from the sweep file's (or the store's) strings.
-fn settings(
-    source: &str,
-    modes: Option<String>,
-    estimator: Option<String>,
-    (fit_window, fit_lags): (Option<String>, Option<String>),
-    k2_max: Option<f64>,
-) -> Result<AnalysisSettings, CoordinatorError> {
-    let mut out = AnalysisSettings::default();
-    if let Some(m) = modes {
-        out.modes = Modes::parse(&m)
-            .ok_or_else(|| bad(source, "modes", format!("{m:?}"), &format!("must be {}", Modes::NAMES)))?;
-    }
-    if let Some(e) = estimator {
-        out.estimator = Estimator::parse(&e)
-            .ok_or_else(|| bad(source, "estimator", format!("{e:?}"), &format!("must be {}", Estimator::NAMES)))?;
-    }
-    match (fit_window, fit_lags) {
-        (Some(_), Some(_)) => {
-            return Err(bad(source, "fit_lags", "(given with fit_window)", "give fit_window or fit_lags, not both"));
-        }
-        (Some(w), None) => {
-            let allowed = "must be \"UPPER:LOWER\" fractions of C(0) with 0 < LOWER < UPPER <= 1 (e.g. \"0.8:0.2\")";
-            let (u, l) = pair(&w).ok_or_else(|| bad(source, "fit_window", format!("{w:?}"), allowed))?;
-            out.window =
-                FitWindow::fractions(u, l).map_err(|_| bad(source, "fit_window", format!("{w:?}"), allowed))?;
-        }
-        (None, Some(w)) => {
-            let allowed = "must be \"START:END\" lags in t* with 0 <= START < END (e.g. \"1.0:5.0\")";
-            let (a, b) = pair(&w).ok_or_else(|| bad(source, "fit_lags", format!("{w:?}"), allowed))?;
-            out.window = FitWindow::lags(a, b).map_err(|_| bad(source, "fit_lags", format!("{w:?}"), allowed))?;
-        }
-        (None, None) => {}
-    }
-    if let Some(k) = k2_max {
-        if !(k.is_finite() && k > 0.0 && k <= MAX_K2) {
-            return Err(bad(
-                source,
-                "k2_max",
-                k,
-                &format!("must be a number > 0 and at most {MAX_K2} (units of k~^2 = (|k| lambda0)^2)"),
-            ));
-        }
-        out.k2_max = k;
-    }
-    Ok(out)
-}
-
 fn default_density() -> f64 {
     0.01
 }
@@ -279,155 +162,6 @@ struct ScanFile {
     seeds: Option<u32>,
     target: Option<TargetFile>,
     tau: Option<f64>,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TargetFile {
-    quantity: String,
-    rel_error: Option<f64>,
-    abs_error: Option<f64>,
-    min_runs: Option<u32>,
-    max_runs: Option<u32>,
-}
-
-/// Default `min_runs` of a target.
-pub(crate) const DEFAULT_MIN_RUNS: u32 = 4;
-/// Default `max_runs` of a target.
-pub(crate) const DEFAULT_MAX_RUNS: u32 = 64;
-
-fn check_target(source: &str, key: &str, t: &TargetFile) -> Result<Target, CoordinatorError> {
-    let quantity = Quantity::parse(&t.quantity).ok_or_else(|| {
-        bad(
-            source,
-            &format!("{key}.quantity"),
-            format!("{:?}", t.quantity),
-            &format!("must be one of {}", Quantity::NAMES),
-        )
-    })?;
-    let goal = match (t.rel_error, t.abs_error) {
-        (Some(r), None) => {
-            if !(r.is_finite() && r > 0.0 && r < 1.0) {
-                return Err(bad(source, &format!("{key}.rel_error"), r, "must be in (0, 1)"));
-            }
-            Goal::Rel(r)
-        }
-        (None, Some(a)) => {
-            if !(a.is_finite() && a > 0.0) {
-                return Err(bad(source, &format!("{key}.abs_error"), a, "must be a finite number > 0"));
-            }
-            Goal::Abs(a)
-        }
-        (Some(_), Some(_)) => {
-            return Err(bad(source, key, "rel_error and abs_error", "give one of rel_error or abs_error, not both"));
-        }
-        (None, None) => return Err(bad(source, key, "(no error goal)", "give rel_error or abs_error")),
-    };
-    let min_runs = t.min_runs.unwrap_or(DEFAULT_MIN_RUNS);
-    let max_runs = t.max_runs.unwrap_or(DEFAULT_MAX_RUNS.max(min_runs));
-    if !(2..=MAX_SEEDS).contains(&min_runs) {
-        return Err(bad(
-            source,
-            &format!("{key}.min_runs"),
-            min_runs,
-            &format!("must be in [2, {MAX_SEEDS}] (the jackknife needs two runs)"),
-        ));
-    }
-    if !(min_runs..=MAX_SEEDS).contains(&max_runs) {
-        return Err(bad(
-            source,
-            &format!("{key}.max_runs"),
-            max_runs,
-            &format!("must be in [min_runs = {min_runs}, {MAX_SEEDS}]"),
-        ));
-    }
-    Ok(Target { quantity, goal, min_runs, max_runs })
-}
-
-/// What N -> infinity extrapolations group by: everything but N.
-#[derive(Debug, Clone, PartialEq)]
-pub struct GroupKey {
-    /// Method.
-    pub engine: EngineKind,
-    /// Restitution coefficient.
-    pub alpha: f64,
-    /// DSMC f.
-    pub f: Option<f64>,
-    /// DSMC cells per side, when given directly.
-    pub cells: Option<usize>,
-    /// DSMC target N~_c, when M is derived from it.
-    pub fictive_per_cell: Option<f64>,
-    /// DSMC time step.
-    pub dt: Option<f64>,
-    /// DSMC scheme.
-    pub scheme: Option<CollisionScheme>,
-}
-
-impl GroupKey {
-    /// Stable text form (stored in SQLite, shown to users).
-    pub fn text(&self) -> String {
-        let mut s = format!("engine={} alpha={}", self.engine, self.alpha);
-        if let Some(f) = self.f {
-            s.push_str(&format!(" f={f}"));
-        }
-        if let Some(c) = self.cells {
-            s.push_str(&format!(" cells={c}"));
-        }
-        if let Some(c) = self.fictive_per_cell {
-            s.push_str(&format!(" fictive_per_cell={c}"));
-        }
-        if let Some(dt) = self.dt {
-            s.push_str(&format!(" dt={dt}"));
-        }
-        if let Some(sc) = self.scheme {
-            s.push_str(&format!(" collisions={}", sc.as_str()));
-        }
-        s
-    }
-}
-
-impl std::str::FromStr for GroupKey {
-    type Err = CoordinatorError;
-
-    /// Reads the text [`GroupKey::text`] writes (from the store), so the
-    /// service works with the typed key and never picks the text apart.
-    fn from_str(text: &str) -> Result<Self, Self::Err> {
-        let bad = |what: &str| CoordinatorError::Storage(format!("group key {text:?}: {what}"));
-        let num = |k: &str, v: &str| v.parse::<f64>().map_err(|_| bad(&format!("{k} = {v:?} is not a number")));
-        let mut key = GroupKey {
-            engine: EngineKind::Md,
-            alpha: f64::NAN,
-            f: None,
-            cells: None,
-            fictive_per_cell: None,
-            dt: None,
-            scheme: None,
-        };
-        let (mut engine, mut alpha) = (false, false);
-        for field in text.split(' ') {
-            let (k, v) = field.split_once('=').ok_or_else(|| bad(&format!("{field:?} is not key=value")))?;
-            match k {
-                "engine" => {
-                    key.engine = v.parse().map_err(|_| bad(&format!("engine {v:?}")))?;
-                    engine = true;
-                }
-                "alpha" => {
-                    key.alpha = num(k, v)?;
-                    alpha = true;
-                }
-                "f" => key.f = Some(num(k, v)?),
-                "cells" => key.cells = Some(v.parse().map_err(|_| bad(&format!("cells = {v:?}")))?),
-                "fictive_per_cell" => key.fictive_per_cell = Some(num(k, v)?),
-                "dt" => key.dt = Some(num(k, v)?),
-                "collisions" => key.scheme = Some(v.parse().map_err(|_| bad(&format!("collisions = {v:?}")))?),
-                other => return Err(bad(&format!("unknown key {other:?}"))),
-            }
-        }
-        if !(engine && alpha) {
-            return Err(bad("needs engine and alpha"));
-        }
-        Ok(key)
-    }
 }
 
 /// One parameter point of a sweep: the run specification (its `seed` is
@@ -917,52 +651,10 @@ fn validate_point(source: &str, scan: usize, spec: &RunSpec, allow_unstable: boo
     Ok(())
 }
 
-/// Canonical text of a point (seed excluded): every parameter, shortest
-/// round-trip float formatting.
-pub(crate) fn canonical(spec: &RunSpec) -> String {
-    let mut s = format!(
-        "engine={} alpha={} n={} density={} tau={} sample_interval={} relax={}",
-        spec.engine.as_str(),
-        spec.alpha,
-        spec.n,
-        spec.density,
-        spec.tau,
-        spec.sample_interval,
-        spec.relax
-    );
-    if let Some(d) = spec.engine.dsmc() {
-        s.push_str(&format!(" f={} cells={} dt={} collisions={}", d.f, d.cells, d.dt, d.scheme.as_str()));
-    }
-    s
-}
-
-/// FNV-1a, 64 bit.
-fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
-
-/// SplitMix64 finaliser.
-fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// The seed of replica `replica` of a point (see the module docs).
-pub(crate) fn job_seed(sweep_seed: u64, spec: &RunSpec, replica: u32) -> u64 {
-    let text = format!("{} replica={replica}", canonical(spec));
-    splitmix64(sweep_seed ^ fnv1a64(text.as_bytes()))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use granflux_analysis::pipeline::{Estimator, Modes};
 
     const BASE: &str = r#"
 name = "t"
