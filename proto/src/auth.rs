@@ -74,12 +74,8 @@ impl Token {
     }
 
     fn matches(&self, presented: &[u8]) -> bool {
-        let mine = self.0.as_bytes();
         // Constant time in the content (the length is not secret).
-        if presented.len() != mine.len() {
-            return false;
-        }
-        presented.iter().zip(mine).fold(0u8, |acc, (a, b)| acc | (a ^ b)) == 0
+        crate::wire::same_secret(presented, self.0.as_bytes())
     }
 }
 

@@ -99,12 +99,11 @@ impl SampleDigest {
 /// Whether two secrets (or digests) are equal, in time that depends only
 /// on their lengths, never on where they first differ (a caller timing
 /// refusals learns nothing about a secret). Lengths are not secret.
+/// (`subtle`'s `ConstantTimeEq`, which also returns false for unequal
+/// lengths without looking at the bytes.)
 pub fn same_secret(a: &[u8], b: &[u8]) -> bool {
-    if a.len() != b.len() {
-        return false;
-    }
-    let diff = a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y));
-    std::hint::black_box(diff) == 0
+    use subtle::ConstantTimeEq;
+    bool::from(a.ct_eq(b))
 }
 
 /// Where a job sits in its sweep, carried with its specification.
