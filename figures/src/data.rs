@@ -104,6 +104,14 @@ fn numbers(batch: &RecordBatch, table: &str, column: &str) -> Result<Vec<Option<
     Ok((0..arr.len()).map(|i| arr.is_valid(i).then(|| arr.value(i)).filter(|v| v.is_finite())).collect())
 }
 
+/// A numeric column that older tables may lack: all `None` then.
+fn optional_numbers(batch: &RecordBatch, table: &str, column: &str) -> Result<Column, FiguresError> {
+    if batch.schema().column_with_name(column).is_none() {
+        return Ok(vec![None; batch.num_rows()]);
+    }
+    numbers(batch, table, column)
+}
+
 /// A text column, nulls `None`.
 fn texts(batch: &RecordBatch, table: &str, column: &str) -> Result<Vec<Option<String>>, FiguresError> {
     let col = batch
@@ -148,6 +156,9 @@ pub(crate) struct Point {
     pub(crate) nu_tilde: Option<(f64, f64)>,
     pub(crate) nu_tilde_prime: Option<(f64, f64)>,
     pub(crate) n_over_n_critical: Option<f64>,
+    /// The exponential fitted to C_perp (the paper's unweighted fit), where
+    /// the table has one.
+    pub(crate) fit: Option<ExpFitShown>,
     /// (lag in t*, C_perp, its error), in lag order.
     pub(crate) correlation: Vec<(f64, f64, f64)>,
     /// Each finished run's (tau, T_g).
@@ -163,6 +174,19 @@ impl Point {
     }
 }
 
+/// The exponential fitted to a point's C_perp, as a figure draws it.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct ExpFitShown {
+    /// Decay time (t*).
+    pub(crate) tau0: f64,
+    /// The fitted amplitude C0 (the curve is C0 e^{-tau / tau0}).
+    pub(crate) c0: f64,
+    /// The window as the analysis describes it (`0.8:0.2`, `lags 1:5 t*`).
+    pub(crate) window: String,
+    /// First and last lag of the window (t*).
+    pub(crate) lags: (f64, f64),
+}
+
 /// One group's N -> infinity fit.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Extrapolation {
@@ -173,6 +197,9 @@ pub(crate) struct Extrapolation {
     pub(crate) nu_tilde_prime: Option<(f64, f64, f64)>,
     pub(crate) c_inf: Option<(f64, f64)>,
     pub(crate) max_n_over_n_critical: Option<f64>,
+    /// The route the fit was made by (`weighted`, `fit`, ...), where the
+    /// table names it.
+    pub(crate) estimator: Option<String>,
 }
 
 /// One (point, shell) row of the `shells` table, with the numbers of the
@@ -222,6 +249,14 @@ impl Data {
             let (nu, nu_e) = (numbers(b, tb, "nu_tilde")?, numbers(b, tb, "nu_tilde_err")?);
             let (nup, nup_e) = (numbers(b, tb, "nu_tilde_prime")?, numbers(b, tb, "nu_tilde_prime_err")?);
             let ratio = numbers(b, tb, "n_over_n_critical")?;
+            let (tau0, c0_fit) = (optional_numbers(b, tb, "tau0")?, optional_numbers(b, tb, "c0_fit")?);
+            let (first_lag, last_lag) =
+                (optional_numbers(b, tb, "fit_first_lag_tau")?, optional_numbers(b, tb, "fit_last_lag_tau")?);
+            let window = if b.schema().column_with_name("fit_window").is_some() {
+                texts(b, tb, "fit_window")?
+            } else {
+                vec![None; b.num_rows()]
+            };
             for r in 0..b.num_rows() {
                 let (Some(id), Some(group_key), Some(alpha), Some(n)) = (id[r], key[r].clone(), alpha[r], n[r]) else {
                     continue;
@@ -251,6 +286,12 @@ impl Data {
                     nu_tilde: value_and_err(nu[r], nu_e[r]),
                     nu_tilde_prime: value_and_err(nup[r], nup_e[r]),
                     n_over_n_critical: ratio[r],
+                    fit: match (tau0[r], c0_fit[r], first_lag[r], last_lag[r]) {
+                        (Some(tau0), Some(c0), Some(a), Some(b)) if tau0 > 0.0 && c0 > 0.0 => {
+                            Some(ExpFitShown { tau0, c0, window: window[r].clone().unwrap_or_default(), lags: (a, b) })
+                        }
+                        _ => None,
+                    },
                     correlation: Vec::new(),
                     runs: Vec::new(),
                 });
@@ -315,6 +356,11 @@ impl Data {
             };
             let (nu, nup) = (fit("nu_tilde")?, fit("nu_tilde_prime")?);
             let (c, ce, near) = (col("c_inf")?, col("c_inf_err")?, col("max_n_over_n_critical")?);
+            let estimator = if b.schema().column_with_name("estimator").is_some() {
+                texts(b, tb, "estimator")?
+            } else {
+                vec![None; b.num_rows()]
+            };
             let triple = |(v, e, s): &(Column, Column, Column), r: usize| match (v[r], s[r]) {
                 (Some(v), Some(s)) => Some((v, e[r].unwrap_or(0.0), s)),
                 _ => None,
@@ -331,6 +377,7 @@ impl Data {
                     nu_tilde_prime: triple(&nup, r),
                     c_inf: value_and_err(c[r], ce[r]),
                     max_n_over_n_critical: near[r],
+                    estimator: estimator[r].clone().filter(|e| !e.is_empty()),
                 });
             }
         }

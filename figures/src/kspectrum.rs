@@ -107,9 +107,10 @@ fn spectra(data: &Data) -> Vec<Spectrum<'_>> {
         .collect()
 }
 
-/// "1.175 ± 0.051 (quadratic)": the value and its total error, the form.
+/// "1.1750 ± 0.0510": the value and its total error (the form chosen is
+/// `results`' and `klimit`'s to name; the figure says how it was chosen).
 fn limit_text(l: &KLimit) -> String {
-    format!("{:.4} ± {:.4} ({})", l.value, l.total_err, l.chosen.name())
+    format!("{:.4} ± {:.4}", l.value, l.total_err)
 }
 
 /// The k-spectrum figure, or why not: the sweep needs rows of shells > 1.
@@ -136,7 +137,18 @@ pub(crate) fn k_spectrum(data: &Data, k2_max: f64) -> Result<Figure, Skip> {
         r.dedup();
         r
     };
-    notes.push(format!("route: {} (points, fits and k → 0 values)", routes.join(", ")));
+    // A note per series with both k -> 0 limits (not one per quantity).
+    for s in &spectra {
+        let limits: Vec<String> = [Quantity::C, Quantity::NuTilde]
+            .into_iter()
+            .filter_map(|q| series_limit(&s.rows, q, k2_max).ok().map(|(l, _)| (q, l)))
+            .map(|(q, l)| format!("{} → {}", q.symbol(), limit_text(&l)))
+            .collect();
+        if !limits.is_empty() {
+            notes.push(format!("{}: {}", s.label, limits.join(", ")));
+        }
+    }
+    let labels: Vec<String> = spectra.iter().map(|s| s.label.clone()).collect();
     let mut any_near = false;
     let mut panels = Vec::new();
     for q in [Quantity::C, Quantity::NuTilde] {
@@ -152,17 +164,16 @@ pub(crate) fn k_spectrum(data: &Data, k2_max: f64) -> Result<Figure, Skip> {
                         chosen_curve(l, *end, CURVE_SAMPLES).into_iter().map(|(x, y)| Pt { x, y, err: 0.0 }).collect();
                     values.extend(curve.iter().map(|p| (p.y, 0.0)));
                     values.push((l.value, l.total_err));
-                    series.push(Series::new(s.label.clone(), c).line(Line::Solid).points(curve));
+                    series.push(Series::new(labels[si].clone(), c).line(Line::Solid).points(curve));
                     let bars = Errors::Bars { every: 1, offset: 0 };
                     let star = vec![Pt { x: 0.0, y: l.value, err: l.total_err }];
                     let shift = DODGE_STEP * dodge(si, spectra.len());
                     series.push(Series::new(None, c).marker(Marker::Star).errors(bars).dodge(shift).points(star));
-                    notes.push(format!("{}: {}(k → 0) = {}", s.label, q.symbol(), limit_text(l)));
                     None
                 }
                 Err(why) => {
                     notes.push(format!("{}: {} not fitted ({why})", s.label, q.symbol()));
-                    Some(s.label.clone())
+                    Some(labels[si].clone())
                 }
             };
             for (ni, &n) in ns.iter().enumerate() {
@@ -226,6 +237,7 @@ pub(crate) fn k_spectrum(data: &Data, k2_max: f64) -> Result<Figure, Skip> {
             y_range,
             y_log: false,
             series: under,
+            shade: Vec::new(),
         });
     }
     // Legend-only entries, on the first panel.
@@ -233,11 +245,11 @@ pub(crate) fn k_spectrum(data: &Data, k2_max: f64) -> Result<Figure, Skip> {
     for (ni, &n) in ns.iter().enumerate() {
         first.push(Series::new(format!("N = {n}"), INK).marker(N_MARKERS[ni % N_MARKERS.len()]));
     }
-    first.push(Series::new("k → 0 value of the fit, ± total error".to_string(), INK).marker(Marker::Star));
-    first.push(Series::new("theory, k → 0: ν̃ standard Sonine, c coloured noise".to_string(), INK).line(Line::Dotted));
-    first.push(Series::new("theory, k → 0: ν̃ modified Sonine, c white noise".to_string(), INK).line(Line::DashDot));
+    first.push(Series::new("k → 0 limit ± total error".to_string(), INK).marker(Marker::Star));
+    first.push(Series::new("k → 0 theory: standard Sonine ν̃, coloured-noise c".to_string(), INK).line(Line::Dotted));
+    first.push(Series::new("k → 0 theory: modified Sonine ν̃, white-noise c".to_string(), INK).line(Line::DashDot));
     if alphas.iter().any(|&a| k_tilde_sq_critical(a, nu_tilde(a, Sonine::Standard)) > 0.0) {
-        first.push(Series::new("k̃_{c}²: shear instability (ν̃ k̃² = ω_{0})".to_string(), INK).line(Line::Dashed));
+        first.push(Series::new("k̃_{c}²: shear instability".to_string(), INK).line(Line::Dashed));
     }
     if k2_max < x_range.1 {
         first.push(Series::new(format!("fit cutoff k̃² = {}", short(k2_max)), CUTOFF_GREY).line(Line::Solid));
@@ -246,9 +258,11 @@ pub(crate) fn k_spectrum(data: &Data, k2_max: f64) -> Result<Figure, Skip> {
         first.push(Series::new(format!("open: N/N_{{c}} ≥ {NEAR_CRITICAL}"), INK).marker(Marker::Circle).hollow(true));
     }
     let density = data.shells[0].density;
-    notes.insert(0, format!("nσ² = {}; every shell m² + n² of every N", short(density)));
-    notes.insert(1, "bars: ± 1 s.e. (jackknife over runs)".into());
-    notes.insert(2, format!("lines: k → 0 fit over k̃² ≤ {}, form by leave-one-out", short(k2_max)));
+    notes.insert(0, format!("nσ² = {}; every shell m² + n² of every N; bars: ± 1 s.e. (jackknife)", short(density)));
+    notes.insert(
+        1,
+        format!("lines: k → 0 fit over k̃² ≤ {} (form by leave-one-out); route: {}", short(k2_max), routes.join(", ")),
+    );
     let title = format!("c and ν̃ against k̃² (route {})", routes.join(", "));
     Ok(Figure { file: FILE, title, notes, panels })
 }

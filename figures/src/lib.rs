@@ -53,7 +53,7 @@ mod render;
 pub use data::{TABLE_NAMES, Tables};
 pub use output::{Format, PNG_DPI, encode};
 pub use paper::Skip;
-pub use plot::{Errors, Figure, Line, Marker, Panel, Pt, Rgb, Series};
+pub use plot::{Errors, Figure, Line, Marker, Panel, Pt, Rgb, Series, Shade};
 pub use render::{Size, plain, to_svg};
 
 /// Errors of reading the tables and drawing the figures.

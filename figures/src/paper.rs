@@ -7,13 +7,15 @@ use granflux_analysis::theory::{Sonine, c_coloured_noise, c_white_noise, nu_tild
 
 use crate::FiguresError;
 use crate::data::{Data, Extrapolation, Point};
-use crate::plot::{Errors, Figure, INK, Line, Marker, Panel, Pt, Series, color};
+use crate::plot::{Errors, Figure, INK, Line, Marker, Panel, Pt, SHADE, Series, Shade, color};
 
 /// The paper's (alpha, N) for Figs. 1-3.
 const PAPER_ALPHA: f64 = 0.8;
 const PAPER_N: usize = 1000;
 /// Time bins of the T_g(tau) curves (each bin averages its samples).
 const TEMPERATURE_BINS: usize = 100;
+/// Figs. 4 and 5 plot 10^3 / N.
+const INVERSE_N_SCALE: f64 = 1e3;
 /// Lowest C_perp(tau) / C_perp(0) shown on the log axis.
 const CORRELATION_FLOOR: f64 = 0.01;
 
@@ -242,6 +244,7 @@ pub(crate) fn fig1(data: &Data, (alpha, n): (f64, usize)) -> Result<Figure, Skip
         y_range,
         y_log: false,
         series,
+        shade: Vec::new(),
     };
     Ok(single("fig1_temperature", "Granular temperature T_{g}(τ)", notes, panel))
 }
@@ -290,6 +293,7 @@ fn correlation_figure(file: &'static str, title: &str, notes: Vec<String>, serie
         y_range: (CORRELATION_FLOOR, 1.2),
         y_log: true,
         series,
+        shade: Vec::new(),
     };
     single(file, title, [notes, vec!["bars: ± 1 s.e. (jackknife over runs)".into()]].concat(), panel)
 }
@@ -308,9 +312,61 @@ pub(crate) fn fig2(data: &Data, (alpha, n): (f64, usize)) -> Result<Figure, Skip
         .enumerate()
         .map(|(k, (p, l))| (l, color(k), Line::Solid, normalized_correlation(p).unwrap_or_default()))
         .collect();
-    let (series, x_max) = correlation_series(curves);
+    let (mut series, x_max) = correlation_series(curves);
+    // Each point's fitted exponential, from lag 0 (where it gives the
+    // fitted C(0)) to the end of its window, under the measured curves.
+    let mut fits = Vec::new();
+    for p in &here {
+        if let (Some(fit), Some(&(_, c0, _))) = (&p.fit, p.correlation.first()) {
+            let end = fit.lags.1.min(x_max);
+            let pts = (0..=40)
+                .map(|i| end * f64::from(i) / 40.0)
+                .map(|x| Pt { x, y: fit.c0 / c0 * (-x / fit.tau0).exp(), err: 0.0 })
+                .collect();
+            fits.push(Series::new(None, INK).line(Line::Dashed).points(pts));
+        }
+    }
+    let shade = fit_window_shade(&here);
+    // On top of the measured curves (in ink: a dash of a curve's own
+    // colour would vanish on it).
+    let have_fits = !fits.is_empty();
+    series.extend(fits);
+    if have_fits {
+        series.push(Series::new("exponential fitted in the window".to_string(), INK).line(Line::Dashed));
+    }
+    if let Some((_, text)) = &shade {
+        series.push(Series::new(text.clone(), SHADE).errors(Errors::Band));
+    }
     let notes = common_notes(alpha, Some(n), here[0].density);
-    Ok(correlation_figure("fig2_correlation", "Transverse correlation C_{⊥}(τ), MD and DSMC", notes, series, x_max))
+    let mut fig =
+        correlation_figure("fig2_correlation", "Transverse correlation C_{⊥}(τ), MD and DSMC", notes, series, x_max);
+    fig.panels[0].shade.extend(shade.map(|(s, _)| s));
+    Ok(fig)
+}
+
+/// The fit window of the points drawn, as a shaded stretch and its legend
+/// text: fractions of C(0) are the same band of C_perp / C_perp(0) for
+/// every curve; a lag window is a stretch of lags. Where the points were
+/// analysed with different windows, the first point's lags, named.
+fn fit_window_shade(points: &[&Point]) -> Option<(Shade, String)> {
+    let fits: Vec<&crate::data::ExpFitShown> = points.iter().filter_map(|p| p.fit.as_ref()).collect();
+    let first = fits.first()?;
+    let same = fits.iter().all(|f| f.window == first.window);
+    let fractions = first
+        .window
+        .split_once(':')
+        .and_then(|(u, l)| Some((u.trim().parse::<f64>().ok()?, l.trim().parse::<f64>().ok()?)));
+    match fractions {
+        Some((upper, lower)) if same => Some((
+            Shade::Y(lower, upper),
+            format!("fit window: {} ≥ C_{{⊥}}(τ)/C_{{⊥}}(0) ≥ {}", short(upper), short(lower)),
+        )),
+        _ => {
+            let (a, b) = first.lags;
+            let whose = if same { String::new() } else { format!(" ({})", point_labels(&points[..1])[0]) };
+            Some((Shade::X(a, b), format!("fit window: τ = {}–{} t*{whose}", short(a), short(b))))
+        }
+    }
 }
 
 /// Fig. 3: C_perp(tau) for several N in the DSMC group (fixed f and Ñ_c)
@@ -404,7 +460,9 @@ pub(crate) fn fig_size(data: &Data, q: SizeQuantity) -> Result<Figure, Skip> {
     let mut alphas: Vec<f64> = usable.iter().map(|p| p.alpha).collect();
     alphas.sort_by(f64::total_cmp);
     alphas.dedup();
-    let x_max = usable.iter().map(|p| 1.0 / p.n as f64).fold(0.0, f64::max) * 1.08;
+    // The abscissa is 10^3 / N: tick labels of one or two digits, which
+    // fit a one-column figure (1/N's would read 0.0005, 0.001, ...).
+    let x_max = usable.iter().map(|p| INVERSE_N_SCALE / p.n as f64).fold(0.0, f64::max) * 1.08;
     let x_range = (-0.09 * x_max, x_max);
     let dsmc_label = dsmc_variant.as_deref().map(variant_label).unwrap_or_else(|| "DSMC".into());
     let (symbol, file, title) = match q {
@@ -434,7 +492,7 @@ pub(crate) fn fig_size(data: &Data, q: SizeQuantity) -> Result<Figure, Skip> {
                 let pts: Vec<Pt> = group
                     .iter()
                     .filter(|p| p.near_critical() == near)
-                    .filter_map(|p| q.of_point(p).map(|(y, err)| Pt { x: 1.0 / p.n as f64, y, err }))
+                    .filter_map(|p| q.of_point(p).map(|(y, err)| Pt { x: INVERSE_N_SCALE / p.n as f64, y, err }))
                     .collect();
                 if pts.is_empty() {
                     continue;
@@ -450,7 +508,7 @@ pub(crate) fn fig_size(data: &Data, q: SizeQuantity) -> Result<Figure, Skip> {
             let fit = data.extrapolations.iter().find(|x| x.group_key == group[0].group_key).and_then(|x| q.of_fit(x));
             if let Some((inf, err, slope)) = fit {
                 let line = if md { Line::Dashed } else { Line::Solid };
-                let ends = [0.0, x_max].map(|x| Pt { x, y: inf + slope * x, err: 0.0 });
+                let ends = [0.0, x_max].map(|x| Pt { x, y: inf + slope * x / INVERSE_N_SCALE, err: 0.0 });
                 values.extend(ends.iter().map(|p| (p.y, 0.0)));
                 values.push((inf, err));
                 series.push(Series::new(None, c).line(line).points(ends.to_vec()));
@@ -467,33 +525,46 @@ pub(crate) fn fig_size(data: &Data, q: SizeQuantity) -> Result<Figure, Skip> {
                 let y = nu_tilde(alpha, sonine);
                 values.push((y, 0.0));
                 let ends = vec![Pt { x: x_range.0, y, err: 0.0 }, Pt { x: x_range.1, y, err: 0.0 }];
-                series.push(Series::new(format!("kinetic theory, {name} Sonine"), INK).line(line).points(ends));
+                series.push(Series::new(format!("theory: {name} Sonine"), INK).line(line).points(ends));
             }
         }
         panels.push(Panel {
             label: Some(format!("α = {}", short(alpha))),
-            x_label: "1/N".into(),
+            x_label: "10³/N".into(),
             y_label: format!("{symbol} (dimensionless)"),
             x_range,
             y_range: headroom(range_of(values.into_iter(), &[])),
             y_log: false,
             series,
+            shade: Vec::new(),
         });
     }
     // Legend-only entries, added to the first panel.
     let first = &mut panels[0].series;
-    first.push(Series::new("fit: weighted linear in 1/N (MD dashed)".to_string(), INK).line(Line::Solid));
-    first.push(Series::new(format!("{symbol}_{{∞}}: the fit at 1/N = 0"), INK).marker(Marker::Star));
+    first.push(Series::new("line in 1/N (MD dashed)".to_string(), INK).line(Line::Solid));
+    first.push(Series::new(format!("{symbol}_{{∞}} (at 1/N = 0)"), INK).marker(Marker::Star));
     if any_near {
-        first.push(
-            Series::new(format!("open: N/N_{{c}} ≥ {NEAR_CRITICAL} (near the shear instability)"), INK)
-                .marker(Marker::Circle)
-                .hollow(true),
-        );
+        first.push(Series::new(format!("open: N/N_{{c}} ≥ {NEAR_CRITICAL}"), INK).marker(Marker::Circle).hollow(true));
     }
-    let mut notes = vec![format!("nσ² = {}", short(usable[0].density))];
-    notes.push("bars: ± 1 s.e. (jackknife over runs; at 1/N = 0, of the fit)".into());
+    let mut routes: Vec<&str> = data.extrapolations.iter().filter_map(|e| e.estimator.as_deref()).collect();
+    routes.sort_unstable();
+    routes.dedup();
+    let route = if routes.is_empty() { String::new() } else { format!("; route: {}", routes.join(", ")) };
+    let notes = vec![format!("nσ² = {}{route}; bars: ± 1 s.e. (at 1/N = 0: of the line)", short(usable[0].density))];
     Ok(Figure { file, title: title.into(), notes, panels })
+}
+
+/// A route as a reader of the figure needs it: its name and what it takes
+/// C(0) and tau0 from (`granflux_analysis::pipeline::Estimator`).
+pub(crate) fn route_text(route: &str) -> String {
+    let what = match route {
+        "weighted" => "raw C(0), τ_{0} of the weighted fit",
+        "fit" => "fitted C(0), the paper's",
+        "raw" => "raw C(0), fitted τ_{0}",
+        "integral" => "raw C(0), integrated correlation time",
+        _ => return route.to_string(),
+    };
+    format!("{route} route ({what})")
 }
 
 /// Fig. 6: c_inf against alpha for MD and every DSMC variant, with c = 1.
@@ -559,7 +630,7 @@ pub(crate) fn fig6(data: &Data) -> Result<Figure, Skip> {
     // order and its white-noise approximation, sampled over the alpha range.
     let grid: Vec<f64> = (0..=60).map(|k| x_range.0 + (x_range.1.min(1.0) - x_range.0) * k as f64 / 60.0).collect();
     for (label, line, c) in [
-        ("theory: coloured noise, N → ∞", Line::Solid, c_coloured_noise as fn(f64) -> f64),
+        ("theory: coloured noise", Line::Solid, c_coloured_noise as fn(f64) -> f64),
         ("theory: white-noise approximation", Line::Dotted, c_white_noise),
     ] {
         let pts: Vec<Pt> = grid.iter().map(|&x| Pt { x, y: c(x), err: 0.0 }).collect();
@@ -568,7 +639,7 @@ pub(crate) fn fig6(data: &Data) -> Result<Figure, Skip> {
     }
     series.insert(
         0,
-        Series::new("c = 1 (fluctuation-dissipation relation)".to_string(), INK)
+        Series::new("c = 1 (fluctuation-dissipation)".to_string(), INK)
             .line(Line::Dashed)
             .points(vec![Pt { x: x_range.0, y: 1.0, err: 0.0 }, Pt { x: x_range.1, y: 1.0, err: 0.0 }]),
     );
@@ -587,8 +658,16 @@ pub(crate) fn fig6(data: &Data) -> Result<Figure, Skip> {
         y_range: range_of(values.into_iter(), &[]),
         y_log: false,
         series,
+        shade: Vec::new(),
     };
-    let notes = vec!["N → ∞ from the linear fits in 1/N".into(), "bars: ± 1 s.e. (propagated)".into()];
+    let mut routes: Vec<&str> = data.extrapolations.iter().filter_map(|e| e.estimator.as_deref()).collect();
+    routes.sort_unstable();
+    routes.dedup();
+    let mut notes = vec!["N → ∞ from the linear fits in 1/N; bars: ± 1 s.e. (propagated)".to_string()];
+    if !routes.is_empty() {
+        let named: Vec<String> = routes.iter().map(|r| route_text(r)).collect();
+        notes.push(format!("c by the {}", named.join("; ")));
+    }
     Ok(single("fig6_c_inf", "c_{∞} = ν̃′_{∞} / ν̃_{∞} against α", notes, panel))
 }
 

@@ -131,6 +131,15 @@ impl Series {
     }
 }
 
+/// A shaded stretch of a panel, behind the data, across the whole other axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shade {
+    /// Abscissae from the first value to the second.
+    X(f64, f64),
+    /// Ordinates from the first value to the second.
+    Y(f64, f64),
+}
+
 /// One set of axes.
 #[derive(Debug, Clone)]
 pub struct Panel {
@@ -148,6 +157,8 @@ pub struct Panel {
     pub y_log: bool,
     /// What is drawn, in order (later on top).
     pub series: Vec<Series>,
+    /// Stretches shaded in light grey behind everything (a fit window).
+    pub shade: Vec<Shade>,
 }
 
 /// A figure: one panel, or small multiples sharing a legend.
@@ -192,6 +203,8 @@ pub(crate) const PALETTE: [Rgb; 8] = [
     Rgb(120, 94, 60),
     Rgb(150, 150, 150),
 ];
+/// The fill of a [`Shade`] (and of its legend sample).
+pub(crate) const SHADE: Rgb = Rgb(226, 226, 226);
 /// Text, theory lines and frames.
 pub(crate) const INK: Rgb = Rgb(25, 25, 25);
 

@@ -16,7 +16,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::FiguresError;
-use crate::plot::{Errors, Figure, INK, Line, Marker, Panel, Pt, Rgb, Series};
+use crate::plot::{Errors, Figure, INK, Line, Marker, Panel, Pt, Rgb, SHADE, Series, Shade};
 
 /// Drawing units per typographic point.
 pub(crate) const UNITS_PER_PT: f64 = 4.0;
@@ -30,6 +30,12 @@ pub(crate) const FONT_FAMILY: &str = "DejaVu Sans";
 const TICK_PT: f64 = 7.0;
 const AXIS_PT: f64 = 8.0;
 const LEGEND_PT: f64 = 6.8;
+/// The legend's text at one column: smaller, so that it takes less of a
+/// small figure (journals ask for at least 6 pt).
+const LEGEND_PT_SINGLE: f64 = 6.2;
+/// Most legend columns below the panels.
+const MAX_LEGEND_COLUMNS_SINGLE: usize = 3;
+const MAX_LEGEND_COLUMNS_DOUBLE: usize = 4;
 const TITLE_PT: f64 = 8.5;
 const PANEL_LABEL_PT: f64 = 7.5;
 const TICK_LEN_PT: f64 = 3.0;
@@ -94,15 +100,44 @@ pub fn plain(text: &str) -> String {
 const SUB_SCALE: f64 = 0.7;
 const SUB_DROP: f64 = 0.22;
 
-/// Width of one run in drawing units.
+/// Width of one run in drawing units, with the font's pair kerning (the
+/// converters kern each text element; without it a long run ends short of
+/// where the next one, a subscript, is placed).
 fn run_width(font: &FontRef<'_>, text: &str, pt: f64) -> f64 {
     let upem = f64::from(font.units_per_em().unwrap_or(2048.0));
-    let adv: f64 = text.chars().map(|c| f64::from(font.h_advance_unscaled(font.glyph_id(c)))).sum();
-    adv / upem * pt * UNITS_PER_PT
+    let ids: Vec<_> = text.chars().map(|c| font.glyph_id(c)).collect();
+    let adv: f64 = ids.iter().map(|&id| f64::from(font.h_advance_unscaled(id))).sum();
+    let kern: f64 = ids.windows(2).map(|w| f64::from(font.kern_unscaled(w[0], w[1]))).sum();
+    (adv + kern) / upem * pt * UNITS_PER_PT
+}
+
+/// Side bearing kept at a subscript's ends, in em: a little air, not the
+/// wide bearings of math glyphs (⊥, ∞ are set centred in a wide advance,
+/// which left a visible gap in `C⊥(τ)`).
+const SUB_BEARING_EM: f64 = 0.04;
+
+/// Where a run's glyphs start relative to the pen (drawing units, <= 0)
+/// and how far the pen then moves: a subscript is trimmed to its ink plus
+/// [`SUB_BEARING_EM`] on each side, other text advances as the font says.
+fn run_metrics(font: &FontRef<'_>, text: &str, pt: f64, sub: bool) -> (f64, f64) {
+    let width = run_width(font, text, pt);
+    let (Some(first), Some(last)) = (text.chars().next(), text.chars().last()) else { return (0.0, width) };
+    if !sub {
+        return (0.0, width);
+    }
+    let upem = f64::from(font.units_per_em().unwrap_or(2048.0));
+    let to_units = pt * UNITS_PER_PT / upem;
+    let keep = SUB_BEARING_EM * upem;
+    let lsb = f64::from(font.h_side_bearing_unscaled(font.glyph_id(first)));
+    let last_id = font.glyph_id(last);
+    let rsb =
+        font.outline(last_id).map_or(0.0, |o| f64::from(font.h_advance_unscaled(last_id)) - f64::from(o.bounds.max.x));
+    let (cut_left, cut_right) = ((lsb - keep).max(0.0) * to_units, (rsb - keep).max(0.0) * to_units);
+    (-cut_left, (width - cut_left - cut_right).max(0.0))
 }
 
 fn text_width(font: &FontRef<'_>, text: &str, pt: f64) -> f64 {
-    runs(text).iter().map(|&(t, sub)| run_width(font, t, if sub { pt * SUB_SCALE } else { pt })).sum()
+    runs(text).iter().map(|&(t, sub)| run_metrics(font, t, if sub { pt * SUB_SCALE } else { pt }, sub).1).sum()
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -159,16 +194,17 @@ fn draw_text(area: &Area<'_>, text: &str, at: TextAt, pt: f64, color: Rgb) -> Re
         let style = FontDesc::new(FontFamily::SansSerif, em * 1.24, FontStyle::Normal)
             .color(&color)
             .pos(Pos::new(HPos::Left, VPos::Top));
+        let (shift, advance) = run_metrics(font, run, size, sub);
         let (x, y, style) = if at.vertical {
-            (at.x + drop - 0.76 * em, at.y - along, style.transform(FontTransform::Rotate270))
+            (at.x + drop - 0.76 * em, at.y - along - shift, style.transform(FontTransform::Rotate270))
         } else {
-            (at.x + along, at.y + drop - 0.76 * em, style)
+            (at.x + along + shift, at.y + drop - 0.76 * em, style)
         };
         // SVG collapses a text element's leading and trailing spaces; a
         // no-break space of the same width survives ("Ñ_{c} = 25").
         let shown = nbsp_ends(run);
         area.draw(&Text::new(shown, (px(x), px(y)), style)).map_err(draw_err)?;
-        along += run_width(font, run, size);
+        along += advance;
     }
     Ok(())
 }
@@ -210,11 +246,16 @@ fn minus(s: String) -> String {
 
 /// About five ticks at 1, 2 or 5 times a power of ten.
 fn linear_ticks(lo: f64, hi: f64) -> Vec<Tick> {
+    linear_ticks_about(lo, hi, 5.0)
+}
+
+/// About `count` ticks at 1, 2 or 5 times a power of ten.
+fn linear_ticks_about(lo: f64, hi: f64, count: f64) -> Vec<Tick> {
     let span = hi - lo;
     if span.is_nan() || span <= 0.0 || !span.is_finite() {
         return Vec::new();
     }
-    let raw = span / 5.0;
+    let raw = span / count;
     let mag = 10f64.powf(raw.log10().floor());
     let step = [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * mag).find(|s| *s >= raw * 0.999).unwrap_or(10.0 * mag);
     let decimals = (-(step.log10() + 1e-9).floor()).max(0.0) as usize;
@@ -284,6 +325,53 @@ fn ticks(lo: f64, hi: f64, log: bool) -> Vec<Tick> {
     if log { log_ticks(lo, hi) } else { linear_ticks(lo, hi) }
 }
 
+/// Space between neighbouring tick labels, in points.
+const TICK_LABEL_GAP_PT: f64 = 4.0;
+
+/// Whether labelled ticks at these positions (drawing units along the
+/// axis) with these extents leave a gap between every neighbour.
+fn labels_apart(at: &[(f64, f64)]) -> bool {
+    at.windows(2).all(|w| (w[1].0 - w[0].0).abs() >= (w[0].1 + w[1].1) / 2.0 + pt(TICK_LABEL_GAP_PT))
+}
+
+/// The ticks of an axis whose labels do not collide: about five, fewer
+/// where the labels are wide against the axis (a one-column figure); a log
+/// axis keeps its decades and drops the 2 and 5 labels first. `map` turns
+/// a value into drawing units along the axis; `horizontal` says whether
+/// labels sit side by side (their widths count) or stacked (their height).
+fn fitted_ticks(
+    font: &FontRef<'_>,
+    (lo, hi): (f64, f64),
+    log: bool,
+    map: impl Fn(f64) -> f64,
+    horizontal: bool,
+) -> Vec<Tick> {
+    let fits = |t: &[Tick]| {
+        let at: Vec<(f64, f64)> = t
+            .iter()
+            .filter(|(_, l)| !l.is_empty())
+            .map(|(v, l)| (map(*v), if horizontal { text_width(font, l, TICK_PT) } else { pt(TICK_PT) }))
+            .collect();
+        labels_apart(&at)
+    };
+    if log {
+        let t = log_ticks(lo, hi);
+        if fits(&t) {
+            return t;
+        }
+        return t.into_iter().map(|(v, l)| (v, if l.starts_with("10") { l } else { String::new() })).collect();
+    }
+    let mut last = Vec::new();
+    for count in [5.0, 4.0, 3.0, 2.0] {
+        let t = linear_ticks_about(lo, hi, count);
+        if fits(&t) {
+            return t;
+        }
+        last = t;
+    }
+    last
+}
+
 /// A rectangle in drawing units.
 #[derive(Debug, Clone, Copy)]
 struct Rect {
@@ -302,7 +390,11 @@ impl Rect {
 /// Where the legend goes.
 enum LegendPlace {
     Inside(Rect),
-    Below { top: f64, columns: usize, column_width: f64 },
+    /// Below the panels: each entry's left edge and row.
+    Below {
+        top: f64,
+        slots: Vec<(f64, usize)>,
+    },
 }
 
 struct Layout {
@@ -312,27 +404,92 @@ struct Layout {
     columns: usize,
     title_baseline: f64,
     legend: LegendPlace,
+    /// The legend's text size (points) and its notes, wrapped to its width.
+    legend_pt: f64,
+    notes: Vec<String>,
 }
 
 const fn pt(v: f64) -> f64 {
     v * UNITS_PER_PT
 }
 
-fn legend_line() -> f64 {
-    pt(LEGEND_PT * 1.4)
+fn legend_line(legend_pt: f64) -> f64 {
+    pt(legend_pt * 1.4)
 }
 
 const SAMPLE_W: f64 = pt(13.0);
 
-fn legend_size(font: &FontRef<'_>, fig: &Figure) -> (f64, f64, f64) {
-    let entries = fig.legend();
-    let entry_w = entries
+/// The width of each legend entry (sample and text).
+fn entry_widths(font: &FontRef<'_>, fig: &Figure, legend_pt: f64) -> Vec<f64> {
+    fig.legend()
         .iter()
-        .map(|s| SAMPLE_W + pt(3.0) + text_width(font, s.label.as_deref().unwrap_or(""), LEGEND_PT))
-        .fold(0.0, f64::max);
-    let notes_w = fig.notes.iter().map(|n| text_width(font, n, LEGEND_PT)).fold(0.0, f64::max);
-    let rows = entries.len() + fig.notes.len();
-    (entry_w, notes_w, rows as f64 * legend_line())
+        .map(|s| SAMPLE_W + pt(3.0) + text_width(font, s.label.as_deref().unwrap_or(""), legend_pt))
+        .collect()
+}
+
+/// The most columns (at most `max`) the entries fill top to bottom within
+/// `usable`, each column as wide as its widest entry: the left edge of
+/// each column, and the rows.
+fn pack_columns(widths: &[f64], usable: f64, gap: f64, max: usize) -> (Vec<f64>, usize) {
+    for columns in (1..=max.min(widths.len()).max(1)).rev() {
+        let rows = widths.len().div_ceil(columns).max(1);
+        let column_w: Vec<f64> = widths.chunks(rows).map(|c| c.iter().copied().fold(0.0, f64::max)).collect();
+        let total = column_w.iter().sum::<f64>() + gap * (column_w.len().saturating_sub(1)) as f64;
+        if total <= usable || columns == 1 {
+            let mut x = 0.0;
+            let edges = column_w
+                .iter()
+                .map(|w| {
+                    let at = x;
+                    x += w + gap;
+                    at
+                })
+                .collect();
+            return (edges, rows);
+        }
+    }
+    (vec![0.0], widths.len())
+}
+
+/// Each entry's left edge and row, and the rows: in columns as wide as
+/// their widest entry when that gives more than one column, else (long
+/// and short entries mixed) side by side in reading order, a row filled
+/// before the next begins.
+fn legend_slots(widths: &[f64], usable: f64, gap: f64, max_columns: usize) -> (Vec<(f64, usize)>, usize) {
+    let (column_x, rows) = pack_columns(widths, usable, gap, max_columns);
+    if column_x.len() > 1 || widths.len() <= 3 {
+        let slots = (0..widths.len()).map(|k| (column_x[(k / rows).min(column_x.len() - 1)], k % rows)).collect();
+        return (slots, rows);
+    }
+    let (mut x, mut row) = (0.0, 0);
+    let mut slots = Vec::new();
+    for &w in widths {
+        if x > 0.0 && x + w > usable {
+            x = 0.0;
+            row += 1;
+        }
+        slots.push((x, row));
+        x += w + gap * 2.0;
+    }
+    (slots, row + 1)
+}
+
+/// `text` broken at spaces into lines no wider than `width`.
+fn wrap(font: &FontRef<'_>, text: &str, text_pt: f64, width: f64) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut line = String::new();
+    for word in text.split(' ') {
+        let candidate = if line.is_empty() { word.to_string() } else { format!("{line} {word}") };
+        if !line.is_empty() && text_width(font, &candidate, text_pt) > width {
+            lines.push(std::mem::replace(&mut line, word.to_string()));
+        } else {
+            line = candidate;
+        }
+    }
+    if !line.is_empty() {
+        lines.push(line);
+    }
+    lines
 }
 
 /// Pixel positions of everything a panel draws, to keep the legend off the data.
@@ -374,7 +531,13 @@ fn axes_of(panel: &Panel, r: &Rect) -> (Axis, Axis) {
 fn layout(font: &FontRef<'_>, fig: &Figure, size: Size) -> Layout {
     let width = pt(size.width_pt());
     let n = fig.panels.len().max(1);
-    let max_cols = if size == Size::Single { MAX_COLUMNS_SINGLE } else { MAX_COLUMNS_DOUBLE };
+    // At one column, panels of different quantities (each with its own y
+    // axis title) stack: side by side each would be a third of a column.
+    let max_cols = match size {
+        Size::Single if own_y_titles(fig) => 1,
+        Size::Single => MAX_COLUMNS_SINGLE,
+        Size::Double => MAX_COLUMNS_DOUBLE,
+    };
     let columns = n.min(max_cols);
     let rows = n.div_ceil(columns);
     let ytick_w = fig
@@ -405,8 +568,13 @@ fn layout(font: &FontRef<'_>, fig: &Figure, size: Size) -> Layout {
         plots.push(Rect { x0, y0, x1: x0 + plot_w, y1: y0 + plot_h });
     }
     let grid_bottom = top + rows as f64 * (plot_h + x_ticks_h) + (rows - 1) as f64 * vgap + x_title;
-    let (entry_w, notes_w, legend_h) = legend_size(font, fig);
+    let legend_pt = if size == Size::Single { LEGEND_PT_SINGLE } else { LEGEND_PT };
+    let line = legend_line(legend_pt);
+    let widths = entry_widths(font, fig, legend_pt);
+    let entry_w = widths.iter().copied().fold(0.0, f64::max);
+    let notes_w = fig.notes.iter().map(|n| text_width(font, n, legend_pt)).fold(0.0, f64::max);
     let pad = pt(3.0);
+    let legend_h = (widths.len() + fig.notes.len()) as f64 * line;
     let (box_w, box_h) = (entry_w.max(notes_w) + 2.0 * pad, legend_h + 2.0 * pad);
     // Inside a single panel, in the corner that covers no data, if it fits.
     let mut place = None;
@@ -430,18 +598,38 @@ fn layout(font: &FontRef<'_>, fig: &Figure, size: Size) -> Layout {
         }
     }
     let usable = width - 2.0 * pad;
-    let legend_columns = ((usable / (entry_w + pt(8.0))).floor() as usize).clamp(1, 3);
-    let column_width = usable / legend_columns as f64;
-    let entries = fig.legend().len();
-    let below_h = (fig.notes.len() + entries.div_ceil(legend_columns)) as f64 * legend_line() + 2.0 * pad;
-    let (legend, height) = match place {
-        Some(p) => (p, grid_bottom + pt(2.0)),
-        None => (
-            LegendPlace::Below { top: grid_bottom + pt(2.0), columns: legend_columns, column_width },
-            grid_bottom + pt(2.0) + below_h,
-        ),
+    let max_legend_columns = if size == Size::Single { MAX_LEGEND_COLUMNS_SINGLE } else { MAX_LEGEND_COLUMNS_DOUBLE };
+    let (slots, entry_rows) = legend_slots(&widths, usable, pt(6.0), max_legend_columns);
+    let (legend, height, notes) = match place {
+        Some(p) => (p, grid_bottom + pt(2.0), fig.notes.clone()),
+        None => {
+            // Short notes share a line ("α = 0.8, N = 1000; bands: ..."), long ones wrap.
+            let mut joined: Vec<String> = Vec::new();
+            for note in &fig.notes {
+                match joined.last_mut() {
+                    Some(last) if text_width(font, &format!("{last}; {note}"), legend_pt) <= usable => {
+                        last.push_str("; ");
+                        last.push_str(note);
+                    }
+                    _ => joined.push(note.clone()),
+                }
+            }
+            let notes: Vec<String> = joined.iter().flat_map(|n| wrap(font, n, legend_pt, usable)).collect();
+            let rows = if widths.is_empty() { 0 } else { entry_rows };
+            let below_h = (notes.len() + rows) as f64 * line + 2.0 * pad;
+            (LegendPlace::Below { top: grid_bottom + pt(2.0), slots }, grid_bottom + pt(2.0) + below_h, notes)
+        }
     };
-    Layout { width, height: height.ceil(), plots, columns, title_baseline: pt(TITLE_PT * 1.25), legend }
+    Layout {
+        width,
+        height: height.ceil(),
+        plots,
+        columns,
+        title_baseline: pt(TITLE_PT * 1.25),
+        legend,
+        legend_pt,
+        notes,
+    }
 }
 
 /// Splits a polyline into runs that stay inside `r` (clipping each segment).
@@ -674,16 +862,28 @@ fn draw_panel(
     y_title_x: Option<f64>,
 ) -> Result<(), FiguresError> {
     let (xa, ya) = axes_of(panel, r);
+    for shade in &panel.shade {
+        let (x0, y0, x1, y1) = match *shade {
+            Shade::X(a, b) => (xa.map(a), r.y0, xa.map(b), r.y1),
+            Shade::Y(a, b) => (r.x0, ya.map(a), r.x1, ya.map(b)),
+        };
+        let (x0, x1) = (x0.min(x1).max(r.x0), x0.max(x1).min(r.x1));
+        let (y0, y1) = (y0.min(y1).max(r.y0), y0.max(y1).min(r.y1));
+        if x1 > x0 && y1 > y0 {
+            area.draw(&Rectangle::new([(px(x0), px(y0)), (px(x1), px(y1))], rgb(SHADE).filled())).map_err(draw_err)?;
+        }
+    }
     for s in &panel.series {
         draw_series(area, s, &xa, &ya, r)?;
     }
+    let font = font()?;
     let frame = stroke(INK, 0.6);
     let corners = [(r.x0, r.y0), (r.x1, r.y0), (r.x1, r.y1), (r.x0, r.y1), (r.x0, r.y0)];
     area.draw(&PathElement::new(corners.iter().map(|&(x, y)| (px(x), px(y))).collect::<Vec<_>>(), frame))
         .map_err(draw_err)?;
     let tick = pt(TICK_LEN_PT);
     let tick_style = stroke(INK, 0.5);
-    for (v, label) in ticks(xa.lo, xa.hi, xa.log) {
+    for (v, label) in fitted_ticks(font, (xa.lo, xa.hi), xa.log, |v| xa.map(v), true) {
         let x = xa.map(v);
         let len = if label.is_empty() { tick * 0.55 } else { tick };
         for (y, d) in [(r.y1, -len), (r.y0, len)] {
@@ -694,7 +894,7 @@ fn draw_panel(
             draw_text(area, &label, at, TICK_PT, INK)?;
         }
     }
-    for (v, label) in ticks(ya.lo, ya.hi, ya.log) {
+    for (v, label) in fitted_ticks(font, (ya.lo, ya.hi), ya.log, |v| ya.map(v), false) {
         let y = ya.map(v);
         let len = if label.is_empty() { tick * 0.55 } else { tick };
         for (x, d) in [(r.x0, len), (r.x1, -len)] {
@@ -736,8 +936,9 @@ fn draw_sample(area: &Area<'_>, s: &Series, x0: f64, cy: f64) -> Result<(), Figu
     let cx = (x0 + x1) / 2.0;
     if s.errors == Errors::Band {
         let h = pt(2.2);
-        area.draw(&Rectangle::new([(px(x0), px(cy - h)), (px(x1), px(cy + h))], rgb(s.color).mix(0.25).filled()))
-            .map_err(draw_err)?;
+        // A shade's sample is its own fill; a band's, the band's tint.
+        let fill = if s.color == SHADE { rgb(SHADE).filled() } else { rgb(s.color).mix(0.25).filled() };
+        area.draw(&Rectangle::new([(px(x0), px(cy - h)), (px(x1), px(cy + h))], fill)).map_err(draw_err)?;
     }
     if s.line != Line::None {
         let width = if s.color == INK { 0.8 } else { 1.0 };
@@ -754,11 +955,13 @@ fn draw_sample(area: &Area<'_>, s: &Series, x0: f64, cy: f64) -> Result<(), Figu
     Ok(())
 }
 
-fn draw_legend(area: &Area<'_>, fig: &Figure, place: &LegendPlace, width: f64) -> Result<(), FiguresError> {
-    let line = legend_line();
+fn draw_legend(area: &Area<'_>, fig: &Figure, l: &Layout) -> Result<(), FiguresError> {
+    let (legend_pt, width) = (l.legend_pt, l.width);
+    let line = legend_line(legend_pt);
     let pad = pt(3.0);
     let entries = fig.legend();
-    let (x0, mut y, columns, column_width) = match place {
+    let inside: Vec<(f64, usize)> = (0..entries.len()).map(|k| (0.0, k)).collect();
+    let (x0, mut y, slots): (f64, f64, &[(f64, usize)]) = match &l.legend {
         LegendPlace::Inside(b) => {
             let corners: Vec<(i32, i32)> =
                 [(b.x0, b.y0), (b.x1, b.y0), (b.x1, b.y1), (b.x0, b.y1)].iter().map(|&(x, y)| (px(x), px(y))).collect();
@@ -766,26 +969,25 @@ fn draw_legend(area: &Area<'_>, fig: &Figure, place: &LegendPlace, width: f64) -
             let mut outline = corners.clone();
             outline.push(corners[0]);
             area.draw(&PathElement::new(outline, stroke(Rgb(170, 170, 170), 0.4))).map_err(draw_err)?;
-            (b.x0 + pad, b.y0 + pad, 1, b.x1 - b.x0)
+            (b.x0 + pad, b.y0 + pad, &inside)
         }
-        LegendPlace::Below { top, columns, column_width } => (pad, *top + pad, *columns, *column_width),
+        LegendPlace::Below { top, slots } => (pad, *top + pad, slots.as_slice()),
     };
-    let baseline = |y: f64| y + line * 0.5 + pt(LEGEND_PT * 0.36);
-    for note in &fig.notes {
-        draw_text(area, note, TextAt { x: x0, y: baseline(y), align: Align::Left, vertical: false }, LEGEND_PT, INK)?;
+    let baseline = |y: f64| y + line * 0.5 + pt(legend_pt * 0.36);
+    for note in &l.notes {
+        draw_text(area, note, TextAt { x: x0, y: baseline(y), align: Align::Left, vertical: false }, legend_pt, INK)?;
         y += line;
     }
-    let rows = entries.len().div_ceil(columns);
     for (k, s) in entries.iter().enumerate() {
-        let (row, col) = if matches!(place, LegendPlace::Below { .. }) { (k % rows, k / rows) } else { (k, 0) };
-        let x = x0 + col as f64 * column_width;
+        let (dx, row) = slots.get(k).copied().unwrap_or((width, 0));
+        let x = x0 + dx;
         let ey = y + row as f64 * line;
         if x > width {
             break;
         }
         draw_sample(area, s, x, ey + line * 0.5)?;
         let at = TextAt { x: x + SAMPLE_W + pt(3.0), y: baseline(ey), align: Align::Left, vertical: false };
-        draw_text(area, s.label.as_deref().unwrap_or(""), at, LEGEND_PT, INK)?;
+        draw_text(area, s.label.as_deref().unwrap_or(""), at, legend_pt, INK)?;
     }
     Ok(())
 }
@@ -816,7 +1018,7 @@ pub fn to_svg(fig: &Figure, size: Size) -> Result<String, FiguresError> {
             let y_title = (own || k % l.columns == 0).then_some(title_x);
             draw_panel(&area, panel, r, last_row, y_title)?;
         }
-        draw_legend(&area, fig, &l.legend, l.width)?;
+        draw_legend(&area, fig, &l)?;
         area.present().map_err(draw_err)?;
     }
     // Physical size: the view box stays in quarter points.
@@ -858,6 +1060,39 @@ mod tests {
         assert_eq!(runs("no_markup"), vec![("no_markup", false)]);
         assert_eq!(nbsp_ends(" = 25 (N"), "\u{a0}= 25 (N");
         assert_eq!(nbsp_ends("  "), "\u{a0}\u{a0}");
+    }
+
+    /// On an axis a one-column panel wide (about 90 pt), labels such as
+    /// 0.0005 ... 0.002 would touch at five ticks: fewer are drawn, and
+    /// every neighbour keeps a gap; a wide axis keeps about five.
+    #[test]
+    fn tick_labels_never_collide() {
+        let font = font().unwrap();
+        let (lo, hi) = (0.0, 0.0021);
+        for width_pt in [60.0, 90.0, 400.0] {
+            let map = |v: f64| v / hi * pt(width_pt);
+            let t = fitted_ticks(font, (lo, hi), false, map, true);
+            let at: Vec<(f64, f64)> = t.iter().map(|(v, l)| (map(*v), text_width(font, l, TICK_PT))).collect();
+            assert!(at.len() >= 2 && labels_apart(&at), "{width_pt} pt: {t:?}");
+            if width_pt > 300.0 {
+                assert!(t.len() >= 4, "{t:?}");
+            }
+        }
+    }
+
+    /// Legend entries go into as many columns as fit, each as wide as its
+    /// widest entry; mixed long and short ones flow in reading order.
+    #[test]
+    fn legend_entries_pack_into_the_width() {
+        let (x, rows) = pack_columns(&[10.0, 10.0, 30.0, 10.0, 10.0, 10.0], 100.0, 2.0, 3);
+        assert_eq!((x.as_slice(), rows), ([0.0, 12.0, 44.0].as_slice(), 2));
+        let (x, rows) = pack_columns(&[90.0, 90.0], 100.0, 2.0, 3);
+        assert_eq!((x.len(), rows), (1, 2));
+        // One entry nearly the width, four short: one column would take
+        // five rows, flowing takes two.
+        let (slots, rows) = legend_slots(&[95.0, 20.0, 20.0, 20.0, 20.0], 100.0, 2.0, 3);
+        assert_eq!(rows, 2, "{slots:?}");
+        assert!(slots.iter().all(|&(x, _)| x < 100.0));
     }
 
     /// A line leaving the box is cut at its edge.

@@ -144,7 +144,7 @@ fn the_k_spectrum_plots_every_point_and_klimits_value_at_zero() {
         assert!((upright[0] - k_c * k_c).abs() < 1e-9, "{quantity}: {upright:?} vs {}", k_c * k_c);
     }
     let legend: Vec<String> = fig.legend().iter().filter_map(|s| s.label.as_deref().map(plain)).collect();
-    for want in ["MD, α = 0.8", "MD, α = 1", "N = 1000", "N = 3000", "Sonine", "coloured noise", "shear instability"]
+    for want in ["MD, α = 0.8", "MD, α = 1", "N = 1000", "N = 3000", "Sonine", "coloured-noise", "shear instability"]
     {
         assert!(legend.iter().any(|l| l.contains(want)), "no {want:?} in the legend {legend:?}");
     }

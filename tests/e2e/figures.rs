@@ -127,11 +127,18 @@ fn figures_are_drawn_from_a_stored_sweep() {
     // Subscripts read inline here (T_g as "Tg", see svg_text); nu~ is ν̃.
     let labels: [&[&str]; 6] = [
         &["τ [t*]", "Tg / T0", "MD", "DSMC"],
-        &["τ [t*]", "C⊥(τ) / C⊥(0)", "MD", "DSMC"],
+        &["τ [t*]", "C⊥(τ) / C⊥(0)", "MD", "DSMC", "fit window: 0.8 ≥ C⊥(τ)/C⊥(0) ≥ 0.2", "exponential fitted"],
         &["τ [t*]", "C⊥(τ) / C⊥(0)", "N = 200", "N = 300"],
-        &["1/N", "ν̃ (dimensionless)", "Sonine"],
-        &["1/N", "ν̃′ (dimensionless)"],
-        &["α (restitution coefficient)", "c∞ (dimensionless)", "c = 1", "theory: coloured noise", "white-noise"],
+        &["10³/N", "ν̃ (dimensionless)", "Sonine"],
+        &["10³/N", "ν̃′ (dimensionless)"],
+        &[
+            "α (restitution coefficient)",
+            "c∞ (dimensionless)",
+            "c = 1",
+            "theory: coloured noise",
+            "white-noise",
+            "c by the weighted route",
+        ],
     ];
     for (stem, want) in STEMS.iter().zip(labels) {
         let png = out_dir.join(format!("{stem}.png"));
