@@ -13,6 +13,14 @@
 //! unfinished jobs less the share of their samples already received, run
 //! `parallel` at a time. The error states only the rate's uncertainty
 //! (how many jobs at once is taken as it is now).
+//!
+//! Two or three finished jobs say little about how much one job's rate
+//! scatters: two that happen to agree would give an error of zero. So the
+//! rate's relative error is never taken below [`RATE_SCATTER`] / sqrt(m),
+//! the error of a mean of m rates that each scatter by that much (a shared
+//! machine's load alone moves a job's rate by more). A finished job whose
+//! wall time is missing or zero (a run reused from an earlier sweep, timed
+//! there) measures no rate but counts as finished.
 
 /// One job as the `runs` table describes it.
 #[derive(Debug, Clone, PartialEq)]
@@ -40,12 +48,22 @@ pub struct Eta {
     pub measured_jobs: usize,
 }
 
+/// The least relative scatter of one job's rate assumed (see the module doc).
+pub const RATE_SCATTER: f64 = 0.1;
+
+/// A finished job's wall seconds and cost, when it measured a rate.
+fn measured(j: &JobCost) -> Option<(f64, f64)> {
+    j.done.map(|d| (d.0, j.cost)).filter(|(w, c)| *w > 0.0 && *c > 0.0)
+}
+
 /// The estimate, or None when it cannot be made (an engine with work left
 /// has no finished job yet, or nothing runs).
 pub fn estimate(jobs: &[JobCost], samples_received: f64, parallel: f64) -> Option<Eta> {
     let unfinished: Vec<&JobCost> = jobs.iter().filter(|j| j.done.is_none() && !j.ended_without_result).collect();
+    // The basis: every finished job that measured a rate, of any engine.
+    let measured_jobs = jobs.iter().filter(|j| measured(j).is_some()).count();
     if unfinished.is_empty() {
-        return Some(Eta { seconds: 0.0, sigma: 0.0, measured_jobs: jobs.iter().filter(|j| j.done.is_some()).count() });
+        return Some(Eta { seconds: 0.0, sigma: 0.0, measured_jobs });
     }
     if parallel.is_nan() || parallel < 1.0 {
         return None;
@@ -57,10 +75,9 @@ pub fn estimate(jobs: &[JobCost], samples_received: f64, parallel: f64) -> Optio
     let mut engines: Vec<&str> = unfinished.iter().map(|j| j.engine.as_str()).collect();
     engines.sort_unstable();
     engines.dedup();
-    let (mut seconds, mut variance, mut measured) = (0.0, 0.0, 0);
+    let (mut seconds, mut variance) = (0.0, 0.0);
     for engine in engines {
-        let finished: Vec<(f64, f64)> =
-            jobs.iter().filter(|j| j.engine == engine).filter_map(|j| j.done.map(|d| (d.0, j.cost))).collect();
+        let finished: Vec<(f64, f64)> = jobs.iter().filter(|j| j.engine == engine).filter_map(measured).collect();
         let m = finished.len();
         let cost_sum: f64 = finished.iter().map(|f| f.1).sum();
         if m == 0 || cost_sum.is_nan() || cost_sum <= 0.0 {
@@ -69,7 +86,8 @@ pub fn estimate(jobs: &[JobCost], samples_received: f64, parallel: f64) -> Optio
         let k = finished.iter().map(|f| f.0).sum::<f64>() / cost_sum;
         let se = if m >= 2 {
             let ss: f64 = finished.iter().map(|(w, c)| (w - k * c).powi(2)).sum();
-            (ss / (m * (m - 1)) as f64).sqrt() / (cost_sum / m as f64)
+            let ratio_se = (ss / (m * (m - 1)) as f64).sqrt() / (cost_sum / m as f64);
+            ratio_se.max(RATE_SCATTER * k / (m as f64).sqrt())
         } else {
             f64::NAN
         };
@@ -77,9 +95,8 @@ pub fn estimate(jobs: &[JobCost], samples_received: f64, parallel: f64) -> Optio
             unfinished.iter().filter(|j| j.engine == engine).map(|j| j.cost).sum::<f64>() * (1.0 - share_done);
         seconds += left * k / parallel;
         variance += (left * se / parallel).powi(2);
-        measured += m;
     }
-    Some(Eta { seconds, sigma: variance.sqrt(), measured_jobs: measured })
+    Some(Eta { seconds, sigma: variance.sqrt(), measured_jobs })
 }
 
 /// Time constant of [`Smoother`], in seconds: long against the jumps of
@@ -147,8 +164,10 @@ mod tests {
         let jobs = [job(1.0, Some(2.0)), job(3.0, Some(6.0)), job(10.0, None), job(10.0, None), job(20.0, None)];
         let eta = estimate(&jobs, 200.0, 2.0).unwrap();
         assert!((eta.seconds - 40.0).abs() < 1e-12, "{eta:?}");
-        assert_eq!(eta.sigma, 0.0);
         assert_eq!(eta.measured_jobs, 2);
+        // Two jobs that agree exactly: the error of two rates that scatter
+        // by RATE_SCATTER each, 40 s * 0.1 / sqrt(2), not zero.
+        assert!((eta.sigma - 40.0 * RATE_SCATTER / 2f64.sqrt()).abs() < 1e-9, "{eta:?}");
         // Half the unfinished samples received: half the time.
         let eta = estimate(&jobs, 200.0 + 150.0, 2.0).unwrap();
         assert!((eta.seconds - 20.0).abs() < 1e-12, "{eta:?}");
@@ -164,6 +183,21 @@ mod tests {
         // One measured job: a value, and an unknown error.
         let eta = estimate(&[job(1.0, Some(1.0)), job(1.0, None)], 100.0, 1.0).unwrap();
         assert!(eta.seconds == 1.0 && eta.sigma.is_nan(), "{eta:?}");
+    }
+
+    /// Every finished job is in the basis, also those of an engine with
+    /// no work left; a finished job without a wall time (reused) counts as
+    /// finished, measures nothing and leaves no work.
+    #[test]
+    fn the_basis_counts_every_finished_job() {
+        let mut dsmc = job(1.0, Some(5.0));
+        dsmc.engine = "dsmc".into();
+        let reused = job(1.0, Some(0.0));
+        let jobs = [dsmc, job(1.0, Some(2.0)), job(1.0, Some(2.2)), reused, job(1.0, None)];
+        let eta = estimate(&jobs, 400.0, 1.0).unwrap();
+        assert_eq!(eta.measured_jobs, 3, "{eta:?}");
+        // The MD rate from its two timed jobs only: 2.1 s per unit.
+        assert!((eta.seconds - 2.1).abs() < 1e-12, "{eta:?}");
     }
 
     #[test]
