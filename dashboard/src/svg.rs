@@ -59,6 +59,20 @@ pub struct Plot {
 
 /// Height of one legend line.
 const LEGEND_LINE: f64 = 16.0;
+/// Marker radius and the half-width of an error bar's caps (wider than
+/// the marker, so a cap shows even where the bar is shorter than it).
+const MARKER_R: f64 = 3.2;
+const CAP_HALF: f64 = 5.0;
+/// Font sizes (px).
+const TITLE_PX: f64 = 14.0;
+const SUBTITLE_PX: f64 = 11.5;
+const LABEL_PX: f64 = 13.0;
+const TICK_PX: f64 = 11.0;
+/// The plots' fonts: the page's own stack, named here too so a plot opened
+/// alone (`/sweeps/{id}/plots/...`) reads the same.
+const FONT_STACK: &str = "'DejaVu Sans', 'Noto Sans', 'Segoe UI', 'Helvetica Neue', Arial, sans-serif";
+/// The footnote of a plot with an error bar shorter than its marker.
+pub const HIDDEN_BAR_NOTE: &str = "open marker: error smaller than the marker (bar drawn inside)";
 
 fn finite(p: &(f64, f64, f64)) -> bool {
     p.0.is_finite() && p.1.is_finite()
@@ -74,12 +88,107 @@ fn ticks(lo: f64, hi: f64) -> Vec<f64> {
     (first..=last).map(|i| i as f64 * step).collect()
 }
 
+/// `k` in superscript digits (`-4` -> `⁻⁴`).
+fn superscript(k: i32) -> String {
+    const DIGITS: [char; 10] = ['⁰', '¹', '²', '³', '⁴', '⁵', '⁶', '⁷', '⁸', '⁹'];
+    k.to_string().chars().map(|c| if c == '-' { '⁻' } else { DIGITS[c.to_digit(10).unwrap_or(0) as usize] }).collect()
+}
+
+/// A tick label as a reader writes it: a real minus sign, and very large
+/// or small values as `5×10⁻⁴`.
 fn tick_label(v: f64, step: f64) -> String {
-    if v != 0.0 && (v.abs() >= 1e5 || v.abs() < 1e-3) {
-        return format!("{v:.1e}");
+    if v == 0.0 {
+        return "0".into();
+    }
+    if v.abs() >= 1e5 || v.abs() < 1e-3 {
+        let k = v.abs().log10().floor() as i32;
+        let m = v / 10f64.powi(k);
+        let mantissa = format!("{m:.1}");
+        let mantissa = mantissa.trim_end_matches(".0");
+        let text =
+            if mantissa == "1" { format!("10{}", superscript(k)) } else { format!("{mantissa}×10{}", superscript(k)) };
+        return text.replace('-', "−");
     }
     let decimals = (-step.log10().floor()).clamp(0.0, 6.0) as usize;
-    format!("{v:.decimals$}")
+    format!("{v:.decimals$}").replace('-', "−")
+}
+
+/// Text with `_{...}` subscripts, escaped, as SVG text content: each
+/// subscript a smaller, lowered `<tspan>`.
+pub fn rich(text: &str, px: f64) -> String {
+    let mut out = String::new();
+    let mut rest = text;
+    let drop = (px * 0.3).round();
+    let small = (px * 0.75).round();
+    while let Some(i) = rest.find("_{") {
+        let Some(j) = rest[i..].find('}').map(|j| i + j) else { break };
+        out.push_str(&html(&rest[..i]));
+        let _ = write!(
+            out,
+            r#"<tspan dy="{drop}" font-size="{small}">{}</tspan><tspan dy="-{drop}">"#,
+            html(&rest[i + 2..j])
+        );
+        rest = &rest[j + 1..];
+        // The raised tspan holds the rest up to the next subscript.
+        let next = rest.find("_{").unwrap_or(rest.len());
+        out.push_str(&html(&rest[..next]));
+        out.push_str("</tspan>");
+        rest = &rest[next..];
+    }
+    out.push_str(&html(rest));
+    out
+}
+
+/// The width of `text` in px at `px`, as DejaVu Sans sets it (average
+/// advances: a little wide for most text, so a fit by it fits); combining
+/// marks take none, subscripts three quarters.
+pub fn text_width(text: &str, px: f64, bold: bool) -> f64 {
+    let em = if bold { 0.69 } else { 0.62 };
+    let mut width = 0.0;
+    let mut rest = text;
+    while !rest.is_empty() {
+        let (run, scale, next) = match rest.find("_{") {
+            Some(0) => {
+                let j = rest.find('}').unwrap_or(rest.len() - 1);
+                (&rest[2..j], 0.75, &rest[(j + 1).min(rest.len())..])
+            }
+            Some(i) => (&rest[..i], 1.0, &rest[i..]),
+            None => (rest, 1.0, ""),
+        };
+        width += run
+            .chars()
+            .map(|c| match c {
+                '\u{300}'..='\u{36f}' => 0.0,
+                'i' | 'l' | 'j' | '.' | ',' | ':' | ';' | '\'' | '|' | '!' | ' ' => 0.45,
+                'm' | 'w' | 'M' | 'W' => 1.45,
+                _ => 1.0,
+            })
+            .sum::<f64>()
+            * em
+            * px
+            * scale;
+        rest = next;
+    }
+    width
+}
+
+/// The font size (at most `px`, at least 9) at which `text` fits `room`.
+fn fitting_size(text: &str, px: f64, bold: bool, room: f64) -> f64 {
+    let w = text_width(text, px, bold);
+    if w <= room { px } else { (px * room / w).floor().max(9.0) }
+}
+
+/// `text` cut with an ellipsis to fit `room` at `px` (a name too long
+/// even at the smallest size).
+fn clipped(text: &str, px: f64, bold: bool, room: f64) -> String {
+    if text_width(text, px, bold) <= room {
+        return text.to_string();
+    }
+    let mut chars: Vec<char> = text.chars().collect();
+    while !chars.is_empty() && text_width(&format!("{}…", chars.iter().collect::<String>()), px, bold) > room {
+        chars.pop();
+    }
+    format!("{}…", chars.iter().collect::<String>())
 }
 
 /// The range a set of values spans, padded by 5 % (a single value gets a
@@ -100,6 +209,23 @@ fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     Some((lo - 0.05 * span, hi + 0.05 * span))
 }
 
+/// A title and, when it does not fit on one line, the part after its
+/// first ": " as a smaller second line; each line shrunk (then cut) to fit.
+fn title_lines(title: &str) -> Vec<(String, f64, bool)> {
+    let room = WIDTH - 16.0;
+    let fit = |t: &str, px: f64, bold: bool| {
+        let size = fitting_size(t, px, bold, room);
+        (clipped(t, size, bold, room), size, bold)
+    };
+    if text_width(title, TITLE_PX, true) <= room {
+        return vec![(title.to_string(), TITLE_PX, true)];
+    }
+    match title.split_once(": ") {
+        Some((head, tail)) => vec![fit(head, TITLE_PX, true), fit(tail, SUBTITLE_PX, false)],
+        None => vec![fit(title, TITLE_PX, true)],
+    }
+}
+
 /// The plot as an `<svg>` element; `data-points` counts the markers drawn.
 pub fn render(plot: &Plot) -> String {
     let all = || plot.series.iter().flat_map(|s| s.points.iter().filter(|p| finite(p)));
@@ -109,44 +235,80 @@ pub fn render(plot: &Plot) -> String {
         .filter(|s| s.style == Style::Points)
         .map(|s| s.points.iter().filter(|p| finite(p)).count())
         .sum();
-    let mut out = String::new();
+    let titles = title_lines(&plot.title);
+    let top = TOP + if titles.len() > 1 { 14.0 } else { 0.0 };
+    let xr = range(all().map(|p| p.0));
+    let yr = range(all().flat_map(|p| {
+        let e = if p.2.is_finite() { p.2.abs() } else { 0.0 };
+        [p.1 - e, p.1 + e]
+    }));
+    let (x0, x1, y0, y1) = (LEFT, WIDTH - RIGHT, HEIGHT - BOTTOM + (top - TOP), top);
+    let frame_h = HEIGHT + (top - TOP);
+    // A bar shorter than the marker: the marker is drawn open and the
+    // plot says so below its legend.
+    let hidden = |p: &(f64, f64, f64), sy: &dyn Fn(f64) -> f64| {
+        p.2.is_finite() && p.2 > 0.0 && (sy(p.1 - p.2) - sy(p.1)).abs() < MARKER_R + 0.5
+    };
+    let sx_sy = match (xr, yr) {
+        (Some((xa, xb)), Some((ya, yb))) => Some((xa, xb, ya, yb)),
+        _ => None,
+    };
+    let sy_of = |y: f64| match sx_sy {
+        Some((_, _, ya, yb)) => y0 - (y - ya) / (yb - ya) * (y0 - y1),
+        None => y,
+    };
+    let any_hidden = sx_sy.is_some()
+        && plot
+            .series
+            .iter()
+            .filter(|s| s.style == Style::Points)
+            .flat_map(|s| &s.points)
+            .any(|p| finite(p) && hidden(p, &sy_of));
     let named = plot.series.iter().filter(|s| !s.name.is_empty()).count();
-    let height = if plot.legend_below { HEIGHT + 4.0 + LEGEND_LINE * named as f64 } else { HEIGHT };
+    let mut height = frame_h;
+    if plot.legend_below {
+        height += 4.0 + LEGEND_LINE * named as f64;
+    }
+    if any_hidden {
+        height += LEGEND_LINE;
+    }
+    let mut out = String::new();
     let _ = write!(
         out,
-        r##"<svg xmlns="http://www.w3.org/2000/svg" class="plot" id="plot-{}" data-points="{markers}" viewBox="0 0 {WIDTH} {height}" width="{WIDTH}" height="{height}" role="img" aria-label="{}">"##,
+        r##"<svg xmlns="http://www.w3.org/2000/svg" class="plot" id="plot-{}" data-points="{markers}" viewBox="0 0 {WIDTH} {height}" width="{WIDTH}" height="{height}" role="img" aria-label="{}" font-family="{FONT_STACK}">"##,
         plot.id,
         html(&plot.title)
     );
-    let _ = write!(
-        out,
-        r##"<rect x="0" y="0" width="{WIDTH}" height="{height}" fill="#ffffff"/><text x="{}" y="18" text-anchor="middle" font-size="14" font-weight="bold">{}</text>"##,
-        WIDTH / 2.0,
-        html(&plot.title)
-    );
-    let (x0, x1, y0, y1) = (LEFT, WIDTH - RIGHT, HEIGHT - BOTTOM, TOP);
+    let _ = write!(out, r##"<rect x="0" y="0" width="{WIDTH}" height="{height}" fill="#ffffff"/>"##);
+    for (k, (line, px, bold)) in titles.iter().enumerate() {
+        let weight = if *bold { r#" font-weight="bold""# } else { "" };
+        let _ = write!(
+            out,
+            r##"<text class="title" x="{}" y="{}" text-anchor="middle" font-size="{px}"{weight}>{}</text>"##,
+            WIDTH / 2.0,
+            18.0 + 15.0 * k as f64,
+            rich(line, *px)
+        );
+    }
     let _ = write!(
         out,
         r##"<rect x="{x0}" y="{y1}" width="{}" height="{}" fill="none" stroke="#444444"/>"##,
         x1 - x0,
         y0 - y1
     );
-    let xr = range(all().map(|p| p.0));
-    let yr = range(all().flat_map(|p| {
-        let e = if p.2.is_finite() { p.2.abs() } else { 0.0 };
-        [p.1 - e, p.1 + e]
-    }));
+    let x_px = fitting_size(&plot.x_label, LABEL_PX, false, x1 - x0);
+    let y_px = fitting_size(&plot.y_label, LABEL_PX, false, y0 - y1);
     let _ = write!(
         out,
-        r##"<text x="{}" y="{}" text-anchor="middle" font-size="13">{}</text><text x="16" y="{}" text-anchor="middle" font-size="13" transform="rotate(-90 16 {})">{}</text>"##,
+        r##"<text x="{}" y="{}" text-anchor="middle" font-size="{x_px}">{}</text><text x="16" y="{}" text-anchor="middle" font-size="{y_px}" transform="rotate(-90 16 {})">{}</text>"##,
         (x0 + x1) / 2.0,
-        HEIGHT - 10.0,
-        html(&plot.x_label),
+        frame_h - 10.0,
+        rich(&plot.x_label, x_px),
         (y0 + y1) / 2.0,
         (y0 + y1) / 2.0,
-        html(&plot.y_label)
+        rich(&plot.y_label, y_px)
     );
-    let (Some((xa, xb)), Some((ya, yb))) = (xr, yr) else {
+    let Some((xa, xb, ya, yb)) = sx_sy else {
         let _ = write!(
             out,
             r##"<text class="empty" x="{}" y="{}" text-anchor="middle" font-size="13" fill="#777777">no data yet</text></svg>"##,
@@ -166,7 +328,7 @@ pub fn render(plot: &Plot) -> String {
                 let x = sx(v);
                 let _ = write!(
                     out,
-                    r##"<line x1="{x:.1}" y1="{y0}" x2="{x:.1}" y2="{}" stroke="#444444"/><text x="{x:.1}" y="{}" text-anchor="middle" font-size="11">{label}</text>"##,
+                    r##"<line x1="{x:.1}" y1="{y0}" x2="{x:.1}" y2="{}" stroke="#444444"/><text x="{x:.1}" y="{}" text-anchor="middle" font-size="{TICK_PX}">{label}</text>"##,
                     y0 + 5.0,
                     y0 + 18.0
                 );
@@ -174,7 +336,7 @@ pub fn render(plot: &Plot) -> String {
                 let y = sy(v);
                 let _ = write!(
                     out,
-                    r##"<line x1="{}" y1="{y:.1}" x2="{x0}" y2="{y:.1}" stroke="#444444"/><line x1="{x0}" y1="{y:.1}" x2="{x1}" y2="{y:.1}" stroke="#eeeeee"/><text x="{}" y="{:.1}" text-anchor="end" font-size="11">{label}</text>"##,
+                    r##"<line x1="{}" y1="{y:.1}" x2="{x0}" y2="{y:.1}" stroke="#444444"/><line x1="{x0}" y1="{y:.1}" x2="{x1}" y2="{y:.1}" stroke="#eeeeee"/><text x="{}" y="{:.1}" text-anchor="end" font-size="{TICK_PX}">{label}</text>"##,
                     x0 - 5.0,
                     x0 - 8.0,
                     y + 4.0
@@ -189,16 +351,26 @@ pub fn render(plot: &Plot) -> String {
                 out.push_str(r#"<g class="series points">"#);
                 for p in pts {
                     let (x, y) = (sx(p.0), sy(p.1));
+                    let open = hidden(p, &sy);
+                    let fill = if open { "#ffffff" } else { s.color };
+                    let _ = write!(
+                        out,
+                        r##"<circle cx="{x:.1}" cy="{y:.1}" r="{MARKER_R}" fill="{fill}" stroke="{}" stroke-width="1.2"/>"##,
+                        s.color
+                    );
+                    // Bar and caps on top of the marker, so that both show.
                     if p.2.is_finite() && p.2 > 0.0 {
+                        let (lo, hi) = (sy(p.1 - p.2), sy(p.1 + p.2));
                         let _ = write!(
                             out,
-                            r##"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="{}"/>"##,
-                            sy(p.1 - p.2),
-                            sy(p.1 + p.2),
+                            r##"<path class="bar" d="M{x:.1} {lo:.1}V{hi:.1}M{:.1} {lo:.1}H{:.1}M{:.1} {hi:.1}H{:.1}" stroke="{}" stroke-width="1.2" fill="none"/>"##,
+                            x - CAP_HALF,
+                            x + CAP_HALF,
+                            x - CAP_HALF,
+                            x + CAP_HALF,
                             s.color
                         );
                     }
-                    let _ = write!(out, r##"<circle cx="{x:.1}" cy="{y:.1}" r="3.5" fill="{}"/>"##, s.color);
                 }
                 out.push_str("</g>");
             }
@@ -214,16 +386,29 @@ pub fn render(plot: &Plot) -> String {
             }
         }
     }
-    // Legend, top right inside the frame or below it; a series without a
-    // name has none.
-    for (i, s) in plot.series.iter().filter(|s| !s.name.is_empty()).enumerate() {
+    // Legend, top right inside the frame on a white ground, or below it; a
+    // series without a name has none.
+    let legend: Vec<&Series> = plot.series.iter().filter(|s| !s.name.is_empty()).collect();
+    let legend_w = legend.iter().map(|s| 24.0 + text_width(&s.name, TICK_PX, false)).fold(0.0, f64::max) + 8.0;
+    let legend_x = (x1 - legend_w - 4.0).max(x0 + 4.0);
+    if !plot.legend_below && !legend.is_empty() {
+        let _ = write!(
+            out,
+            r##"<rect class="legend" x="{legend_x:.1}" y="{}" width="{legend_w:.1}" height="{}" fill="#ffffff" fill-opacity="0.85" stroke="#dddddd"/>"##,
+            y1 + 3.0,
+            LEGEND_LINE * legend.len() as f64 + 4.0
+        );
+    }
+    for (i, s) in legend.iter().enumerate() {
         let (x, y) = if plot.legend_below {
-            (x0, HEIGHT + 12.0 + LEGEND_LINE * i as f64)
+            (x0, frame_h + 12.0 + LEGEND_LINE * i as f64)
         } else {
-            (x1 - 190.0, y1 + 14.0 + LEGEND_LINE * i as f64)
+            (legend_x + 4.0, y1 + 18.0 + LEGEND_LINE * i as f64)
         };
         let mark = match s.style {
-            Style::Points => format!(r##"<circle cx="{}" cy="{}" r="3.5" fill="{}"/>"##, x + 9.0, y - 4.0, s.color),
+            Style::Points => {
+                format!(r##"<circle cx="{}" cy="{}" r="{MARKER_R}" fill="{}"/>"##, x + 9.0, y - 4.0, s.color)
+            }
             Style::Line | Style::Dashed => format!(
                 r##"<line x1="{x}" y1="{}" x2="{}" y2="{}" stroke="{}" stroke-width="1.8"{}/>"##,
                 y - 4.0,
@@ -233,7 +418,20 @@ pub fn render(plot: &Plot) -> String {
                 if s.style == Style::Dashed { r#" stroke-dasharray="6 4""# } else { "" }
             ),
         };
-        let _ = write!(out, r##"{mark}<text x="{}" y="{y}" font-size="11">{}</text>"##, x + 24.0, html(&s.name));
+        let _ = write!(
+            out,
+            r##"{mark}<text x="{}" y="{y}" font-size="{TICK_PX}">{}</text>"##,
+            x + 24.0,
+            rich(&s.name, TICK_PX)
+        );
+    }
+    if any_hidden {
+        let _ = write!(
+            out,
+            r##"<text class="note" x="{x0}" y="{}" font-size="{TICK_PX}" fill="#555555">{}</text>"##,
+            height - 5.0,
+            html(HIDDEN_BAR_NOTE)
+        );
     }
     out.push_str("</svg>");
     out
@@ -262,7 +460,56 @@ mod tests {
         let t = ticks(0.00093, 0.00212);
         assert!(t.len() >= 3 && t.iter().all(|v| (0.00093..=0.00212).contains(v)), "{t:?}");
         assert_eq!(tick_label(0.25, 0.05), "0.25");
-        assert_eq!(tick_label(0.0005, 0.0001), "5.0e-4");
+        assert_eq!(tick_label(0.0005, 0.0001), "5×10⁻⁴");
+        assert_eq!(tick_label(0.0001, 0.0001), "10⁻⁴");
+        assert_eq!(tick_label(-0.5, 0.1), "−0.5", "a real minus sign");
+    }
+
+    /// `_{...}` is a lowered, smaller tspan and back; the text stays escaped.
+    #[test]
+    fn subscripts_are_tspans_and_text_is_escaped() {
+        assert_eq!(
+            rich("C_{⊥}(τ) <x>", 14.0),
+            r#"C<tspan dy="4" font-size="11">⊥</tspan><tspan dy="-4">(τ) &lt;x&gt;</tspan>"#
+        );
+        assert_eq!(rich("T_{g} / T_{0}", 10.0).matches("<tspan").count(), 4);
+        assert_eq!(rich("fictive_per_cell=25", 10.0), "fictive_per_cell=25");
+    }
+
+    /// A title too wide for the plot is split at its ": " into a second,
+    /// smaller line, each within the width.
+    #[test]
+    fn long_titles_fit_the_plot() {
+        let long = "ν̃ and ν̃′ against 1/N: engine=dsmc alpha=0.8 f=10 fictive_per_cell=25 dt=0.02 collisions=paper";
+        let lines = title_lines(long);
+        assert_eq!(lines.len(), 2, "{lines:?}");
+        for (text, px, bold) in &lines {
+            assert!(text_width(text, *px, *bold) <= WIDTH - 16.0, "{text:?} at {px}");
+        }
+        assert_eq!(title_lines("c_{∞} against α").len(), 1);
+        let mut p = plot(vec![]);
+        p.title = long.into();
+        assert_eq!(render(&p).matches(r#"class="title""#).count(), 2);
+    }
+
+    /// Every error bar has caps wider than the marker; a bar shorter than
+    /// the marker leaves it open and the plot says so.
+    #[test]
+    fn error_bars_have_caps_and_small_ones_are_flagged() {
+        let points = |err: f64| Series {
+            name: "data".into(),
+            color: "#1f77b4",
+            style: Style::Points,
+            points: vec![(1.0, 1.0, err), (2.0, 2.0, 0.3)],
+        };
+        let svg = render(&plot(vec![points(0.2)]));
+        assert_eq!(svg.matches(r#"class="bar""#).count(), 2);
+        assert!(CAP_HALF > MARKER_R);
+        assert!(!svg.contains(HIDDEN_BAR_NOTE), "{svg}");
+        // An error of 1e-4 on a span of about 1.3: well under a pixel.
+        let svg = render(&plot(vec![points(1e-4)]));
+        assert!(svg.contains(HIDDEN_BAR_NOTE), "{svg}");
+        assert!(svg.contains(r##"fill="#ffffff" stroke="#1f77b4""##), "an open marker: {svg}");
     }
 
     #[test]
