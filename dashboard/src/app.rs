@@ -23,6 +23,7 @@ use tonic::transport::Channel;
 
 use crate::auth::{Access, Auth, COOKIE};
 use crate::eta::{self, JobCost, Smoother};
+use crate::history::{History, Observation, observe};
 use crate::pages::{self, EtaShown, SweepPage, SweepSummary};
 use crate::table::Table;
 use crate::{DashboardConfig, DashboardError, plots, prom, svg};
@@ -36,6 +37,7 @@ pub(crate) struct App {
     metrics: Option<metrics_exporter_prometheus::PrometheusHandle>,
     data_dir: Option<std::path::PathBuf>,
     etas: Mutex<HashMap<u64, Smoother>>,
+    history: Mutex<History>,
     started: Instant,
 }
 
@@ -62,8 +64,14 @@ pub(crate) fn router(cfg: DashboardConfig) -> Result<Router, DashboardError> {
         metrics: cfg.metrics,
         data_dir: cfg.data_dir,
         etas: Mutex::new(HashMap::new()),
+        history: Mutex::new(History::default()),
         started: Instant::now(),
     });
+    // Observe running sweeps also while no page is open, so the
+    // convergence plot starts when the sweep does (not when first viewed).
+    if let Ok(runtime) = tokio::runtime::Handle::try_current() {
+        runtime.spawn(observe_running(Arc::downgrade(&app)));
+    }
     let guarded = Router::new()
         .route("/", get(index))
         .route("/live", get(index_live))
@@ -176,6 +184,22 @@ impl App {
         Table::from_parquet(table, bytes)
     }
 
+    /// Records what the sweep's tables say now ([`crate::history`]) and
+    /// returns its observations so far.
+    async fn observe(&self, id: u64, extrapolations: &Table) -> Vec<Observation> {
+        match self.table(id, "runs").await {
+            Ok(runs) => {
+                let mut history = self.history.lock().unwrap_or_else(|e| e.into_inner());
+                history.record(id, observe(&runs, extrapolations));
+                history.of(id).to_vec()
+            }
+            Err(e) => {
+                tracing::warn!("dashboard: runs table of sweep {id}: {e}");
+                self.history.lock().unwrap_or_else(|e| e.into_inner()).of(id).to_vec()
+            }
+        }
+    }
+
     /// The remaining time of a sweep as shown (see [`crate::eta`]).
     async fn summary(&self, status: pb::SweepStatus, cluster: &pb::ClusterStatus) -> SweepSummary {
         if status.state() != pb::SweepState::Running {
@@ -218,6 +242,39 @@ impl App {
         }
         Ok((out, cluster))
     }
+}
+
+/// How often running sweeps are looked at for [`History`].
+const OBSERVE_EVERY: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Records an observation of every running sweep whose counts changed,
+/// every [`OBSERVE_EVERY`], until the dashboard is dropped.
+async fn observe_running(app: std::sync::Weak<App>) {
+    let mut seen: HashMap<u64, (u64, u64, u64)> = HashMap::new();
+    loop {
+        tokio::time::sleep(OBSERVE_EVERY).await;
+        let Some(app) = app.upgrade() else { return };
+        let Ok(list) = app.list().await else { continue };
+        for s in list.into_iter().filter(|s| s.state() == pb::SweepState::Running) {
+            let counts = (s.jobs_done, s.points_analyzed, s.extrapolations);
+            if seen.insert(s.sweep_id, counts) == Some(counts) {
+                continue;
+            }
+            if let Ok(extrapolations) = app.table(s.sweep_id, "extrapolations").await {
+                app.observe(s.sweep_id, &extrapolations).await;
+            }
+        }
+    }
+}
+
+/// The goals of a sweep's c_inf targets, with their labels.
+fn c_inf_goals(status: &pb::SweepStatus) -> Vec<(String, f64)> {
+    status
+        .targets
+        .iter()
+        .filter(|t| t.quantity == "c_inf" && t.goal_error.is_finite())
+        .map(|t| (t.label.clone(), t.goal_error))
+        .collect()
 }
 
 /// The jobs of a `runs` table with their cost (see [`crate::eta`]).
@@ -334,7 +391,9 @@ async fn sweep_fragment(app: &App, id: u64, uri: &Uri) -> Result<(String, String
     let extrapolations = app.table(id, "extrapolations").await?;
     let correlations = app.table(id, "correlations").await?;
     let shells = app.table(id, "shells").await?;
+    let convergence = app.observe(id, &extrapolations).await;
     let selected = selected.or_else(|| (0..points.len()).find_map(|r| points.num(r, "point_id")).map(|p| p as u64));
+    let goals = c_inf_goals(&status);
     let summary = app.summary(status, &cluster).await;
     let title = format!("sweep {id}: {}", summary.status.name);
     let page = SweepPage {
@@ -345,6 +404,8 @@ async fn sweep_fragment(app: &App, id: u64, uri: &Uri) -> Result<(String, String
         correlations: &correlations,
         shells: &shells,
         selected,
+        convergence: &convergence,
+        goals: &goals,
     };
     Ok((title, pages::sweep_live(&page)))
 }
@@ -384,13 +445,17 @@ async fn plot_svg(State(app): State<Arc<App>>, Path((id, file)): Path<(u64, Stri
                 &app.table(id, "extrapolations").await?,
             ),
             "c-inf.svg" => plots::c_inf(&app.table(id, "extrapolations").await?),
+            "convergence.svg" => {
+                let history = app.observe(id, &app.table(id, "extrapolations").await?).await;
+                plots::convergence(&history, &c_inf_goals(&app.status(id).await?))
+            }
             "k-spectrum-c.svg" | "k-spectrum-nu.svg" => {
                 let q = if file == "k-spectrum-c.svg" { plots::KQuantity::C } else { plots::KQuantity::NuTilde };
                 plots::k_spectrum(&app.table(id, "shells").await?, q, granflux_analysis::kspectrum::DEFAULT_K2_MAX)
             }
             other => {
                 return Err(DashboardError::Config(format!(
-                    "plot {other}: expected correlation.svg, one-over-n.svg, c-inf.svg, k-spectrum-c.svg or k-spectrum-nu.svg"
+                    "plot {other}: expected correlation.svg, one-over-n.svg, c-inf.svg, convergence.svg, k-spectrum-c.svg or k-spectrum-nu.svg"
                 )));
             }
         };

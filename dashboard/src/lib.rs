@@ -12,7 +12,8 @@
 //!   cluster, failures; `/sweeps/{id}`: points (nu~, c, c_raw, T_g with
 //!   errors, runs, target) and three plots drawn here as SVG: C_perp(tau)
 //!   of a point, nu~ and nu~' against 1/N with the fits, c_inf against
-//!   alpha with the theory curves ([`plots`]). A small script embedded in
+//!   alpha with the theory curves, and the error of c_inf against the CPU
+//!   spent as the dashboard saw the sweep run ([`history`]) ([`plots`]). A small script embedded in
 //!   the binary polls the JSON API and reloads the page's live part; the
 //!   page works offline and without the script (it is then static).
 //! - `/api/...`: the JSON API (`/api` lists it); `/metrics`: Prometheus.
@@ -34,6 +35,7 @@ pub mod auth;
 mod error;
 pub mod escape;
 pub mod eta;
+pub mod history;
 pub mod pages;
 pub mod plots;
 pub mod prom;

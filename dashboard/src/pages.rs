@@ -224,6 +224,10 @@ pub struct SweepPage<'a> {
     pub shells: &'a Table,
     /// The point whose C_perp is drawn.
     pub selected: Option<u64>,
+    /// c_inf and its error as the sweep ran ([`crate::history`]).
+    pub convergence: &'a [crate::history::Observation],
+    /// The goals of the sweep's c_inf targets, with their labels.
+    pub goals: &'a [(String, f64)],
 }
 
 /// The sweep page's live part: summary, targets, points, plots, failures.
@@ -305,6 +309,7 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
     out.push_str(&render(&plots::correlation(p.selected, p.points, p.correlations)));
     out.push_str(&render(&plots::one_over_n(group, p.points, p.extrapolations)));
     out.push_str(&render(&plots::c_inf(p.extrapolations)));
+    out.push_str(&render(&plots::convergence(p.convergence, p.goals)));
     out.push_str("</section>");
     if plots::has_higher_shells(p.shells) {
         shells_section(&mut out, p.shells);
@@ -468,6 +473,8 @@ mod tests {
             correlations: &empty,
             shells: &empty,
             selected: None,
+            convergence: &[],
+            goals: &[],
         });
         assert_clean(&page);
         assert!(page.contains("&lt;/code&gt;&lt;script&gt;alert(2)&lt;/script&gt;"));
@@ -544,6 +551,8 @@ mod tests {
             correlations: &empty,
             shells,
             selected: None,
+            convergence: &[],
+            goals: &[],
         })
     }
 

@@ -11,6 +11,7 @@ use granflux_analysis::kspectrum::chosen_curve;
 use granflux_analysis::pipeline::Estimator;
 use granflux_analysis::theory::{Sonine, c_coloured_noise, c_white_noise, k_tilde_sq_critical, nu_tilde};
 
+use crate::history::Observation;
 use crate::svg::{Plot, Series, Style};
 use crate::table::Table;
 
@@ -22,6 +23,9 @@ const ORANGE: &str = "#ff7f0e";
 const GREEN: &str = "#2ca02c";
 const RED: &str = "#d62728";
 const GREY: &str = "#555555";
+
+/// The one-over-N plot's abscissa is 10^3 / N (short tick labels).
+const INVERSE_N_SCALE: f64 = 1e3;
 
 /// Most markers of C_perp drawn (every k-th lag beyond that).
 const MAX_LAG_MARKERS: usize = 80;
@@ -52,17 +56,17 @@ pub fn correlation(point: Option<u64>, points: &Table, correlations: &Table) -> 
         fit = (0..=60).map(|i| last * i as f64 / 60.0).map(|t| (t, c0 * (-t / tau0).exp(), f64::NAN)).collect();
     }
     let title = match point {
-        Some(p) => format!("C_perp(tau) of point {p}"),
-        None => "C_perp(tau): no point analysed yet".into(),
+        Some(p) => format!("C_{{⊥}}(τ) of point {p}"),
+        None => "C_{⊥}(τ): no point analysed yet".into(),
     };
     Plot {
         id: "correlation",
         title,
-        x_label: "tau (t*)".into(),
-        y_label: "C_perp / v_th(0)^2".into(),
+        x_label: "τ (t*)".into(),
+        y_label: "C_{⊥} / v_{th}(0)²".into(),
         series: vec![
             Series { name: "measured (jackknife error)".into(), color: BLUE, style: Style::Points, points: data },
-            Series { name: "fit C(0) exp(-tau/tau0)".into(), color: RED, style: Style::Line, points: fit },
+            Series { name: "fit C_{fit}(0) exp(−τ/τ_{0})".into(), color: RED, style: Style::Line, points: fit },
         ],
         legend_below: false,
     }
@@ -78,7 +82,11 @@ pub fn one_over_n(group: Option<&str>, points: &Table, extrapolations: &Table) -
             .iter()
             .filter_map(|&r| {
                 let n = points.num(r, "n")?;
-                Some((1.0 / n, points.num(r, col)?, points.num(r, &format!("{col}_err")).unwrap_or(f64::NAN)))
+                Some((
+                    INVERSE_N_SCALE / n,
+                    points.num(r, col)?,
+                    points.num(r, &format!("{col}_err")).unwrap_or(f64::NAN),
+                ))
             })
             .collect()
     };
@@ -104,34 +112,26 @@ pub fn one_over_n(group: Option<&str>, points: &Table, extrapolations: &Table) -
             return (vec![], vec![]);
         };
         let err = extrapolations.num(r, &format!("{name}_inf_err")).unwrap_or(f64::NAN);
-        (vec![(0.0, v, f64::NAN), (x_max, v + s * x_max, f64::NAN)], vec![(0.0, v, err)])
+        (vec![(0.0, v, f64::NAN), (x_max, v + s * x_max / INVERSE_N_SCALE, f64::NAN)], vec![(0.0, v, err)])
     };
     let (nu_fit, nu_inf) = fit("nu_tilde");
     let (nup_fit, nup_inf) = fit("nu_tilde_prime");
     Plot {
         id: "one-over-n",
         title: match group {
-            Some(g) => format!("nu~ and nu~' against 1/N: {g}"),
-            None => "nu~ and nu~' against 1/N".into(),
+            Some(g) => format!("ν̃ and ν̃′ against 1/N: {g}"),
+            None => "ν̃ and ν̃′ against 1/N".into(),
         },
-        x_label: "1/N".into(),
-        y_label: "nu~, nu~'".into(),
+        x_label: "10³/N".into(),
+        y_label: "ν̃, ν̃′".into(),
         series: vec![
-            Series { name: format!("nu~ ({estimator})"), color: BLUE, style: Style::Points, points: nu },
-            Series { name: "nu~ fit".into(), color: BLUE, style: Style::Dashed, points: nu_fit },
+            Series { name: format!("ν̃ ({estimator})"), color: BLUE, style: Style::Points, points: nu },
+            Series { name: "ν̃ fit".into(), color: BLUE, style: Style::Dashed, points: nu_fit },
             Series {
-                name: format!("nu~' = c nu~ ({estimator})"),
-                color: ORANGE,
-                style: Style::Points,
-                points: nu_prime,
+                name: format!("ν̃′ = c ν̃ ({estimator})"), color: ORANGE, style: Style::Points, points: nu_prime
             },
-            Series { name: "nu~' fit".into(), color: ORANGE, style: Style::Dashed, points: nup_fit },
-            Series {
-                name: "N -> infinity".into(),
-                color: RED,
-                style: Style::Points,
-                points: [nu_inf, nup_inf].concat(),
-            },
+            Series { name: "ν̃′ fit".into(), color: ORANGE, style: Style::Dashed, points: nup_fit },
+            Series { name: "N → ∞".into(), color: RED, style: Style::Points, points: [nu_inf, nup_inf].concat() },
         ],
         legend_below: false,
     }
@@ -158,9 +158,9 @@ pub fn c_inf(extrapolations: &Table) -> Plot {
     let curve = |f: fn(f64) -> f64| alphas.iter().map(|&a| (a, f(a), f64::NAN)).collect::<Vec<_>>();
     Plot {
         id: "c-inf",
-        title: "c_inf against alpha".into(),
-        x_label: "alpha".into(),
-        y_label: "c_inf".into(),
+        title: "c_{∞} against α".into(),
+        x_label: "α".into(),
+        y_label: "c_{∞}".into(),
         series: vec![
             Series { name: "MD".into(), color: BLUE, style: Style::Points, points: md },
             Series { name: "DSMC".into(), color: GREEN, style: Style::Points, points: dsmc },
@@ -181,6 +181,71 @@ pub fn c_inf(extrapolations: &Table) -> Plot {
     }
 }
 
+/// The error of c_inf of every group against the CPU spent, from the
+/// dashboard's observations ([`crate::history`]), with a line falling as
+/// 1/sqrt(CPU) from each group's first observation (what more runs of the
+/// same design buy) and the goal of a c_inf target where the sweep has one.
+pub fn convergence(history: &[Observation], goals: &[(String, f64)]) -> Plot {
+    let minutes = history.last().is_some_and(|o| o.cpu_seconds > 300.0);
+    let (scale, unit) = if minutes { (60.0, "CPU-min") } else { (1.0, "CPU-s") };
+    let mut groups: Vec<&str> = history.iter().flat_map(|o| o.groups.iter().map(|g| g.group_key.as_str())).collect();
+    groups.sort_unstable();
+    groups.dedup();
+    let mut series = Vec::new();
+    for (i, group) in groups.iter().enumerate() {
+        let color = SERIES_COLORS[i % SERIES_COLORS.len()];
+        let points: Vec<Triple> = history
+            .iter()
+            .filter_map(|o| {
+                let g = o.groups.iter().find(|g| g.group_key == *group)?;
+                Some((o.cpu_seconds / scale, g.c_inf_err, f64::NAN))
+            })
+            .collect();
+        let last = history.iter().rev().find_map(|o| o.groups.iter().find(|g| g.group_key == *group));
+        let name = match last {
+            Some(g) => format!("{group}: c_{{∞}} = {:.4} ± {:.4}", g.c_inf, g.c_inf_err),
+            None => group.to_string(),
+        };
+        if let (Some(first), Some(end)) = (points.first().copied(), points.last().map(|p| p.0))
+            && first.0 > 0.0
+            && end > first.0
+        {
+            let curve = (0..=30)
+                .map(|k| first.0 + (end - first.0) * f64::from(k) / 30.0)
+                .map(|x| (x, first.1 * (first.0 / x).sqrt(), f64::NAN))
+                .collect();
+            series.push(Series { name: String::new(), color, style: Style::Dashed, points: curve });
+        }
+        series.push(Series { name, color, style: Style::Points, points: points.clone() });
+        series.push(Series { name: String::new(), color, style: Style::Line, points });
+    }
+    if !groups.is_empty() {
+        series.push(Series {
+            name: "dashed: ∝ 1/√CPU from the first".into(),
+            color: GREY,
+            style: Style::Dashed,
+            points: vec![],
+        });
+    }
+    let x_end = history.last().map_or(0.0, |o| o.cpu_seconds / scale);
+    for (label, goal) in goals {
+        series.push(Series {
+            name: format!("goal of {label}: {goal:.4}"),
+            color: RED,
+            style: Style::Line,
+            points: vec![(0.0, *goal, f64::NAN), (x_end, *goal, f64::NAN)],
+        });
+    }
+    Plot {
+        id: "convergence",
+        title: "Error of c_{∞} against the CPU spent".into(),
+        x_label: format!("CPU spent on finished runs ({unit})"),
+        y_label: "error of c_{∞} (1 s.e.)".into(),
+        series,
+        legend_below: true,
+    }
+}
+
 /// Series colours of the k-spectrum, in turn.
 const SERIES_COLORS: [&str; 4] = [BLUE, ORANGE, GREEN, RED];
 
@@ -197,7 +262,7 @@ impl KQuantity {
     fn name(self) -> &'static str {
         match self {
             KQuantity::C => "c",
-            KQuantity::NuTilde => "nu~",
+            KQuantity::NuTilde => "ν̃",
         }
     }
 }
@@ -247,7 +312,7 @@ pub fn k_series(shells: &Table) -> Vec<KSeries> {
             continue;
         };
         let method: Vec<&str> = key.split(' ').filter(|t| !t.starts_with("alpha=")).collect();
-        let label = format!("{} alpha={alpha} ({})", method.join(" "), route.name());
+        let label = format!("{} α={alpha} ({})", method.join(" "), route.name());
         match out.iter_mut().find(|s| s.label == label) {
             Some(s) => s.rows.push(r),
             None => out.push(KSeries { label, alpha, route, rows: vec![r] }),
@@ -297,7 +362,7 @@ pub fn k_spectrum(shells: &Table, q: KQuantity, k2_max: f64) -> Plot {
             let curve = chosen_curve(&l, end, 40).into_iter().map(|(x, y)| (x, y, f64::NAN)).collect();
             series.push(Series { name: String::new(), color, style: Style::Line, points: curve });
             series.push(Series {
-                name: format!("k -> 0: {:.4} +- {:.4} ({})", l.value, l.total_err, l.chosen.name()),
+                name: format!("k → 0: {:.4} ± {:.4} ({})", l.value, l.total_err, l.chosen.name()),
                 color,
                 style: Style::Points,
                 points: vec![(0.0, l.value, l.total_err)],
@@ -318,7 +383,7 @@ pub fn k_spectrum(shells: &Table, q: KQuantity, k2_max: f64) -> Plot {
         };
         // The theory holds at k -> 0: a mark near k~^2 = 0, not a line through the data.
         series.push(Series {
-            name: format!("theory at k -> 0, alpha={alpha} ({what})"),
+            name: format!("theory at k → 0, α={alpha} ({what})"),
             color,
             style: Style::Dashed,
             points: vec![(0.0, theory, f64::NAN), (0.25 * x_max, theory, f64::NAN)],
@@ -326,7 +391,7 @@ pub fn k_spectrum(shells: &Table, q: KQuantity, k2_max: f64) -> Plot {
         let k2_c = k_tilde_sq_critical(alpha, nu);
         if k2_c > 0.0 && y_span.0 < y_span.1 {
             series.push(Series {
-                name: format!("k~_c^2 = {k2_c:.3}: shear instability, alpha={alpha}"),
+                name: format!("k̃_{{c}}² = {k2_c:.3}: shear instability, α={alpha}"),
                 color: GREY,
                 style: Style::Line,
                 points: vec![(k2_c, y_span.0, f64::NAN), (k2_c, y_span.1, f64::NAN)],
@@ -344,8 +409,8 @@ pub fn k_spectrum(shells: &Table, q: KQuantity, k2_max: f64) -> Plot {
             KQuantity::C => "k-spectrum-c",
             KQuantity::NuTilde => "k-spectrum-nu",
         },
-        title: format!("{} against k~^2 (route {route})", q.name()),
-        x_label: "k~^2 = (k lambda0)^2".into(),
+        title: format!("{} against k̃² (route {route})", q.name()),
+        x_label: "k̃² = (k λ_{0})²".into(),
         y_label: q.name().into(),
         series,
         legend_below: true,
