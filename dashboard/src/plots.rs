@@ -192,6 +192,7 @@ pub fn convergence(history: &[Observation], goals: &[(String, f64)]) -> Plot {
     groups.sort_unstable();
     groups.dedup();
     let mut series = Vec::new();
+    let mut any_curve = false;
     for (i, group) in groups.iter().enumerate() {
         let color = SERIES_COLORS[i % SERIES_COLORS.len()];
         let points: Vec<Triple> = history
@@ -215,11 +216,12 @@ pub fn convergence(history: &[Observation], goals: &[(String, f64)]) -> Plot {
                 .map(|x| (x, first.1 * (first.0 / x).sqrt(), f64::NAN))
                 .collect();
             series.push(Series { name: String::new(), color, style: Style::Dashed, points: curve });
+            any_curve = true;
         }
         series.push(Series { name, color, style: Style::Points, points: points.clone() });
         series.push(Series { name: String::new(), color, style: Style::Line, points });
     }
-    if !groups.is_empty() {
+    if any_curve {
         series.push(Series {
             name: "dashed: ∝ 1/√CPU from the first".into(),
             color: GREY,
@@ -421,6 +423,30 @@ pub fn k_spectrum(shells: &Table, q: KQuantity, k2_max: f64) -> Plot {
 mod tests {
     use super::*;
     use crate::svg::render;
+
+    /// The error of c_inf at each observation, a 1/sqrt(CPU) line from
+    /// the first, the goal of a c_inf target; CPU in minutes past 300 s.
+    #[test]
+    fn convergence_draws_every_observation_the_reference_and_the_goal() {
+        use crate::history::{GroupValue, Observation};
+        let obs = |cpu: f64, err: f64| Observation {
+            cpu_seconds: cpu,
+            groups: vec![GroupValue { group_key: "engine=md alpha=0.8".into(), c_inf: 1.1, c_inf_err: err }],
+        };
+        let history = [obs(60.0, 0.04), obs(240.0, 0.021), obs(600.0, 0.013)];
+        let p = convergence(&history, &[("engine=md alpha=0.8 c_inf".into(), 0.01)]);
+        assert!(p.x_label.contains("CPU-min"), "{}", p.x_label);
+        let svg = render(&p);
+        assert!(svg.contains(r#"id="plot-convergence" data-points="3""#), "{svg}");
+        let reference = p.series.iter().find(|s| s.style == Style::Dashed && !s.points.is_empty()).unwrap();
+        let (first, last) = (reference.points[0], *reference.points.last().unwrap());
+        assert!((first.1 - 0.04).abs() < 1e-12 && (last.1 - 0.04 * (1.0f64 / 10.0).sqrt()).abs() < 1e-12);
+        assert!(p.series.iter().any(|s| s.name.contains("goal") && s.points[0].1 == 0.01));
+        // One observation: its point, no reference line and no legend for one.
+        let one = convergence(&history[..1], &[]);
+        assert!(!one.series.iter().any(|s| s.name.contains("1/√CPU")));
+        assert!(render(&one).contains(r#"data-points="1""#));
+    }
 
     #[test]
     fn empty_tables_give_empty_data_but_the_theory_curves() {
