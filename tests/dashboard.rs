@@ -1,8 +1,8 @@
 //! The dashboard (issue 19) against the real binary: the token, escaping
 //! and read-only rules over HTTP, and a real headless Chromium following a
 //! live sweep (page loads without console messages, shows the sweep, its
-//! progress advances, the plots render; a screenshot is saved under
-//! target/tmp/).
+//! progress advances, the plots render; a screenshot of the finished
+//! sweep, the README's docs/dashboard.png, is saved under target/tmp/).
 //!
 //! Chromium is Debian's `chromium` package. Without it the browser test
 //! prints why and passes, except where `GRANFLUX_REQUIRE_CHROMIUM=1` (set
@@ -295,23 +295,32 @@ fn num_attr(dom: &str, marker: &str, name: &str) -> u64 {
     attr(dom, marker, name).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("no {name} on {marker} in:\n{dom}"))
 }
 
+/// A short sweep under the hostile name: one run of 200 disks.
+fn hostile_sweep_text() -> String {
+    format!(
+        "name = \"{HOSTILE_NAME}\"\ntau = 200.0\nseeds = 1\nseed = 23\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [200]\n"
+    )
+}
+
 #[test]
 fn chromium_follows_a_live_sweep_and_draws_its_plots() {
     let Some(browser) = chromium() else { return };
     let dir = tempfile::tempdir().unwrap();
     let (_coord, url, http) = coordinator(dir.path(), None);
-    let id = submit(dir.path(), &url, &sweep_text(HOSTILE_NAME, 3000), None);
+    // The hostile name on a sweep of its own (its page must show the name
+    // as text); the ordinary one is followed, drawn and photographed.
+    let hostile = submit(dir.path(), &url, &hostile_sweep_text(), None);
+    let id = submit(dir.path(), &url, &sweep_text("md-alpha-0.8", 3000), None);
     let _worker = worker(&url);
     let page = format!("http://{http}/sweeps/{id}");
     let profile = dir.path().join("chromium-profile");
 
-    // While it runs: the page shows the sweep (its name escaped: the
-    // markup in it would have run, or been refused by the policy with a
-    // console message), its script polls and reloads the live part.
-    wait_until(&url, &id, "a first job done", Duration::from_secs(300), |s| s["jobs_done"].as_u64() >= Some(1));
-    let first = load(&browser, &profile, &page, 8000, &["--dump-dom"]);
-    assert!(first.console.is_empty(), "console messages on the sweep page:\n{}", first.console.join("\n"));
-    let dom = &first.dom;
+    // The hostile sweep's page shows its name escaped: the markup in it
+    // would have run, or been refused by the policy with a console message.
+    wait_until(&url, &hostile, "the hostile-name sweep", Duration::from_secs(300), |s| s["state"] != "running");
+    let hostile_page = load(&browser, &profile, &format!("http://{http}/sweeps/{hostile}"), 3000, &["--dump-dom"]);
+    assert!(hostile_page.console.is_empty(), "console messages:\n{}", hostile_page.console.join("\n"));
+    let dom = &hostile_page.dom;
     // (The DOM serialiser writes quotes in text as they are.)
     let shown = HOSTILE_SHOWN.replace("&quot;", "\"");
     assert!(dom.contains(&shown), "the page does not show the sweep's name:\n{dom}");
@@ -319,12 +328,20 @@ fn chromium_follows_a_live_sweep_and_draws_its_plots() {
         !dom.contains("<img src=\"x\"") && !dom.contains("<script>alert"),
         "markup from the name reached the DOM:\n{dom}"
     );
+
+    // While the ordinary sweep runs: its script polls and reloads the live part.
+    wait_until(&url, &id, "a first job done", Duration::from_secs(300), |s| s["jobs_done"].as_u64() >= Some(1));
+    let first = load(&browser, &profile, &page, 8000, &["--dump-dom"]);
+    assert!(first.console.is_empty(), "console messages on the sweep page:\n{}", first.console.join("\n"));
+    let dom = &first.dom;
+    assert!(dom.contains("md-alpha-0.8"), "the page does not show the sweep's name:\n{dom}");
     assert!(num_attr(dom, "<body", "data-polls") >= 2, "the script did not poll:\n{dom}");
     assert!(attr(dom, "<body", "data-poll-error").is_none(), "a poll failed:\n{dom}");
     assert!(
         dom.contains(r#"id="plot-correlation""#)
             && dom.contains(r#"id="plot-one-over-n""#)
             && dom.contains(r#"id="plot-c-inf""#)
+            && dom.contains(r#"id="plot-convergence""#)
     );
     let done_first = num_attr(dom, "<progress class=\"jobs\"", "data-jobs-done");
     let samples_first = num_attr(dom, "<progress class=\"jobs\"", "data-samples");
@@ -350,10 +367,19 @@ fn chromium_follows_a_live_sweep_and_draws_its_plots() {
     assert!(num_attr(dom, r#"id="plot-correlation""#, "data-points") >= 10, "C_perp not drawn:\n{dom}");
     assert_eq!(num_attr(dom, r#"id="plot-one-over-n""#, "data-points"), 2 + 2 + 2, "nu~ plot:\n{dom}");
     assert_eq!(num_attr(dom, r#"id="plot-c-inf""#, "data-points"), 1, "c_inf plot:\n{dom}");
+    // The error of c_inf as the sweep ran: at least its final value.
+    assert!(num_attr(dom, r#"id="plot-convergence""#, "data-points") >= 1, "convergence plot:\n{dom}");
+    // Every error bar has its caps (a path with a vertical and two
+    // horizontal strokes), and the plots name nu~ as ν̃.
+    assert!(dom.contains(r#"class="bar""#) && dom.contains("ν̃"), "bars or typography:\n{dom}");
     assert!(dom.contains("<polyline"), "no line drawn:\n{dom}");
     let index = load(&browser, &profile, &format!("http://{http}/"), 2000, &["--dump-dom"]);
     assert!(index.console.is_empty(), "{}", index.console.join("\n"));
-    assert!(index.dom.contains(&shown) && index.dom.contains("state-done"), "index:\n{}", index.dom);
+    assert!(
+        index.dom.contains(&shown) && index.dom.contains("md-alpha-0.8") && index.dom.contains("state-done"),
+        "index:\n{}",
+        index.dom
+    );
 
     // The screenshot, kept as an artifact (target/tmp/dashboard-sweep.png).
     let shot = Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard-sweep.png");
