@@ -63,6 +63,7 @@ const LEGEND_LINE: f64 = 16.0;
 /// the marker, so a cap shows even where the bar is shorter than it).
 const MARKER_R: f64 = 3.2;
 const CAP_HALF: f64 = 5.0;
+const _: () = assert!(CAP_HALF > MARKER_R, "caps must show beside the marker");
 /// Font sizes (px).
 const TITLE_PX: f64 = 14.0;
 const SUBTITLE_PX: f64 = 11.5;
@@ -504,7 +505,6 @@ mod tests {
         };
         let svg = render(&plot(vec![points(0.2)]));
         assert_eq!(svg.matches(r#"class="bar""#).count(), 2);
-        assert!(CAP_HALF > MARKER_R);
         assert!(!svg.contains(HIDDEN_BAR_NOTE), "{svg}");
         // An error of 1e-4 on a span of about 1.3: well under a pixel.
         let svg = render(&plot(vec![points(1e-4)]));
