@@ -291,6 +291,44 @@ fn attr<'a>(dom: &'a str, marker: &str, attr: &str) -> Option<&'a str> {
     Some(&tag[v..v + tag[v..].find('"')?])
 }
 
+/// The `data-value` of every marker of the series whose name starts with
+/// `series` in the plot `plot_id` (dashboard/src/svg.rs writes them).
+fn plotted(dom: &str, plot_id: &str, series: &str) -> Vec<f64> {
+    let Some(start) = dom.find(&format!(r#"id="plot-{plot_id}""#)) else { return Vec::new() };
+    let svg = &dom[start..start + dom[start..].find("</svg>").unwrap_or(dom.len() - start)];
+    let Some(g) = svg.find(&format!(r#"data-series="{series}"#)) else { return Vec::new() };
+    let group = &svg[g..g + svg[g..].find("</g>").unwrap_or(svg.len() - g)];
+    group.split("data-value=\"").skip(1).filter_map(|rest| rest[..rest.find('"')?].parse().ok()).collect()
+}
+
+/// The text of column `col` (0-based) of every body row of the table with
+/// class `class`.
+fn table_column(dom: &str, class: &str, col: usize) -> Vec<String> {
+    let Some(start) = dom.find(&format!(r#"<table class="{class}""#)) else { return Vec::new() };
+    let table = &dom[start..start + dom[start..].find("</table>").unwrap_or(dom.len() - start)];
+    let Some(body) = table.find("<tbody>") else { return Vec::new() };
+    table[body..]
+        .split("<tr")
+        .skip(1)
+        .filter_map(|row| {
+            let cell = row.split("<td").nth(col + 1)?;
+            let text = &cell[cell.find('>')? + 1..cell.find("</td>")?];
+            // The cell's text without markup (a link in the first column).
+            let mut plain = String::new();
+            let mut in_tag = false;
+            for ch in text.chars() {
+                match ch {
+                    '<' => in_tag = true,
+                    '>' => in_tag = false,
+                    c if !in_tag => plain.push(c),
+                    _ => {}
+                }
+            }
+            Some(plain)
+        })
+        .collect()
+}
+
 fn num_attr(dom: &str, marker: &str, name: &str) -> u64 {
     attr(dom, marker, name).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("no {name} on {marker} in:\n{dom}"))
 }
@@ -366,6 +404,19 @@ fn chromium_follows_a_live_sweep_and_draws_its_plots() {
     let dom = &last.dom;
     assert!(num_attr(dom, r#"id="plot-correlation""#, "data-points") >= 10, "C_perp not drawn:\n{dom}");
     assert_eq!(num_attr(dom, r#"id="plot-one-over-n""#, "data-points"), 2 + 2 + 2, "nu~ plot:\n{dom}");
+    // The points table and the 1/N plot show the same numbers: each ν̃ of
+    // the table (the sweep's route, 4 decimals) is a ν̃ marker of the plot
+    // (one group here, so every point of the table is in the plot).
+    let table: Vec<f64> = table_column(dom, "points", 7)
+        .iter()
+        .map(|cell| cell.split(" ± ").next().unwrap_or_default().trim().parse().unwrap_or(f64::NAN))
+        .collect();
+    let markers = plotted(dom, "one-over-n", "ν̃ (");
+    assert_eq!(table.len(), 2, "two points in the table:\n{dom}");
+    assert_eq!(markers.len(), table.len(), "ν̃ markers {markers:?} for the table's {table:?}");
+    for v in &table {
+        assert!(markers.iter().any(|m| (m - v).abs() <= 5e-5), "table ν̃ {v} not among the plot's {markers:?}");
+    }
     assert_eq!(num_attr(dom, r#"id="plot-c-inf""#, "data-points"), 1, "c_inf plot:\n{dom}");
     // The error of c_inf as the sweep ran: at least its final value.
     assert!(num_attr(dom, r#"id="plot-convergence""#, "data-points") >= 1, "convergence plot:\n{dom}");

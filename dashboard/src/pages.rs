@@ -281,11 +281,11 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
     if !routes.is_empty() {
         let _ = write!(
             out,
-            r#"<p class="muted route">nu~, c and the plots: the {} route (the tables' plain columns); c (paper): the fitted C(0), eq. 2.11.</p>"#,
+            r#"<p class="muted route">ν̃, c and the plots: the {} route (the tables' plain columns); c (paper): the fitted C(0), eq. 2.11.</p>"#,
             crate::escape::html(&routes.join(", "))
         );
     }
-    out.push_str(r#"<table class="points"><thead><tr><th>point</th><th>engine</th><th>alpha</th><th>N</th><th>f</th><th>cells</th><th>runs</th><th>nu~</th><th>c</th><th>c (paper)</th><th>T_g / T0</th><th>target</th></tr></thead><tbody>"#);
+    out.push_str(r#"<table class="points"><thead><tr><th>point</th><th>engine</th><th>α</th><th>N</th><th>f</th><th>cells</th><th>runs</th><th>ν̃</th><th>c</th><th>c (paper)</th><th>T<sub>g</sub> / T<sub>0</sub></th><th>target</th></tr></thead><tbody>"#);
     for r in 0..p.points.len() {
         let id = p.points.num(r, "point_id").map(|x| x as u64);
         let target = id
@@ -360,14 +360,14 @@ fn shells_section(out: &mut String, shells: &Table) {
     for s in plots::k_series(shells) {
         let _ = write!(
             out,
-            "<li><code>{}</code>: c → {}; nu~ → {}</li>",
+            "<li><code>{}</code>: c → {}; ν̃ → {}</li>",
             html(&s.label),
             html(&limit(plots::k_limit_of(shells, &s, KQuantity::C, k2_max))),
             html(&limit(plots::k_limit_of(shells, &s, KQuantity::NuTilde, k2_max)))
         );
     }
     out.push_str("</ul>");
-    out.push_str(r#"<table class="shells"><thead><tr><th>point</th><th>engine</th><th>alpha</th><th>N</th><th>shell</th><th>k~</th><th>N / shell</th><th>runs</th><th>nu~</th><th>c</th><th>route</th></tr></thead><tbody>"#);
+    out.push_str(r#"<table class="shells"><thead><tr><th>point</th><th>engine</th><th>α</th><th>N</th><th>shell</th><th>k̃</th><th>N / shell</th><th>runs</th><th>ν̃</th><th>c</th><th>route</th></tr></thead><tbody>"#);
     let num = |x: Option<f64>, digits: usize| x.map_or("–".to_string(), |x| format!("{x:.digits$}"));
     let value = |r: usize, q: KQuantity| {
         plots::row_value(shells, r, q).map_or("–".into(), |(v, e)| format!("{v:.4} ± {e:.4}"))

@@ -349,15 +349,18 @@ pub fn render(plot: &Plot) -> String {
         let pts: Vec<&(f64, f64, f64)> = s.points.iter().filter(|p| finite(p)).collect();
         match s.style {
             Style::Points => {
-                out.push_str(r#"<g class="series points">"#);
+                // The series' name and each marker's value and error ride
+                // along as data attributes (what the Chromium test compares
+                // with the page's tables).
+                let _ = write!(out, r#"<g class="series points" data-series="{}">"#, html(&s.name));
                 for p in pts {
                     let (x, y) = (sx(p.0), sy(p.1));
                     let open = hidden(p, &sy);
                     let fill = if open { "#ffffff" } else { s.color };
                     let _ = write!(
                         out,
-                        r##"<circle cx="{x:.1}" cy="{y:.1}" r="{MARKER_R}" fill="{fill}" stroke="{}" stroke-width="1.2"/>"##,
-                        s.color
+                        r##"<circle cx="{x:.1}" cy="{y:.1}" r="{MARKER_R}" fill="{fill}" stroke="{}" stroke-width="1.2" data-value="{}" data-err="{}"/>"##,
+                        s.color, p.1, p.2
                     );
                     // Bar and caps on top of the marker, so that both show.
                     if p.2.is_finite() && p.2 > 0.0 {

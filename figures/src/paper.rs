@@ -559,7 +559,7 @@ pub(crate) fn fig_size(data: &Data, q: SizeQuantity) -> Result<Figure, Skip> {
 pub(crate) fn route_text(route: &str) -> String {
     let what = match route {
         "weighted" => "raw C(0), τ_{0} of the weighted fit",
-        "fit" => "fitted C(0), the paper's",
+        "paper" | "fit" => "fitted C(0), the paper's",
         "raw" => "raw C(0), fitted τ_{0}",
         "integral" => "raw C(0), integrated correlation time",
         _ => return route.to_string(),
