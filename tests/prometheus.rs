@@ -1,7 +1,9 @@
 //! A real Prometheus server (Debian's `prometheus` package) scrapes the
 //! dashboard's `/metrics` every second during a sweep, with the
 //! coordinator's token as its bearer credential; its HTTP API then shows
-//! the job counters rising to the sweep's job count.
+//! the job counters rising to the sweep's job count. Before the sweep, the
+//! text itself has a `# HELP` for every family, every counter at zero and
+//! `granflux_build_info`; Prometheus' metadata API shows the same HELP.
 //!
 //! Without the `prometheus` binary the test prints why and passes, except
 //! where `GRANFLUX_REQUIRE_PROMETHEUS=1` (set by `.ci/run`, which installs
@@ -35,6 +37,72 @@ fn prometheus() -> Option<PathBuf> {
 
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// `query` percent-encoded for a URL's query string.
+fn encode(query: &str) -> String {
+    query
+        .bytes()
+        .map(|b| match b {
+            b'a'..=b'z' | b'A'..=b'Z' | b'0'..=b'9' | b'_' | b'.' | b'-' => (b as char).to_string(),
+            _ => format!("%{b:02X}"),
+        })
+        .collect()
+}
+
+/// The counters the coordinator creates at start-up, each series as it is
+/// written (name and labels).
+const ZERO_AT_START: &[&str] = &[
+    "granflux_leases_total",
+    "granflux_jobs_completed_total",
+    "granflux_jobs_failed_total",
+    "granflux_attempt_failures_total",
+    "granflux_workers_registered_total",
+    "granflux_chunks_ingested_total",
+    "granflux_samples_ingested_total",
+    "granflux_ingested_bytes_total",
+    "granflux_storage_pauses_total",
+    "granflux_spot_checks_total{outcome=\"confirmed\"}",
+    "granflux_spot_checks_total{outcome=\"mismatch\"}",
+    "granflux_spot_checks_total{outcome=\"settled\"}",
+    "granflux_runs_quarantined_total",
+    "granflux_workers_found_odd_total",
+    "granflux_request_latency_seconds_count{method=\"LeaseJob\"}",
+    "granflux_request_latency_seconds_count{method=\"CompleteJob\"}",
+];
+
+/// Checks the text of a scrape before any sweep: every family (a `# TYPE`
+/// line) has a non-empty `# HELP`, every counter of [`ZERO_AT_START`] is
+/// there at 0, `granflux_build_info` is 1 with its labels, and the process
+/// metrics are there. Returns the families.
+fn check_text_at_start_up(text: &str) -> Vec<String> {
+    let mut families = Vec::new();
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("# TYPE ") {
+            let name = rest.split(' ').next().unwrap();
+            let help = text.lines().find_map(|l| l.strip_prefix(&format!("# HELP {name} ")));
+            assert!(help.is_some_and(|h| !h.trim().is_empty()), "{name} has no HELP line:\n{text}");
+            families.push(name.to_string());
+        }
+    }
+    for series in ZERO_AT_START {
+        let value = text.lines().find_map(|l| l.strip_prefix(series).and_then(|v| v.strip_prefix(' ')));
+        assert_eq!(value, Some("0"), "{series} is not 0 at start-up:\n{text}");
+    }
+    let build = text.lines().find(|l| l.starts_with("granflux_build_info{")).expect("granflux_build_info");
+    assert!(build.contains(&format!("version=\"{}\"", env!("CARGO_PKG_VERSION"))), "{build}");
+    let revision = build.split("git_revision=\"").nth(1).and_then(|r| r.split('"').next()).unwrap_or("");
+    assert!(!revision.is_empty(), "{build}");
+    assert!(build.ends_with(" 1"), "{build}");
+    for name in ["process_resident_memory_bytes", "process_cpu_seconds_total", "process_open_fds", "process_start_time_seconds"]
+    {
+        assert!(families.iter().any(|f| f == name), "no {name}:\n{text}");
+    }
+    assert!(
+        !text.lines().any(|l| !l.starts_with('#') && l.contains("sweep_id=")),
+        "per-sweep series without a sweep:\n{text}"
+    );
+    families
 }
 
 fn unix_now() -> f64 {
@@ -81,6 +149,10 @@ fn prometheus_scrapes_the_job_counters_rising_during_a_sweep() {
     );
     let url = wait_for_file(&grpc_file, Duration::from_secs(30));
     let http = wait_for_file(&http_file, Duration::from_secs(30)).trim_start_matches("http://").to_string();
+    let bearer = format!("Bearer {TOKEN}");
+    let scraped = httpc::get(&http, "/metrics", &[("authorization", &bearer)]);
+    assert_eq!(scraped.status, 200, "{scraped:?}");
+    let families = check_text_at_start_up(&scraped.body);
 
     let port = free_port();
     let prom = format!("127.0.0.1:{port}");
@@ -140,7 +212,6 @@ fn prometheus_scrapes_the_job_counters_rising_during_a_sweep() {
             .unwrap(),
     );
     // Followed through the dashboard's JSON (it holds the token).
-    let bearer = format!("Bearer {TOKEN}");
     let start = Instant::now();
     loop {
         let r = httpc::get(&http, "/api/sweeps/1", &[("authorization", &bearer)]);
@@ -161,6 +232,7 @@ fn prometheus_scrapes_the_job_counters_rising_during_a_sweep() {
     let completed = query_range(&prom, "granflux_jobs_completed_total", t0, t1);
     assert_eq!(completed.len(), 1, "granflux_jobs_completed_total: {completed:?}");
     let c = &completed[0];
+    assert_eq!(c.first().copied(), Some(0.0), "the counter is scraped at 0 before the first completion: {c:?}");
     assert!(c.windows(2).all(|w| w[0] <= w[1]), "the counter went down: {c:?}");
     assert_eq!(c.last().copied(), Some(6.0), "6 jobs completed: {c:?}");
     let distinct = c.windows(2).filter(|w| w[1] > w[0]).count();
@@ -171,11 +243,26 @@ fn prometheus_scrapes_the_job_counters_rising_during_a_sweep() {
     for (metric, least) in [
         ("granflux_leases_total", 6.0),
         ("granflux_samples_ingested_total", 6.0 * 3000.0),
-        ("granflux_lease_seconds_count", 6.0),
-        ("granflux_completion_seconds_count", 6.0),
+        ("granflux_ingested_bytes_total", 6.0 * 3000.0 * 64.0),
+        ("granflux_request_latency_seconds_count{method=\"LeaseJob\"}", 6.0),
+        ("granflux_request_latency_seconds_count{method=\"CompleteJob\"}", 6.0),
     ] {
-        let s = query_range(&prom, metric, t0, t1);
+        let s = query_range(&prom, &encode(metric), t0, t1);
         let last = s.first().and_then(|v| v.last()).copied().unwrap_or(0.0);
         assert!(last >= least, "{metric}: {last} < {least} ({s:?})");
+    }
+    let build = query_range(&prom, "granflux_build_info", t0, t1);
+    assert!(build.len() == 1 && build[0].iter().all(|v| *v == 1.0), "granflux_build_info: {build:?}");
+    // The sweep's series ended with it: none in the last scrape.
+    let progress = httpc::get(&http, "/metrics", &[("authorization", &bearer)]);
+    assert!(!progress.body.contains("granflux_sweep_progress_ratio{"), "{}", progress.body);
+
+    // Prometheus read a HELP for every family it scraped.
+    let r = httpc::get(&prom, "/api/v1/metadata", &[]);
+    assert_eq!(r.status, 200, "{r:?}");
+    let meta: Value = serde_json::from_str(&r.body).unwrap();
+    for family in &families {
+        let help = meta["data"][family.as_str()][0]["help"].as_str().unwrap_or("");
+        assert!(!help.is_empty(), "Prometheus has no HELP for {family}: {}", meta["data"][family.as_str()]);
     }
 }

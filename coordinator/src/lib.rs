@@ -31,7 +31,8 @@
 //! (Parquet chunks and run files, aggregation), `integrity` (run-file
 //! checksums, create-new placement, verification), `spot_check` (which
 //! jobs a second worker runs again, pure), `tables` (the tables
-//! users pull), `service` and `server` (the gRPC edge).
+//! users pull), `metrics` (the Prometheus counters and histograms, named
+//! and described once), `service` and `server` (the gRPC edge).
 
 mod data;
 mod error;
@@ -39,6 +40,7 @@ mod ids;
 mod integrity;
 mod lifecycle;
 mod lock;
+mod metrics;
 mod pause;
 mod reader;
 mod record;

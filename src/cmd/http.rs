@@ -17,15 +17,30 @@ use crate::usage::usage;
 /// about a millisecond, a completion assembles a run file: up to seconds).
 const LATENCY_BUCKETS: &[f64] = &[0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0];
 
-/// The Prometheus recorder, installed once for the process.
-fn recorder() -> Option<PrometheusHandle> {
+/// The Prometheus recorder, installed once for the process, with
+/// `granflux_build_info`. Called before the coordinator opens its data
+/// directory: the coordinator describes its families and creates its
+/// counters at zero then, and before a recorder exists those calls go
+/// nowhere.
+pub(crate) fn recorder() -> Option<PrometheusHandle> {
     static HANDLE: std::sync::OnceLock<Option<PrometheusHandle>> = std::sync::OnceLock::new();
     HANDLE
         .get_or_init(|| {
             let built = metrics_exporter_prometheus::PrometheusBuilder::new()
                 .set_buckets(LATENCY_BUCKETS)
                 .and_then(|b| b.install_recorder());
-            built.map_err(|e| tracing::warn!("metrics recorder not installed: {e}")).ok()
+            let handle = built.map_err(|e| tracing::warn!("metrics recorder not installed: {e}")).ok()?;
+            metrics::describe_gauge!(
+                "granflux_build_info",
+                "Always 1; the labels name the granflux version and the git revision it was built from."
+            );
+            metrics::gauge!(
+                "granflux_build_info",
+                "version" => env!("CARGO_PKG_VERSION"),
+                "git_revision" => crate::cmd::simulate::GIT_REVISION
+            )
+            .set(1.0);
+            Some(handle)
         })
         .clone()
 }

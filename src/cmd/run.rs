@@ -90,6 +90,10 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                 );
             }
         }
+        if args.http.is_some() {
+            // Before the coordinator starts, which creates its counters.
+            crate::cmd::http::recorder();
+        }
         let data = args.data.clone();
         let server = tokio::spawn(async move {
             serve_on(

@@ -273,6 +273,7 @@ impl Coordinator {
     /// Opens the store and rebuilds the in-memory state from it: unfinished
     /// jobs are queued again, finished points not yet analysed are analysed.
     pub(crate) async fn open(store: Store, cfg: CoordinatorConfig) -> Result<Self, CoordinatorError> {
+        crate::metrics::register();
         // No attempt survives a restart: their chunks are superseded.
         store.abandon_running_attempts(unix_now()).await?;
         // Their chunks are superseded, except those before an unfinished
@@ -474,7 +475,7 @@ impl Coordinator {
                         .end_attempt(a, AttemptState::Expired, j, job_state, Some("lease expired"), unix_now())
                         .await;
                     if retry == Retry::GaveUp {
-                        metrics::counter!("granflux_jobs_failed_total").increment(1);
+                        metrics::counter!(crate::metrics::JOBS_FAILED).increment(1);
                         let point = self.inner.state.lock().await.jobs[&j].point;
                         self.finish_sweep_if_done(point).await;
                     }
@@ -512,7 +513,7 @@ impl Coordinator {
                      probing every {} s and resuming by itself",
                     PROBE_EVERY_MS / 1000
                 );
-                metrics::counter!("granflux_storage_pauses_total").increment(1);
+                metrics::counter!(crate::metrics::STORAGE_PAUSES).increment(1);
             }
         }
         e

@@ -16,7 +16,7 @@ impl pb::workers_server::Workers for Coordinator {
     async fn lease_job(&self, req: Request<pb::LeaseJobRequest>) -> Result<Response<pb::LeaseJobReply>, Status> {
         let (this, started) = (self.clone(), std::time::Instant::now());
         let reply = detached(async move { this.lease_job_body(req).await }).await;
-        metrics::histogram!("granflux_lease_seconds").record(started.elapsed().as_secs_f64());
+        crate::metrics::request_latency("LeaseJob", started);
         reply
     }
 
@@ -63,7 +63,7 @@ impl pb::workers_server::Workers for Coordinator {
     ) -> Result<Response<pb::CompleteJobReply>, Status> {
         let (this, started) = (self.clone(), std::time::Instant::now());
         let reply = detached(async move { this.complete_job_body(req).await }).await;
-        metrics::histogram!("granflux_completion_seconds").record(started.elapsed().as_secs_f64());
+        crate::metrics::request_latency("CompleteJob", started);
         reply
     }
 
@@ -204,9 +204,9 @@ impl Coordinator {
             data::remove_chunks(self.inner.store.dir(), attempt);
             return Err(refused(Refusal::NoLease(attempt)));
         }
-        metrics::counter!("granflux_chunks_ingested_total").increment(1);
-        metrics::counter!("granflux_samples_ingested_total").increment(rows.len() as u64);
-        metrics::counter!("granflux_bytes_ingested_total")
+        metrics::counter!(crate::metrics::CHUNKS_INGESTED).increment(1);
+        metrics::counter!(crate::metrics::SAMPLES_INGESTED).increment(rows.len() as u64);
+        metrics::counter!(crate::metrics::INGESTED_BYTES)
             .increment(64 * rows.len() as u64 + chunk.checkpoint.len() as u64);
         // A spot check never resumes: its checkpoints are not kept.
         if checkpoint_ok && !checks {
@@ -269,7 +269,7 @@ impl Coordinator {
             st.sched.worker_registered(id, r.slots, self.now_ms(), credential);
             st.sched.worker_host(id, &r.hostname);
         }
-        metrics::counter!("granflux_workers_registered_total").increment(1);
+        metrics::counter!(crate::metrics::WORKERS_REGISTERED).increment(1);
         Ok(Response::new(pb::RegisterWorkerReply {
             worker_id: id.0,
             heartbeat_interval_ms: self.inner.cfg.heartbeat_interval_for_workers().as_millis() as u64,
@@ -419,7 +419,7 @@ impl Coordinator {
             return Ok(None);
         }
         tracing::info!("job {job}: attempt {attempt} leased to worker {worker} (try {attempts})");
-        metrics::counter!("granflux_leases_total").increment(1);
+        metrics::counter!(crate::metrics::LEASES).increment(1);
         let mut reply = pb::LeaseJobReply {
             job: Some(spec),
             attempt_id: attempt.0,
@@ -493,7 +493,7 @@ impl Coordinator {
             return Ok(None);
         }
         tracing::info!("job {job}: spot check attempt {attempt} leased to worker {worker}");
-        metrics::counter!("granflux_leases_total").increment(1);
+        metrics::counter!(crate::metrics::LEASES).increment(1);
         self.inner.changed.notify_waiters();
         Ok(Some(pb::LeaseJobReply {
             job: Some(spec),
@@ -588,7 +588,7 @@ impl Coordinator {
                     check.worker,
                     original.worker
                 );
-                metrics::counter!("granflux_spot_checks_total", "outcome" => "confirmed").increment(1);
+                metrics::counter!(crate::metrics::SPOT_CHECKS, "outcome" => "confirmed").increment(1);
             }
             crate::sched::CheckOutcome::Mismatch { original, check } => {
                 tracing::warn!(
@@ -599,8 +599,8 @@ impl Coordinator {
                     original.worker,
                     hex(&original.digest)
                 );
-                metrics::counter!("granflux_spot_checks_total", "outcome" => "mismatch").increment(1);
-                metrics::counter!("granflux_runs_quarantined_total").increment(2);
+                metrics::counter!(crate::metrics::SPOT_CHECKS, "outcome" => "mismatch").increment(1);
+                metrics::counter!(crate::metrics::RUNS_QUARANTINED).increment(2);
             }
         }
         self.inner.changed.notify_waiters();
@@ -859,7 +859,7 @@ impl Coordinator {
         }
         let attempts = stored?;
         tracing::info!("job {job}: attempt {attempt} completed ({} samples, {:.1} s)", run.samples, r.wall_seconds);
-        metrics::counter!("granflux_jobs_completed_total").increment(1);
+        metrics::counter!(crate::metrics::JOBS_COMPLETED).increment(1);
         // The chunk directories of every attempt at the job: this one's, and
         // the dead attempts' (chunks handed over to this attempt still live
         // there, and so might a chunk a dying worker's stream stored after
@@ -920,10 +920,10 @@ impl Coordinator {
             .end_attempt(attempt, AttemptState::Failed, job, job_state, Some(&r.message), unix_now())
             .await
             .map_err(|e| self.storage_failed(e))?;
-        metrics::counter!("granflux_attempt_failures_total").increment(1);
+        metrics::counter!(crate::metrics::ATTEMPT_FAILURES).increment(1);
         self.drop_checkpoint(job).await?;
         if retry == Retry::GaveUp {
-            metrics::counter!("granflux_jobs_failed_total").increment(1);
+            metrics::counter!(crate::metrics::JOBS_FAILED).increment(1);
             let point = self.inner.state.lock().await.jobs[&job].point;
             self.finish_sweep_if_done(point).await;
         }
@@ -1014,7 +1014,7 @@ impl Coordinator {
             hex(&produced.digest),
             run.path
         );
-        metrics::counter!("granflux_runs_quarantined_total").increment(1);
+        metrics::counter!(crate::metrics::RUNS_QUARANTINED).increment(1);
         self.inner.changed.notify_waiters();
         Ok(Response::new(pb::CompleteJobReply {}))
     }
@@ -1052,9 +1052,9 @@ impl Coordinator {
             d.withdrawn.len(),
             d.leases.len()
         );
-        metrics::counter!("granflux_spot_checks_total", "outcome" => "settled").increment(1);
-        metrics::counter!("granflux_workers_found_odd_total").increment(odd.len() as u64);
-        metrics::counter!("granflux_runs_quarantined_total").increment((d.requeued.len() + d.withdrawn.len()) as u64);
+        metrics::counter!(crate::metrics::SPOT_CHECKS, "outcome" => "settled").increment(1);
+        metrics::counter!(crate::metrics::WORKERS_FOUND_ODD).increment(odd.len() as u64);
+        metrics::counter!(crate::metrics::RUNS_QUARANTINED).increment((d.requeued.len() + d.withdrawn.len()) as u64);
         self.inner.changed.notify_waiters();
     }
 
