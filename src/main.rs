@@ -2,6 +2,7 @@
 //! only; the physics lives in `granflux-engine` and `granflux-analysis`.
 
 mod cmd;
+mod out;
 mod usage;
 
 use std::process::ExitCode;

@@ -3,6 +3,7 @@
 use granflux_proto::v1 as pb;
 
 use crate::cmd::client::{Conn, connect, runtime, status_err};
+use crate::cmd::progress::status_json;
 
 /// Arguments of `granflux cancel`.
 #[derive(Debug, clap::Args)]
@@ -11,6 +12,9 @@ pub(crate) struct CancelArgs {
     id: u64,
     #[command(flatten)]
     conn: Conn,
+    /// The sweep's status after the cancel, as `status ID --json` prints it.
+    #[arg(long)]
+    json: bool,
 }
 
 pub(crate) fn cancel(args: CancelArgs) -> anyhow::Result<()> {
@@ -18,7 +22,11 @@ pub(crate) fn cancel(args: CancelArgs) -> anyhow::Result<()> {
         let mut client = connect(&args.conn).await?;
         let s =
             client.cancel_sweep(pb::CancelSweepRequest { sweep_id: args.id }).await.map_err(status_err)?.into_inner();
-        println!("sweep {} {}: {} jobs cancelled, {} done", s.sweep_id, s.state(), s.jobs_cancelled, s.jobs_done);
+        if args.json {
+            println!("{}", status_json(&s));
+        } else {
+            println!("sweep {} {}: {} jobs cancelled, {} done", s.sweep_id, s.state(), s.jobs_cancelled, s.jobs_done);
+        }
         Ok(())
     })
 }

@@ -186,8 +186,15 @@ pub(crate) fn coordinator(args: CoordinatorArgs) -> anyhow::Result<()> {
         // Own the data directory before announcing anything: a second
         // coordinator on it must not overwrite the first's address file.
         let lock = granflux_coordinator::DataDirLock::acquire(&args.data, &format!("{scheme}://{local}"))?;
+        let data_dir = args.data.display().to_string();
+        let stop = crate::cmd::logs::stop_signal(move |_| {
+            format!(
+                "stopping; running attempts are abandoned and their jobs queued again at the next start \
+                 (state kept in {data_dir})"
+            )
+        })?;
         let shutdown = async {
-            let _ = tokio::signal::ctrl_c().await;
+            stop.await;
         };
         let sched = granflux_coordinator::SchedConfig {
             lease_timeout_ms: (args.lease_timeout * 1000.0) as u64,

@@ -46,3 +46,42 @@ pub(crate) fn init(default_level: &str, format: LogFormat) -> anyhow::Result<()>
     };
     Ok(())
 }
+
+/// A signal asking a long-running command to stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum StopSignal {
+    /// SIGINT (Ctrl-C).
+    Interrupt,
+    /// SIGTERM (`kill`, systemd, a cluster's preemption).
+    Terminate,
+}
+
+impl StopSignal {
+    /// The signal's name.
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            StopSignal::Interrupt => "SIGINT",
+            StopSignal::Terminate => "SIGTERM",
+        }
+    }
+}
+
+/// Installs the SIGTERM handler now (a SIGTERM before it would end the
+/// process unlogged) and returns a future that waits for SIGINT or
+/// SIGTERM and logs, at info, which came and what `what_next` says the
+/// command does about it.
+pub(crate) fn stop_signal(
+    what_next: impl Fn(StopSignal) -> String + Send + 'static,
+) -> anyhow::Result<impl std::future::Future<Output = StopSignal> + Send + 'static> {
+    use anyhow::Context;
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("installing the SIGTERM handler")?;
+    Ok(async move {
+        let signal = tokio::select! {
+            _ = tokio::signal::ctrl_c() => StopSignal::Interrupt,
+            _ = term.recv() => StopSignal::Terminate,
+        };
+        tracing::info!("{} received: {}", signal.name(), what_next(signal));
+        signal
+    })
+}

@@ -12,6 +12,8 @@ use tokio_stream::StreamExt;
 
 use crate::cmd::client::{Client, printable, pull_bytes, status_err};
 use crate::cmd::results::{print_results, table_rows};
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 pub(crate) fn status_json(s: &pb::SweepStatus) -> Value {
     json!({
@@ -25,7 +27,8 @@ pub(crate) fn status_json(s: &pb::SweepStatus) -> Value {
         "jobs_failed": s.jobs_failed,
         "jobs_cancelled": s.jobs_cancelled,
         "samples_received": s.samples_received,
-        "collisions_per_second": s.collisions_per_second,
+        // An ended sweep has no rate (the coordinator sends 0) and no ETA.
+        "collisions_per_second": if s.state() == pb::SweepState::Running { json!(s.collisions_per_second) } else { Value::Null },
         "eta_seconds": if s.eta_seconds >= 0.0 { json!(s.eta_seconds) } else { Value::Null },
         "points_total": s.points_total,
         "points_analyzed": s.points_analyzed,
@@ -85,9 +88,31 @@ pub(crate) fn target_lines(s: &pb::SweepStatus) -> Vec<String> {
         .collect()
 }
 
+/// What [`follow`] does when the coordinator goes away before the sweep ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum OnLoss {
+    /// Reconnect with backoff (as workers do), saying on stderr that the
+    /// coordinator was lost and when it is back: `watch`, across a restart.
+    Reconnect,
+    /// Return the error: `run`, whose coordinator lives in the process.
+    Fail,
+}
+
+/// The longest wait between two reconnection attempts (the workers' too).
+const MAX_BACKOFF: Duration = Duration::from_secs(5);
+
+/// A status that says the connection failed, not the call.
+fn connection_lost(s: &tonic::Status) -> bool {
+    matches!(s.code(), tonic::Code::Unavailable | tonic::Code::Unknown | tonic::Code::Cancelled)
+}
+
 /// Follows a sweep to its end, printing progress; returns the last status.
-pub(crate) async fn follow(client: &mut Client, id: u64, json_lines: bool) -> anyhow::Result<pb::SweepStatus> {
-    let mut stream = client.watch_sweep(pb::WatchSweepRequest { sweep_id: id }).await.map_err(status_err)?.into_inner();
+pub(crate) async fn follow(
+    client: &mut Client,
+    id: u64,
+    json_lines: bool,
+    on_loss: OnLoss,
+) -> anyhow::Result<pb::SweepStatus> {
     let bar = if !json_lines && std::io::stderr().is_terminal() {
         let b = ProgressBar::new(0);
         b.set_style(
@@ -99,58 +124,109 @@ pub(crate) async fn follow(client: &mut Client, id: u64, json_lines: bool) -> an
     } else {
         ProgressBar::hidden()
     };
-    let mut last = None;
+    let mut last: Option<pb::SweepStatus> = None;
     let mut last_line = std::time::Instant::now() - Duration::from_secs(60);
-    while let Some(s) = stream.next().await {
-        let s = s.map_err(status_err)?;
-        if json_lines {
-            println!("{}", status_json(&s));
-        } else {
-            bar.set_length(s.jobs_total);
-            bar.set_position(s.jobs_done + s.jobs_failed + s.jobs_cancelled);
-            let eta = if s.eta_seconds >= 0.0 { format!("{:.0}s", s.eta_seconds) } else { "?".into() };
-            let targets = if s.targets.is_empty() {
-                String::new()
-            } else {
-                let met = s.targets.iter().filter(|t| t.state() == pb::TargetState::Met).count();
-                let worst = s
-                    .targets
-                    .iter()
-                    .filter(|t| t.state() == pb::TargetState::Running && t.goal_error > 0.0)
-                    .map(|t| t.error / t.goal_error)
-                    .fold(f64::NAN, f64::max);
-                format!(", targets {met}/{} met (worst error/goal {worst:.2})", s.targets.len())
-            };
-            bar.set_message(format!(
-                "{} running, {} failed, {:.2e} coll/s, ETA {eta}, points {}/{}{targets}",
-                s.jobs_running, s.jobs_failed, s.collisions_per_second, s.points_analyzed, s.points_total
-            ));
-            if bar.is_hidden() && (last_line.elapsed() > Duration::from_secs(5) || s.state() != pb::SweepState::Running)
-            {
-                eprintln!(
-                    "sweep {} {}: {}/{} jobs done, {} running, {} failed, points analysed {}/{}",
-                    s.sweep_id,
-                    s.state(),
-                    s.jobs_done,
-                    s.jobs_total,
-                    s.jobs_running,
-                    s.jobs_failed,
-                    s.points_analyzed,
-                    s.points_total
-                );
-                for line in target_lines(&s) {
-                    eprintln!("{line}");
+    // Since when the coordinator is lost, and the next wait before trying again.
+    let mut lost: Option<std::time::Instant> = None;
+    let mut backoff = Duration::from_millis(100);
+    loop {
+        let why = match client.watch_sweep(pb::WatchSweepRequest { sweep_id: id }).await {
+            Ok(reply) => {
+                let mut stream = reply.into_inner();
+                loop {
+                    match stream.next().await {
+                        Some(Ok(s)) => {
+                            if let Some(since) = lost.take() {
+                                bar.suspend(|| {
+                                    eprintln!(
+                                        "coordinator back after {:.0} s; following sweep {id} again",
+                                        since.elapsed().as_secs_f64()
+                                    )
+                                });
+                                backoff = Duration::from_millis(100);
+                            }
+                            show(&bar, &s, json_lines, &mut last_line);
+                            last = Some(s);
+                        }
+                        Some(Err(e)) => break e,
+                        // The coordinator closes the watch once the sweep has ended.
+                        None if last.as_ref().is_none_or(|s| s.state() != pb::SweepState::Running) => {
+                            bar.finish_and_clear();
+                            return last
+                                .ok_or_else(|| anyhow::anyhow!("the coordinator closed the watch without a status"));
+                        }
+                        None => break tonic::Status::unavailable("the coordinator closed the watch"),
+                    }
                 }
-                if let Some(line) = check_line(&s) {
-                    eprintln!("{line}");
-                }
-                last_line = std::time::Instant::now();
             }
+            Err(e) => e,
+        };
+        // Reconnect only to a coordinator seen once: a first call that
+        // fails is the caller's error to report.
+        if on_loss == OnLoss::Fail || last.is_none() || !connection_lost(&why) {
+            bar.finish_and_clear();
+            return Err(status_err(why));
         }
-        last = Some(s);
+        if lost.is_none() {
+            lost = Some(std::time::Instant::now());
+            bar.suspend(|| {
+                eprintln!(
+                    "lost the coordinator ({}); reconnecting with backoff, as workers do (Ctrl-C stops watching)",
+                    why.message()
+                )
+            });
+        }
+        tokio::time::sleep(backoff).await;
+        backoff = (backoff * 2).min(MAX_BACKOFF);
     }
-    bar.finish_and_clear();
-    last.ok_or_else(|| anyhow::anyhow!("the coordinator closed the watch without a status"))
+}
+
+/// One status: a JSON line, or the bar and (without a terminal) a line
+/// every 5 s and at the end.
+fn show(bar: &ProgressBar, s: &pb::SweepStatus, json_lines: bool, last_line: &mut std::time::Instant) {
+    if json_lines {
+        println!("{}", status_json(s));
+        return;
+    }
+    bar.set_length(s.jobs_total);
+    bar.set_position(s.jobs_done + s.jobs_failed + s.jobs_cancelled);
+    let eta = if s.eta_seconds >= 0.0 { format!("{:.0}s", s.eta_seconds) } else { "?".into() };
+    let targets = if s.targets.is_empty() {
+        String::new()
+    } else {
+        let met = s.targets.iter().filter(|t| t.state() == pb::TargetState::Met).count();
+        let worst = s
+            .targets
+            .iter()
+            .filter(|t| t.state() == pb::TargetState::Running && t.goal_error > 0.0)
+            .map(|t| t.error / t.goal_error)
+            .fold(f64::NAN, f64::max);
+        format!(", targets {met}/{} met (worst error/goal {worst:.2})", s.targets.len())
+    };
+    bar.set_message(format!(
+        "{} running, {} failed, {:.2e} coll/s, ETA {eta}, points {}/{}{targets}",
+        s.jobs_running, s.jobs_failed, s.collisions_per_second, s.points_analyzed, s.points_total
+    ));
+    if bar.is_hidden() && (last_line.elapsed() > Duration::from_secs(5) || s.state() != pb::SweepState::Running) {
+        eprintln!(
+            "sweep {} {}: {}/{} jobs done, {} running, {} failed, points analysed {}/{}",
+            s.sweep_id,
+            s.state(),
+            s.jobs_done,
+            s.jobs_total,
+            s.jobs_running,
+            s.jobs_failed,
+            s.points_analyzed,
+            s.points_total
+        );
+        for line in target_lines(s) {
+            eprintln!("{line}");
+        }
+        if let Some(line) = check_line(s) {
+            eprintln!("{line}");
+        }
+        *last_line = std::time::Instant::now();
+    }
 }
 
 pub(crate) fn finished_ok(s: &pb::SweepStatus) -> anyhow::Result<()> {

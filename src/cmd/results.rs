@@ -21,6 +21,8 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde_json::{Map, Value, json};
 
 use crate::usage::usage;
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// Arguments of `granflux results`.
 #[derive(Debug, clap::Args)]
@@ -115,6 +117,9 @@ pub(crate) fn results(args: ResultsArgs) -> anyhow::Result<()> {
         let points = table_rows(build_table_with(&store, sweep.id, "points", &table_context()).await?)?;
         let extrapolations = table_rows(build_table_with(&store, sweep.id, "extrapolations", &table_context()).await?)?;
         let shells = table_rows(build_table_with(&store, sweep.id, "shells", &table_context()).await?)?;
+        // Closed before printing: a reader that stops reading ends the
+        // process (src/out.rs), and a private snapshot must not outlive it.
+        drop(store);
         let higher = shells.iter().any(|r| r.get("shell").and_then(Value::as_f64).is_some_and(|s| s > 1.0));
         let series = if higher { k_series(&shells) } else { Vec::new() };
         if args.json {
@@ -180,12 +185,17 @@ pub(crate) fn out_for(out: &str, table: &str, several: bool) -> anyhow::Result<O
     }
 }
 
-/// Parquet bytes as CSV (a header line, then one line per row).
+/// Parquet bytes as CSV (a header line, then one line per row; an empty
+/// table keeps its header).
 fn csv_of(parquet: Vec<u8>) -> anyhow::Result<Vec<u8>> {
     let reader = ParquetRecordBatchReaderBuilder::try_new(bytes::Bytes::from(parquet))?.build()?;
+    let schema = arrow::array::RecordBatchReader::schema(&reader);
     let mut buf = Vec::new();
     {
         let mut w = arrow::csv::WriterBuilder::new().with_header(true).build(&mut buf);
+        // The writer writes the header with the first batch, so a table
+        // without rows gets one empty batch.
+        w.write(&RecordBatch::new_empty(schema))?;
         for batch in reader {
             w.write(&batch?)?;
         }

@@ -12,10 +12,10 @@ use tokio::net::TcpListener;
 use crate::cmd::client::{connect_with, coordinator_runtime, cores, hostname, printable, pull_bytes, status_err};
 use crate::cmd::coordinator::{coordinator_config, serve_on};
 use crate::cmd::logs::{self, LogArgs};
-use crate::cmd::progress::{finished_ok, follow};
+use crate::cmd::progress::{OnLoss, finished_ok, follow};
 use crate::cmd::results::{print_results, table_rows};
 use crate::cmd::submit::{read_sweep, submit_text, submitted_json};
-use crate::usage::usage;
+use crate::usage::{Interrupted, usage};
 
 /// Arguments of `granflux run`.
 #[derive(Debug, clap::Args)]
@@ -55,6 +55,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         return Err(usage(format!("--workers {n_workers}: must be 1 to {}", granflux_proto::wire::MAX_WORKER_SLOTS)));
     }
     std::fs::create_dir_all(&args.data).map_err(|e| usage(format!("--data {}: {e}", args.data.display())))?;
+    let times = Times::start();
     coordinator_runtime(n_workers)?.block_on(async move {
         // Ctrl-C is caught from here on, whenever it comes (while the
         // coordinator starts, while the sweep is submitted, while it runs):
@@ -141,7 +142,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                 let _ = w.await;
             }
             let _ = server.await;
-            return Err(anyhow::anyhow!("interrupted before the sweep was submitted; nothing was stored"));
+            return Err(Interrupted("interrupted before the sweep was submitted; nothing was stored".into()).into());
         }
         let reply = submit_text(&mut client, text, &args.sweep, args.force).await?;
         if args.json {
@@ -162,7 +163,7 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
             None
         } else {
             tokio::select! {
-                last = follow(&mut watcher, reply.sweep_id, args.json) => Some(last?),
+                last = follow(&mut watcher, reply.sweep_id, args.json, OnLoss::Fail) => Some(last?),
                 _ = interrupted.changed() => None,
             }
         };
@@ -179,7 +180,8 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                     let _ = w.await;
                 }
                 let _ = server.await;
-                return Err(anyhow::anyhow!(
+                eprintln!("{}", times.line());
+                return Err(Interrupted(format!(
                     "interrupted: sweep {} cancelled ({} jobs done and kept, {} cancelled, {} of {} points analysed); \
                      running the same sweep file again with --data {} reuses the finished runs",
                     s.sweep_id,
@@ -188,7 +190,8 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                     s.points_analyzed,
                     s.points_total,
                     args.data.display()
-                ));
+                ))
+                .into());
             }
         };
         let points = table_rows(pull_bytes(&mut client, reply.sweep_id, "points").await?)?;
@@ -199,7 +202,8 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         let _ = server.await;
         if args.json {
-            println!("{}", json!({"sweep_id": reply.sweep_id, "state": last.state().label(), "points": points, "extrapolations": extrapolations}));
+            let (wall_seconds, cpu_seconds) = times.seconds();
+            println!("{}", json!({"sweep_id": reply.sweep_id, "state": last.state().label(), "points": points, "extrapolations": extrapolations, "wall_seconds": wall_seconds, "cpu_seconds": cpu_seconds}));
         } else {
             print_results(&points, &extrapolations);
             eprintln!(
@@ -209,7 +213,39 @@ pub(crate) fn run(args: RunArgs) -> anyhow::Result<()> {
                 reply.sweep_id,
                 args.data.display()
             );
+            eprintln!("{}", times.line());
         }
         finished_ok(&last)
     })
+}
+
+/// The wall and CPU time of the whole run (the coordinator's, the local
+/// workers' engines and the analyses: one process).
+struct Times {
+    wall: std::time::Instant,
+    cpu: Option<f64>,
+}
+
+impl Times {
+    fn start() -> Self {
+        Times { wall: std::time::Instant::now(), cpu: cpu_seconds() }
+    }
+
+    /// Wall seconds, and CPU seconds where the system says (Linux).
+    fn seconds(&self) -> (f64, Option<f64>) {
+        (self.wall.elapsed().as_secs_f64(), cpu_seconds().zip(self.cpu).map(|(now, then)| now - then))
+    }
+
+    /// `run: 12.3 s wall, 22.1 s CPU`.
+    fn line(&self) -> String {
+        match self.seconds() {
+            (wall, Some(cpu)) => format!("run: {wall:.1} s wall, {cpu:.1} s CPU"),
+            (wall, None) => format!("run: {wall:.1} s wall (CPU time unknown on this system)"),
+        }
+    }
+}
+
+/// This process's user and system CPU seconds so far.
+fn cpu_seconds() -> Option<f64> {
+    granflux_dashboard::prom::ProcessStats::read().cpu_seconds
 }

@@ -4,6 +4,8 @@ use granflux_proto::v1 as pb;
 
 use crate::cmd::client::{Conn, connect, printable, runtime, status_err};
 use crate::cmd::progress::{check_line, print_pulled_results, status_json, target_lines};
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// Arguments of `granflux status`.
 #[derive(Debug, clap::Args)]
@@ -12,7 +14,8 @@ pub(crate) struct StatusArgs {
     id: Option<u64>,
     #[command(flatten)]
     conn: Conn,
-    /// JSON output.
+    /// JSON output: the sweep's object, or without an id an array of
+    /// every sweep's (`[]` when there are none).
     #[arg(long)]
     json: bool,
 }
@@ -26,33 +29,39 @@ pub(crate) fn status(args: StatusArgs) -> anyhow::Result<()> {
             }
             None => client.list_sweeps(pb::ListSweepsRequest {}).await.map_err(status_err)?.into_inner().sweeps,
         };
+        if args.json {
+            match args.id {
+                Some(_) => list.iter().for_each(|s| println!("{}", status_json(s))),
+                None => println!("{}", serde_json::Value::Array(list.iter().map(status_json).collect())),
+            }
+            return Ok(());
+        }
+        if list.is_empty() {
+            println!("no sweeps (submit one with `granflux submit SWEEP.toml`)");
+        }
         for s in &list {
-            if args.json {
-                println!("{}", status_json(s));
-            } else {
-                println!(
-                    "{:>4} {:<24} {:<9} jobs {}/{} done, {} running, {} queued, {} failed; points analysed {}/{}",
-                    s.sweep_id,
-                    printable(&s.name),
-                    s.state(),
-                    s.jobs_done,
-                    s.jobs_total,
-                    s.jobs_running,
-                    s.jobs_queued,
-                    s.jobs_failed,
-                    s.points_analyzed,
-                    s.points_total
-                );
-                if let Some(line) = check_line(s) {
+            println!(
+                "{:>4} {:<24} {:<9} jobs {}/{} done, {} running, {} queued, {} failed; points analysed {}/{}",
+                s.sweep_id,
+                printable(&s.name),
+                s.state(),
+                s.jobs_done,
+                s.jobs_total,
+                s.jobs_running,
+                s.jobs_queued,
+                s.jobs_failed,
+                s.points_analyzed,
+                s.points_total
+            );
+            if let Some(line) = check_line(s) {
+                println!("{line}");
+            }
+            if args.id.is_some() {
+                for line in target_lines(s) {
                     println!("{line}");
                 }
-                if args.id.is_some() {
-                    for line in target_lines(s) {
-                        println!("{line}");
-                    }
-                    if s.state() == pb::SweepState::Done {
-                        print_pulled_results(&mut client, s.sweep_id).await?;
-                    }
+                if s.state() == pb::SweepState::Done {
+                    print_pulled_results(&mut client, s.sweep_id).await?;
                 }
             }
         }

@@ -3,11 +3,10 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::Context;
 use granflux_proto::auth::Token;
 
 use crate::cmd::client::{Conn, cores, hostname, runtime};
-use crate::cmd::logs::{self, LogArgs};
+use crate::cmd::logs::{self, LogArgs, StopSignal};
 use crate::usage::usage;
 
 /// The longest duration a worker flag takes (30 days): beyond it a value
@@ -95,13 +94,18 @@ pub(crate) fn worker(args: WorkerArgs) -> anyhow::Result<()> {
         // checkpoint and hand them back, not counted as attempts.
         let (tx, rx) = tokio::sync::watch::channel(false);
         let hand_back = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-            .context("installing the SIGTERM handler")?;
+        let stop = logs::stop_signal(|signal| match signal {
+            StopSignal::Interrupt => "leasing nothing more; finishing the running jobs, then exiting".into(),
+            StopSignal::Terminate => {
+                "stopping the running jobs at their next checkpoint and handing them back (not counted as \
+                 attempts), then exiting"
+                    .into()
+            }
+        })?;
         let flag = hand_back.clone();
         tokio::spawn(async move {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => flag.store(true, std::sync::atomic::Ordering::Relaxed),
+            if stop.await == StopSignal::Terminate {
+                flag.store(true, std::sync::atomic::Ordering::Relaxed);
             }
             let _ = tx.send(true);
         });

@@ -144,3 +144,27 @@ fn every_path_the_code_and_docs_cite_exists() {
     }
     assert!(missing.is_empty(), "references to files that are not in the repository:\n{}", missing.join("\n"));
 }
+
+/// Every fenced code block of the Markdown files is closed: an open fence
+/// turns the rest of a page into code (the README's Python block once
+/// swallowed the dashboard's section).
+#[test]
+fn every_code_block_in_the_markdown_files_is_closed() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new("git").args(["ls-files", "*.md"]).current_dir(root).output().expect("git runs");
+    assert!(out.status.success(), "git ls-files failed");
+    let mut open = Vec::new();
+    for file in String::from_utf8(out.stdout).unwrap().lines() {
+        let Ok(text) = std::fs::read_to_string(root.join(file)) else { continue };
+        let mut opened_at = None;
+        for (n, line) in text.lines().enumerate() {
+            if line.trim_start().starts_with("```") {
+                opened_at = if opened_at.is_some() { None } else { Some(n + 1) };
+            }
+        }
+        if let Some(n) = opened_at {
+            open.push(format!("{file}:{n}"));
+        }
+    }
+    assert!(open.is_empty(), "code blocks opened and never closed: {open:?}");
+}

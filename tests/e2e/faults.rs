@@ -120,7 +120,8 @@ fn unwritable_run_directory_fails_the_job_cleanly_and_keeps_serving() {
     let end2 = wait_until(&url, &id2, "the second sweep", LONG, |s| s["state"] != "running");
     assert_eq!(end2["state"], "done", "{end2}");
     let out = run(&["status", "--coordinator", &url, "--json"]);
-    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 2);
+    let listed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(listed.as_array().map(Vec::len), Some(2), "{listed}");
 }
 
 /// A real full disk (a 4 MiB tmpfs filled to the last byte; skipped with a

@@ -74,8 +74,9 @@ fn ctrl_c_on_run_cancels_its_sweep_and_a_second_run_reuses_the_finished_jobs() {
     let out = child.wait_with_output().unwrap();
     reader.join().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "an interrupted run exits non-zero");
+    assert_eq!(out.status.code(), Some(130), "an interrupted run exits 130 (128 + SIGINT): {err}");
     assert!(err.contains("interrupted: sweep 1 cancelled"), "{err}");
+    assert!(err.contains(" s wall, ") && err.contains(" s CPU"), "the run's times: {err}");
     assert!(err.contains("reuses the finished runs"), "{err}");
     // Cancel removed the running attempt's chunks and checkpoints.
     assert_eq!(files_under(&data.join("chunks")), Vec::<String>::new());

@@ -155,6 +155,7 @@ fn sigterm_on_a_worker_hands_its_job_back_at_a_checkpoint_and_exits_zero() {
     let mut err = String::new();
     std::io::Read::read_to_string(&mut w.0.stderr.take().unwrap(), &mut err).unwrap();
     assert_eq!(exit.code(), Some(0), "a worker stopped with SIGTERM exits 0: {err}");
+    assert!(err.contains("SIGTERM received: stopping the running jobs at their next checkpoint"), "logged: {err}");
     // Handed back at once (no lease expiry): queued, not failed, although
     // the coordinator allows one attempt only.
     let s = c.status();

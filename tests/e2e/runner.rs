@@ -81,7 +81,7 @@ fn coordinator_and_two_workers_run_a_sweep_reproducibly() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("scan[0].alpha = 1.9"));
     let listed = run(&["status", "--coordinator", &url, "--json"]);
     assert!(listed.status.success());
-    assert!(listed.stdout.is_empty(), "a refused sweep must not be stored");
+    assert_eq!(String::from_utf8_lossy(&listed.stdout).trim(), "[]", "a refused sweep must not be stored");
 
     let sweep = dir.path().join("sweep.toml");
     std::fs::write(&sweep, SWEEP).unwrap();

@@ -78,7 +78,7 @@ fn token_is_required_checked_and_never_logged() {
     assert_eq!(out.status.code(), Some(2));
     let out = run(&["status", "--coordinator", &url, "--json"], &[("GRANFLUX_TOKEN", TOKEN)]);
     assert!(out.status.success());
-    assert!(out.stdout.is_empty(), "refused submissions must store nothing");
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "[]", "refused submissions must store nothing");
     // Cancel without the token changes nothing either.
     let out = run(&["cancel", "1", "--coordinator", &url], &[]);
     assert_eq!(out.status.code(), Some(2));
@@ -235,7 +235,11 @@ fn a_separate_worker_token_admits_only_worker_calls() {
     let said = String::from_utf8_lossy(&out.stderr);
     assert!(said.contains("this is the worker token") && said.contains("need the user token (--token-file"), "{said}");
     let out = run(&["status", "--coordinator", &url, "--json"], &[("GRANFLUX_TOKEN", TOKEN)]);
-    assert!(out.status.success() && out.stdout.is_empty(), "nothing stored: {}", String::from_utf8_lossy(&out.stdout));
+    assert!(
+        out.status.success() && String::from_utf8_lossy(&out.stdout).trim() == "[]",
+        "nothing stored: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
 
     // The user token cannot register or upload: PERMISSION_DENIED naming
     // the worker token; a worker given only the user token exits 2.
