@@ -1091,11 +1091,32 @@ impl Scheduler {
     }
 
     /// Forgets a worker that said goodbye (its leases expire as usual); its
-    /// credential stops being valid.
-    pub(crate) fn worker_gone(&mut self, worker: WorkerId) {
+    /// credential stops being valid. Returns the host name it registered
+    /// with (None for an id not known).
+    pub(crate) fn worker_gone(&mut self, worker: WorkerId) -> Option<String> {
         self.workers.remove(&worker);
-        self.hostnames.remove(&worker);
         self.registered.remove(&worker);
+        self.hostnames.remove(&worker)
+    }
+
+    /// Forgets the workers not seen for a lease timeout, returning each
+    /// with its host name (empty when unknown). Their credentials and host
+    /// names stay: a worker cut off for a while and back calls in as before.
+    pub(crate) fn forget_silent_workers(&mut self, now_ms: u64) -> Vec<(WorkerId, String)> {
+        let timeout = self.cfg.lease_timeout_ms;
+        let silent: Vec<WorkerId> = self
+            .workers
+            .iter()
+            .filter(|(_, w)| now_ms.saturating_sub(w.last_seen_ms) >= timeout)
+            .map(|(id, _)| *id)
+            .collect();
+        silent
+            .into_iter()
+            .map(|id| {
+                self.workers.remove(&id);
+                (id, self.hostnames.get(&id).cloned().unwrap_or_default())
+            })
+            .collect()
     }
 
     /// Records the host name a worker registered with, for listings.
@@ -1104,14 +1125,13 @@ impl Scheduler {
     }
 
     /// The live workers (seen within the lease timeout), by id, with the
-    /// attempts each holds. Workers not seen for a lease timeout are
-    /// forgotten, as by [`Scheduler::cluster`].
+    /// attempts each holds (the others are forgotten by
+    /// [`Scheduler::forget_silent_workers`]).
     pub(crate) fn live_workers(&mut self, now_ms: u64) -> Vec<LiveWorker> {
         let timeout = self.cfg.lease_timeout_ms;
-        self.workers.retain(|_, w| now_ms.saturating_sub(w.last_seen_ms) < timeout);
-        self.hostnames.retain(|id, _| self.workers.contains_key(id));
         self.workers
             .iter()
+            .filter(|(_, w)| now_ms.saturating_sub(w.last_seen_ms) < timeout)
             .map(|(id, w)| LiveWorker {
                 id: *id,
                 hostname: self.hostnames.get(id).cloned().unwrap_or_default(),
@@ -1122,17 +1142,16 @@ impl Scheduler {
             .collect()
     }
 
-    /// Queued work against live capacity, for cluster allocators. Workers not
-    /// seen for a lease timeout are forgotten.
+    /// Queued work against live capacity, for cluster allocators (workers
+    /// not seen for a lease timeout are not counted).
     pub(crate) fn cluster(&mut self, now_ms: u64) -> ClusterCounts {
         let timeout = self.cfg.lease_timeout_ms;
-        self.workers.retain(|_, w| now_ms.saturating_sub(w.last_seen_ms) < timeout);
         let mut c = ClusterCounts {
             jobs_queued: self.jobs.values().filter(|e| e.state == JobState::Queued).count() as u64,
             jobs_running: self.leases.len() as u64,
             ..Default::default()
         };
-        for (id, w) in &self.workers {
+        for (id, w) in self.workers.iter().filter(|(_, w)| now_ms.saturating_sub(w.last_seen_ms) < timeout) {
             let held = self.leases.values().filter(|l| l.worker == *id).count() as u64;
             c.workers_live += 1;
             c.slots_live += u64::from(w.slots);
@@ -1538,6 +1557,25 @@ mod tests {
         // One that unregisters stops counting at once.
         s.worker_gone(WorkerId(2));
         assert_eq!(s.cluster(1600).slots_live, 2);
+    }
+
+    #[test]
+    fn silent_workers_are_forgotten_once_and_a_returning_one_counts_again() {
+        let mut s = sched();
+        s.worker_registered(WorkerId(1), 2, 0, SECRET);
+        s.worker_host(WorkerId(1), "node-a");
+        s.worker_registered(WorkerId(2), 4, 0, SECRET);
+        s.worker_seen(WorkerId(2), 900);
+        // The lease timeout of `sched()` is 1000 ms.
+        assert_eq!(s.forget_silent_workers(999), vec![]);
+        assert_eq!(s.forget_silent_workers(1000), vec![(WorkerId(1), "node-a".to_string())]);
+        assert_eq!(s.forget_silent_workers(1001), vec![], "forgotten once");
+        assert_eq!(s.cluster(1001).workers_live, 1);
+        s.worker_seen(WorkerId(1), 1100);
+        assert_eq!(s.cluster(1100).slots_live, 6);
+        assert_eq!(s.live_workers(1100)[0].hostname, "node-a");
+        assert_eq!(s.worker_gone(WorkerId(1)), Some("node-a".to_string()));
+        assert_eq!(s.worker_gone(WorkerId(1)), None);
     }
 
     #[test]

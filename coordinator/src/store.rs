@@ -955,12 +955,16 @@ impl Store {
     }
 
     /// Where and when each finished job of a sweep ran: its successful
-    /// attempt's worker host and times (jobs that reused a stored run have
-    /// none).
+    /// attempt's worker host and times; for a job that reused a stored run,
+    /// those of the attempt that produced the run (`run_job_id`, the job
+    /// the file was written for). Of several done attempts (a spot check's),
+    /// the last of the run's worker (`run_worker_id`) wins.
     pub async fn job_hosts(&self, sweep: SweepId) -> Result<HashMap<JobId, JobHost>, CoordinatorError> {
         let rows: Vec<(i64, Option<String>, i64, Option<i64>)> = sqlx::query_as(
-            "SELECT a.job_id, w.hostname, a.started_at, a.ended_at FROM attempts a JOIN jobs j ON j.id = a.job_id \
-             LEFT JOIN workers w ON w.id = a.worker_id WHERE j.sweep_id = ? AND a.state = 'done'",
+            "SELECT j.id, w.hostname, a.started_at, a.ended_at FROM jobs j \
+             JOIN attempts a ON a.job_id = COALESCE(j.run_job_id, j.id) \
+             LEFT JOIN workers w ON w.id = a.worker_id WHERE j.sweep_id = ? AND a.state = 'done' \
+             ORDER BY j.id, a.worker_id IS j.run_worker_id, a.id",
         )
         .bind(sweep.0 as i64)
         .fetch_all(&self.pool)

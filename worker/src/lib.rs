@@ -3,7 +3,8 @@
 //! numbered chunks through a bounded channel (so a slow network slows the
 //! engine instead of filling memory), heartbeats, and completes or fails
 //! the job. It reconnects with exponential backoff when the coordinator is
-//! unreachable.
+//! unreachable, and warns, naming the URL, when it has not reached it for
+//! [`UNREACHABLE_WARNING`].
 
 use std::collections::HashMap;
 use std::ops::ControlFlow;
@@ -48,6 +49,43 @@ pub enum WorkerError {
         /// was refused (nothing listens there).
         hint: &'static str,
     },
+}
+
+/// How long a worker tries to reach its coordinator before it warns that
+/// the URL may be wrong (a minute: far longer than a coordinator restart,
+/// far shorter than a wasted allocation).
+pub const UNREACHABLE_WARNING: Duration = Duration::from_secs(60);
+
+/// One stretch of failed attempts to reach the coordinator, for the
+/// warning after [`UNREACHABLE_WARNING`] (once per stretch).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Outage {
+    since: Option<Instant>,
+    warned: bool,
+}
+
+impl Outage {
+    /// An attempt that failed at `now`; true when the warning is due.
+    fn failed(&mut self, now: Instant) -> bool {
+        let since = *self.since.get_or_insert(now);
+        let due = !self.warned && now.saturating_duration_since(since) >= UNREACHABLE_WARNING;
+        self.warned |= due;
+        due
+    }
+
+    /// The coordinator answered: the stretch is over.
+    fn reached(&mut self) {
+        *self = Outage::default();
+    }
+}
+
+/// The warning of a worker that has not reached `url` since `since`.
+fn unreachable_warning(url: &str, since: Instant) -> String {
+    format!(
+        "coordinator {url} not reached for {:.0} s: is the URL right? (--coordinator or GRANFLUX_COORDINATOR; \
+         the address `granflux coordinator` printed, with its scheme); still retrying",
+        since.elapsed().as_secs_f64()
+    )
 }
 
 /// Worker settings.
@@ -149,6 +187,7 @@ pub async fn run_worker_handing_back(
     // Why the worker has not registered yet (None once it has), and
     // whether the scheme may be the reason.
     let mut never_connected: Option<(String, &'static str)> = Some(("stopped before the first attempt".into(), ""));
+    let mut outage = Outage::default();
     loop {
         if *shutdown.borrow() {
             break;
@@ -158,6 +197,9 @@ pub async fn run_worker_handing_back(
             Err(e) => {
                 let cause = granflux_proto::error_chain(&e);
                 tracing::warn!("coordinator {} unreachable ({cause}); retrying in {backoff:?}", cfg.coordinator);
+                if outage.failed(Instant::now()) {
+                    tracing::warn!("{}", unreachable_warning(&cfg.coordinator, outage.since.unwrap_or_else(Instant::now)));
+                }
                 if never_connected.is_some() {
                     let hint = if granflux_proto::connection_refused(&e) { "" } else { scheme_hint(&cfg.coordinator) };
                     never_connected = Some((cause, hint));
@@ -188,6 +230,9 @@ pub async fn run_worker_handing_back(
             Err(e) => {
                 let cause = granflux_proto::error_chain(&e);
                 tracing::warn!("registration failed ({cause}); retrying in {backoff:?}");
+                if outage.failed(Instant::now()) {
+                    tracing::warn!("{}", unreachable_warning(&cfg.coordinator, outage.since.unwrap_or_else(Instant::now)));
+                }
                 if never_connected.is_some() {
                     // A status made on this side from an HTTP/2 or
                     // connection failure has a source (one the coordinator
@@ -212,6 +257,7 @@ pub async fn run_worker_handing_back(
         };
         backoff = Duration::from_millis(100);
         never_connected = None;
+        outage.reached();
         let me = Me { id: reg.worker_id, credential: reg.worker_secret };
         let worker_id = me.id;
         tracing::info!("registered with {} as worker {worker_id} ({} slots)", cfg.coordinator, cfg.slots);
@@ -740,5 +786,25 @@ async fn fail(client: &mut Client, attempt: &Attempt, message: String, retryable
         Ok(_) => JobOutcome::Failed,
         Err(status) if is_transport(&status) => JobOutcome::Disconnected,
         Err(_) => JobOutcome::Failed,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_unreachable_coordinator_is_warned_about_once_a_minute_into_each_outage() {
+        let t0 = Instant::now();
+        let at = |s: u64| t0 + Duration::from_secs(s);
+        let mut o = Outage::default();
+        assert!(!o.failed(at(0)) && !o.failed(at(30)) && !o.failed(at(59)));
+        assert!(o.failed(at(60)), "due a minute after the first failure");
+        assert!(!o.failed(at(61)) && !o.failed(at(600)), "once per outage");
+        o.reached();
+        assert!(!o.failed(at(700)) && !o.failed(at(759)));
+        assert!(o.failed(at(760)), "a new outage warns again");
+        let text = unreachable_warning("http://nowhere:7070", t0);
+        assert!(text.contains("http://nowhere:7070") && text.contains("is the URL right?"), "{text}");
     }
 }

@@ -275,7 +275,7 @@ impl Coordinator {
     pub(crate) async fn open(store: Store, cfg: CoordinatorConfig) -> Result<Self, CoordinatorError> {
         crate::metrics::register();
         // No attempt survives a restart: their chunks are superseded.
-        store.abandon_running_attempts(unix_now()).await?;
+        let abandoned = store.abandon_running_attempts(unix_now()).await?;
         // Their chunks are superseded, except those before an unfinished
         // job's checkpoint: its next attempt resumes after them.
         store.delete_unresumable_chunks().await?;
@@ -332,6 +332,8 @@ impl Coordinator {
                 },
             );
         }
+        // What is recovered, for the start-up log line.
+        let (mut jobs_done, mut jobs_queued, mut jobs_resuming) = (0u64, 0u64, 0u64);
         let expired = store.expired_attempts().await?;
         let mut disputes = store.open_disputes().await?;
         let quarantined = store.jobs_with_quarantined_runs().await?;
@@ -342,6 +344,9 @@ impl Coordinator {
             spec.seed = j.seed;
             let n_samples = spec.plan().n_samples();
             let js = lifecycle::job_state_on_restart(j.state);
+            jobs_done += u64::from(js == JobState::Done);
+            jobs_queued += u64::from(js == JobState::Queued);
+            jobs_resuming += u64::from(js == JobState::Queued && j.checkpoint.is_some());
             if let Some(s) = state.sweeps.get_mut(&j.sweep) {
                 s.expected_samples += n_samples;
                 if js == JobState::Done {
@@ -396,6 +401,23 @@ impl Coordinator {
                 .chain(cancelled_unanalysed(&st))
                 .collect()
         };
+        {
+            let st = coordinator.inner.state.lock().await;
+            let running = st.sweeps.keys().filter(|id| sweep_state(&st, **id) == SweepState::Running).count();
+            if st.sweeps.is_empty() {
+                tracing::info!("data directory {}: nothing stored yet", coordinator.inner.store.dir().display());
+            } else {
+                tracing::info!(
+                    "recovered from {}: {} sweeps ({running} running), {} jobs ({jobs_done} done, {jobs_queued} \
+                     queued, {jobs_resuming} of them resuming from a checkpoint), {abandoned} attempts of the last \
+                     process abandoned (their jobs queued again), {} points to analyse",
+                    coordinator.inner.store.dir().display(),
+                    st.sweeps.len(),
+                    st.jobs.len(),
+                    to_analyze.len()
+                );
+            }
+        }
         for p in to_analyze {
             coordinator.schedule_analysis(p).await;
         }
@@ -414,6 +436,15 @@ impl Coordinator {
         self.probe_storage_if_due().await;
         let now = self.now_ms();
         let paused = self.storage_paused().is_some();
+        let silent = self.inner.state.lock().await.sched.forget_silent_workers(now);
+        for (worker, host) in silent {
+            tracing::info!(
+                "worker {worker} (host {}) left: no call within the lease timeout ({:.1} s); its leases expire, \
+                 it counts again if it calls in",
+                if host.is_empty() { "unknown" } else { &host },
+                self.inner.cfg.sched.lease_timeout_ms as f64 / 1000.0
+            );
+        }
         let checks_expired = self.inner.state.lock().await.sched.expire_checks(now);
         for (a, j) in checks_expired {
             tracing::warn!(

@@ -19,7 +19,12 @@ pub(super) fn status_of(st: &State, sweep: SweepId, now_ms: u64) -> Option<pb::S
         rate_s = (last.2 - first.2) as f64 / dt;
     }
     let remaining = s.expected_samples.saturating_sub(s.samples_received) as f64;
-    let eta = if remaining == 0.0 {
+    // An ended sweep has no rate and nothing to wait for: a cancelled or
+    // failed one will never receive what it lacks (no ETA), a done one none.
+    let eta = if state != SweepState::Running {
+        rate_c = 0.0;
+        if state == SweepState::Done { 0.0 } else { -1.0 }
+    } else if remaining == 0.0 {
         0.0
     } else if rate_s > 0.0 {
         remaining / rate_s

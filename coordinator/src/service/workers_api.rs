@@ -75,7 +75,8 @@ impl pb::workers_server::Workers for Coordinator {
         let worker = WorkerId(r.worker_id);
         let mut st = self.inner.state.lock().await;
         st.check_worker(worker, &r.worker_secret)?;
-        st.sched.worker_gone(worker);
+        let host = st.sched.worker_gone(worker).unwrap_or_default();
+        tracing::info!("worker {worker} (host {host}) left: it unregistered");
         Ok(Response::new(pb::UnregisterWorkerReply {}))
     }
 
