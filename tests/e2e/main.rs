@@ -21,6 +21,7 @@ mod faults;
 mod figures;
 mod integrity;
 mod interrupted;
+mod long_sweep;
 mod ownership;
 mod readers;
 mod reliability;
