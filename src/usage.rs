@@ -38,8 +38,9 @@ pub(crate) fn usage(msg: impl Into<String>) -> anyhow::Error {
 
 /// Prints the error and picks the exit code.
 pub(crate) fn report(err: &anyhow::Error) -> ExitCode {
-    let broken_pipe =
-        |e: &(dyn std::error::Error + 'static)| e.downcast_ref::<std::io::Error>().is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe);
+    let broken_pipe = |e: &(dyn std::error::Error + 'static)| {
+        e.downcast_ref::<std::io::Error>().is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+    };
     if err.chain().any(broken_pipe) {
         // The reader has what it wanted (`granflux pull 1 --out - | head`).
         return ExitCode::SUCCESS;

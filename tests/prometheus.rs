@@ -94,7 +94,8 @@ fn check_text_at_start_up(text: &str) -> Vec<String> {
     let revision = build.split("git_revision=\"").nth(1).and_then(|r| r.split('"').next()).unwrap_or("");
     assert!(!revision.is_empty(), "{build}");
     assert!(build.ends_with(" 1"), "{build}");
-    for name in ["process_resident_memory_bytes", "process_cpu_seconds_total", "process_open_fds", "process_start_time_seconds"]
+    for name in
+        ["process_resident_memory_bytes", "process_cpu_seconds_total", "process_open_fds", "process_start_time_seconds"]
     {
         assert!(families.iter().any(|f| f == name), "no {name}:\n{text}");
     }

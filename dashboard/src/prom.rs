@@ -57,8 +57,7 @@ fn granflux_gauges(sweeps: &[SweepSummary], cluster: &pb::ClusterStatus, disk: O
     let _ = writeln!(out, "granflux_slots_free {}", cluster.slots_free);
     let labels = |s: &pb::SweepStatus| format!("sweep_id=\"{}\",name=\"{}\"", s.sweep_id, label(&s.name));
     // Running sweeps only (the module's doc says why).
-    let sweeps: Vec<&SweepSummary> =
-        sweeps.iter().filter(|s| s.status.state() == pb::SweepState::Running).collect();
+    let sweeps: Vec<&SweepSummary> = sweeps.iter().filter(|s| s.status.state() == pb::SweepState::Running).collect();
     gauge(
         &mut out,
         "granflux_sweep_progress_ratio",
@@ -83,11 +82,9 @@ fn granflux_gauges(sweeps: &[SweepSummary], cluster: &pb::ClusterStatus, disk: O
             "Done jobs whose spot check (a second worker's run) is still to run, per running sweep.",
             (|s: &pb::SweepStatus| s.checks_pending) as fn(&pb::SweepStatus) -> u64,
         ),
-        (
-            "granflux_sweep_check_mismatches",
-            "Spot checks whose digests differed, per running sweep.",
-            |s| s.check_mismatches,
-        ),
+        ("granflux_sweep_check_mismatches", "Spot checks whose digests differed, per running sweep.", |s| {
+            s.check_mismatches
+        }),
         ("granflux_sweep_runs_quarantined", "Runs quarantined (never served or reused), per running sweep.", |s| {
             s.runs_quarantined
         }),

@@ -23,12 +23,10 @@ fn stderr(out: &Output) -> String {
 }
 
 /// One point (so no extrapolation: an empty table), two short runs.
-const SMALL: &str =
-    "name = \"small\"\ntau = 20.0\nseeds = 2\nrelax = 0.0\nseed = 3\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n";
+const SMALL: &str = "name = \"small\"\ntau = 20.0\nseeds = 2\nrelax = 0.0\nseed = 3\n[[scan]]\nengine = \"md\"\nalpha = [0.9]\nn = [100]\n";
 
 /// One job long enough to be cancelled while it runs.
-const SLOW: &str =
-    "name = \"slow\"\ntau = 3000.0\nseeds = 1\nrelax = 0.0\nseed = 4\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [2000]\n";
+const SLOW: &str = "name = \"slow\"\ntau = 3000.0\nseeds = 1\nrelax = 0.0\nseed = 4\n[[scan]]\nengine = \"md\"\nalpha = [0.8]\nn = [2000]\n";
 
 /// Runs `args` with its stdout closed before it prints anything (the pipe
 /// a reader left, like `head -1` after its line).
@@ -172,7 +170,11 @@ fn status_cancel_signals_and_the_coordinators_log_of_workers_and_recovery() {
     let out = run(&["cancel", &id, "--coordinator", &url, "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let cancelled: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!((cancelled["sweep_id"].as_u64(), cancelled["state"].as_str()), (Some(1), Some("cancelled")), "{cancelled}");
+    assert_eq!(
+        (cancelled["sweep_id"].as_u64(), cancelled["state"].as_str()),
+        (Some(1), Some("cancelled")),
+        "{cancelled}"
+    );
     let s = status(&url, &id).unwrap();
     assert_eq!((&s["eta_seconds"], &s["collisions_per_second"]), (&Value::Null, &Value::Null), "{s}");
 

@@ -198,7 +198,10 @@ pub async fn run_worker_handing_back(
                 let cause = granflux_proto::error_chain(&e);
                 tracing::warn!("coordinator {} unreachable ({cause}); retrying in {backoff:?}", cfg.coordinator);
                 if outage.failed(Instant::now()) {
-                    tracing::warn!("{}", unreachable_warning(&cfg.coordinator, outage.since.unwrap_or_else(Instant::now)));
+                    tracing::warn!(
+                        "{}",
+                        unreachable_warning(&cfg.coordinator, outage.since.unwrap_or_else(Instant::now))
+                    );
                 }
                 if never_connected.is_some() {
                     let hint = if granflux_proto::connection_refused(&e) { "" } else { scheme_hint(&cfg.coordinator) };
@@ -231,7 +234,10 @@ pub async fn run_worker_handing_back(
                 let cause = granflux_proto::error_chain(&e);
                 tracing::warn!("registration failed ({cause}); retrying in {backoff:?}");
                 if outage.failed(Instant::now()) {
-                    tracing::warn!("{}", unreachable_warning(&cfg.coordinator, outage.since.unwrap_or_else(Instant::now)));
+                    tracing::warn!(
+                        "{}",
+                        unreachable_warning(&cfg.coordinator, outage.since.unwrap_or_else(Instant::now))
+                    );
                 }
                 if never_connected.is_some() {
                     // A status made on this side from an HTTP/2 or
