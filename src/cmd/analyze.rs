@@ -30,6 +30,8 @@ use parquet::file::properties::WriterProperties;
 use serde_json::{Map, Value, json};
 
 use crate::usage::usage;
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// Metadata keys that may differ between runs of one point: the seed, build
 /// labels, and wall-clock or bookkeeping fields. Keys starting with `wall_`

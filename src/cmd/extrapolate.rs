@@ -39,6 +39,8 @@ use serde_json::{Map, Value, json};
 
 use crate::usage::usage;
 use granflux_analysis::report::NEAR_CRITICAL;
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// A route from C_perp to nu~, c and nu~' (`granflux_analysis::pipeline::Estimator`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -15,6 +15,8 @@ use granflux_coordinator::{DB_FILE, PointRow, Store, SweepRow, TableContext, bui
 use granflux_figures::{Choice, FiguresError, Format, Size, Tables, encode, paper_figures};
 
 use crate::usage::usage;
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// The tables the figures read, in the order a reader meets them.
 const FIGURE_TABLES: [&str; 6] = ["points", "correlations", "extrapolations", "runs", "timeseries", "shells"];

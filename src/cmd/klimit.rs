@@ -15,6 +15,8 @@ use serde_json::{Value, json};
 
 use crate::cmd::extrapolate::{AmplitudeArg, Point, is_parquet, read_json, read_parquet};
 use crate::usage::usage;
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// Arguments of `granflux klimit`.
 #[derive(Debug, clap::Args)]

@@ -16,6 +16,8 @@ use serde_json::{Value, json};
 
 use crate::cmd::theory::{check_alpha, check_density};
 use crate::usage::usage;
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// Which simulation method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -4,6 +4,8 @@ use granflux_analysis::theory::Theory;
 use serde_json::json;
 
 use crate::usage::usage;
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// Arguments of `granflux theory`.
 #[derive(Debug, clap::Args)]

@@ -5,6 +5,8 @@ use granflux_proto::v1 as pb;
 use serde_json::json;
 
 use crate::cmd::client::{Conn, connect, runtime, status_err};
+// Quiet on a closed pipe (`| head`) instead of a panic (src/out.rs).
+use crate::outln as println;
 
 /// Arguments of `granflux workers`.
 #[derive(Debug, clap::Args)]
