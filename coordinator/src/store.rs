@@ -830,14 +830,7 @@ impl Store {
     /// Drops every chunk of `attempt` (a resumed attempt restarting from zero).
     pub async fn delete_chunks_of(&self, attempt: AttemptId) -> Result<Vec<String>, CoordinatorError> {
         let mut tx = self.write_tx().await?;
-        let paths: Vec<String> = sqlx::query("SELECT path FROM chunks WHERE attempt_id = ?")
-            .bind(attempt.0 as i64)
-            .fetch_all(&mut *tx)
-            .await?
-            .iter()
-            .map(|r| r.get(0))
-            .collect();
-        sqlx::query("DELETE FROM chunks WHERE attempt_id = ?").bind(attempt.0 as i64).execute(&mut *tx).await?;
+        let paths = spot_checks::take_chunk_rows(&mut tx, attempt).await?;
         tx.commit().await?;
         Ok(paths)
     }

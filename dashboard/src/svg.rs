@@ -359,8 +359,10 @@ pub fn render(plot: &Plot) -> String {
                     let fill = if open { "#ffffff" } else { s.color };
                     let _ = write!(
                         out,
-                        r##"<circle cx="{x:.1}" cy="{y:.1}" r="{MARKER_R}" fill="{fill}" stroke="{}" stroke-width="1.2" data-value="{}" data-err="{}"/>"##,
-                        s.color, p.1, p.2
+                        r##"<circle cx="{x:.1}" cy="{y:.1}" r="{MARKER_R}" fill="{fill}" stroke="{}" stroke-width="1.2" data-value="{}"{}/>"##,
+                        s.color,
+                        p.1,
+                        if p.2.is_finite() { format!(r#" data-err="{}""#, p.2) } else { String::new() }
                     );
                     // Bar and caps on top of the marker, so that both show.
                     if p.2.is_finite() && p.2 > 0.0 {

@@ -105,6 +105,27 @@ fn hex(bytes: &[u8]) -> String {
 
 /// The bodies of the calls that change state, run by [`detached`].
 impl Coordinator {
+    /// The attempt's recorded chunks, when they hold exactly the job's
+    /// `expected` samples, in order and without a hole, and the worker
+    /// reports as many: what counts is what the store holds, not what the
+    /// scheduler reserved.
+    async fn chunks_holding(
+        &self,
+        attempt: AttemptId,
+        expected: u64,
+        reported: u64,
+    ) -> Result<Vec<crate::store::ChunkRow>, Status> {
+        let chunks = self.inner.store.chunks_of(attempt).await?;
+        let stored = chunks_cover(&chunks);
+        if stored != Some(expected) || reported != expected {
+            let stored = stored.map_or_else(|| "chunks with a hole are".to_string(), |n| format!("{n} samples are"));
+            return Err(Status::failed_precondition(format!(
+                "attempt {attempt}: {stored} stored, the worker reports {reported}, the job needs {expected}"
+            )));
+        }
+        Ok(chunks)
+    }
+
     /// Stores one chunk (and its checkpoint): reserves its sequence number,
     /// writes the file, records it. Returns its rows, or None for a
     /// duplicate of a chunk already stored.
@@ -521,15 +542,7 @@ impl Coordinator {
             (lease.job, st.jobs[&lease.job].clone())
         };
         let expected = info.spec.plan().n_samples();
-        let chunks = self.inner.store.chunks_of(attempt).await?;
-        let stored = chunks_cover(&chunks);
-        if stored != Some(expected) || r.samples != expected {
-            let stored = stored.map_or_else(|| "chunks with a hole are".to_string(), |n| format!("{n} samples are"));
-            return Err(Status::failed_precondition(format!(
-                "attempt {attempt}: {stored} stored, the worker reports {}, the job needs {expected}",
-                r.samples
-            )));
-        }
+        let chunks = self.chunks_holding(attempt, expected, r.samples).await?;
         let dir = self.inner.store.dir().to_path_buf();
         let digest = tokio::task::spawn_blocking(move || data::digest_chunks(&dir, job, &chunks))
             .await
@@ -690,18 +703,7 @@ impl Coordinator {
             return self.complete_check_body(r, worker_digest).await;
         }
         let expected = info.spec.plan().n_samples();
-        // What counts is what the store holds, not what the scheduler
-        // reserved: the attempt's recorded chunks must hold exactly the
-        // job's samples, in order and without a hole.
-        let chunks = self.inner.store.chunks_of(attempt).await?;
-        let stored = chunks_cover(&chunks);
-        if stored != Some(expected) || r.samples != expected {
-            let stored = stored.map_or_else(|| "chunks with a hole are".to_string(), |n| format!("{n} samples are"));
-            return Err(Status::failed_precondition(format!(
-                "attempt {attempt}: {stored} stored, the worker reports {}, the job needs {expected}",
-                r.samples
-            )));
-        }
+        let chunks = self.chunks_holding(attempt, expected, r.samples).await?;
         let meta = {
             let mut m = info.spec.metadata(&self.inner.cfg.git_revision);
             m.insert("job_id".into(), job.to_string());

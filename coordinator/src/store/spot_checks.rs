@@ -167,6 +167,20 @@ async fn delete_chunk_rows(tx: &mut Tx<'_>, attempt: AttemptId) -> Result<(), Co
     Ok(())
 }
 
+/// Forgets every chunk row of `attempt` and returns the files they named
+/// (for the caller to remove once the transaction has committed).
+pub(super) async fn take_chunk_rows(tx: &mut Tx<'_>, attempt: AttemptId) -> Result<Vec<String>, CoordinatorError> {
+    let paths: Vec<String> = sqlx::query("SELECT path FROM chunks WHERE attempt_id = ?")
+        .bind(attempt.0 as i64)
+        .fetch_all(&mut **tx)
+        .await?
+        .iter()
+        .map(|r| r.get(0))
+        .collect();
+    delete_chunk_rows(tx, attempt).await?;
+    Ok(paths)
+}
+
 /// Every run of the odd workers quarantined (closed), their jobs queued
 /// again (or cancelled, in a cancelled sweep), the attempts they held
 /// ended as lost.
@@ -284,14 +298,7 @@ impl Store {
     ) -> Result<Vec<String>, CoordinatorError> {
         let mut tx = self.write_tx().await?;
         end_attempt_only(&mut tx, attempt, state, now).await?;
-        let paths: Vec<String> = sqlx::query("SELECT path FROM chunks WHERE attempt_id = ?")
-            .bind(attempt.0 as i64)
-            .fetch_all(&mut *tx)
-            .await?
-            .iter()
-            .map(|r| r.get(0))
-            .collect();
-        delete_chunk_rows(&mut tx, attempt).await?;
+        let paths = take_chunk_rows(&mut tx, attempt).await?;
         if gave_up {
             sqlx::query("UPDATE jobs SET check_state = ? WHERE id = ?")
                 .bind(CheckState::GaveUp.as_str())
