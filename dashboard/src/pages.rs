@@ -236,14 +236,13 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
     let mut out = String::new();
     let _ = write!(
         out,
-        r#"<h1>Sweep {id}: <span class="name">{name}</span> {state}</h1><section class="summary" data-sweep="{id}"><p>{progress}</p><p>{} done, {} running, {} queued, {} failed, {} cancelled; {} samples received, {:.3e} collisions/s; points analysed {}/{}, {} extrapolations</p><p>remaining: <span class="eta">{eta}</span></p></section>"#,
+        r#"<h1>Sweep {id}: <span class="name">{name}</span> {state}</h1><section class="summary" data-sweep="{id}"><p>{progress}</p><p>{} done, {} running, {} queued, {} failed, {} cancelled; {} samples received{rate}; points analysed {}/{}, {} extrapolations</p><p>remaining: <span class="eta">{eta}</span></p></section>"#,
         s.jobs_done,
         s.jobs_running,
         s.jobs_queued,
         s.jobs_failed,
         s.jobs_cancelled,
         s.samples_received,
-        s.collisions_per_second,
         s.points_analyzed,
         s.points_total,
         s.extrapolations,
@@ -252,6 +251,12 @@ pub fn sweep_live(p: &SweepPage<'_>) -> String {
         state = state(s.state().label()),
         progress = progress(s),
         eta = html(&p.summary.eta.text()),
+        // An ended sweep has no rate (the coordinator reports 0).
+        rate = if s.collisions_per_second > 0.0 {
+            format!(", {:.3e} collisions/s", s.collisions_per_second)
+        } else {
+            String::new()
+        },
     );
     cluster(&mut out, p.cluster);
     spot_checks(&mut out, s);
@@ -565,6 +570,31 @@ mod tests {
             convergence: &[],
             goals: &[],
         })
+    }
+
+    /// An ended sweep (the coordinator reports a rate of 0) shows no rate;
+    /// a running one shows its rate.
+    #[test]
+    fn an_ended_sweep_shows_no_rate() {
+        let shells = shells_table(&[1.0]);
+        assert!(!page_with_shells(&shells).contains("collisions/s"));
+        let summary = SweepSummary {
+            status: pb::SweepStatus { sweep_id: 3, collisions_per_second: 2.5e5, ..Default::default() },
+            eta: EtaShown::Ended,
+        };
+        let empty = Table::default();
+        let page = sweep_live(&SweepPage {
+            summary: &summary,
+            cluster: &pb::ClusterStatus::default(),
+            points: &empty,
+            extrapolations: &empty,
+            correlations: &empty,
+            shells: &shells,
+            selected: None,
+            convergence: &[],
+            goals: &[],
+        });
+        assert!(page.contains("2.500e5 collisions/s"), "{page}");
     }
 
     /// With shells above 1 the page has both k-spectrum plots (every point
